@@ -81,3 +81,21 @@ class StatusTimeout(MotorError):
     """No status frame arrived within the allowed time."""
 
     code = "status-timeout"
+
+
+class LinkError(QddError):
+    """The remote link (MAVLink over zenoh) could not build, send or check a frame."""
+
+    code = "link"
+
+
+class FrameError(LinkError):
+    """A MAVLink message or command field cannot be encoded or decoded."""
+
+    code = "frame"
+
+
+class SignatureError(LinkError):
+    """MAVLink signing is misconfigured (a key that is not 32 bytes, a bad link id)."""
+
+    code = "signature"

@@ -1,0 +1,331 @@
+<?xml version="1.0"?>
+<mavlink>
+  <!-- qdd-appliance: the force-controlled ultrasound end-effector (CubeMars AK60-6 QDD).
+       Private dialect on top of common.xml. Regenerate the Python module with
+       `python -m qdd_appliance.link.dialect.regenerate` after every edit; the test suite
+       checks that the committed qdd.py matches this file.
+
+       Private id range: messages 59900 - 59999, MAV_CMD 59900 - 59999.
+       Why not 52000: mavlink/mavlink's all.xml allocates 52000 - 52099 to csAirLink and
+       hands out new ranges upward from 52100, so the top of the unallocated window
+       (just below storm32's 60000) is the least likely to collide. Why not
+       MAV_CMD_USER_1..5 (31010 - 31014): there are only five, we need eight, and every
+       id in 31000 - 31014 is already named in common.xml.
+
+       Commands (COMMAND_LONG, target = the appliance's sysid/compid) share one
+       parameter layout for params 5-7:
+         param5  request id: an integer 1 .. 16777215 (exact in float32) chosen by the
+                 sender, echoed in COMMAND_ACK.result_param2, so a retry over a slow link
+                 can be recognised and is answered with the first result instead of
+                 being executed twice. 0 or NaN: no id (then retries are not recognised).
+         param6  expiry, high part: floor(E / 65536), an integer
+         param7  expiry, low part: E - 65536 * param6, in [0, 65536), a multiple of
+                 1/256 s
+       where E is the UTC time (seconds since 1970-01-01, Unix time) after which the
+       appliance must not execute the command. A float32 cannot carry Unix time (its
+       step at 1.7e9 s is 128 s), but both parts are exact in float32: param6 is an
+       integer below 2^24 (good until the year 36000) and param7 is below 2^16 with
+       8 fractional bits, so E survives to 1/256 s (3.9 ms). Senders round E down to
+       that step, so a command never lives longer than asked. A command whose expiry
+       is missing (param6 and param7 both 0, or either NaN), malformed (param6 not a
+       whole number in [0, 2^24), param7 outside [0, 65536)), or in the past when it
+       arrives is answered MAV_RESULT_DENIED with QDD_CMD_REASON_NO_EXPIRY or
+       QDD_CMD_REASON_EXPIRED in COMMAND_ACK.progress. The one exception is
+       MAV_CMD_QDD_ESTOP: stopping is always safe (zero current on a backdrivable
+       motor), so it is executed even when late or without an expiry.
+  -->
+  <include>common.xml</include>
+  <version>3</version>
+  <enums>
+    <enum name="QDD_STATE">
+      <description>The appliance's state (HEARTBEAT.custom_mode, QDD_PROBE_STATE.state).</description>
+      <entry value="0" name="QDD_STATE_BOOT">
+        <description>Self-test: bus up, motor answers, profile matches, temperature sane. Zero current.</description>
+      </entry>
+      <entry value="1" name="QDD_STATE_STANDBY">
+        <description>Zero current; waiting for MAV_CMD_QDD_ARM.</description>
+      </entry>
+      <entry value="2" name="QDD_STATE_ARMED">
+        <description>Energised: approaching the surface at the approach speed.</description>
+      </entry>
+      <entry value="3" name="QDD_STATE_IN_CONTACT">
+        <description>In contact: holding the force setpoint.</description>
+      </entry>
+      <entry value="4" name="QDD_STATE_RELEASING">
+        <description>Ramping the force down (and retracting if asked), then STANDBY.</description>
+      </entry>
+      <entry value="5" name="QDD_STATE_FAULT">
+        <description>Latched fault: zero current (or a release ramp to zero) until MAV_CMD_QDD_RESET_FAULT.</description>
+      </entry>
+    </enum>
+    <enum name="QDD_FAULT_FLAGS" bitmask="true">
+      <description>Fault and interlock flags. A set flag is latched until reset, except TEMP_DERATE (a derating, not a trip).</description>
+      <entry value="1" name="QDD_FAULT_FORCE_LIMIT">
+        <description>The contact force exceeded its limit.</description>
+      </entry>
+      <entry value="2" name="QDD_FAULT_FORCE_RATE">
+        <description>The contact force changed faster than its limit.</description>
+      </entry>
+      <entry value="4" name="QDD_FAULT_TRAVEL">
+        <description>The probe left its allowed travel.</description>
+      </entry>
+      <entry value="8" name="QDD_FAULT_VELOCITY">
+        <description>The probe moved faster than its limit.</description>
+      </entry>
+      <entry value="16" name="QDD_FAULT_OVER_TEMP">
+        <description>The motor temperature reached its hard limit.</description>
+      </entry>
+      <entry value="32" name="QDD_FAULT_TEMP_DERATE">
+        <description>The motor temperature is between its soft and hard limits: the current limit is derated. Not a trip.</description>
+      </entry>
+      <entry value="64" name="QDD_FAULT_MOTOR_ERROR">
+        <description>The motor's status frame reported an error code.</description>
+      </entry>
+      <entry value="128" name="QDD_FAULT_STATUS_TIMEOUT">
+        <description>No motor status frame arrived in time.</description>
+      </entry>
+      <entry value="256" name="QDD_FAULT_STATUS_FROZEN">
+        <description>The motor's status frames stopped changing (a stuck encoder or firmware).</description>
+      </entry>
+      <entry value="512" name="QDD_FAULT_BUS_ERROR">
+        <description>The CAN bus failed (bus-off, write error).</description>
+      </entry>
+      <entry value="1024" name="QDD_FAULT_ESTIMATOR">
+        <description>The force estimator diverged or produced a non-finite value.</description>
+      </entry>
+      <entry value="2048" name="QDD_FAULT_FT_DISAGREE">
+        <description>The FT300 and the force estimate disagree beyond their tolerance.</description>
+      </entry>
+      <entry value="4096" name="QDD_FAULT_FT_DROPOUT">
+        <description>The FT300 stopped delivering samples.</description>
+      </entry>
+      <entry value="8192" name="QDD_FAULT_DEADLINES">
+        <description>The control loop missed too many deadlines.</description>
+      </entry>
+      <entry value="16384" name="QDD_FAULT_LINK_LOSS">
+        <description>The operator link was lost while energised.</description>
+      </entry>
+      <entry value="32768" name="QDD_FAULT_ESTOP">
+        <description>An emergency stop was commanded.</description>
+      </entry>
+      <entry value="65536" name="QDD_FAULT_SELFTEST">
+        <description>The boot self-test failed.</description>
+      </entry>
+      <entry value="131072" name="QDD_FAULT_SOFTWARE">
+        <description>An unexpected exception in the control loop.</description>
+      </entry>
+      <entry value="262144" name="QDD_FAULT_CONFIG">
+        <description>The configuration is invalid or does not match the hardware.</description>
+      </entry>
+    </enum>
+    <enum name="QDD_EVENT_CAUSE">
+      <description>Why a QDD_EVENT happened; QDD_EVENT.text says it for people.</description>
+      <entry value="0" name="QDD_EVENT_CAUSE_UNKNOWN">
+        <description>Not classified; see the text.</description>
+      </entry>
+      <entry value="1" name="QDD_EVENT_CAUSE_COMMAND">
+        <description>An operator command (value: the MAV_CMD id).</description>
+      </entry>
+      <entry value="2" name="QDD_EVENT_CAUSE_FAULT">
+        <description>An interlock tripped (fault_flags: which; value: the offending value).</description>
+      </entry>
+      <entry value="3" name="QDD_EVENT_CAUSE_SELFTEST">
+        <description>The boot self-test finished.</description>
+      </entry>
+      <entry value="4" name="QDD_EVENT_CAUSE_CONTACT">
+        <description>Contact with the surface was detected (value: force, N).</description>
+      </entry>
+      <entry value="5" name="QDD_EVENT_CAUSE_RELEASED">
+        <description>A release ramp finished.</description>
+      </entry>
+      <entry value="6" name="QDD_EVENT_CAUSE_RESET">
+        <description>Latched faults were reset.</description>
+      </entry>
+      <entry value="7" name="QDD_EVENT_CAUSE_DERATE">
+        <description>A derating started or ended (value: the current limit, A).</description>
+      </entry>
+      <entry value="8" name="QDD_EVENT_CAUSE_SHUTDOWN">
+        <description>The appliance is stopping.</description>
+      </entry>
+    </enum>
+    <enum name="QDD_CMD_REASON">
+      <description>Why a command was not accepted: COMMAND_ACK.progress (result_param1) when the result is MAV_RESULT_DENIED, MAV_RESULT_TEMPORARILY_REJECTED or MAV_RESULT_FAILED.</description>
+      <entry value="0" name="QDD_CMD_REASON_NONE">
+        <description>No reason given.</description>
+      </entry>
+      <entry value="1" name="QDD_CMD_REASON_EXPIRED">
+        <description>The command arrived after its expiry (params 6 and 7).</description>
+      </entry>
+      <entry value="2" name="QDD_CMD_REASON_NO_EXPIRY">
+        <description>The command carries no expiry, or a malformed one.</description>
+      </entry>
+      <entry value="3" name="QDD_CMD_REASON_STATE">
+        <description>Not allowed in the present state.</description>
+      </entry>
+      <entry value="4" name="QDD_CMD_REASON_RANGE">
+        <description>A parameter is out of range or not finite (result_param2 stays the request id).</description>
+      </entry>
+      <entry value="5" name="QDD_CMD_REASON_FAULT">
+        <description>A fault is latched, or its condition persists (for RESET_FAULT).</description>
+      </entry>
+      <entry value="6" name="QDD_CMD_REASON_BUSY">
+        <description>The same command is still in progress.</description>
+      </entry>
+    </enum>
+    <enum name="QDD_ZERO_TARGET">
+      <description>What MAV_CMD_QDD_SET_ZERO zeroes (param1).</description>
+      <entry value="1" name="QDD_ZERO_TARGET_FORCE">
+        <description>Tare: the present force reading (FT300 bias and estimator offset) becomes zero. The probe must be out of contact.</description>
+      </entry>
+      <entry value="2" name="QDD_ZERO_TARGET_POSITION">
+        <description>The present probe position becomes the origin of travel.</description>
+      </entry>
+    </enum>
+    <enum name="MAV_CMD">
+      <description>The appliance's commands (COMMAND_LONG). Params 5-7 are the same for all: request id and expiry, as documented at the top of qdd.xml.</description>
+      <entry value="59900" name="MAV_CMD_QDD_ARM" hasLocation="false" isDestination="false">
+        <description>STANDBY to ARMED: energise and approach the surface; hold the setpoint once in contact.</description>
+        <param index="1" label="Force" units="N">Force setpoint to hold once in contact. NaN: keep the present setpoint.</param>
+        <param index="2">Reserved (0)</param>
+        <param index="3">Reserved (0)</param>
+        <param index="4">Reserved (0)</param>
+        <param index="5" label="Request id">Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2.</param>
+        <param index="6" label="Expiry high">floor(E / 65536), E = expiry, Unix time (s).</param>
+        <param index="7" label="Expiry low" units="s">E - 65536 * param6, in [0, 65536), multiple of 1/256 s.</param>
+      </entry>
+      <entry value="59901" name="MAV_CMD_QDD_DISARM" hasLocation="false" isDestination="false">
+        <description>Zero current at once and go to STANDBY (from ARMED, IN_CONTACT or RELEASING).</description>
+        <param index="1">Reserved (0)</param>
+        <param index="2">Reserved (0)</param>
+        <param index="3">Reserved (0)</param>
+        <param index="4">Reserved (0)</param>
+        <param index="5" label="Request id">Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2.</param>
+        <param index="6" label="Expiry high">floor(E / 65536), E = expiry, Unix time (s).</param>
+        <param index="7" label="Expiry low" units="s">E - 65536 * param6, in [0, 65536), multiple of 1/256 s.</param>
+      </entry>
+      <entry value="59902" name="MAV_CMD_QDD_SET_FORCE" hasLocation="false" isDestination="false">
+        <description>Change the force setpoint (ARMED or IN_CONTACT).</description>
+        <param index="1" label="Force" units="N">New force setpoint; outside the configured range: DENIED, QDD_CMD_REASON_RANGE.</param>
+        <param index="2" label="Ramp" units="s">Time to ramp to the new setpoint. NaN: the configured default.</param>
+        <param index="3">Reserved (0)</param>
+        <param index="4">Reserved (0)</param>
+        <param index="5" label="Request id">Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2.</param>
+        <param index="6" label="Expiry high">floor(E / 65536), E = expiry, Unix time (s).</param>
+        <param index="7" label="Expiry low" units="s">E - 65536 * param6, in [0, 65536), multiple of 1/256 s.</param>
+      </entry>
+      <entry value="59903" name="MAV_CMD_QDD_RELEASE" hasLocation="false" isDestination="false">
+        <description>Ramp the force down to zero (RELEASING), then STANDBY. The probe stays where the tissue pushes it.</description>
+        <param index="1">Reserved (0)</param>
+        <param index="2">Reserved (0)</param>
+        <param index="3">Reserved (0)</param>
+        <param index="4">Reserved (0)</param>
+        <param index="5" label="Request id">Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2.</param>
+        <param index="6" label="Expiry high">floor(E / 65536), E = expiry, Unix time (s).</param>
+        <param index="7" label="Expiry low" units="s">E - 65536 * param6, in [0, 65536), multiple of 1/256 s.</param>
+      </entry>
+      <entry value="59904" name="MAV_CMD_QDD_RETRACT" hasLocation="false" isDestination="false">
+        <description>Release as MAV_CMD_QDD_RELEASE, then move the probe to the retracted end of travel, then STANDBY.</description>
+        <param index="1">Reserved (0)</param>
+        <param index="2">Reserved (0)</param>
+        <param index="3">Reserved (0)</param>
+        <param index="4">Reserved (0)</param>
+        <param index="5" label="Request id">Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2.</param>
+        <param index="6" label="Expiry high">floor(E / 65536), E = expiry, Unix time (s).</param>
+        <param index="7" label="Expiry low" units="s">E - 65536 * param6, in [0, 65536), multiple of 1/256 s.</param>
+      </entry>
+      <entry value="59905" name="MAV_CMD_QDD_ESTOP" hasLocation="false" isDestination="false">
+        <description>Emergency stop: zero current at once and latch FAULT with QDD_FAULT_ESTOP. Executed even when expired or without an expiry.</description>
+        <param index="1">Reserved (0)</param>
+        <param index="2">Reserved (0)</param>
+        <param index="3">Reserved (0)</param>
+        <param index="4">Reserved (0)</param>
+        <param index="5" label="Request id">Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2.</param>
+        <param index="6" label="Expiry high">floor(E / 65536), E = expiry, Unix time (s). Not checked for this command.</param>
+        <param index="7" label="Expiry low" units="s">E - 65536 * param6, in [0, 65536). Not checked for this command.</param>
+      </entry>
+      <entry value="59906" name="MAV_CMD_QDD_RESET_FAULT" hasLocation="false" isDestination="false">
+        <description>FAULT to STANDBY: clear the latched faults whose conditions have gone. If one persists: DENIED, QDD_CMD_REASON_FAULT.</description>
+        <param index="1">Reserved (0)</param>
+        <param index="2">Reserved (0)</param>
+        <param index="3">Reserved (0)</param>
+        <param index="4">Reserved (0)</param>
+        <param index="5" label="Request id">Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2.</param>
+        <param index="6" label="Expiry high">floor(E / 65536), E = expiry, Unix time (s).</param>
+        <param index="7" label="Expiry low" units="s">E - 65536 * param6, in [0, 65536), multiple of 1/256 s.</param>
+      </entry>
+      <entry value="59907" name="MAV_CMD_QDD_SET_ZERO" hasLocation="false" isDestination="false">
+        <description>Zero the force reading or the position (STANDBY only).</description>
+        <param index="1" label="Target" enum="QDD_ZERO_TARGET">What to zero; other values: DENIED, QDD_CMD_REASON_RANGE.</param>
+        <param index="2">Reserved (0)</param>
+        <param index="3">Reserved (0)</param>
+        <param index="4">Reserved (0)</param>
+        <param index="5" label="Request id">Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2.</param>
+        <param index="6" label="Expiry high">floor(E / 65536), E = expiry, Unix time (s).</param>
+        <param index="7" label="Expiry low" units="s">E - 65536 * param6, in [0, 65536), multiple of 1/256 s.</param>
+      </entry>
+    </enum>
+  </enums>
+  <messages>
+    <message id="59900" name="QDD_PROBE_STATE">
+      <description>The probe's state, sent at about 100 Hz (a decimated view of the 1 kHz loop).</description>
+      <field type="uint64_t" name="time_boot_us" units="us">Time since the appliance started (monotonic clock).</field>
+      <field type="float" name="force_setpoint" units="N">Force setpoint.</field>
+      <field type="float" name="force" units="N">Estimated contact force.</field>
+      <field type="float" name="force_std" units="N">Standard deviation of the force estimate.</field>
+      <field type="float" name="force_ft" units="N" invalid="NaN">Force measured by the FT300; NaN when there is no sensor or no fresh sample.</field>
+      <field type="float" name="position" units="mm">Probe position along the rail (from the encoder).</field>
+      <field type="float" name="velocity" units="mm/s">Probe velocity.</field>
+      <field type="float" name="position_std" units="mm">Standard deviation of the position estimate.</field>
+      <field type="float" name="current_cmd" units="A">Motor current commanded.</field>
+      <field type="float" name="current" units="A">Motor current measured.</field>
+      <field type="float" name="temperature" units="degC">Motor (driver board) temperature.</field>
+      <field type="uint8_t" name="state" enum="QDD_STATE">State.</field>
+      <field type="uint32_t" name="fault_flags" enum="QDD_FAULT_FLAGS" display="bitmask">Fault flags latched.</field>
+      <field type="float" name="loop_rate" units="Hz">Achieved control loop rate.</field>
+      <field type="uint32_t" name="missed_deadlines">Control loop deadlines missed since start.</field>
+    </message>
+    <message id="59901" name="QDD_LOOP_STATS">
+      <description>Control loop statistics over the last interval, sent at about 1 Hz.</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Time since the appliance started (monotonic clock).</field>
+      <field type="float" name="rate" units="Hz">Achieved loop rate.</field>
+      <field type="uint32_t" name="missed">Deadlines missed since start.</field>
+      <field type="float" name="jitter_median" units="us">Median wake-up lateness.</field>
+      <field type="float" name="jitter_p99" units="us">99th percentile wake-up lateness.</field>
+      <field type="float" name="jitter_max" units="us">Largest wake-up lateness.</field>
+      <field type="float" name="compute_median" units="us">Median compute time of a tick.</field>
+      <field type="float" name="compute_p99" units="us">99th percentile compute time of a tick.</field>
+      <field type="float" name="can_frames" units="Hz">CAN frames per second (both directions).</field>
+      <field type="float" name="bus_load" units="%">CAN bus load.</field>
+      <field type="uint32_t" name="telemetry_drops">Telemetry records dropped (outbox full) since start.</field>
+    </message>
+    <message id="59902" name="QDD_HIGH_LATENCY">
+      <description>A compact summary for a high-latency link, in the spirit of HIGH_LATENCY2: it replaces HEARTBEAT, QDD_PROBE_STATE and QDD_LOOP_STATS there. Values saturate at their type's range (they never wrap).</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Time since the appliance started (monotonic clock).</field>
+      <field type="uint8_t" name="state" enum="QDD_STATE">State.</field>
+      <field type="uint32_t" name="fault_flags" enum="QDD_FAULT_FLAGS" display="bitmask">Fault flags latched.</field>
+      <field type="int16_t" name="force_setpoint" units="cN" invalid="INT16_MIN">Force setpoint (saturates at +-32767; INT16_MIN: unknown).</field>
+      <field type="int16_t" name="force_mean" units="cN" invalid="INT16_MIN">Mean estimated force over the interval (saturates at +-32767; INT16_MIN: unknown).</field>
+      <field type="int16_t" name="force_max" units="cN" invalid="INT16_MIN">Largest estimated force over the interval (saturates at +-32767; INT16_MIN: unknown).</field>
+      <field type="uint16_t" name="position" units="um" invalid="UINT16_MAX">Probe position at the end of the interval (saturates at 0 and 65534; UINT16_MAX: unknown).</field>
+      <field type="int8_t" name="temperature" units="degC" invalid="INT8_MIN">Motor temperature at the end of the interval (saturates at +-127; INT8_MIN: unknown).</field>
+      <field type="uint16_t" name="events">Events (QDD_EVENT) during the interval (saturates at 65535).</field>
+      <field type="uint32_t" name="last_event_seq">seq of the latest QDD_EVENT (0: none yet), so a receiver can ask for what it missed.</field>
+      <field type="uint16_t" name="last_command" enum="MAV_CMD">The last command received (0: none).</field>
+      <field type="uint32_t" name="last_command_id">Its request id (param5).</field>
+      <field type="uint8_t" name="last_command_result" enum="MAV_RESULT">Its result.</field>
+    </message>
+    <message id="59903" name="QDD_EVENT">
+      <description>A state change or fault, kept in the appliance's event history. seq increases by one per event, so a late joiner can see a gap.</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Time since the appliance started (monotonic clock).</field>
+      <field type="uint32_t" name="seq">Event number: 1 for the first event since start, then +1 per event.</field>
+      <field type="uint8_t" name="from_state" enum="QDD_STATE">State before.</field>
+      <field type="uint8_t" name="to_state" enum="QDD_STATE">State after.</field>
+      <field type="uint32_t" name="fault_flags" enum="QDD_FAULT_FLAGS" display="bitmask">Fault flags latched after the event.</field>
+      <field type="uint8_t" name="cause" enum="QDD_EVENT_CAUSE">Why.</field>
+      <field type="float" name="value" invalid="NaN">The offending or requested value, if any (units by cause); NaN: none.</field>
+      <field type="float" name="force" units="N" invalid="NaN">Estimated contact force at the event; NaN: unknown.</field>
+      <field type="float" name="position" units="mm" invalid="NaN">Probe position at the event; NaN: unknown.</field>
+      <field type="char[50]" name="text">What happened, for people (UTF-8, not null-terminated when 50 bytes).</field>
+    </message>
+  </messages>
+</mavlink>

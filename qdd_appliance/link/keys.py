@@ -1,0 +1,133 @@
+"""The link's zenoh key space, as pure functions over validated names.
+
+For a device named ``D`` (``link.device``):
+
+==============================  ===============================================
+``qdd/D/telemetry/<MSGNAME>``   one key per MAVLink message type, e.g.
+                                ``HEARTBEAT``, ``QDD_PROBE_STATE``; best effort
+``qdd/D/events``                state changes and faults; reliable, with history
+                                for late joiners
+``qdd/D/cmd``                   operator -> appliance frames (COMMAND_LONG,
+                                PARAM_*)
+``qdd/D/ack``                   appliance -> operator replies (COMMAND_ACK,
+                                PARAM_VALUE)
+``qdd/D/presence``              the appliance's liveliness token
+``qdd/operator/<name>/presence``  an operator's liveliness token
+==============================  ===============================================
+
+Every name is one key-expression chunk: ``[A-Za-z0-9_-]+``. ``operator`` is
+reserved (it is the operators' subtree), so it is not a valid device name.
+Monitors subscribe to :func:`telemetry_monitor` (``qdd/*/telemetry/**``).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import Literal
+
+from ..errors import ConfigError
+
+ROOT = "qdd"
+OPERATOR_SUBTREE = "operator"
+MAVLINK_ENCODING = "application/x-mavlink2"
+
+KeyKind = Literal["telemetry", "events", "cmd", "ack", "presence"]
+
+_CHUNK = re.compile(r"[A-Za-z0-9_-]+")
+_SINGLE: tuple[KeyKind, ...] = ("events", "cmd", "ack", "presence")
+
+
+def validate_chunk(name: str, *, key: str) -> str:
+    """Return ``name`` if it is one safe key chunk; else ConfigError naming ``key``."""
+    if not isinstance(name, str) or not _CHUNK.fullmatch(name):
+        raise ConfigError(
+            f"{name!r} is not a valid name: use one or more of A-Z a-z 0-9 _ - "
+            "(no '/', '*', '$', spaces or empty names)", key=key)
+    return name
+
+
+def validate_device(name: str) -> str:
+    """Return a valid device name; ConfigError naming ``link.device`` otherwise."""
+    validate_chunk(name, key="link.device")
+    if name == OPERATOR_SUBTREE:
+        raise ConfigError(f"{name!r} is reserved for operator keys", key="link.device")
+    return name
+
+
+@dataclass(frozen=True)
+class DeviceKeys:
+    """The keys of one device; build with :func:`device_keys`."""
+
+    device: str
+
+    def __post_init__(self) -> None:
+        validate_device(self.device)
+
+    @property
+    def prefix(self) -> str:
+        return f"{ROOT}/{self.device}"
+
+    def telemetry(self, msg_name: str) -> str:
+        """``qdd/D/telemetry/<msg_name>``; the name is a MAVLink message name."""
+        validate_chunk(msg_name, key="link.message")
+        return f"{self.prefix}/telemetry/{msg_name}"
+
+    @property
+    def telemetry_all(self) -> str:
+        """All of this device's telemetry: ``qdd/D/telemetry/*``."""
+        return f"{self.prefix}/telemetry/*"
+
+    @property
+    def events(self) -> str:
+        return f"{self.prefix}/events"
+
+    @property
+    def cmd(self) -> str:
+        return f"{self.prefix}/cmd"
+
+    @property
+    def ack(self) -> str:
+        return f"{self.prefix}/ack"
+
+    @property
+    def presence(self) -> str:
+        return f"{self.prefix}/presence"
+
+
+def device_keys(device: str) -> DeviceKeys:
+    return DeviceKeys(device)
+
+
+def operator_presence(name: str) -> str:
+    """``qdd/operator/<name>/presence``: an operator's liveliness token."""
+    validate_chunk(name, key="link.operator")
+    return f"{ROOT}/{OPERATOR_SUBTREE}/{name}/presence"
+
+
+def operators_presence() -> str:
+    """Every operator's presence: ``qdd/operator/*/presence``."""
+    return f"{ROOT}/{OPERATOR_SUBTREE}/*/presence"
+
+
+def telemetry_monitor(device: str = "*") -> str:
+    """Telemetry of one device, or of all (``qdd/*/telemetry/**``) for monitors."""
+    if device != "*":
+        validate_device(device)
+    return f"{ROOT}/{device}/telemetry/**"
+
+
+def key_kind(key: str) -> KeyKind | None:
+    """Which part of the key space a concrete key is in; None if it is not ours."""
+    parts = key.split("/")
+    if len(parts) < 3 or parts[0] != ROOT or parts[1] == OPERATOR_SUBTREE:
+        return None
+    if not _CHUNK.fullmatch(parts[1]):
+        return None
+    if len(parts) == 4 and parts[2] == "telemetry" and _CHUNK.fullmatch(parts[3]):
+        return "telemetry"
+    if len(parts) == 3:
+        for kind in _SINGLE:
+            if parts[2] == kind:
+                return kind
+    return None
