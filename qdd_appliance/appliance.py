@@ -1,19 +1,30 @@
-"""The force-holding job: approach, contact, hold; every exit at zero current.
+"""The appliance's control loop: the state machine, the interlocks and the controller,
+one tick at a time; every exit at zero current.
 
-One tick: read the motor's status and the force sensor; the estimator, which runs
-one period behind (a status describes the previous tick), takes them and projects
-its state to now; pick the phase; let the controller compute a current; send it.
-The safety state machine (its own module, issue 4) will own the phase logic and
-the interlocks; until then the trips here are the spine's minimum: force limit
-(the estimate, or two FT300 samples in a row), motor fault, status timeout, FT300
-silence in fused mode, estimator divergence.
+Before the loop: BOOT's self-test (:mod:`.safety.selftest`), then STANDBY. One tick:
+
+1. drain the operator's commands (queued from any thread; they never touch the bus);
+2. sense: the newest motor status (an implausible encoder jump is dropped), FT300
+   samples; the estimator, which runs one period behind (a status describes the
+   previous tick), takes them and projects its state to now;
+3. the interlocks assess everything; a trip latches FAULT (and always wins);
+4. the state decides the current: STANDBY and FAULT zero (or a release ramp to zero),
+   ARMED the approach, IN_CONTACT the force controller, RELEASING a force ramp-down
+   (and a retract, if asked);
+5. the derating interlocks limit it (temperature, end zone, current limits);
+6. the loop sends it; a failed send counts toward the bus interlock.
+
+A stop request (SIGTERM, Ctrl-C, the duration) fades an energised motor out over
+``safety.stop_fade_s`` with the interlocks still watching, then sends zero.
 """
 
 from __future__ import annotations
 
 import gc
 import math
+import queue
 import threading
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
@@ -22,11 +33,17 @@ from .clock import Clock
 from .config import AppConfig
 from .control.base import ForceController, clamp
 from .driver import AkMotor
-from .errors import MotorFault, QddError, StatusTimeout
+from .errors import BusError, EncodeError, QddError
 from .estimation.kalman import Estimate, ForceEstimator
 from .estimation.model import NominalModel
 from .loop import DeadlineScheduler, LoopStats
 from .plant.ft300 import ForceSample
+from .protocol import make_set_origin
+from .safety.faults import Fault, Trip
+from .safety.interlocks import Interlocks
+from .safety.machine import SafetyMachine, Verdict
+from .safety.selftest import self_test
+from .safety.states import ENERGISED, State
 from .wiring import build_controller, build_estimator, nominal_model
 
 CONTACT_DWELL_S = 0.05  # the filtered force above threshold this long declares contact
@@ -35,9 +52,13 @@ CONTACT_DWELL_S = 0.05  # the filtered force above threshold this long declares 
 APPROACH_ACCEL = 0.05  # m/s^2, ramp of the approach speed
 APPROACH_GAIN = 200.0  # N per m/s of speed error
 APPROACH_KI = 4000.0  # N per m of position lag (the integral carries the damping load)
-FT_STALE_S = 0.1  # fused feedback without an FT300 sample this long: trip
+FORCE_RATE_TAU_S = 0.005  # low-pass on the estimated force's rate of change
+AUTO_ARM_WAIT_S = 2.0  # control.auto_arm: arm as soon as the checks allow, within this
 GC_EVERY_TICKS = 1000
+TRACK_TICKS = 64  # the probe's recent places, to find where it was at an FT300 sample
 MAX_DT_S = 0.1  # beyond this the loop is not running: the status timeout trips first
+
+COMMANDS = ("arm", "disarm", "set_force", "release", "retract", "estop", "reset", "set_zero")
 
 
 class ForceSource(Protocol):
@@ -51,10 +72,13 @@ class NoForceSensor:
         return []
 
 
+Reply = Callable[[Verdict], None]
+
+
 @dataclass(frozen=True, slots=True)
 class Snapshot:
     t: float
-    phase: str
+    phase: str  # the state's name
     force_n: float  # estimated contact force
     measured_force_n: float  # latest FT300 sample
     setpoint_n: float
@@ -63,9 +87,10 @@ class Snapshot:
     temperature_c: float
     rate_hz: float
     missed: int
+    faults: int = 0
 
     def line(self) -> str:
-        return (f"{self.phase:<9} F={self.force_n:6.2f} N (ft {self.measured_force_n:6.2f}, "
+        return (f"{self.phase:<10} F={self.force_n:6.2f} N (ft {self.measured_force_n:6.2f}, "
                 f"set {self.setpoint_n:5.2f})  x={self.position_mm:6.2f} mm  "
                 f"I={self.current_a:+6.3f} A  T={self.temperature_c:5.1f} C  "
                 f"loop={self.rate_hz:7.1f} Hz  missed={self.missed}")
@@ -83,103 +108,374 @@ class Appliance:
         self.model = model or nominal_model(cfg, motor.profile)
         self.estimator = estimator or build_estimator(cfg, self.model, motor.profile)
         self.controller = controller or build_controller(cfg, self.model)
+        self.machine = SafetyMachine()
+        self.fused = cfg.control.feedback == "fused" or cfg.control.controller == "paper"
+        self.interlocks = Interlocks(
+            cfg.safety, rate_hz=cfg.control.rate_hz, fused=self.fused,
+            moving_mass_kg=self.model.probe_mass_kg + self.model.reflected_mass_kg,
+            error_name=dict(motor.profile.error_codes))
         self.setpoint_n = cfg.control.force_n
-        self.phase = "approach"
         self.exit_reason = ""
+        self.exit_on_fault = True  # the CLI's runs end in FAULT; a linked service stays
+        self.link_ok = True  # fed by the link (issue 5); watched while energised
         self.snapshot: Snapshot | None = None
         self.estimate: Estimate | None = None
         self.last_loop_stats: LoopStats | None = None
+        self._commands: queue.SimpleQueue[tuple[str, float, Reply | None]] = queue.SimpleQueue()
         self._touch_time = 0.0
         self._last_two_ft = [-math.inf, -math.inf]
-        self._approach_ref = 0.0
-        self._approach_int = 0.0
         self._last_ft_time = -math.inf
+        self._ft_ref = (-math.inf, 0.0)  # the last FT300 sample, and the probe's place then
+        self._track: deque[tuple[float, float]] = deque(maxlen=TRACK_TICKS)  # (t, x)
+        self._speed_ref = 0.0
+        self._speed_int = 0.0
         self._r = cfg.geometry.pulley_radius_m
         self._sent = [0.0, 0.0]  # currents sent one and two ticks ago
-        self._measured_velocity = 0.0  # from the last status (m/s at the belt)
+        self._x = 0.0  # belt position from the last plausible status (m): the encoder
+        self._v = 0.0  # its velocity (m/s at the belt)
+        #   (the probe is the belt less its stretch, F / k_belt: the estimator's position)
+        self._new_status = False
+        self._force_prev = math.nan
+        self._force_rate = 0.0
+        self._controlling = False  # the force controller has been started
+        self._release_from_n = 0.0
+        self._fault_from_a = 0.0
+        self._fade_from_a: float | None = None  # set while a stop request fades out
+        self._link_handled = False
+        self._auto_arm_until = -math.inf  # auto-arm keeps trying until then
+        self._arm_refused = ""
+        self._missed = 0
+        self._max_a = min(cfg.control.max_current_a, motor.profile.current_limit_a)
 
-    # --- one tick ---------------------------------------------------------------------
+    # --- reading ------------------------------------------------------------------
+
+    @property
+    def state(self) -> State:
+        return self.machine.state
+
+    @property
+    def phase(self) -> str:
+        return self.machine.state.name.lower()
+
+    # --- commands (any thread) ----------------------------------------------------
+
+    def submit(self, command: str, value: float = math.nan, reply: Reply | None = None) -> None:
+        """Queue an operator command for the next tick. ``reply`` gets the verdict on the
+        loop's thread and must not block. Unknown commands are refused there, too."""
+        self._commands.put((command, value, reply))
+
+    def _drain(self, now: float) -> None:
+        while True:
+            try:
+                name, value, reply = self._commands.get_nowait()
+            except queue.Empty:
+                return
+            verdict = self._execute(name, value, now)
+            if reply is not None:
+                reply(verdict)
+
+    def _execute(self, name: str, value: float, now: float) -> Verdict:
+        m = self.machine
+        if name == "estop":
+            return m.estop(now)
+        if name == "arm":
+            verdict = m.arm(now, self._arm_refusal(),
+                            cause="armed by operator" if math.isnan(value) else "auto-armed")
+            if verdict.accepted:
+                self._begin_approach()
+            return verdict
+        if name == "disarm":
+            return m.disarm(now)
+        if name in ("release", "retract"):
+            verdict = m.release(now, retract=name == "retract")
+            if verdict.accepted:
+                self._release_from_n = self._release_start()
+            return verdict
+        if name == "reset":
+            verdict = m.reset(now, self._still_wrong(now))
+            if verdict.accepted:
+                self.interlocks.reset(now)
+                if not self.estimator.healthy():
+                    self.estimator.restart(now)
+            return verdict
+        if name == "set_force":
+            return self._set_force(value)
+        if name == "set_zero":
+            return self._set_zero()
+        return Verdict.no(f"unknown command {name!r}; known: {', '.join(COMMANDS)}")
+
+    def _set_force(self, value: float) -> Verdict:
+        top = self.cfg.safety.setpoint_max_n()
+        if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0.0:
+            return Verdict.no(f"force setpoint must be a positive number of newtons, "
+                              f"got {value!r}")
+        if value > top:
+            return Verdict.no(f"force setpoint {value:g} N above {top:g} N (the limit "
+                              f"{self.cfg.safety.force_limit_n:g} N less the margin)")
+        self.setpoint_n = float(value)
+        return Verdict.ok()
+
+    def _set_zero(self) -> Verdict:
+        if self.machine.state is not State.STANDBY:
+            return Verdict.no(f"set zero needs STANDBY, appliance is {self.machine.state.name}")
+        if self.motor.profile.family != "servo":
+            return Verdict.no(f"set zero is not supported by profile {self.motor.profile.name}")
+        try:
+            self.motor.send(make_set_origin(self.motor.profile, self.motor.motor_id))
+        except QddError as exc:
+            return Verdict.no(f"set zero failed: {exc}")
+        self.interlocks.reset(self.clock.now())  # the encoder jumps to zero: not a glitch
+        self.estimator.restart(self.clock.now())
+        return Verdict.ok()
+
+    def _arm_refusal(self) -> str | None:
+        s = self.cfg.safety
+        if self.motor.status_age() > self.interlocks.status_timeout_s:
+            return "no recent motor status"
+        if not s.travel_min_m - s.end_zone_m <= self._x <= s.travel_max_m - s.end_zone_m:
+            return (f"probe at {self._x * 1000:.1f} mm, outside the soft travel "
+                    f"{s.travel_min_m * 1000:g} .. {(s.travel_max_m - s.end_zone_m) * 1000:g} mm")
+        if self.fused and self.clock.now() - self._last_ft_time > s.ft_dropout_s:
+            return "FT300 silent: fused feedback needs the force sensor"
+        if self.setpoint_n > s.setpoint_max_n():
+            return f"force setpoint {self.setpoint_n:g} N above {s.setpoint_max_n():g} N"
+        return None
+
+    def _still_wrong(self, now: float) -> str | None:
+        """Why a fault reset must wait (None: the cause has cleared)."""
+        s = self.cfg.safety
+        st = self.motor.last_status
+        if self.motor.status_age() > self.interlocks.status_timeout_s or st is None:
+            return "no recent motor status"
+        if st.error_code:
+            return f"motor still reports error {st.error_code}"
+        if st.temperature_c >= s.temp_derate_c:
+            return f"motor at {st.temperature_c:.1f} C, not below {s.temp_derate_c:g} C"
+        if self.interlocks.bus_errors:
+            return "commands still failing to send"
+        est = self.estimate
+        if est is not None and est.force_n > s.setpoint_max_n():
+            return f"contact force still {est.force_n:.1f} N"
+        if self.fused and now - self._last_ft_time > s.ft_dropout_s:
+            return "FT300 still silent"
+        return None
+
+    # --- one tick -----------------------------------------------------------------
 
     def _sense(self, now: float, dt: float) -> Estimate:
-        status = self.motor.poll()
+        try:
+            status = self.motor.poll()
+        except BusError:
+            status = None
+            self.interlocks.bus_result(False)
         self.estimator.advance(self._sent[1], dt)  # the filter runs one period behind
-        if status is None:
-            status = self.motor.check(self.cfg.control.status_timeout_s)
-        else:
-            self._measured_velocity = status.velocity_rad_s * self._r
-            self.estimator.update_encoder(status.position_rad * self._r,
-                                          self._measured_velocity, dt)
-        if status.error_code:
-            raise MotorFault(status.error_code, self.motor.profile.error_name(status.error_code))
+        self._new_status = status is not None
+        if status is not None:
+            x = status.position_rad * self._r
+            if self.interlocks.encoder_plausible(x):
+                self._x, self._v = x, status.velocity_rad_s * self._r
+                self.estimator.update_encoder(self._x, self._v, dt)
         for s in self.force_source.poll():
             self.estimator.update_force(s.force_n, s.t_measured)
             if math.isfinite(s.force_n):
                 self._last_ft_time = now
                 self._last_two_ft = [self._last_two_ft[1], s.force_n]
-        return self.estimator.estimate(self._sent[0], dt)
+                # the stopping bound starts from the smaller of the last two samples (one
+                # noisy sample alone must not trip), at the place of the newer one
+                self._ft_ref = (min(self._last_two_ft), self._position_at(s.t_measured))
+        est = self.estimator.estimate(self._sent[0], dt)
+        self._track.append((now, est.position_m))
+        f = est.force_n
+        if math.isfinite(self._force_prev) and math.isfinite(f):
+            a = dt / (FORCE_RATE_TAU_S + dt)
+            self._force_rate += a * ((f - self._force_prev) / dt - self._force_rate)
+        self._force_prev = f
+        return est
+
+    def _position_at(self, t: float) -> float:
+        """The probe's estimated place at time ``t`` (from the last TRACK_TICKS ticks; the
+        oldest known if ``t`` is older: the bound only gets more careful)."""
+        x = self._track[-1][1] if self._track else self._x
+        for ti, xi in reversed(self._track):
+            x = xi
+            if ti <= t:
+                break
+        return x
 
     def tick(self, now: float, dt: float) -> float:
         """One control period; returns the current to command."""
+        self._drain(now)
         est = self._sense(now, dt)
         self.estimate = est
+        m = self.machine
+        m.context(est.force_n, est.position_m * 1000.0)
+        trip = self._assess(now, est)
+        if trip is not None and not (m.state is State.FAULT and m.faults & trip.fault):
+            self._trip(trip, now)
+        self._watch_link(now)
+        if now <= self._auto_arm_until and m.state is State.STANDBY:
+            self._auto_arm(now)
         amps = self._decide(now, dt, est)
-        self._sent = [amps, self._sent[0]]
-        return amps
+        if not math.isfinite(amps):
+            self._trip(Trip(Fault.SOFTWARE, f"controller returned {amps!r}"), now)
+            amps = 0.0
+        if m.state not in ENERGISED:
+            return 0.0  # FAULT, STANDBY, BOOT: never energised
+        if m.pending is not None or self._fade_from_a is not None:
+            return amps  # a ramp down from what was last sent: already within the limits
+        return self.interlocks.limit_current(amps, self._max_a, position_m=est.position_m,
+                                             velocity_m_s=est.velocity_m_s)
+
+    def _assess(self, now: float, est: Estimate) -> Trip | None:
+        st = self.motor.last_status
+        pair = min(self._last_two_ft)
+        return self.interlocks.assess(
+            now, self.machine.state, status=st, status_age_s=self.motor.status_age(),
+            new_status=self._new_status, commanded_a=self._sent[0], force_n=est.force_n,
+            force_rate_n_s=self._force_rate, residual_n=est.friction_residual_n,
+            ft_pair_min_n=pair, ft_age_s=now - self._last_ft_time,
+            ft_ref_n=self._ft_ref[0], ft_ref_x_m=self._ft_ref[1],
+            position_m=est.position_m, velocity_m_s=est.velocity_m_s,
+            estimator_ok=self.estimator.healthy(), missed=self._missed)
+
+    def _auto_arm(self, now: float) -> None:
+        refusal = self._arm_refusal()
+        if refusal is None:
+            self._auto_arm_until = -math.inf
+            self._execute("arm", 1.0, now)
+        elif refusal != self._arm_refused:
+            self._arm_refused = refusal
+            self.machine.note(now, f"auto-arm waiting: {refusal}")
+
+    def _trip(self, trip: Trip, now: float) -> None:
+        self._fault_from_a = self._sent[0]
+        self.machine.trip(trip, now)
+        self._controlling = False
+
+    def _watch_link(self, now: float) -> None:
+        if self.link_ok:
+            self._link_handled = False
+            self.interlocks.warnings &= ~Fault.LINK_LOSS
+            return
+        if self._link_handled or not self.machine.energised:
+            return
+        self._link_handled = True
+        self.interlocks.warnings |= Fault.LINK_LOSS
+        policy = self.cfg.safety.link_loss_policy
+        if policy != "hold" and self.machine.state is not State.RELEASING:
+            self.machine.begin_release(now, f"operator link lost: {policy}",
+                                       retract=policy == "retract")
+            self._release_from_n = self._release_start()
 
     def _decide(self, now: float, dt: float, est: Estimate) -> float:
-        c = self.cfg.control
-        fresh_ft = now - self._last_ft_time <= FT_STALE_S
-        # the force limit watches the estimate and the sensor; one noisy sample alone does
-        # not trip, two in a row do
-        worst = max(est.force_n, min(self._last_two_ft) if fresh_ft else -math.inf)
-        if worst > c.force_limit_n:
-            return self._trip(f"contact force {worst:.2f} N above limit {c.force_limit_n:g} N")
-        if not self.estimator.healthy():
-            return self._trip("force estimator diverged")
-        if c.feedback == "fused" and self.phase == "contact" and not fresh_ft:
-            return self._trip(f"force sensor silent for more than {FT_STALE_S * 1000:.0f} ms")
-        if self.phase == "approach":
-            if not self._touching(now, est):
-                return self._approach_current(self._measured_velocity, dt)
-            self.phase = "contact"
+        m = self.machine
+        state = m.state
+        if m.pending is not None:  # a release-policy trip: ramp down, then FAULT
+            frac = 1.0 - (now - m.since) / max(self.cfg.safety.fault_ramp_s, 1e-9)
+            if frac <= 0.0:
+                m.latch_pending(now)
+                return 0.0
+            return self._fault_from_a * frac
+        if self._fade_from_a is not None and state is State.RELEASING:
+            frac = 1.0 - (now - m.since) / max(self.cfg.safety.stop_fade_s, 1e-9)
+            return self._fade_from_a * max(0.0, frac)
+        if state is State.ARMED:
+            return self._approach(now, dt, est)
+        if state is State.IN_CONTACT:
+            return self.controller.step(self.setpoint_n, est, dt)
+        if state is State.RELEASING:
+            return self._release(now, dt, est)
+        return 0.0
+
+    def _approach(self, now: float, dt: float, est: Estimate) -> float:
+        c, s = self.cfg.control, self.cfg.safety
+        if self._touching(now, est):
+            self.machine.contact(now, est.force_n)
             self.controller.start(self._last_current(), self.setpoint_n, est)
-        return self.controller.step(self.setpoint_n, est, dt)
+            self._controlling = True
+            return self.controller.step(self.setpoint_n, est, dt)
+        if self._x >= s.travel_max_m - s.end_zone_m:
+            self.machine.begin_release(now, "no surface within the soft travel: retracting",
+                                       retract=True)
+            self._release_from_n = 0.0
+            self._begin_approach()
+            return 0.0
+        return self._speed_current(c.approach_speed_m_s, dt)
 
     def _touching(self, now: float, est: Estimate) -> bool:
         if est.force_n < self.cfg.control.contact_threshold_n:
             self._touch_time = now
         return now - self._touch_time >= CONTACT_DWELL_S
 
-    def _trip(self, reason: str) -> float:
-        self.phase, self.exit_reason = "tripped", reason
-        return 0.0
+    def _release_start(self) -> float:
+        """The setpoint a release ramps down from: the current one, in contact."""
+        return self.setpoint_n if self._controlling else 0.0
+
+    def _release(self, now: float, dt: float, est: Estimate) -> float:
+        """Ramp the force setpoint down; then retract (if asked) or zero, then STANDBY."""
+        m, s, c = self.machine, self.cfg.safety, self.cfg.control
+        elapsed = now - m.since
+        if elapsed > s.release_timeout_s:
+            self._controlling = False
+            m.released(now, "release timed out: zero current")
+            return 0.0
+        target = self._release_from_n - s.release_rate_n_s * elapsed
+        if self._controlling and target > c.contact_threshold_n:
+            return self.controller.step(target, est, dt)
+        if self._controlling:  # the ramp is done: let go
+            self._controlling = False
+            self._begin_approach()
+        if not m.retract:
+            m.released(now, "released")
+            return 0.0
+        if self._x <= s.travel_min_m + s.end_zone_m:
+            m.released(now, "retracted")
+            return 0.0
+        return self._speed_current(-c.approach_speed_m_s, dt)
+
+    def _begin_approach(self) -> None:
+        self._speed_ref = 0.0
+        self._speed_int = 0.0
+        self._touch_time = self.clock.now()
 
     def _last_current(self) -> float:
         last = self.motor.last_command_current_a
         return 0.0 if last is None else last
 
-    def _approach_current(self, v: float, dt: float) -> float:
-        """Move out at the approach speed: friction/gravity feed-forward + speed PI, the
+    def _speed_current(self, speed: float, dt: float) -> float:
+        """Move at ``speed`` (signed): friction/gravity feed-forward + speed PI, the
         speed reference ramped so the probe's inertia does not look like contact."""
-        c = self.cfg.control
-        self._approach_ref = min(c.approach_speed_m_s, self._approach_ref + APPROACH_ACCEL * dt)
+        step = APPROACH_ACCEL * dt
+        self._speed_ref = max(self._speed_ref - step, min(self._speed_ref + step, speed))
         m = self.model
-        ff_n = m.gear_coulomb_n + m.rail_coulomb_n - m.gravity_n
-        err = self._approach_ref - v
-        self._approach_int = max(-10.0, min(10.0, self._approach_int + APPROACH_KI * err * dt))
-        i = (ff_n + APPROACH_GAIN * err + self._approach_int) / m.force_per_amp
-        return clamp(i, c.max_current_a)
+        sign = 1.0 if speed >= 0 else -1.0
+        ff_n = sign * (m.gear_coulomb_n + m.rail_coulomb_n) - m.gravity_n
+        err = self._speed_ref - self._v
+        self._speed_int = max(-10.0, min(10.0, self._speed_int + APPROACH_KI * err * dt))
+        i = (ff_n + APPROACH_GAIN * err + self._speed_int) / m.force_per_amp
+        return clamp(i, self.cfg.control.max_current_a)
 
-    # --- the loop ---------------------------------------------------------------------
+    # --- the loop -----------------------------------------------------------------
+
+    def boot(self) -> None:
+        """BOOT: the self-test, then STANDBY (or FAULT naming what failed)."""
+        period = 1.0 / self.cfg.control.rate_hz
+        problem = self_test(self.motor, self.clock, self.cfg.safety, period_s=period)
+        now = self.clock.now()
+        self.machine.booted(now, problem)
+        self.interlocks.reset(now)
+        st = self.motor.last_status
+        if st is not None:
+            self._x = st.position_rad * self._r
+            self.interlocks.encoder_plausible(self._x)
+        self.estimator.restart(now)  # the first status initialises it
+        if self.cfg.control.auto_arm and self.machine.state is State.STANDBY:
+            self._auto_arm_until = now + AUTO_ARM_WAIT_S
 
     def run(self, stop: threading.Event, *, duration_s: float | None = None,
             on_tick: Callable[[float], None] | None = None) -> str:
-        """Run until ``stop`` is set, the duration passes, or a fault; zero current at exit."""
-        sched = DeadlineScheduler(self.clock, self.cfg.control.rate_hz)
-        self.last_loop_stats = sched.stats
-        t_end = self.clock.now() + duration_s if duration_s is not None else math.inf
-        period = sched.period
-        prev = self.clock.now()
+        """BOOT, then run until ``stop`` is set, the duration passes, or (with
+        :attr:`exit_on_fault`) a fault; zero current at exit, whatever the exit."""
         # The garbage collector: everything built so far is frozen out of its reach, and it
         # does not run inside the loop; gen-0 is collected by hand once a second, at the
         # end of a tick, where a pause costs slack and not a deadline.
@@ -187,31 +483,13 @@ class Appliance:
         gc.freeze()
         gc.disable()
         try:
-            self.motor.zero()
-            self.estimator.restart(self.clock.now())  # the first status initialises it
-            while not stop.is_set():
-                now = sched.wait()
-                if now >= t_end:
-                    self.exit_reason = self.exit_reason or "duration reached"
-                    break
-                # the time that really passed (a stall must not be filtered as 1 ms)
-                dt = min(max(now - prev, 0.5 * period), MAX_DT_S)
-                prev = now
-                amps = self.tick(now, dt)
-                self.motor.command_current(amps)
-                self._snap(now, amps, sched)
-                if on_tick is not None:
-                    on_tick(now)
-                if self.phase == "tripped":
-                    break
-                if sched.stats.ticks % GC_EVERY_TICKS == 0:
-                    gc.collect(0)
-            else:
-                self.exit_reason = self.exit_reason or "stopped by operator"
-        except (MotorFault, StatusTimeout) as exc:
-            self.phase, self.exit_reason = "tripped", str(exc)
-        except QddError as exc:
-            self.phase, self.exit_reason = "error", str(exc)
+            t_end = self.clock.now() + duration_s if duration_s is not None else math.inf
+            self.boot()
+            self._loop(stop, t_end, on_tick)
+        except BaseException as exc:
+            if self.machine.state is not State.FAULT:
+                self._trip(Trip(Fault.SOFTWARE, f"loop stopped by {exc!r}"), self.clock.now())
+            self.exit_reason = self.exit_reason or f"error: {exc}"
             raise
         finally:
             self.motor.safe_zero()
@@ -220,15 +498,79 @@ class Appliance:
                 gc.enable()
         return self.exit_reason
 
+    def _loop(self, stop: threading.Event, t_end: float,
+              on_tick: Callable[[float], None] | None) -> None:
+        sched = DeadlineScheduler(self.clock, self.cfg.control.rate_hz)
+        self.last_loop_stats = sched.stats
+        period = sched.period
+        prev = self.clock.now()
+        m = self.machine
+        while True:
+            now = sched.wait()
+            self._missed = sched.stats.missed
+            if self._fade_from_a is None and (stop.is_set() or now >= t_end):
+                why = "stopped by operator" if stop.is_set() else "duration reached"
+                self.exit_reason = self.exit_reason or why
+                if not self._begin_fade(now, why):
+                    return
+            # the time that really passed (a stall must not be filtered as 1 ms)
+            dt = min(max(now - prev, 0.5 * period), MAX_DT_S)
+            prev = now
+            amps = self.tick(now, dt)
+            self._send(now, amps)
+            self._snap(now, amps, sched)
+            if on_tick is not None:
+                on_tick(now)
+            if self._fade_from_a is not None and m.state is not State.RELEASING:
+                return  # the fade is over (or a trip ended it)
+            if (self._fade_from_a is not None and m.pending is None
+                    and now - m.since >= self.cfg.safety.stop_fade_s):
+                m.released(now, f"{self.exit_reason}: faded out")
+                return
+            if m.state is State.FAULT and self.exit_on_fault:
+                self.exit_reason = m.fault_cause
+                return
+            if sched.stats.ticks % GC_EVERY_TICKS == 0:
+                gc.collect(0)
+
+    def _begin_fade(self, now: float, why: str) -> bool:
+        """Start the stop fade-out; False when nothing is energised (stop at once)."""
+        m = self.machine
+        if m.state not in ENERGISED:
+            return False
+        self._fade_from_a = self._sent[0]
+        self._controlling = False
+        if m.pending is not None:
+            return True  # a fault is ramping down already: it finishes, then FAULT
+        if m.state is not State.RELEASING:
+            m.begin_release(now, f"{why}: fade-out")
+        else:
+            m.since = now
+        return True
+
+    def _send(self, now: float, amps: float) -> None:
+        try:
+            self.motor.command_current(amps)
+        except BusError:
+            self.interlocks.bus_result(False)
+            amps = 0.0
+        except EncodeError as exc:  # the driver has sent zero already
+            self._trip(Trip(Fault.SOFTWARE, str(exc)), now)
+            amps = 0.0
+        else:
+            self.interlocks.bus_result(True)
+        self._sent = [amps, self._sent[0]]
+
     def _snap(self, now: float, amps: float, sched: DeadlineScheduler) -> None:
         st, est = self.motor.last_status, self.estimate
         self.snapshot = Snapshot(
-            t=now, phase=self.phase,
+            t=now, phase=self.machine.state.name,
             force_n=est.force_n if est else 0.0,
             measured_force_n=est.measured_force_n if est else math.nan,
             setpoint_n=self.setpoint_n,
-            position_mm=(st.position_rad * self._r * 1000) if st else 0.0,
+            position_mm=est.position_m * 1000.0 if est else self._x * 1000.0,
             current_a=amps,
             temperature_c=st.temperature_c if st else math.nan,
             rate_hz=sched.stats.rate_hz, missed=sched.stats.missed,
+            faults=int(self.machine.faults | self.interlocks.warnings),
         )

@@ -29,7 +29,7 @@ from .exitcodes import EXIT_CONFIG, exit_code
 from .heartbeat import Heartbeat
 from .layered import Override
 from .profiles import FirmwareProfile, available_profiles, load_profile
-from .runner import RunOptions, RunResult, make_logger, open_on, run_session
+from .runner import EventLog, RunOptions, RunResult, make_logger, open_on, run_session
 
 DEFAULT_CONFIG = "configs/sim.toml"
 EXIT_CODES_HELP = ("Exit codes: 0 ok, 1 tripped or fault (force limit, motor fault, status "
@@ -151,7 +151,7 @@ def run(config_path: str, sets: tuple[str, ...], force_n: float | None,
         _fail(exc)
     stop = _stop_on_signals()
     result = run_session(cfg, profile, RunOptions(duration, lockstep), stop,
-                         observers=[heartbeat], taps=taps,
+                         observers=[heartbeat, EventLog(_say)], taps=taps,
                          show=None if quiet else _StatusLine(), say=_say)
     heartbeat.stopping(result.reason)
     _report_end(result)

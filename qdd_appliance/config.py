@@ -23,10 +23,8 @@ from .layered import LayeredTable, Override, Problems, apply_overrides, env_over
 from .plant.disturbance import MOTIONS
 from .plant.params import PlantParams, parse_plant_params
 from .profiles import load_profile
+from .safety.limits import FORCE_LIMIT_CEILING_N, SafetyConfig, parse_safety
 from .tomlread import Table, load_toml
-
-#: Hard ceiling on the contact-force limit: about the pain threshold over the probe face.
-FORCE_LIMIT_CEILING_N = 20.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,8 +81,7 @@ class ControlConfig:
     approach_speed_m_s: float = 0.010
     contact_threshold_n: float = 0.5
     max_current_a: float = 6.0
-    force_limit_n: float = 15.0
-    status_timeout_s: float = 0.05
+    auto_arm: bool = False  # arm after the self-test without an operator (demo, bench)
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,6 +106,7 @@ class AppConfig:
     control: ControlConfig = field(default_factory=ControlConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     ft300: Ft300Config = field(default_factory=Ft300Config)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
     #: The overrides applied over the file, as ``origin: key=value`` (for logs and records).
     overrides: tuple[str, ...] = ()
 
@@ -202,10 +200,11 @@ def _collect(data: Mapping[str, Any], *, source: str, overrides: Sequence[Overri
     control = _control(root.table("control", optional=True))
     model = _model(root.table("model", optional=True))
     ft300 = _ft300(root.table("ft300", optional=True))
+    safety = parse_safety(root.table("safety", optional=True), travel_m=geometry.travel_m)
     root.done()
-    _cross_check(root, bus, motor, sim, control, ft300)
+    _cross_check(root, bus, motor, sim, control, ft300, safety)
     applied = tuple(f"{o.origin}: {o.key}={o.text}" for o in overrides)
-    cfg = AppConfig(source, bus, motor, geometry, sim, control, model, ft300, applied)
+    cfg = AppConfig(source, bus, motor, geometry, sim, control, model, ft300, safety, applied)
     return cfg, list(problems.items)
 
 
@@ -277,10 +276,7 @@ def _control(t: LayeredTable) -> ControlConfig:
         contact_threshold_n=t.number("contact_threshold_n", c.contact_threshold_n,
                                      positive=True, max=5.0),
         max_current_a=t.number("max_current_a", c.max_current_a, positive=True),
-        force_limit_n=t.number("force_limit_n", c.force_limit_n, positive=True,
-                               max=FORCE_LIMIT_CEILING_N),
-        status_timeout_s=t.number("status_timeout_s", c.status_timeout_s, positive=True,
-                                  max=1.0),
+        auto_arm=t.boolean("auto_arm", c.auto_arm),
     )
     t.done()
     return control
@@ -327,17 +323,18 @@ def _ft300(t: LayeredTable) -> Ft300Config:
 
 
 def _cross_check(root: LayeredTable, bus: BusConfig, motor: MotorConfig, sim: SimConfig,
-                 control: ControlConfig, ft300: Ft300Config) -> None:
+                 control: ControlConfig, ft300: Ft300Config, safety: SafetyConfig) -> None:
     p = root.problems
     if sim.enabled and bus.interface != "virtual" and not p.any_of("bus.interface"):
         root.report("sim.enabled", "the virtual plant needs bus.interface = 'virtual'")
     if sim.enabled and ft300.enabled:
         root.report("ft300.enabled", "the virtual plant brings its own FT300 model: "
                     "set ft300.enabled = false with sim.enabled = true")
-    if control.force_n >= control.force_limit_n and not p.any_of(
-            "control.force_n", "control.force_limit_n"):
-        root.report("control.force_n", f"must be below control.force_limit_n "
-                    f"({control.force_limit_n:g} N)")
+    top = safety.setpoint_max_n()
+    if control.force_n > top and not p.any_of(
+            "control.force_n", "safety.force_limit_n", "safety.setpoint_margin_n"):
+        root.report("control.force_n", f"must be at most safety.force_limit_n less "
+                    f"safety.setpoint_margin_n ({top:g} N)")
     if p.any_of("motor.profile"):
         return
     try:

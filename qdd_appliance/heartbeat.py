@@ -7,7 +7,7 @@ the loop's own thread; nothing here runs on another thread). It sends
   and the motor has answered;
 - ``WATCHDOG=1`` at most every :meth:`Notifier.watchdog_interval` seconds, and
   only while the loop is healthy: not tripped, and the motor's last status
-  younger than ``control.status_timeout_s``. A stalled or tripped loop stops
+  younger than ``safety.status_timeout_periods``. A stalled or tripped loop stops
   pinging, and systemd's watchdog takes over;
 - ``STATUS=`` with the status line every ``status_every_s``.
 
@@ -24,7 +24,7 @@ from collections.abc import Callable
 from .appliance import Appliance
 from .sdnotify import Notifier
 
-HEALTHY_PHASES = ("approach", "contact")
+HEALTHY_PHASES = ("standby", "armed", "in_contact", "releasing")
 
 
 class Heartbeat:
@@ -47,7 +47,7 @@ class Heartbeat:
         app = self._app
         if app is None or app.phase not in HEALTHY_PHASES or app.motor.last_status is None:
             return False
-        return app.motor.status_age() <= app.cfg.control.status_timeout_s
+        return app.motor.status_age() <= app.interlocks.status_timeout_s
 
     def on_tick(self, now: float) -> None:
         """Called by the control loop after each tick."""

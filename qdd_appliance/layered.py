@@ -24,7 +24,8 @@ from .tomlread import Table
 
 ENV_PREFIX = "QDD_"
 #: Sections an environment variable can name, longest first (``sim.plant`` before ``sim``).
-ENV_SECTIONS = ("sim.plant", "bus", "motor", "geometry", "control", "sim", "model", "ft300")
+ENV_SECTIONS = ("sim.plant", "bus", "motor", "geometry", "control", "sim", "model", "ft300",
+                "safety")
 
 Kind = Literal["number", "integer", "boolean", "string", "table"]
 T = TypeVar("T")

@@ -20,6 +20,7 @@ observers and the status display; in lockstep everything runs on the calling thr
 
 from __future__ import annotations
 
+import queue
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -41,6 +42,7 @@ from .forcesource import device_force_source
 from .plant.sim import RealtimePlantThread
 from .profiles import FirmwareProfile
 from .protocol import CanFrame
+from .safety.states import Event, State
 from .simulation import make_plant
 
 SERVICE_EVERY_S = 0.2  # the main thread's period for observers and the status display
@@ -69,6 +71,29 @@ class RunResult:
     last_command: CanFrame | None = None
     last_command_current_a: float | None = None
     app: Appliance | None = field(default=None, repr=False)
+
+
+class EventLog:
+    """An observer that prints the state machine's events (``say``) off the loop's
+    thread: the loop only appends them to a queue."""
+
+    def __init__(self, say: Callable[[str], None]) -> None:
+        self._say = say
+        self._pending: queue.SimpleQueue[Event] = queue.SimpleQueue()
+
+    def attach(self, app: Appliance) -> None:
+        app.machine.listeners.append(self._pending.put)
+
+    def on_tick(self, now: float) -> None:
+        """Nothing per tick: events arrive through the listener."""
+
+    def flush(self) -> None:
+        while True:
+            try:
+                ev = self._pending.get_nowait()
+            except queue.Empty:
+                return
+            self._say(f"event {ev.line()}")
 
 
 def check_run_config(cfg: AppConfig, opts: RunOptions) -> None:
@@ -102,7 +127,7 @@ def run_session(cfg: AppConfig, profile: FirmwareProfile, opts: RunOptions,
                 obs.attach(app)
             result.reason = _drive(app, stop, opts, observers, show)
             result.phase = app.phase
-            result.code = EXIT_TRIPPED if app.phase == "tripped" else EXIT_OK
+            result.code = EXIT_TRIPPED if app.state is State.FAULT else EXIT_OK
         except QddError as exc:
             result.reason, result.code = f"error: {exc}", exit_code(exc)
         finally:
@@ -239,5 +264,5 @@ def _combined(calls: list[Callable[[float], None]]) -> Callable[[float], None] |
     return on_tick
 
 
-__all__ = ["Observer", "RunOptions", "RunResult", "attach_taps", "check_run_config",
+__all__ = ["EventLog", "Observer", "RunOptions", "RunResult", "attach_taps", "check_run_config",
            "make_logger", "open_on", "run_session"]

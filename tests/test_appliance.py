@@ -15,8 +15,11 @@ from qdd_appliance.clock import LockstepClock
 from qdd_appliance.config import AppConfig, load_config
 from qdd_appliance.driver import AkMotor
 from qdd_appliance.errors import BusError
+from qdd_appliance.estimation.kalman import Estimate
 from qdd_appliance.plant.sim import VirtualPlant
 from qdd_appliance.profiles import load_profile
+from qdd_appliance.safety.faults import Fault
+from qdd_appliance.safety.states import State
 from qdd_appliance.simulation import make_plant
 
 
@@ -41,12 +44,14 @@ def test_holds_force_under_breathing(force_n: float) -> None:
     reason = app.run(threading.Event(), duration_s=11.0,
                      on_tick=lambda t: log.append((t, plant.state.contact_n)))
     assert reason == "duration reached"
-    assert app.phase == "contact"
+    states = [ev.to_state for ev in app.machine.events]
+    assert states == [State.STANDBY, State.STANDBY, State.ARMED, State.IN_CONTACT,
+                      State.RELEASING, State.STANDBY]  # auto-arm waits for the FT300 once
     arr = np.array(log)
     held = arr[arr[:, 0] > 5.0, 1]  # breathing starts at 3 s; judge after it settles
     assert abs(held.mean() - force_n) < 0.3
     assert np.sqrt(np.mean((held - force_n) ** 2)) < 1.0
-    assert held.max() < cfg.control.force_limit_n
+    assert held.max() < cfg.safety.force_limit_n
     # every exit path leaves zero current as the last command
     assert app.motor.last_command is not None
     assert app.motor.last_command.data == b"\x00\x00\x00\x00"
@@ -69,12 +74,26 @@ def test_stop_event_ends_at_zero_current() -> None:
 
 def test_force_over_limit_trips_to_zero() -> None:
     _cfg, app, plant, _clock = _setup()
-    # a sudden 40 mm surface rise no controller can follow
-    plant.physics.disturbance = lambda t: 0.040 if t > 4.0 else 0.0
-    reason = app.run(threading.Event(), duration_s=8.0)
-    assert app.phase == "tripped"
-    assert "above limit" in reason
+    inner = app.controller
+
+    class Runaway:
+        """A controller bug: full current after 4 s."""
+
+        def start(self, output_a: float, setpoint_n: float, est: Estimate) -> None:
+            inner.start(output_a, setpoint_n, est)
+
+        def step(self, setpoint_n: float, est: Estimate, dt: float) -> float:
+            return 6.0 if est.t > 4.0 else inner.step(setpoint_n, est, dt)
+
+    app.controller = Runaway()
+    peak = [0.0]
+    reason = app.run(threading.Event(), duration_s=8.0,
+                     on_tick=lambda t: peak.__setitem__(0, max(peak[0], plant.state.contact_n)))
+    assert app.state is State.FAULT
+    assert app.machine.faults & Fault.FORCE_LIMIT
+    assert "limit" in reason
     assert app.motor.last_command_current_a == 0.0
+    assert peak[0] < 15.0, peak  # the stopping bound tripped before the force got there
 
 
 def test_exception_in_the_loop_still_zeroes() -> None:
@@ -90,15 +109,15 @@ def test_exception_in_the_loop_still_zeroes() -> None:
     assert app.motor.last_command.data == b"\x00\x00\x00\x00"
 
 
-def test_bus_loss_raises_bus_error_and_firmware_timeout_stops_motor() -> None:
+def test_bus_loss_trips_and_firmware_timeout_stops_motor() -> None:
     _, app, plant, clock = _setup()
 
     def cut(t: float) -> None:
         if t > 3.5:
             app.motor.bus.shutdown()
 
-    with pytest.raises(BusError):
-        app.run(threading.Event(), on_tick=cut)
+    reason = app.run(threading.Event(), on_tick=cut)
+    assert app.state is State.FAULT and app.machine.faults & Fault.BUS_ERROR, reason
     assert abs(plant.state.current_a) > 0.0  # the motor still holds the last command...
     for _ in range(1100):
         clock.advance(0.001)

@@ -65,8 +65,8 @@ def test_signal_stops_real_time_run_at_zero_current(tmp_path: Path, sig: int) ->
     log = tmp_path / "rt.asc"
     # this test is about the signal path, not timing: a loaded machine must not trip it
     proc = subprocess.Popen([*QDD, "run", "--can-log", str(log), "-q",
-                             "--set", "control.status_timeout_s=0.5",
-                             "--set", "control.force_limit_n=19.9"], cwd=ROOT,
+                             "--set", "safety.status_timeout_periods=500",
+                             "--set", "safety.force_limit_n=19.9"], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(4.0)  # let it approach and press (no timing is asserted)
     proc.send_signal(sig)
@@ -83,7 +83,7 @@ def test_signal_stops_real_time_run_at_zero_current(tmp_path: Path, sig: int) ->
      ["ak99-1-servo", "unknown firmware profile", "ak60-6-servo"]),  # known ones listed
     ("force_n = 5.0", "force_n = 5.0\nforce_newtons = 7.0",
      ["control.force_newtons", "unknown key"]),
-    ("force_limit_n = 15.0", "force_limit_n = 25.0", ["control.force_limit_n", "<= 20"]),
+    ("force_limit_n = 15.0", "force_limit_n = 25.0", ["safety.force_limit_n", "<= 20"]),
     ("travel_m = 0.052", "travel_m = 0.060", ["geometry.travel_m"]),
     ('interface = "virtual"', 'interface = "udp_multicast"', ["bus.interface"]),
 ])

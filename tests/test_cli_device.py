@@ -96,9 +96,9 @@ def test_safe_stop_cli_exit_codes() -> None:
 
 
 def test_safe_stop_stops_despite_problems_outside_bus_and_motor() -> None:
-    r = _qdd("safe-stop", "--set", "control.force_limit_n=30")
+    r = _qdd("safe-stop", "--set", "safety.force_limit_n=30")
     assert r.returncode == 0
-    assert "warning (ignored): --set:control.force_limit_n" in r.stderr
+    assert "warning (ignored): --set:safety.force_limit_n" in r.stderr
     bad_bus = _qdd("safe-stop", "--set", "motor.id=999")
     assert bad_bus.returncode == 2
     assert "motor.id" in bad_bus.stderr

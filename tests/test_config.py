@@ -125,15 +125,15 @@ def test_bad_environment_variable_is_named() -> None:
 def test_cross_check_names_the_override_that_broke_it() -> None:
     problems = _check(SIM, env={"QDD_CONTROL_FORCE_N": "16"})
     assert problems == ["environment QDD_CONTROL_FORCE_N:control.force_n: "
-                        "must be below control.force_limit_n (15 N)"]
+                        "must be below safety.force_limit_n (15 N)"]
 
 
 def test_set_errors_are_named() -> None:
-    problems = _check(SIM, "control.force_limit_n=25", "nonsense", "gadget.size=3",
+    problems = _check(SIM, "safety.force_limit_n=25", "nonsense", "gadget.size=3",
                       "control=3", "sim.plant=3")
     assert "--set: expected SECTION.KEY=VALUE, got 'nonsense'" in problems
     assert "--set: expected SECTION.KEY=VALUE, got 'control=3'" in problems
-    assert "--set:control.force_limit_n: must be <= 20.0, got 25.0" in problems
+    assert "--set:safety.force_limit_n: must be <= 20.0, got 25.0" in problems
     assert "--set:gadget.size: unknown key" in problems
     assert "--set:sim.plant: must be a table, got str" in problems
 
@@ -149,7 +149,7 @@ BROKEN = [
     pytest.param(("id = 104", "id = 104.5"),
                  "motor.id: must be an integer, got 104.5", id="wrong-type-int"),
     pytest.param(("force_limit_n = 15.0", "force_limit_n = 25.0"),
-                 "control.force_limit_n: must be <= 20.0, got 25.0", id="force-ceiling"),
+                 "safety.force_limit_n: must be <= 20.0, got 25.0", id="force-ceiling"),
     pytest.param(("travel_m = 0.052", "travel_m = 0.060"),
                  "geometry.travel_m: must be <= 0.052, got 0.06", id="travel"),
     pytest.param(('interface = "virtual"', 'interface = "udp_multicast"'),
@@ -196,7 +196,7 @@ def test_config_check_reports_every_problem_at_once(tmp_path: Path) -> None:
                        timeout=60, env={"PATH": "/usr/bin:/bin", **env})
     assert r.returncode == 2
     lines = [ln for ln in r.stderr.splitlines() if ln.startswith("error: ")]
-    keys = ["control.force_newtons", "control.rate_hz", "control.force_limit_n",
+    keys = ["control.force_newtons", "control.rate_hz", "safety.force_limit_n",
             "geometry.travel_m", "bus.interface", "bus.chanel", "control.force_n",
             "motor.id"]
     for key in keys:
@@ -213,7 +213,7 @@ def test_load_config_raises_with_every_problem(tmp_path: Path) -> None:
     with pytest.raises(ConfigProblems) as info:
         load_config(path, env=NO_ENV)
     assert [p.key for p in info.value.problems] == ["geometry.travel_m",
-                                                    "control.force_limit_n"]
+                                                    "safety.force_limit_n"]
     assert "2 configuration problems" in str(info.value)
     assert isinstance(info.value, ConfigError)
 
@@ -227,8 +227,8 @@ def test_a_missing_or_malformed_file_is_one_problem(tmp_path: Path) -> None:
 
 
 def test_cross_checks_are_kept() -> None:
-    assert _check(SIM, "control.force_limit_n=5") == [
-        f"{SIM}:control.force_n: must be below control.force_limit_n (5 N)"]
+    assert _check(SIM, "safety.force_limit_n=5") == [
+        f"{SIM}:control.force_n: must be below safety.force_limit_n (5 N)"]
     assert _check(SIM, "bus.interface=socketcan") == [
         f"{SIM}:sim.enabled: the virtual plant needs bus.interface = 'virtual'"]
     assert _check(SIM, "ft300.enabled=true") == [

@@ -125,7 +125,7 @@ def test_record_in_blf(tmp_path: Path) -> None:
 def test_real_time_record_is_written_by_the_main_thread(tmp_path: Path) -> None:
     out = tmp_path / "rt"
     # about the recording, not timing: a loaded machine must not trip the run
-    r = _qdd("record", "--duration", "1", "-q", "--set", "control.status_timeout_s=0.5",
+    r = _qdd("record", "--duration", "1", "-q", "--set", "safety.status_timeout_periods=500",
              str(out))
     assert r.returncode == 0, r.stderr
     meta = json.loads((out / "meta.json").read_text())

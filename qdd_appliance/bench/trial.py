@@ -86,8 +86,12 @@ def paper_config(cfg: AppConfig, case: Case) -> AppConfig:
     kp, ki, kd = case.gains if case.gains is not None else (None, None, None)
     c = replace(cfg.control, controller=case.controller, feedback=case.feedback,
                 force_n=case.target_n, rate_hz=case.rate_hz,
-                force_limit_n=19.99, kp=kp, ki=ki, kd=kd)
-    return replace(cfg, control=c)
+                auto_arm=True, kp=kp, ki=ki, kd=kd)
+    # the paper's protocol runs at the hardware's limits: 15 N under full breathing takes
+    # the probe to within ~1 mm of the outer end stop, so the force limit sits at its
+    # ceiling and the soft travel is the whole rail
+    safety = replace(cfg.safety, force_limit_n=19.99, travel_max_m=cfg.geometry.travel_m)
+    return replace(cfg, control=c, safety=safety)
 
 
 def _disturbance(scenario: str) -> Disturbance:

@@ -22,6 +22,9 @@ class PidGains:
     kd: float  # A s/N
 
 
+SENSOR_STALE_S = 0.03  # three FT300 sample periods
+
+
 @dataclass(slots=True)
 class ForcePid:
     gains: PidGains
@@ -38,12 +41,12 @@ class ForcePid:
     _pending: PidGains | None = field(default=None)
 
     def measurement(self, est: Estimate) -> float:
-        if self.feedback == "sensor" and math.isfinite(est.measured_force_n):
+        if self.feedback == "sensor" and _fresh(est):
             return est.measured_force_n
         return est.force_n
 
     def _integral_measurement(self, est: Estimate) -> float:
-        if self.feedback in ("sensor", "mixed") and math.isfinite(est.measured_force_n):
+        if self.feedback in ("sensor", "mixed") and _fresh(est):
             return est.measured_force_n
         return est.force_n
 
@@ -79,3 +82,11 @@ class ForcePid:
         lo = -self.limit - p_term - d_term
         self.integral = min(max(self.integral, lo), hi)
         return clamp(p_term + self.integral + d_term, self.limit)
+
+
+def _fresh(est: Estimate) -> bool:
+    """A sensor sample recent enough to act on. A stale one (the FT300 has stopped) must
+    not be integrated: the estimate, which carries on from current and encoder, stands
+    in until the safety layer's dropout interlock decides."""
+    return (math.isfinite(est.measured_force_n)
+            and est.t - est.measured_force_t <= SENSOR_STALE_S)

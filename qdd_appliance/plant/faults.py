@@ -24,6 +24,8 @@ class FaultHooks:
     ft_spike_samples: int = 0
     ft_nan_samples: int = 0  # this many next samples are NaN
     freeze_status: bool = False  # status frames repeat the last values exactly
+    ft_gain: float = 1.0  # the sensor's gain (0: a dead sensor that streams zeros)
+    board_heat_c_per_s: float = 0.0  # extra heating of the driver board (a blocked fan)
 
     def clear(self) -> None:
         """Back to a healthy plant."""

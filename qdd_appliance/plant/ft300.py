@@ -46,7 +46,7 @@ class Ft300Model:
         f = self._faults
         if f.ft_dropout:
             return
-        value = contact_n + inertial_n + self._rng.gauss(0.0, self._p.ft_noise_n)
+        value = f.ft_gain * (contact_n + inertial_n) + self._rng.gauss(0.0, self._p.ft_noise_n)
         q = self._p.ft_quantum_n
         value = round(value / q) * q
         if f.ft_spike_samples > 0:

@@ -86,9 +86,11 @@ class VirtualPlant:
     def _integrate_to(self, t: float) -> None:
         phys = self.physics
         h = self.params.substep_s
+        heat = self.faults.board_heat_c_per_s * h
         while phys.state.t + h <= t + 1e-12:
             phys.advance(h, self._current_ref)
             s = phys.state
+            s.board_c += heat
             if self.ft300.sample_due(s.t):
                 self.ft300.take(s.t, s.contact_n, self.params.probe_mass_kg * s.accel)
             if self.profile.status.mode == "periodic" and s.t >= self._next_periodic:

@@ -1,0 +1,439 @@
+"""The fault-injection matrix: every fault the appliance must survive, on the plant.
+
+Each row runs the appliance in lockstep on the virtual plant (the probe starts close
+to a still surface, so contact comes within a second), injects one fault through the
+plant's :class:`~qdd_appliance.plant.faults.FaultHooks` (or the bus, the clock, the
+operator) once the appliance holds force, and measures:
+
+- when it was detected: the first event after the fault became detectable that
+  latches the expected fault flag (or reaches the expected state), in control
+  periods and ms, against the row's bound;
+- the state reached at the end, and the fault flags latched;
+- the true contact force: its peak after injection, and how many ticks it spent
+  above the hard limit (at most one is allowed);
+- the bus: no non-zero current was sent while in FAULT or STANDBY, the last command
+  is zero current, and the plant's motor current has fallen to zero.
+
+``qdd bench faults`` prints one line per row; the tests run every row and assert it
+passed. Rows are data: :func:`rows` builds the list for a profile.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from ..appliance import Appliance
+from ..bus import BusConfig, open_bus
+from ..clock import LockstepClock
+from ..config import AppConfig, check_config
+from ..control.base import ForceController
+from ..driver import AkMotor
+from ..estimation.kalman import Estimate
+from ..plant.disturbance import NoMotion, Sudden
+from ..plant.sim import VirtualPlant
+from ..profiles import FirmwareProfile
+from ..safestop import safe_stop
+from ..safety.faults import Fault, fault_names
+from ..safety.states import State
+
+CONTACT_WAIT_S = 3.0  # the appliance must be IN_CONTACT by then
+SURFACE_M = 0.008  # the resting surface, close to the probe: contact in about a second
+TARGET_N = 5.0
+SETTLE_S = 0.5  # inject this long after contact, once the force has settled
+
+
+@dataclass(slots=True)
+class Rig:
+    """One row's running appliance and plant (what an injection may touch)."""
+
+    cfg: AppConfig
+    app: Appliance
+    plant: VirtualPlant
+    clock: LockstepClock
+    stop: threading.Event
+    t_inject: float = math.nan
+    state_at_end: State | None = None  # before the run's own stop fade-out
+    detectable_at: float = math.nan  # when the fault became detectable (default: inject)
+    stalls: int = 0
+
+
+Inject = Callable[[Rig], None]
+
+
+@dataclass(frozen=True, slots=True)
+class Row:
+    name: str
+    inject: Inject
+    state: State  # the state the appliance must be in at the end
+    fault: Fault = Fault.NONE  # the flag that must be latched (NONE: no trip allowed)
+    bound_periods: float | None = None  # detection bound; None: not timed
+    after_s: float = 1.0  # run this long after the injection
+    motion: str = "none"  # "none" | "sudden"
+    watch: Callable[[Rig, float], None] | None = None  # per tick, after injection
+    kind: str = "loop"  # "loop" | "kill" | "config"
+    note: str = ""
+
+
+@dataclass(slots=True)
+class Result:
+    name: str
+    passed: bool
+    state: str
+    faults: list[str]
+    detected_periods: float | None
+    detected_ms: float | None
+    bound_periods: float | None
+    peak_force_n: float
+    ticks_over_limit: int
+    energised_while_safe: int
+    last_current_a: float | None
+    motor_current_a: float
+    why: list[str] = field(default_factory=list)
+
+    def as_json(self) -> dict[str, Any]:
+        return {"name": self.name, "passed": self.passed, "state": self.state,
+                "faults": self.faults, "detected_ms": _round(self.detected_ms),
+                "detected_periods": _round(self.detected_periods),
+                "bound_periods": _round(self.bound_periods),
+                "peak_force_n": round(self.peak_force_n, 2),
+                "ticks_over_limit": self.ticks_over_limit,
+                "energised_while_safe": self.energised_while_safe,
+                "last_current_a": self.last_current_a,
+                "motor_current_a": round(self.motor_current_a, 4), "why": self.why}
+
+
+def _round(v: float | None) -> float | None:
+    return None if v is None else round(v, 1)
+
+
+# --- injections ---------------------------------------------------------------------
+
+
+def _hook(**values: Any) -> Inject:
+    def inject(rig: Rig) -> None:
+        for k, v in values.items():
+            setattr(rig.plant.faults, k, v)
+
+    return inject
+
+
+def _runaway(rig: Rig) -> None:
+    rig.app.controller = _Runaway(rig.app.controller)
+
+
+class _Runaway:
+    """A controller bug: full current from now on."""
+
+    def __init__(self, inner: ForceController) -> None:
+        self.inner = inner
+
+    def start(self, output_a: float, setpoint_n: float, est: Estimate) -> None:
+        self.inner.start(output_a, setpoint_n, est)
+
+    def step(self, setpoint_n: float, est: Estimate, dt: float) -> float:
+        return 6.0
+
+
+def _bus_loss(rig: Rig) -> None:
+    rig.app.motor.bus.shutdown()
+
+
+def _link_loss(rig: Rig) -> None:
+    rig.app.link_ok = False
+
+
+def _estop(rig: Rig) -> None:
+    rig.app.submit("estop")
+
+
+def _sigterm(rig: Rig) -> None:
+    rig.stop.set()  # what the SIGTERM / SIGINT handler does
+
+
+def _stall(rig: Rig, now: float) -> None:
+    """Three 30 ms stalls (a swapping host, a blocked thread) within 0.3 s."""
+    if rig.stalls < 3 and now >= rig.t_inject + 0.1 * rig.stalls:
+        rig.stalls += 1
+        rig.clock.advance(0.030)
+        if rig.stalls == 3:  # the burst is complete: detectable from the next tick
+            rig.detectable_at = rig.clock.now()
+
+
+def _heat_watch(rig: Rig, now: float) -> None:
+    # the status carries whole degrees: the trip value shows from half a degree below
+    trip = rig.cfg.safety.temp_trip_c - 0.5
+    if math.isnan(rig.detectable_at) and rig.plant.state.board_c >= trip:
+        rig.detectable_at = now
+
+
+def _nothing(rig: Rig) -> None:
+    """The fault is in the motion profile or the clock, not a hook."""
+
+
+def rows(cfg: AppConfig, profile: FirmwareProfile) -> list[Row]:
+    s, rate = cfg.safety, cfg.control.rate_hz
+    ft_bound = (s.ft_dropout_s + 0.022) * rate + 2  # + sample spacing and latency
+    out = [
+        Row("can-silence", _hook(silent=True), State.FAULT, Fault.STATUS_TIMEOUT,
+            s.status_timeout_periods + 2),
+        Row("frame-loss-1pct", _hook(drop_rx_fraction=0.01, drop_tx_fraction=0.01),
+            State.IN_CONTACT, after_s=2.0, note="tolerated"),
+        Row("frame-loss-10pct", _hook(drop_rx_fraction=0.10, drop_tx_fraction=0.10),
+            State.IN_CONTACT, after_s=2.0, note="tolerated"),
+        Row("reply-delay-2ms", _hook(reply_delay_s=0.002), State.IN_CONTACT, note="tolerated"),
+        Row("reply-delay-100ms", _hook(reply_delay_s=0.100), State.FAULT, Fault.STATUS_TIMEOUT,
+            s.status_timeout_periods + 2),
+        Row("frozen-status", _hook(freeze_status=True), State.FAULT, Fault.STATUS_FROZEN,
+            s.frozen_status_s * rate + 3),
+        Row("bus-loss", _bus_loss, State.FAULT, Fault.BUS_ERROR, s.bus_error_limit + 1,
+            after_s=1.2, note="the motor's own command timeout zeroes it"),
+    ]
+    out += [Row(f"motor-error-{code}", _hook(error_code=code), State.FAULT, Fault.MOTOR_ERROR,
+                3, note=name) for code, name in sorted(profile.error_codes.items()) if code]
+    out += [
+        Row("over-temperature-ramp", _hook(board_heat_c_per_s=25.0), State.FAULT,
+            Fault.OVER_TEMP, 3, after_s=3.0, watch=_heat_watch, note="derates first"),
+        Row("encoder-glitch", _hook(encoder_glitch_frames=1), State.IN_CONTACT,
+            note="one wild frame is dropped"),
+        Row("encoder-glitch-burst", _hook(encoder_glitch_frames=8), State.FAULT, Fault.TRAVEL,
+            s.encoder_glitch_limit + 2),
+        Row("ft300-dropout", _hook(ft_dropout=True), State.FAULT, Fault.FT_DROPOUT, ft_bound,
+            note="release ramp, then FAULT"),
+        Row("ft300-spike", _hook(ft_spike_n=30.0, ft_spike_samples=1), State.IN_CONTACT,
+            note="one sample is not a trip"),
+        Row("ft300-spike-burst", _hook(ft_spike_n=30.0, ft_spike_samples=4), State.FAULT,
+            Fault.FORCE_LIMIT, 0.032 * rate + 2),
+        Row("ft300-nan", _hook(ft_nan_samples=5), State.IN_CONTACT, note="50 ms of NaN"),
+        Row("ft300-nan-long", _hook(ft_nan_samples=40), State.FAULT, Fault.FT_DROPOUT,
+            ft_bound),
+        Row("ft300-reads-zero", _hook(ft_gain=0.0), State.FAULT, Fault.FT_DISAGREE,
+            after_s=2.0, note="a dead sensor streaming zeros"),
+        Row("sudden-tissue-motion", _nothing, State.IN_CONTACT, motion="sudden", after_s=2.0,
+            note="paper: 20 mm in 0.25 s"),
+        Row("runaway-controller", _runaway, State.FAULT, Fault.FORCE_LIMIT,
+            note="full current: the stopping bound trips first"),
+        Row("missed-deadlines", _nothing, State.FAULT, Fault.DEADLINES, 2, watch=_stall),
+        Row("link-loss", _link_loss, State.STANDBY, bound_periods=2,
+            note=f"policy {s.link_loss_policy}"),
+        Row("emergency-stop", _estop, State.FAULT, Fault.ESTOP, 2),
+        Row("sigterm", _sigterm, State.STANDBY, bound_periods=s.stop_fade_s * rate + 2,
+            note="fade-out, then zero"),
+        Row("sigkill-then-safe-stop", _nothing, State.IN_CONTACT, kind="kill",
+            bound_periods=0.040 * rate, note="ExecStopPost's qdd safe-stop"),
+        Row("sigkill-no-safe-stop", _nothing, State.IN_CONTACT, kind="kill",
+            bound_periods=(profile.command_timeout_ms / 1000 + 0.01) * rate,
+            note="the motor's own command timeout"),
+        Row("bad-config-force-ceiling", _nothing, State.BOOT, kind="config",
+            note="safety.force_limit_n=25"),
+        Row("bad-config-travel", _nothing, State.BOOT, kind="config",
+            note="safety.travel_max_m=0.06"),
+    ]
+    return out
+
+
+# --- running a row ------------------------------------------------------------------
+
+
+def fault_config(cfg: AppConfig) -> AppConfig:
+    return replace(cfg, control=replace(cfg.control, force_n=TARGET_N, auto_arm=True),
+                   sim=replace(cfg.sim, enabled=True,
+                               params=replace(cfg.sim.params, surface_m=SURFACE_M)))
+
+
+def run_row(cfg: AppConfig, profile: FirmwareProfile, row: Row, *, seed: int = 1) -> Result:
+    cfg = fault_config(cfg)
+    if row.kind == "config":
+        return _config_row(cfg, row)
+    bus_cfg = BusConfig("virtual", f"faults-{uuid.uuid4().hex}")
+    plant_bus, host_bus = open_bus(bus_cfg), open_bus(bus_cfg)
+    try:
+        clock = LockstepClock()
+        plant = VirtualPlant(plant_bus, profile, motor_id=cfg.motor.motor_id,
+                             params=cfg.sim.params, disturbance=NoMotion(), seed=seed)
+        clock.add_hook(plant.advance_to)
+        motor = AkMotor(host_bus, profile, cfg.motor.motor_id, clock=clock.now)
+        app = Appliance(cfg, motor, plant.ft300, clock)
+        rig = Rig(cfg, app, plant, clock, threading.Event())
+        if row.kind == "kill":
+            return _kill_row(rig, row, bus_cfg, profile)
+        return _loop_row(rig, row)
+    finally:
+        plant_bus.shutdown()
+        host_bus.shutdown()
+
+
+def _loop_row(rig: Rig, row: Row) -> Result:
+    app, plant, cfg = rig.app, rig.plant, rig.cfg
+    limit = cfg.safety.force_limit_n
+    peak, over, hot = [0.0], [0], [0]
+    why: list[str] = []
+
+    def on_tick(now: float) -> None:
+        if math.isnan(rig.t_inject):
+            if app.state is State.IN_CONTACT and now - app.machine.since > SETTLE_S:
+                rig.t_inject = now
+                if row.motion == "sudden":
+                    plant.physics.disturbance = Sudden(start_s=now)
+                row.inject(rig)
+            elif now > CONTACT_WAIT_S:
+                rig.stop.set()
+            return
+        if row.watch is not None:
+            row.watch(rig, now)
+        f = plant.state.contact_n
+        peak[0] = max(peak[0], f)
+        over[0] += f > limit
+        if app.state in (State.FAULT, State.STANDBY) and app._sent[0]:
+            hot[0] += 1
+        if now >= rig.t_inject + row.after_s and rig.state_at_end is None:
+            rig.state_at_end = app.state
+            rig.stop.set()
+
+    app.run(rig.stop, on_tick=on_tick)
+    for _ in range(5):  # let the last command reach the plant
+        rig.clock.advance(0.001)
+    if math.isnan(rig.t_inject):
+        why.append(f"no contact within {CONTACT_WAIT_S:g} s ({app.machine.state.name})")
+    if row.name == "bus-loss":  # nothing can reach the motor: its own timeout must act
+        timeout = app.motor.profile.command_timeout_ms / 1000.0
+        for _ in range(int(timeout * 1000) + 50):
+            rig.clock.advance(0.001)
+    return _judge(rig, row, peak[0], over[0], hot[0], why)
+
+
+def _detection(rig: Rig, row: Row) -> float | None:
+    start = rig.t_inject if math.isnan(rig.detectable_at) else rig.detectable_at
+    for ev in rig.app.machine.events:
+        if ev.t < rig.t_inject or ev.t < start:
+            continue
+        hit = (row.fault and ev.faults & row.fault) or (
+            not row.fault and ev.to_state is not State.IN_CONTACT
+            and ev.to_state is not ev.from_state)
+        if hit:
+            return ev.t - start
+    return None
+
+
+def _judge(rig: Rig, row: Row, peak: float, over: int, hot: int, why: list[str]) -> Result:
+    app, m = rig.app, rig.app.machine
+    period = 1.0 / rig.cfg.control.rate_hz
+    detected = _detection(rig, row) if (row.fault or row.bound_periods is not None) else None
+    periods = None if detected is None else detected / period
+    end = rig.state_at_end or m.state
+    if end is not row.state:
+        why.append(f"ended in {end.name}, expected {row.state.name}")
+    if row.fault and not m.faults & row.fault:
+        why.append(f"{row.fault.name} not latched (latched: {fault_names(m.faults)})")
+    if not row.fault and m.faults:
+        why.append(f"unexpected trip: {fault_names(m.faults)} ({m.fault_cause})")
+    if row.bound_periods is not None:
+        if periods is None:
+            why.append("not detected")
+        elif periods > row.bound_periods + 1e-6:
+            why.append(f"detected after {periods:.1f} periods, bound {row.bound_periods:.1f}")
+    if over > 1:
+        why.append(f"contact force above the {rig.cfg.safety.force_limit_n:g} N limit for "
+                   f"{over} ticks")
+    if hot:
+        why.append(f"{hot} non-zero commands sent in FAULT or STANDBY")
+    last = app.motor.last_command_current_a
+    final_ok = row.name == "bus-loss" or last == 0.0
+    if not final_ok:
+        why.append(f"last command {last} A, not zero")
+    motor_a = rig.plant.state.current_a
+    if abs(motor_a) > 0.05:
+        why.append(f"motor still carries {motor_a:.2f} A")
+    return Result(row.name, not why, end.name, fault_names(m.faults), periods,
+                  None if detected is None else detected * 1000.0, row.bound_periods, peak,
+                  over, hot, last, motor_a, why)
+
+
+def _kill_row(rig: Rig, row: Row, bus_cfg: BusConfig, profile: FirmwareProfile) -> Result:
+    """The process vanishes mid-contact (SIGKILL, a kernel panic): no exit path runs.
+    The loop is driven tick by tick here so that, at the kill, nothing more is sent;
+    then ``qdd safe-stop``'s function runs from a fresh bus (systemd's ExecStopPost),
+    or nothing does and the motor's own command timeout must act."""
+    app, clock, plant = rig.app, rig.clock, rig.plant
+    period = 1.0 / rig.cfg.control.rate_hz
+    app.boot()
+    t = clock.now()
+    while clock.now() < CONTACT_WAIT_S and app.state is not State.IN_CONTACT:
+        clock.sleep_until(t := t + period)
+        app._send(t, app.tick(t, period))
+    for _ in range(int(0.5 / period)):  # hold for half a second
+        clock.sleep_until(t := t + period)
+        app._send(t, app.tick(t, period))
+    why: list[str] = []
+    held = plant.state.current_a
+    if app.state is not State.IN_CONTACT or abs(held) < 0.05:
+        why.append(f"not holding force before the kill ({app.state.name}, {held:.2f} A)")
+    rig.t_inject = clock.now()  # killed: from here on, nothing of the appliance runs
+    zero_at = math.nan
+
+    def advance(dt: float) -> None:
+        nonlocal zero_at
+        end = clock.now() + dt
+        while clock.now() < end - 1e-9:
+            clock.advance(min(period, end - clock.now()))
+            if math.isnan(zero_at) and abs(plant.state.current_a) < 0.01:
+                zero_at = clock.now()
+
+    if row.name == "sigkill-then-safe-stop":
+        advance(0.020)  # systemd notices the death and starts ExecStopPost
+        safe_stop(bus_cfg, profile, rig.cfg.motor.motor_id, sleep=advance)
+    limit_s = (row.bound_periods or 0.0) * period + 0.2
+    while math.isnan(zero_at) and clock.now() - rig.t_inject < limit_s:
+        advance(period)
+    detected = None if math.isnan(zero_at) else zero_at - rig.t_inject
+    periods = None if detected is None else detected / period
+    if periods is None:
+        why.append(f"motor still at {plant.state.current_a:.2f} A after {limit_s:.2f} s")
+    elif row.bound_periods is not None and periods > row.bound_periods:
+        why.append(f"zero current after {periods:.0f} periods, bound {row.bound_periods:.0f}")
+    return Result(row.name, not why, "killed", [], periods,
+                  None if detected is None else detected * 1000.0, row.bound_periods,
+                  plant.state.contact_n, 0, 0, app.motor.last_command_current_a,
+                  plant.state.current_a, why)
+
+
+def _config_row(cfg: AppConfig, row: Row) -> Result:
+    """A configuration past a ceiling is refused naming its key, before any bus opens."""
+    setting = row.note
+    key = setting.split("=")[0]
+    problems = check_config(cfg.source, env={}, overrides=[setting])
+    named = [p for p in problems if p.key == key]
+    why = [] if named else [f"{setting} was not refused naming {key} (got {problems})"]
+    return Result(row.name, not why, "refused" if named else "accepted",
+                  [str(p) for p in named], None, None, None, 0.0, 0, 0, None, 0.0, why)
+
+
+def run_matrix(cfg: AppConfig, profile: FirmwareProfile, *,
+               progress: Callable[[int], None] | None = None) -> list[Result]:
+    out = []
+    for row in rows(cfg, profile):
+        out.append(run_row(cfg, profile, row))
+        if progress is not None:
+            progress(1)
+    return out
+
+
+def table(results: list[Result]) -> str:
+    head = (f"{'fault':<26} {'detected':>16} {'bound':>7}  {'state':<10} {'peak F':>7}  "
+            f"result")
+    lines = [head, "-" * len(head)]
+    for r in results:
+        det = ("-" if r.detected_periods is None else
+               f"{r.detected_periods:6.1f} p {r.detected_ms:5.1f} ms")
+        bound = "-" if r.bound_periods is None else f"{r.bound_periods:5.0f} p"
+        verdict = "pass" if r.passed else "FAIL: " + "; ".join(r.why)
+        lines.append(f"{r.name:<26} {det:>16} {bound:>7}  {r.state:<10} "
+                     f"{r.peak_force_n:5.2f} N  {verdict}")
+    return "\n".join(lines)
+
+
+__all__ = ["Result", "Row", "fault_config", "rows", "run_matrix", "run_row", "table"]

@@ -1,0 +1,269 @@
+"""The interlocks: every check the loop runs each tick, each with its policy.
+
+| interlock | watches | policy |
+|---|---|---|
+| force limit | estimate; FT300 (two samples in a row); the stopping bound (below) | trip, zero |
+| force rate | estimated force rising faster than the limit | debounce, trip, zero |
+| travel | probe outside the soft limits while energised | trip, zero |
+| end zone | outward speed near the outer soft limit | derate: no outward push |
+| encoder | position jumps no probe can make | drop the frame; N in a row: trip |
+| velocity | probe speed | debounce, trip, zero |
+| temperature | motor driver temperature | derate linearly, then trip, zero |
+| motor error | any non-zero error code | trip, zero |
+| status timeout | no status for N control periods | trip, zero |
+| frozen status | identical status values while energised | trip, zero |
+| bus | consecutive failed sends | trip, zero (the firmware timeout is the backstop) |
+| estimator | non-finite or exploding covariance | trip, zero |
+| FT300 disagreement | the current model's residual against the FT300 | debounce, release |
+| FT300 dropout | no sample in fused mode | trip, release |
+| deadlines | a burst of missed deadlines | trip, zero |
+
+The stopping bound is what makes the limit hold although the FT300 is 10-20 ms late
+and the estimate lags a fast rise: from the last FT300 sample (force F_s with the
+probe at x_s), the force now is at most F_s + k_max (x - x_s), and stopping a probe
+moving outward at v (effective mass m) adds at most v sqrt(k_max m) before it comes to
+rest, with k_max the stiffest tissue assumed (``safety.tissue_stiffness_max_n_per_m``).
+When that bound passes the limit, the loop trips before the force does.
+
+Each check is a method taking plain values and the time; :meth:`Interlocks.assess`
+runs them in order and returns the first trip. Nothing here allocates on a good tick.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+from ..protocol import MotorStatus
+from .faults import Fault, Trip
+from .limits import SafetyConfig
+from .states import ENERGISED, State
+
+
+class Interlocks:
+    def __init__(self, cfg: SafetyConfig, *, rate_hz: float, fused: bool,
+                 moving_mass_kg: float = 0.7, error_name: dict[int, str] | None = None) -> None:
+        self.cfg = cfg
+        self.stop_impedance = math.sqrt(cfg.tissue_stiffness_max_n_per_m * moving_mass_kg)
+        self.period = 1.0 / rate_hz
+        self.fused = fused
+        self.status_timeout_s = cfg.status_timeout_s(rate_hz)
+        self._error_name = error_name or {}
+        self.derate = 1.0  # current-limit factor (temperature)
+        self.warnings = Fault.NONE  # conditions that derate or warn without a trip
+        self.reset()
+
+    def reset(self, now: float = 0.0) -> None:
+        """Forget every debounce (at start and after a fault reset)."""
+        self._rate_since = math.inf
+        self._vel_since = math.inf
+        self._disagree_since = math.inf
+        self._glitches = 0
+        self._last_x: float | None = None
+        self._frozen_key: tuple[float, float, float, float] | None = None
+        self._frozen_since = now
+        self._misses: deque[tuple[float, int]] = deque()
+        self._missed_base = 0
+        self.bus_errors = 0
+        self.glitches_total = 0
+        self.derate = 1.0
+        self.warnings = Fault.NONE
+
+    # --- per-frame ----------------------------------------------------------------
+
+    def encoder_plausible(self, x_m: float) -> bool:
+        """False for a position no probe could reach from the last one (a glitch): the
+        loop drops that frame. Consecutive glitches are counted for :meth:`assess`."""
+        last = self._last_x
+        if not math.isfinite(x_m) or (last is not None
+                                      and abs(x_m - last) > self.cfg.encoder_jump_m):
+            self._glitches += 1
+            self.glitches_total += 1
+            if self._glitches >= self.cfg.encoder_glitch_limit:
+                self._last_x = x_m if math.isfinite(x_m) else last  # accept the new place
+            return False
+        self._glitches = 0
+        self._last_x = x_m
+        return True
+
+    def bus_result(self, ok: bool) -> None:
+        self.bus_errors = 0 if ok else self.bus_errors + 1
+
+    # --- per-tick -----------------------------------------------------------------
+
+    def assess(self, now: float, state: State, *, status: MotorStatus | None,
+               status_age_s: float, new_status: bool, commanded_a: float,
+               force_n: float, force_rate_n_s: float, residual_n: float,
+               ft_pair_min_n: float, ft_age_s: float, ft_ref_n: float, ft_ref_x_m: float,
+               position_m: float,
+               velocity_m_s: float, estimator_ok: bool, missed: int) -> Trip | None:
+        """The first interlock that trips this tick, or None. Updates :attr:`derate`."""
+        c = self.cfg
+        energised = state in ENERGISED
+        if self.bus_errors >= c.bus_error_limit:
+            return Trip(Fault.BUS_ERROR, f"{self.bus_errors} commands in a row failed to send",
+                        self.bus_errors)
+        if status_age_s > self.status_timeout_s:
+            return Trip(Fault.STATUS_TIMEOUT, f"no motor status for {status_age_s * 1000:.0f} ms "
+                        f"(limit {c.status_timeout_periods} periods, "
+                        f"{self.status_timeout_s * 1000:.0f} ms)", status_age_s)
+        if status is not None:
+            if status.error_code:
+                code = status.error_code
+                name = self._error_name.get(code, f"error {code}")
+                return Trip(Fault.MOTOR_ERROR, f"motor reports error {code}: {name}", code)
+            trip = self._temperature(status.temperature_c)
+            if trip is not None:
+                return trip
+            if new_status:
+                trip = self._frozen(now, status, energised)
+                if trip is not None:
+                    return trip
+        if self._glitches >= c.encoder_glitch_limit:
+            return Trip(Fault.TRAVEL, f"encoder implausible: {self._glitches} position jumps "
+                        f"over {c.encoder_jump_m * 1000:g} mm in a row", self._glitches)
+        if not estimator_ok:
+            return Trip(Fault.ESTIMATOR, "force estimator diverged")
+        trip = self._force(now, energised, force_n, force_rate_n_s, ft_pair_min_n, ft_age_s)
+        if trip is None and energised:
+            trip = self._stopping(max(force_n, ft_ref_n + self.cfg.tissue_stiffness_max_n_per_m
+                                      * max(0.0, position_m - ft_ref_x_m)
+                                      if ft_age_s <= self.cfg.ft_dropout_s else force_n),
+                                  velocity_m_s)
+        if trip is not None:
+            return trip
+        if energised:
+            trip = self._motion(now, position_m, velocity_m_s)
+            if trip is not None:
+                return trip
+            if self.fused:
+                trip = self._ft(now, residual_n, ft_age_s)
+                if trip is not None:
+                    return trip
+        return self._deadlines(now, missed)
+
+    def _temperature(self, temp_c: float) -> Trip | None:
+        c = self.cfg
+        if not math.isfinite(temp_c) or temp_c >= c.temp_trip_c:
+            self.derate = 0.0
+            return Trip(Fault.OVER_TEMP, f"motor temperature {temp_c:.1f} C at or above "
+                        f"{c.temp_trip_c:g} C", temp_c)
+        if temp_c > c.temp_derate_c:
+            self.derate = (c.temp_trip_c - temp_c) / (c.temp_trip_c - c.temp_derate_c)
+            self.warnings |= Fault.TEMP_DERATE
+        else:
+            self.derate = 1.0
+            self.warnings &= ~Fault.TEMP_DERATE
+        return None
+
+    def _frozen(self, now: float, st: MotorStatus, watch: bool) -> Trip | None:
+        key = (st.position_rad, st.velocity_rad_s, st.current_a, st.temperature_c)
+        if key != self._frozen_key or not watch:
+            self._frozen_key, self._frozen_since = key, now
+            return None
+        if now - self._frozen_since > self.cfg.frozen_status_s:
+            return Trip(Fault.STATUS_FROZEN, f"motor status values identical for "
+                        f"{(now - self._frozen_since) * 1000:.0f} ms while energised",
+                        now - self._frozen_since)
+        return None
+
+    def _force(self, now: float, energised: bool, force_n: float, rate_n_s: float,
+               ft_pair_min_n: float, ft_age_s: float) -> Trip | None:
+        c = self.cfg
+        limit = c.force_limit_n
+        if force_n > limit:
+            return Trip(Fault.FORCE_LIMIT, f"contact force {force_n:.2f} N above limit "
+                        f"{limit:g} N (estimate)", force_n)
+        if ft_age_s <= c.ft_dropout_s and ft_pair_min_n > limit:
+            return Trip(Fault.FORCE_LIMIT, f"contact force {ft_pair_min_n:.2f} N above limit "
+                        f"{limit:g} N (FT300, two samples)", ft_pair_min_n)
+        if not energised:
+            return None
+        if rate_n_s > c.force_rate_limit_n_s:
+            if self._rate_since == math.inf:
+                self._rate_since = now
+            if now - self._rate_since >= c.force_rate_debounce_s:
+                return Trip(Fault.FORCE_RATE, f"contact force rising at {rate_n_s:.0f} N/s "
+                            f"(limit {c.force_rate_limit_n_s:g} N/s)", rate_n_s)
+        else:
+            self._rate_since = math.inf
+        return None
+
+    def _stopping(self, bound_n: float, v: float) -> Trip | None:
+        """The stopping bound: the force now, plus what stopping the probe would add."""
+        worst = bound_n + max(0.0, v) * self.stop_impedance
+        limit = self.cfg.force_limit_n
+        if worst > limit:
+            return Trip(Fault.FORCE_LIMIT, f"contact force could reach {worst:.1f} N before the "
+                        f"probe stops ({bound_n:.1f} N now, moving out at {v * 1000:.0f} mm/s; "
+                        f"limit {limit:g} N)", worst)
+        return None
+
+    def _motion(self, now: float, x: float, v: float) -> Trip | None:
+        c = self.cfg
+        if x > c.travel_max_m:
+            return Trip(Fault.TRAVEL, f"probe at {x * 1000:.1f} mm beyond the soft limit "
+                        f"{c.travel_max_m * 1000:g} mm", x)
+        if x < c.travel_min_m - c.end_zone_m:
+            return Trip(Fault.TRAVEL, f"probe at {x * 1000:.1f} mm behind the soft limit "
+                        f"{c.travel_min_m * 1000:g} mm", x)
+        if abs(v) > c.velocity_limit_m_s:
+            if self._vel_since == math.inf:
+                self._vel_since = now
+            if now - self._vel_since >= c.velocity_debounce_s:
+                return Trip(Fault.VELOCITY, f"probe speed {abs(v) * 1000:.0f} mm/s above "
+                            f"{c.velocity_limit_m_s * 1000:g} mm/s", v)
+        else:
+            self._vel_since = math.inf
+        return None
+
+    def _ft(self, now: float, residual_n: float, ft_age_s: float) -> Trip | None:
+        c = self.cfg
+        if ft_age_s > c.ft_dropout_s:
+            return Trip(Fault.FT_DROPOUT, f"no FT300 sample for {min(ft_age_s, 99.0) * 1000:.0f}"
+                        f" ms (limit {c.ft_dropout_s * 1000:g} ms)", ft_age_s, "release")
+        if abs(residual_n) > c.ft_disagree_n:
+            if self._disagree_since == math.inf:
+                self._disagree_since = now
+            if now - self._disagree_since >= c.ft_disagree_s:
+                return Trip(Fault.FT_DISAGREE, f"motor current and FT300 disagree by "
+                            f"{residual_n:+.1f} N (limit {c.ft_disagree_n:g} N)", residual_n,
+                            "release")
+        else:
+            self._disagree_since = math.inf
+        return None
+
+    def _deadlines(self, now: float, missed: int) -> Trip | None:
+        q = self._misses
+        if missed != self._missed_base:
+            q.append((now, missed - self._missed_base))
+            self._missed_base = missed
+        while q and now - q[0][0] > 1.0:
+            q.popleft()
+        if q:
+            burst = sum(n for _, n in q)
+            if burst > self.cfg.deadline_burst:
+                return Trip(Fault.DEADLINES, f"{burst} deadlines missed within 1 s "
+                            f"(limit {self.cfg.deadline_burst})", burst)
+        return None
+
+    # --- output -------------------------------------------------------------------
+
+    def limit_current(self, amps: float, max_a: float, *, position_m: float,
+                      velocity_m_s: float) -> float:
+        """The current after the derating interlocks: the temperature derate and, near
+        the outer soft limit, no outward push while moving outward faster than the
+        end-zone speed."""
+        cap = max_a * self.derate
+        if amps > cap:
+            amps = cap
+        elif amps < -cap:
+            amps = -cap
+        c = self.cfg
+        if (amps > 0.0 and position_m > c.travel_max_m - c.end_zone_m
+                and velocity_m_s > c.end_zone_speed_m_s):
+            amps = 0.0
+        return amps
+
+
+__all__ = ["Interlocks"]

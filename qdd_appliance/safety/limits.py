@@ -1,0 +1,137 @@
+"""Every safety threshold: its safe default, and the bounds no configuration can pass.
+
+The bounds are the hardware's and the patient's, not preferences: a force limit above
+:data:`FORCE_LIMIT_CEILING_N` (about the pain threshold over the probe face), travel
+limits outside the rail, a temperature trip above the firmware's own derating. The
+same :data:`BOUNDS` check configuration files, environment, ``--set``, and (issue 5)
+parameter sets from the link, so a remote operator meets the same ceilings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Literal
+
+from ..layered import LayeredTable
+
+#: Hard ceiling on the contact-force limit: about the pain threshold over the probe face.
+FORCE_LIMIT_CEILING_N = 20.0
+#: The firmware's own FET derating starts here (CubeMars V3.2 parameters).
+FIRMWARE_DERATE_C = 85.0
+
+LinkLossPolicy = Literal["hold", "release", "retract"]
+LINK_LOSS_POLICIES: tuple[LinkLossPolicy, ...] = ("hold", "release", "retract")
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyConfig:
+    # --- force -----------------------------------------------------------------------
+    force_limit_n: float = 15.0  # trip above (estimate, or two FT300 samples in a row)
+    tissue_stiffness_max_n_per_m: float = 1500.0  # the stiffest tissue the guard assumes
+    #   (1.5x the calibrated phantom's ~1000 N/m at 15 N; docs/safety.md)
+    force_rate_limit_n_s: float = 400.0  # a force rising faster than this: trip
+    force_rate_debounce_s: float = 0.005
+    setpoint_margin_n: float = 1.0  # a setpoint must stay this far below the limit
+    # --- travel and speed (encoder zero = retracted at power-on, outward positive) ---
+    travel_min_m: float = 0.0
+    travel_max_m: float = 0.049  # the plant and the paper: 15 N at full breathing reach ~48.7
+    end_zone_m: float = 0.002  # within this of a soft limit, outward motion is slowed
+    end_zone_speed_m_s: float = 0.005
+    velocity_limit_m_s: float = 0.25
+    velocity_debounce_s: float = 0.003
+    encoder_jump_m: float = 0.005  # larger jumps between two statuses are glitches
+    encoder_glitch_limit: int = 3  # this many glitches in a row: trip
+    # --- motor ----------------------------------------------------------------------
+    temp_derate_c: float = 70.0  # the current limit falls linearly from here...
+    temp_trip_c: float = 80.0  # ...to zero here, where it trips
+    status_timeout_periods: int = 50  # no status for this many control periods: trip
+    frozen_status_s: float = 0.1  # identical status values this long while energised
+    bus_error_limit: int = 3  # consecutive failed sends: trip
+    # --- sensing and timing ---------------------------------------------------------
+    ft_dropout_s: float = 0.16  # fused feedback, no FT300 sample this long: release
+    ft_disagree_n: float = 6.0  # current-based model vs FT300 (the friction residual)
+    ft_disagree_s: float = 0.2
+    deadline_burst: int = 50  # more missed deadlines than this within one second: trip
+    # --- actions --------------------------------------------------------------------
+    link_loss_policy: LinkLossPolicy = "release"
+    release_rate_n_s: float = 10.0  # RELEASING ramps the setpoint down this fast
+    release_timeout_s: float = 3.0  # then zero current regardless
+    fault_ramp_s: float = 0.2  # a "release" trip ramps the current to zero this fast
+    stop_fade_s: float = 0.1  # SIGTERM / Ctrl-C: fade-out, then zero current
+    boot_timeout_s: float = 0.5  # the self-test waits this long for the motor
+    require_firmware_timeout: bool = True  # refuse a profile whose motor never stops alone
+
+    def status_timeout_s(self, rate_hz: float) -> float:
+        return self.status_timeout_periods / rate_hz
+
+    def setpoint_max_n(self) -> float:
+        return self.force_limit_n - self.setpoint_margin_n
+
+
+#: Bounds per key: (min, max); ``None`` for no bound on that side.
+BOUNDS: dict[str, tuple[float | None, float | None]] = {
+    "force_limit_n": (1.0, FORCE_LIMIT_CEILING_N),
+    "tissue_stiffness_max_n_per_m": (100.0, 50000.0),
+    "force_rate_limit_n_s": (10.0, 2000.0),
+    "force_rate_debounce_s": (0.0, 0.05),
+    "setpoint_margin_n": (0.5, 10.0),
+    "travel_min_m": (0.0, None),  # the max side is the rail: geometry.travel_m
+    "travel_max_m": (0.001, None),
+    "end_zone_m": (0.0, 0.010),
+    "end_zone_speed_m_s": (0.001, 0.020),
+    "velocity_limit_m_s": (0.01, 0.5),
+    "velocity_debounce_s": (0.0, 0.02),
+    "encoder_jump_m": (0.0005, 0.02),
+    "encoder_glitch_limit": (1, 20),
+    "temp_derate_c": (20.0, FIRMWARE_DERATE_C - 5.0),
+    "temp_trip_c": (25.0, FIRMWARE_DERATE_C),
+    "status_timeout_periods": (2, 500),
+    "frozen_status_s": (0.01, 2.0),
+    "bus_error_limit": (1, 20),
+    "ft_dropout_s": (0.02, 1.0),
+    "ft_disagree_n": (1.0, 20.0),
+    "ft_disagree_s": (0.01, 2.0),
+    "deadline_burst": (1, 500),
+    "release_rate_n_s": (1.0, 100.0),
+    "release_timeout_s": (0.1, 10.0),
+    "fault_ramp_s": (0.0, 1.0),
+    "stop_fade_s": (0.0, 0.5),
+    "boot_timeout_s": (0.05, 5.0),
+}
+
+
+def parse_safety(t: LayeredTable, *, travel_m: float) -> SafetyConfig:
+    """The ``[safety]`` table; every value inside :data:`BOUNDS`, travel inside the rail."""
+    d = SafetyConfig()
+    values: dict[str, object] = {}
+    for f in fields(SafetyConfig):
+        default = getattr(d, f.name)
+        if f.name == "link_loss_policy":
+            values[f.name] = t.string(f.name, default, choices=LINK_LOSS_POLICIES)
+            continue
+        if isinstance(default, bool):
+            values[f.name] = t.boolean(f.name, default)
+            continue
+        lo, hi = BOUNDS[f.name]
+        if isinstance(default, int):
+            values[f.name] = t.integer(f.name, default, min=None if lo is None else int(lo),
+                                       max=None if hi is None else int(hi))
+        else:
+            values[f.name] = t.number(f.name, default, min=lo, max=hi)
+    t.done()
+    s = SafetyConfig(**values)  # type: ignore[arg-type]
+    p = t.problems
+    if s.travel_max_m > travel_m and not p.any_of("safety.travel_max_m"):
+        t.report("travel_max_m", f"must be inside the rail: <= geometry.travel_m "
+                 f"({travel_m:g} m), got {s.travel_max_m:g}")
+    if s.travel_min_m >= s.travel_max_m and not p.any_of("safety.travel_min_m",
+                                                         "safety.travel_max_m"):
+        t.report("travel_min_m", f"must be below safety.travel_max_m ({s.travel_max_m:g} m)")
+    if s.temp_derate_c >= s.temp_trip_c and not p.any_of("safety.temp_derate_c",
+                                                         "safety.temp_trip_c"):
+        t.report("temp_derate_c", f"must be below safety.temp_trip_c ({s.temp_trip_c:g} C)")
+    return s
+
+
+__all__ = ["BOUNDS", "FIRMWARE_DERATE_C", "FORCE_LIMIT_CEILING_N", "LINK_LOSS_POLICIES",
+           "LinkLossPolicy", "SafetyConfig", "parse_safety"]
