@@ -113,6 +113,7 @@ class Appliance:
         self.interlocks = Interlocks(
             cfg.safety, rate_hz=cfg.control.rate_hz, fused=self.fused,
             moving_mass_kg=self.model.probe_mass_kg + self.model.reflected_mass_kg,
+            force_per_amp=self.model.force_per_amp,
             error_name=dict(motor.profile.error_codes))
         self.setpoint_n = cfg.control.force_n
         self.exit_reason = ""
@@ -310,7 +311,7 @@ class Appliance:
         m = self.machine
         m.context(est.force_n, est.position_m * 1000.0)
         trip = self._assess(now, est)
-        if trip is not None and not (m.state is State.FAULT and m.faults & trip.fault):
+        if trip is not None and not m.faults & trip.fault:  # each cause latches once
             self._trip(trip, now)
         self._watch_link(now)
         if now <= self._auto_arm_until and m.state is State.STANDBY:

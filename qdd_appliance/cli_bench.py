@@ -76,3 +76,28 @@ def bench_loop(config_path: str, as_json: bool, seconds: float, rt: bool) -> Non
     else:
         for k, v in result.items():
             click.echo(f"{k:<26} {v}")
+
+
+@bench.command("faults")
+@click.option("--config", "-c", "config_path", default="configs/sim.toml", show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
+@click.option("--only", multiple=True, help="Run only this row (repeatable).")
+def bench_faults(config_path: str, as_json: bool, only: tuple[str, ...]) -> None:
+    """The fault-injection matrix on the plant: detection, state, peak force, pass/fail."""
+    from .bench.faults import rows, run_row, table
+
+    cfg, profile = _load(config_path)
+    selected = [r for r in rows(cfg, profile) if not only or r.name in only]
+    if not selected:
+        raise click.BadParameter(f"no such row: {', '.join(only)}", param_hint="--only")
+    results = []
+    with click.progressbar(selected, label="faults", file=sys.stderr) as bar:
+        for row in bar:
+            results.append(run_row(cfg, profile, row))
+    if as_json:
+        click.echo(json.dumps({"command": "qdd bench faults " + " ".join(sys.argv[3:]),
+                               "faults": [r.as_json() for r in results]}, indent=1))
+    else:
+        click.echo(table(results))
+    if not all(r.passed for r in results):
+        sys.exit(1)

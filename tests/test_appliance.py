@@ -14,7 +14,6 @@ from qdd_appliance.bus import open_bus
 from qdd_appliance.clock import LockstepClock
 from qdd_appliance.config import AppConfig, load_config
 from qdd_appliance.driver import AkMotor
-from qdd_appliance.errors import BusError
 from qdd_appliance.estimation.kalman import Estimate
 from qdd_appliance.plant.sim import VirtualPlant
 from qdd_appliance.profiles import load_profile

@@ -66,6 +66,8 @@ def test_signal_stops_real_time_run_at_zero_current(tmp_path: Path, sig: int) ->
     # this test is about the signal path, not timing: a loaded machine must not trip it
     proc = subprocess.Popen([*QDD, "run", "--can-log", str(log), "-q",
                              "--set", "safety.status_timeout_periods=500",
+                             "--set", "safety.ft_dropout_s=1.0",
+                             "--set", "safety.deadline_burst=500",
                              "--set", "safety.force_limit_n=19.9"], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(4.0)  # let it approach and press (no timing is asserted)

@@ -134,9 +134,9 @@ def test_device_run_without_ft300_goes_sensorless_and_is_not_refused() -> None:
     r = _qdd("run", *VIRTUAL_PI, "--set", "ft300.enabled=false", "--duration", "1", "-q")
     assert "sensorless" in r.stderr
     assert "no force source" not in r.stderr
-    # nothing answers on this bus: a status timeout trips the run, at zero current
+    # nothing answers on this bus: the self-test fails, FAULT, at zero current
     assert r.returncode == 1, r.stderr
-    assert "no status from motor 104" in r.stderr
+    assert "BOOT -> FAULT: self-test failed: motor 104 did not answer" in r.stderr
     assert "last frame on the bus: 00000168 [4] 00 00 00 00" in r.stderr
 
 
@@ -269,11 +269,11 @@ def test_run_notifies_systemd_ready_watchdog_stopping(notify_socket: Any) -> Non
     assert got[-2] == "STATUS=stopped: duration reached"
 
 
-def _stub_app(phase: str = "approach", status: bool = True, age: float = 0.0) -> Any:
+def _stub_app(phase: str = "armed", status: bool = True, age: float = 0.0) -> Any:
     st = MotorStatus(104, 0.0, 0.0, 0.0, 25.0, 0) if status else None
     motor = SimpleNamespace(last_status=st, status_age=lambda: age)
-    cfg = SimpleNamespace(control=SimpleNamespace(status_timeout_s=0.05))
-    return SimpleNamespace(phase=phase, motor=motor, cfg=cfg, snapshot=None)
+    interlocks = SimpleNamespace(status_timeout_s=0.05)
+    return SimpleNamespace(phase=phase, motor=motor, interlocks=interlocks, snapshot=None)
 
 
 def test_heartbeat_pings_only_while_the_loop_is_healthy(notify_socket: Any) -> None:
@@ -297,7 +297,7 @@ def test_heartbeat_pings_only_while_the_loop_is_healthy(notify_socket: Any) -> N
     app.motor.status_age = lambda: 0.5  # the motor went quiet
     hb.on_tick(0.0)
     app.motor.status_age = lambda: 0.0
-    app.phase = "tripped"
+    app.phase = "fault"
     hb.on_tick(0.0)
     assert hb.pings == 2 and notifier.sent == 4
     hb.stopping("tripped: force limit")

@@ -125,7 +125,8 @@ def test_bad_environment_variable_is_named() -> None:
 def test_cross_check_names_the_override_that_broke_it() -> None:
     problems = _check(SIM, env={"QDD_CONTROL_FORCE_N": "16"})
     assert problems == ["environment QDD_CONTROL_FORCE_N:control.force_n: "
-                        "must be below safety.force_limit_n (15 N)"]
+                        "must be at most safety.force_limit_n less "
+                        "safety.setpoint_margin_n (14 N)"]
 
 
 def test_set_errors_are_named() -> None:
@@ -228,7 +229,8 @@ def test_a_missing_or_malformed_file_is_one_problem(tmp_path: Path) -> None:
 
 def test_cross_checks_are_kept() -> None:
     assert _check(SIM, "safety.force_limit_n=5") == [
-        f"{SIM}:control.force_n: must be below safety.force_limit_n (5 N)"]
+        f"{SIM}:control.force_n: must be at most safety.force_limit_n less "
+        f"safety.setpoint_margin_n (4 N)"]
     assert _check(SIM, "bus.interface=socketcan") == [
         f"{SIM}:sim.enabled: the virtual plant needs bus.interface = 'virtual'"]
     assert _check(SIM, "ft300.enabled=true") == [

@@ -42,7 +42,7 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     out = tmp_path_factory.mktemp("rec") / "run1"
     r = _qdd("record", "--lockstep", "--duration", "2", "-q", str(out))
     assert r.returncode == 0, r.stderr
-    assert "recorded 2000 rows (0 dropped)" in r.stderr
+    assert "recorded 2101 rows (0 dropped)" in r.stderr  # 2 s, then the 0.1 s fade-out
     yield out
 
 
@@ -63,23 +63,23 @@ def test_state_csv_has_the_documented_header_and_a_row_per_tick(recording: Path)
         rows = list(csv.DictReader(fh))
     with (recording / "state.csv").open() as fh:
         assert fh.readline().strip() == ",".join(COLUMNS)
-    assert len(rows) == 2000  # 2 s at 1 kHz
+    assert len(rows) == 2101  # 2 s at 1 kHz, then the stop's 0.1 s fade-out
     t = [float(r["t_s"]) for r in rows]
     assert t[0] == 0.0 and all(b > a for a, b in itertools.pairwise(t))
-    assert t[-1] == pytest.approx(1.999, abs=1e-6)
-    assert {r["phase"] for r in rows} <= {"approach", "contact", "tripped"}
-    assert rows[0]["phase"] == "approach"
+    assert t[-1] == pytest.approx(2.1, abs=1e-6)
+    assert [r["phase"] for r in rows][:2] == ["STANDBY", "STANDBY"]  # auto-arm waits
+    assert {r["phase"] for r in rows} == {"STANDBY", "ARMED", "RELEASING"}
     assert all(float(r["setpoint_n"]) == 5.0 for r in rows)
     assert float(rows[0]["position_mm"]) == pytest.approx(2.0, abs=0.3)
     assert rows[0]["force_ft_n"] == ""  # no FT300 sample in the first millisecond
     assert any(r["force_ft_n"] != "" for r in rows)
     cols = read_state(recording)
-    assert len(cols["t_s"]) == 2000 and not math.isnan(cols["temperature_c"][-1])
+    assert len(cols["t_s"]) == 2101 and not math.isnan(cols["temperature_c"][-1])
 
 
 def test_meta_and_config_copy(recording: Path) -> None:
     meta = json.loads((recording / "meta.json").read_text())
-    assert meta["rows"] == 2000 and meta["rows_dropped"] == 0
+    assert meta["rows"] == 2101 and meta["rows_dropped"] == 0
     assert meta["exit_code"] == 0 and meta["exit_reason"] == "duration reached"
     assert meta["can_log"] == "can.asc" and meta["profile"] == "ak60-6-servo"
     assert (recording / "config.toml").read_text() == (ROOT / "configs/sim.toml").read_text()
@@ -126,7 +126,7 @@ def test_real_time_record_is_written_by_the_main_thread(tmp_path: Path) -> None:
     out = tmp_path / "rt"
     # about the recording, not timing: a loaded machine must not trip the run
     r = _qdd("record", "--duration", "1", "-q", "--set", "safety.status_timeout_periods=500",
-             str(out))
+             "--set", "safety.ft_dropout_s=1.0", "--set", "safety.deadline_burst=500", str(out))
     assert r.returncode == 0, r.stderr
     meta = json.loads((out / "meta.json").read_text())
     assert meta["clock"] == "monotonic" and meta["rows_dropped"] == 0

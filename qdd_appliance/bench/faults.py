@@ -74,6 +74,7 @@ class Row:
     bound_periods: float | None = None  # detection bound; None: not timed
     after_s: float = 1.0  # run this long after the injection
     motion: str = "none"  # "none" | "sudden"
+    surface_m: float = SURFACE_M
     watch: Callable[[Rig, float], None] | None = None  # per tick, after injection
     kind: str = "loop"  # "loop" | "kill" | "config"
     note: str = ""
@@ -156,12 +157,15 @@ def _sigterm(rig: Rig) -> None:
 
 
 def _stall(rig: Rig, now: float) -> None:
-    """Three 30 ms stalls (a swapping host, a blocked thread) within 0.3 s."""
-    if rig.stalls < 3 and now >= rig.t_inject + 0.1 * rig.stalls:
+    """30 ms stalls (a swapping host, a blocked thread) every 0.1 s; detectable once the
+    deadlines they cost pass the burst limit."""
+    stats = rig.app.last_loop_stats
+    if math.isnan(rig.detectable_at) and stats is not None and (
+            stats.missed > rig.cfg.safety.deadline_burst):
+        rig.detectable_at = now
+    if rig.stalls < 5 and now >= rig.t_inject + 0.1 * rig.stalls:
         rig.stalls += 1
         rig.clock.advance(0.030)
-        if rig.stalls == 3:  # the burst is complete: detectable from the next tick
-            rig.detectable_at = rig.clock.now()
 
 
 def _heat_watch(rig: Rig, now: float) -> None:
@@ -214,6 +218,7 @@ def rows(cfg: AppConfig, profile: FirmwareProfile) -> list[Row]:
         Row("ft300-reads-zero", _hook(ft_gain=0.0), State.FAULT, Fault.FT_DISAGREE,
             after_s=2.0, note="a dead sensor streaming zeros"),
         Row("sudden-tissue-motion", _nothing, State.IN_CONTACT, motion="sudden", after_s=2.0,
+            surface_m=0.020,
             note="paper: 20 mm in 0.25 s"),
         Row("runaway-controller", _runaway, State.FAULT, Fault.FORCE_LIMIT,
             note="full current: the stopping bound trips first"),
@@ -239,14 +244,14 @@ def rows(cfg: AppConfig, profile: FirmwareProfile) -> list[Row]:
 # --- running a row ------------------------------------------------------------------
 
 
-def fault_config(cfg: AppConfig) -> AppConfig:
+def fault_config(cfg: AppConfig, surface_m: float = SURFACE_M) -> AppConfig:
     return replace(cfg, control=replace(cfg.control, force_n=TARGET_N, auto_arm=True),
                    sim=replace(cfg.sim, enabled=True,
-                               params=replace(cfg.sim.params, surface_m=SURFACE_M)))
+                               params=replace(cfg.sim.params, surface_m=surface_m)))
 
 
 def run_row(cfg: AppConfig, profile: FirmwareProfile, row: Row, *, seed: int = 1) -> Result:
-    cfg = fault_config(cfg)
+    cfg = fault_config(cfg, row.surface_m)
     if row.kind == "config":
         return _config_row(cfg, row)
     bus_cfg = BusConfig("virtual", f"faults-{uuid.uuid4().hex}")
@@ -280,7 +285,7 @@ def _loop_row(rig: Rig, row: Row) -> Result:
                 if row.motion == "sudden":
                     plant.physics.disturbance = Sudden(start_s=now)
                 row.inject(rig)
-            elif now > CONTACT_WAIT_S:
+            elif now > CONTACT_WAIT_S + row.surface_m / cfg.control.approach_speed_m_s:
                 rig.stop.set()
             return
         if row.watch is not None:
@@ -309,7 +314,7 @@ def _loop_row(rig: Rig, row: Row) -> Result:
 def _detection(rig: Rig, row: Row) -> float | None:
     start = rig.t_inject if math.isnan(rig.detectable_at) else rig.detectable_at
     for ev in rig.app.machine.events:
-        if ev.t < rig.t_inject or ev.t < start:
+        if ev.t < rig.t_inject or ev.t < start - 1e-9:
             continue
         hit = (row.fault and ev.faults & row.fault) or (
             not row.fault and ev.to_state is not State.IN_CONTACT

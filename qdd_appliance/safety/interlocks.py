@@ -23,7 +23,9 @@ and the estimate lags a fast rise: from the last FT300 sample (force F_s with th
 probe at x_s), the force now is at most F_s + k_max (x - x_s), and stopping a probe
 moving outward at v (effective mass m) adds at most v sqrt(k_max m) before it comes to
 rest, with k_max the stiffest tissue assumed (``safety.tissue_stiffness_max_n_per_m``).
-When that bound passes the limit, the loop trips before the force does.
+Within ``safety.force_guard_band_n`` of the limit the bound first governs: no more
+push than holds the present force, so friction and the tissue brake the probe; past
+the limit, the loop trips before the force gets there.
 
 Each check is a method taking plain values and the time; :meth:`Interlocks.assess`
 runs them in order and returns the first trip. Nothing here allocates on a good tick.
@@ -42,8 +44,11 @@ from .states import ENERGISED, State
 
 class Interlocks:
     def __init__(self, cfg: SafetyConfig, *, rate_hz: float, fused: bool,
-                 moving_mass_kg: float = 0.7, error_name: dict[int, str] | None = None) -> None:
+                 moving_mass_kg: float = 0.7, force_per_amp: float = 9.7,
+                 error_name: dict[int, str] | None = None) -> None:
         self.cfg = cfg
+        self.force_per_amp = force_per_amp
+        self.push_cap_a = math.inf  # the stopping bound's governor (see the module)
         self.stop_impedance = math.sqrt(cfg.tissue_stiffness_max_n_per_m * moving_mass_kg)
         self.period = 1.0 / rate_hz
         self.fused = fused
@@ -125,6 +130,7 @@ class Interlocks:
         if not estimator_ok:
             return Trip(Fault.ESTIMATOR, "force estimator diverged")
         trip = self._force(now, energised, force_n, force_rate_n_s, ft_pair_min_n, ft_age_s)
+        self.push_cap_a = math.inf
         if trip is None and energised:
             trip = self._stopping(max(force_n, ft_ref_n + self.cfg.tissue_stiffness_max_n_per_m
                                       * max(0.0, position_m - ft_ref_x_m)
@@ -193,6 +199,8 @@ class Interlocks:
         """The stopping bound: the force now, plus what stopping the probe would add."""
         worst = bound_n + max(0.0, v) * self.stop_impedance
         limit = self.cfg.force_limit_n
+        self.push_cap_a = (max(0.0, bound_n) / self.force_per_amp
+                           if worst > limit - self.cfg.force_guard_band_n else math.inf)
         if worst > limit:
             return Trip(Fault.FORCE_LIMIT, f"contact force could reach {worst:.1f} N before the "
                         f"probe stops ({bound_n:.1f} N now, moving out at {v * 1000:.0f} mm/s; "
@@ -251,10 +259,12 @@ class Interlocks:
 
     def limit_current(self, amps: float, max_a: float, *, position_m: float,
                       velocity_m_s: float) -> float:
-        """The current after the derating interlocks: the temperature derate and, near
-        the outer soft limit, no outward push while moving outward faster than the
-        end-zone speed."""
+        """The current after the derating interlocks: the temperature derate, the
+        stopping bound's governor, and, near the outer soft limit, no outward push while
+        moving outward faster than the end-zone speed."""
         cap = max_a * self.derate
+        if amps > self.push_cap_a and velocity_m_s > 0.0:
+            amps = self.push_cap_a
         if amps > cap:
             amps = cap
         elif amps < -cap:

@@ -29,6 +29,7 @@ class SafetyConfig:
     force_limit_n: float = 15.0  # trip above (estimate, or two FT300 samples in a row)
     tissue_stiffness_max_n_per_m: float = 1500.0  # the stiffest tissue the guard assumes
     #   (1.5x the calibrated phantom's ~1000 N/m at 15 N; docs/safety.md)
+    force_guard_band_n: float = 2.0  # within this of the limit the bound governs the push
     force_rate_limit_n_s: float = 400.0  # a force rising faster than this: trip
     force_rate_debounce_s: float = 0.005
     setpoint_margin_n: float = 1.0  # a setpoint must stay this far below the limit
@@ -49,8 +50,8 @@ class SafetyConfig:
     bus_error_limit: int = 3  # consecutive failed sends: trip
     # --- sensing and timing ---------------------------------------------------------
     ft_dropout_s: float = 0.16  # fused feedback, no FT300 sample this long: release
-    ft_disagree_n: float = 6.0  # current-based model vs FT300 (the friction residual)
-    ft_disagree_s: float = 0.2
+    ft_disagree_n: float = 5.0  # current-based model vs FT300 (the friction residual)
+    ft_disagree_s: float = 0.05
     deadline_burst: int = 50  # more missed deadlines than this within one second: trip
     # --- actions --------------------------------------------------------------------
     link_loss_policy: LinkLossPolicy = "release"
@@ -72,6 +73,7 @@ class SafetyConfig:
 BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "force_limit_n": (1.0, FORCE_LIMIT_CEILING_N),
     "tissue_stiffness_max_n_per_m": (100.0, 50000.0),
+    "force_guard_band_n": (0.0, 10.0),
     "force_rate_limit_n_s": (10.0, 2000.0),
     "force_rate_debounce_s": (0.0, 0.05),
     "setpoint_margin_n": (0.5, 10.0),
