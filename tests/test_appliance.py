@@ -78,6 +78,8 @@ def test_force_over_limit_trips_to_zero() -> None:
     class Runaway:
         """A controller bug: full current after 4 s."""
 
+        name = "runaway"
+
         def start(self, output_a: float, setpoint_n: float, est: Estimate) -> None:
             inner.start(output_a, setpoint_n, est)
 

@@ -130,6 +130,8 @@ def _runaway(rig: Rig) -> None:
 class _Runaway:
     """A controller bug: full current from now on."""
 
+    name = "runaway"
+
     def __init__(self, inner: ForceController) -> None:
         self.inner = inner
 
