@@ -26,12 +26,14 @@ import queue
 import threading
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Protocol
+from dataclasses import dataclass, fields, replace
+from typing import Any, Protocol
 
 from .clock import Clock
 from .config import AppConfig
 from .control.base import ForceController, clamp
+from .control.model_informed import ModelInformed
+from .control.pid import ForcePid, PidGains
 from .driver import AkMotor
 from .errors import BusError, EncodeError, QddError
 from .estimation.kalman import Estimate, ForceEstimator
@@ -41,6 +43,8 @@ from .plant.ft300 import ForceSample
 from .protocol import make_set_origin
 from .safety.faults import Fault, Trip
 from .safety.interlocks import Interlocks
+from .safety.limits import BOUNDS as SAFETY_BOUNDS
+from .safety.limits import SafetyConfig
 from .safety.machine import SafetyMachine, Verdict
 from .safety.selftest import self_test
 from .safety.states import ENERGISED, State
@@ -58,6 +62,9 @@ GC_EVERY_TICKS = 1000
 TRACK_TICKS = 64  # the probe's recent places, to find where it was at an FT300 sample
 MAX_DT_S = 0.1  # beyond this the loop is not running: the status timeout trips first
 
+PARAM_PREFIX = "param:"
+#: Upper bounds for gains set at run time (a typo must not become a violent loop).
+GAIN_MAX = {"control.kp": 5.0, "control.ki": 200.0, "control.kd": 0.5}
 COMMANDS = ("arm", "disarm", "set_force", "release", "retract", "estop", "reset", "set_zero")
 
 
@@ -108,6 +115,11 @@ class Appliance:
         self.model = model or nominal_model(cfg, motor.profile)
         self.estimator = estimator or build_estimator(cfg, self.model, motor.profile)
         self.controller = controller or build_controller(cfg, self.model)
+        # fused: a sensorless twin of the estimator, so the FT300 can be doubted
+        self._shadow = (build_estimator(replace(cfg, control=replace(
+            cfg.control, feedback="sensorless")), self.model, motor.profile)
+            if cfg.control.feedback == "fused" else None)
+        self._shadow_force = math.nan
         self.machine = SafetyMachine()
         self.fused = cfg.control.feedback == "fused" or cfg.control.controller == "paper"
         self.interlocks = Interlocks(
@@ -147,6 +159,7 @@ class Appliance:
         self._arm_refused = ""
         self._missed = 0
         self._max_a = min(cfg.control.max_current_a, motor.profile.current_limit_a)
+        self._params = self._param_table()
 
     # --- reading ------------------------------------------------------------------
 
@@ -165,15 +178,86 @@ class Appliance:
         loop's thread and must not block. Unknown commands are refused there, too."""
         self._commands.put((command, value, reply))
 
+    def submit_param(self, key: str, value: float, reply: Reply | None = None) -> None:
+        """Queue a parameter set (a dotted config key, see :meth:`parameters`) for the
+        next tick. It is checked against the same bounds as configuration, applied
+        bumplessly, and answered through ``reply`` (on the loop's thread)."""
+        self._commands.put((PARAM_PREFIX + key, value, reply))
+
+    def parameters(self) -> dict[str, float]:
+        """Every tunable parameter and its value now (safe to call from any thread)."""
+        return dict(self._params)
+
     def _drain(self, now: float) -> None:
         while True:
             try:
                 name, value, reply = self._commands.get_nowait()
             except queue.Empty:
                 return
-            verdict = self._execute(name, value, now)
+            if name.startswith(PARAM_PREFIX):
+                verdict = self._set_param(name[len(PARAM_PREFIX):], value)
+            else:
+                verdict = self._execute(name, value, now)
             if reply is not None:
                 reply(verdict)
+
+    def _param_table(self) -> dict[str, float]:
+        s = self.cfg.safety
+        table = {f"safety.{f.name}": float(getattr(s, f.name)) for f in fields(s)
+                 if f.name in SAFETY_BOUNDS}
+        table["control.force_n"] = self.setpoint_n
+        gains = _pid_of(self.controller)
+        if gains is not None:
+            g = gains.gains
+            table.update({"control.kp": g.kp, "control.ki": g.ki, "control.kd": g.kd})
+        return table
+
+    def _set_param(self, key: str, value: float) -> Verdict:
+        if key not in self._params:
+            return Verdict.no(f"unknown parameter {key!r}")
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(
+                value):
+            return Verdict.no(f"{key}: must be a finite number, got {value!r}")
+        if key == "control.force_n":
+            verdict = self._set_force(value)
+        elif key.startswith("control."):
+            verdict = self._set_gain(key, float(value))
+        else:
+            verdict = self._set_safety(key.removeprefix("safety."), float(value))
+        if verdict.accepted:
+            self._params = self._param_table()
+        return verdict
+
+    def _set_gain(self, key: str, value: float) -> Verdict:
+        pid = _pid_of(self.controller)
+        if pid is None:
+            return Verdict.no(f"{key}: the {self.controller.name} controller has fixed gains")
+        if not 0.0 <= value <= GAIN_MAX[key]:
+            return Verdict.no(f"{key}: must be within 0 .. {GAIN_MAX[key]:g}, got {value:g}")
+        g = pid._pending or pid.gains
+        name = key.removeprefix("control.")
+        pid.set_gains(PidGains(**{**{"kp": g.kp, "ki": g.ki, "kd": g.kd}, name: value}))
+        return Verdict.ok("applied bumplessly at the next tick")
+
+    def _set_safety(self, name: str, value: float) -> Verdict:
+        lo, hi = SAFETY_BOUNDS[name]
+        key = f"safety.{name}"
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            return Verdict.no(f"{key}: must be within {lo:g} .. {hi:g}, got {value:g}"
+                              if lo is not None and hi is not None else
+                              f"{key}: out of bounds ({lo}, {hi}), got {value:g}")
+        old = self.cfg.safety
+        typed: float | int = int(value) if isinstance(getattr(old, name), int) else value
+        if isinstance(typed, int) and typed != value:
+            return Verdict.no(f"{key}: must be a whole number, got {value:g}")
+        changes: dict[str, Any] = {name: typed}
+        new = replace(old, **changes)
+        problem = _safety_problem(new, self.cfg.geometry.travel_m, self.setpoint_n)
+        if problem:
+            return Verdict.no(f"{key}: {problem}")
+        self.cfg = replace(self.cfg, safety=new)
+        self.interlocks.configure(new)
+        return Verdict.ok()
 
     def _execute(self, name: str, value: float, now: float) -> Verdict:
         m = self.machine
@@ -197,7 +281,7 @@ class Appliance:
             if verdict.accepted:
                 self.interlocks.reset(now)
                 if not self.estimator.healthy():
-                    self.estimator.restart(now)
+                    self._restart_estimators(now)
             return verdict
         if name == "set_force":
             return self._set_force(value)
@@ -226,8 +310,13 @@ class Appliance:
         except QddError as exc:
             return Verdict.no(f"set zero failed: {exc}")
         self.interlocks.reset(self.clock.now())  # the encoder jumps to zero: not a glitch
-        self.estimator.restart(self.clock.now())
+        self._restart_estimators(self.clock.now())
         return Verdict.ok()
+
+    def _restart_estimators(self, now: float) -> None:
+        self.estimator.restart(now)
+        if self._shadow is not None:
+            self._shadow.restart(now)
 
     def _arm_refusal(self) -> str | None:
         s = self.cfg.safety
@@ -270,12 +359,19 @@ class Appliance:
             status = None
             self.interlocks.bus_result(False)
         self.estimator.advance(self._sent[1], dt)  # the filter runs one period behind
+        shadow = self._shadow
+        if shadow is not None:
+            shadow.advance(self._sent[1], dt)
         self._new_status = status is not None
         if status is not None:
             x = status.position_rad * self._r
             if self.interlocks.encoder_plausible(x):
                 self._x, self._v = x, status.velocity_rad_s * self._r
                 self.estimator.update_encoder(self._x, self._v, dt)
+                if shadow is not None:
+                    shadow.update_encoder(self._x, self._v, dt)
+        if shadow is not None:
+            self._shadow_force = shadow.estimate(self._sent[0], dt).force_n
         for s in self.force_source.poll():
             self.estimator.update_force(s.force_n, s.t_measured)
             if math.isfinite(s.force_n):
@@ -337,7 +433,8 @@ class Appliance:
             ft_pair_min_n=pair, ft_age_s=now - self._last_ft_time,
             ft_ref_n=self._ft_ref[0], ft_ref_x_m=self._ft_ref[1],
             position_m=est.position_m, velocity_m_s=est.velocity_m_s,
-            estimator_ok=self.estimator.healthy(), missed=self._missed)
+            estimator_ok=self.estimator.healthy(), missed=self._missed,
+            model_force_n=self._shadow_force, ft_latest_n=self._last_two_ft[1])
 
     def _auto_arm(self, now: float) -> None:
         refusal = self._arm_refusal()
@@ -469,7 +566,7 @@ class Appliance:
         if st is not None:
             self._x = st.position_rad * self._r
             self.interlocks.encoder_plausible(self._x)
-        self.estimator.restart(now)  # the first status initialises it
+        self._restart_estimators(now)  # the first status initialises them
         if self.cfg.control.auto_arm and self.machine.state is State.STANDBY:
             self._auto_arm_until = now + AUTO_ARM_WAIT_S
 
@@ -575,3 +672,26 @@ class Appliance:
             rate_hz=sched.stats.rate_hz, missed=sched.stats.missed,
             faults=int(self.machine.faults | self.interlocks.warnings),
         )
+
+
+def _pid_of(controller: ForceController) -> ForcePid | None:
+    """The tunable PID inside a controller, if it has one."""
+    if isinstance(controller, ForcePid):
+        return controller
+    if isinstance(controller, ModelInformed):
+        return controller.pid
+    return None
+
+
+def _safety_problem(s: SafetyConfig, travel_m: float, setpoint_n: float) -> str:
+    """The cross-checks config applies, for a parameter set at run time."""
+    if s.travel_max_m > travel_m:
+        return f"travel_max_m must be inside the rail (<= {travel_m:g} m)"
+    if s.travel_min_m >= s.travel_max_m:
+        return "travel_min_m must be below travel_max_m"
+    if s.temp_derate_c >= s.temp_trip_c:
+        return "temp_derate_c must be below temp_trip_c"
+    if setpoint_n > s.setpoint_max_n():
+        return (f"the force setpoint {setpoint_n:g} N would be above the limit less the "
+                f"margin ({s.setpoint_max_n():g} N)")
+    return ""

@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 import uuid
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -124,3 +125,39 @@ def test_bus_loss_trips_and_firmware_timeout_stops_motor() -> None:
         clock.advance(0.001)
     assert abs(plant.state.current_a) < 0.01  # ...until its 1 s command timeout
     assert plant.firmware.counters.timeouts == 1
+
+
+@pytest.mark.parametrize("where", ["estimator", "controller", "force source", "interlocks",
+                                   "state machine"])
+def test_an_exception_in_any_module_still_ends_at_zero_current(where: str) -> None:
+    _, app, plant, clock = _setup()
+
+    def boom(*_args: object, **_kwargs: object) -> object:
+        if clock.now() > 3.0:
+            raise RuntimeError(f"a bug in the {where}")
+        return real(*_args, **_kwargs)
+
+    if where == "controller":  # a slotted dataclass: wrap it instead of patching it
+
+        class Broken:
+            name = "broken"
+
+            def __init__(self, inner: Any) -> None:
+                self.start, self.step = inner.start, inner.step
+
+        app.controller = Broken(app.controller)  # type: ignore[assignment]
+    target, name = {"estimator": (app.estimator, "estimate"),
+                    "controller": (app.controller, "step"),
+                    "force source": (app.force_source, "poll"),
+                    "interlocks": (app.interlocks, "assess"),
+                    "state machine": (app.machine, "context")}[where]
+    real = getattr(target, name)
+    setattr(target, name, boom)
+    with pytest.raises(RuntimeError, match=where):
+        app.run(threading.Event(), duration_s=6.0)
+    assert app.state is State.FAULT and app.machine.faults & Fault.SOFTWARE
+    assert app.motor.last_command is not None
+    assert app.motor.last_command.data == b"\x00\x00\x00\x00"
+    for _ in range(3):
+        clock.advance(0.001)
+    assert abs(plant.state.current_a) < 0.05

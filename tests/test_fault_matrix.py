@@ -24,11 +24,7 @@ from qdd_appliance.safety.states import State
 CFG = load_config("configs/sim.toml", env={})
 PROFILE = load_profile(CFG.motor.profile)
 ROWS = rows(CFG, PROFILE)
-KNOWN_FAILING = {
-    "ft300-reads-zero": "a dead FT300 streaming zeros is caught by the current/FT disagreement "
-                        "after ~140 ms, by which time the true force has passed the limit "
-                        "(15.75 N); the residual is too slow (stiction hides ~3.5 N)",
-}
+KNOWN_FAILING: dict[str, str] = {}  # row name -> why (an xfail that must not pass)
 
 
 @pytest.mark.parametrize("row", [

@@ -407,6 +407,8 @@ def test_clear_restores_a_healthy_plant(make_bench: MakeBench) -> None:
     f.ft_spike_samples = 10
     f.ft_nan_samples = 10
     f.freeze_status = True
+    f.ft_gain = 0.0
+    f.board_heat_c_per_s = 5.0
     changed = {fl.name for fl in fields(FaultHooks)
                if getattr(f, fl.name) != getattr(FaultHooks(), fl.name)}
     assert changed == {fl.name for fl in fields(FaultHooks)}  # every hook was set

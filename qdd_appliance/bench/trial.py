@@ -142,7 +142,7 @@ def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case) -> TrialResu
         rows: list[tuple[float, float, float]] = []
 
         def record(t: float) -> None:
-            if t >= t0:
+            if t0 <= t < t1:  # not the stop's fade-out after the window
                 est = app.estimate
                 rows.append((t, plant.state.contact_n, est.force_n if est else math.nan))
 

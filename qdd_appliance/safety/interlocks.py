@@ -15,6 +15,7 @@
 | bus | consecutive failed sends | trip, zero (the firmware timeout is the backstop) |
 | estimator | non-finite or exploding covariance | trip, zero |
 | FT300 disagreement | the current model's residual against the FT300 | debounce, release |
+| FT300 implausible | the sensorless estimate well above the FT300 | debounce, zero |
 | FT300 dropout | no sample in fused mode | trip, release |
 | deadlines | a burst of missed deadlines | trip, zero |
 
@@ -26,6 +27,13 @@ rest, with k_max the stiffest tissue assumed (``safety.tissue_stiffness_max_n_pe
 Within ``safety.force_guard_band_n`` of the limit the bound first governs: no more
 push than holds the present force, so friction and the tissue brake the probe; past
 the limit, the loop trips before the force gets there.
+
+The FT300 plausibility check runs a second, sensorless estimator (current and
+encoder only) beside the fused one: when it says the tissue carries more than
+``safety.ft_disagree_n`` above what the FT300 reads, for ``CONSISTENCY_DEBOUNCE_S``,
+the sensor is lying (a dead sensor streaming zeros, a broken cable) and the force
+controller is pushing blind: trip, zero current. Only that direction is checked: an
+FT300 reading too high makes the controller back off, which is safe.
 
 Each check is a method taking plain values and the time; :meth:`Interlocks.assess`
 runs them in order and returns the first trip. Nothing here allocates on a good tick.
@@ -41,22 +49,32 @@ from .faults import Fault, Trip
 from .limits import SafetyConfig
 from .states import ENERGISED, State
 
+CONSISTENCY_TAU_S = 0.02  # low-pass of both forces in the FT300 plausibility check
+CONSISTENCY_DEBOUNCE_S = 0.02
+CONSISTENCY_SETTLE_S = 0.3  # judged from this long after contact (not the contact transient)
+
 
 class Interlocks:
     def __init__(self, cfg: SafetyConfig, *, rate_hz: float, fused: bool,
                  moving_mass_kg: float = 0.7, force_per_amp: float = 9.7,
                  error_name: dict[int, str] | None = None) -> None:
-        self.cfg = cfg
         self.force_per_amp = force_per_amp
         self.push_cap_a = math.inf  # the stopping bound's governor (see the module)
-        self.stop_impedance = math.sqrt(cfg.tissue_stiffness_max_n_per_m * moving_mass_kg)
+        self.moving_mass_kg = moving_mass_kg
+        self.rate_hz = rate_hz
         self.period = 1.0 / rate_hz
         self.fused = fused
-        self.status_timeout_s = cfg.status_timeout_s(rate_hz)
+        self.configure(cfg)
         self._error_name = error_name or {}
         self.derate = 1.0  # current-limit factor (temperature)
         self.warnings = Fault.NONE  # conditions that derate or warn without a trip
         self.reset()
+
+    def configure(self, cfg: SafetyConfig) -> None:
+        """New thresholds (a parameter set): the debounces carry on."""
+        self.cfg = cfg
+        self.stop_impedance = math.sqrt(cfg.tissue_stiffness_max_n_per_m * self.moving_mass_kg)
+        self.status_timeout_s = cfg.status_timeout_s(self.rate_hz)
 
     def reset(self, now: float = 0.0) -> None:
         """Forget every debounce (at start and after a fault reset)."""
@@ -68,6 +86,12 @@ class Interlocks:
         self._frozen_key: tuple[float, float, float, float] | None = None
         self._frozen_since = now
         self._misses: deque[tuple[float, int]] = deque()
+        self._model_lp = math.nan  # low-passed sensorless force estimate
+        self._ft_lp = math.nan
+        self._lp_t = math.nan
+        self._lie_since = math.inf
+        self._contact_since = math.inf
+        self.plausibility_excess_n = -math.inf  # how close the check came (diagnostics)
         self._missed_base = 0
         self.bus_errors = 0
         self.glitches_total = 0
@@ -101,7 +125,8 @@ class Interlocks:
                force_n: float, force_rate_n_s: float, residual_n: float,
                ft_pair_min_n: float, ft_age_s: float, ft_ref_n: float, ft_ref_x_m: float,
                position_m: float,
-               velocity_m_s: float, estimator_ok: bool, missed: int) -> Trip | None:
+               velocity_m_s: float, estimator_ok: bool, missed: int,
+               model_force_n: float = math.nan, ft_latest_n: float = math.nan) -> Trip | None:
         """The first interlock that trips this tick, or None. Updates :attr:`derate`."""
         c = self.cfg
         energised = state in ENERGISED
@@ -144,9 +169,46 @@ class Interlocks:
                 return trip
             if self.fused:
                 trip = self._ft(now, residual_n, ft_age_s)
+                if state is not State.IN_CONTACT:
+                    self._contact_since = math.inf
+                elif self._contact_since == math.inf:
+                    self._contact_since = now
+                if trip is None:
+                    trip = self._ft_plausible(now, model_force_n, ft_latest_n, ft_age_s)
                 if trip is not None:
                     return trip
+        else:
+            self._lp_t = math.nan  # the filters restart with the next energised tick
         return self._deadlines(now, missed)
+
+    def _ft_plausible(self, now: float, model_n: float, ft_n: float,
+                      ft_age_s: float) -> Trip | None:
+        """The sensorless estimate (current and encoder only) against the FT300 (module)."""
+        if math.isnan(self._lp_t) or not (math.isfinite(ft_n) and math.isfinite(model_n)):
+            self._lp_t, self._model_lp, self._ft_lp = now, model_n, ft_n
+            self._lie_since = math.inf
+            return None
+        dt = now - self._lp_t
+        self._lp_t = now
+        if dt <= 0.0:
+            return None
+        a = dt / (CONSISTENCY_TAU_S + dt)
+        self._model_lp += a * (model_n - self._model_lp)
+        if ft_age_s <= 0.5 * self.cfg.ft_dropout_s:
+            self._ft_lp += a * (ft_n - self._ft_lp)
+        excess = self._model_lp - self._ft_lp - self.cfg.ft_disagree_n
+        settled = now - self._contact_since >= CONSISTENCY_SETTLE_S
+        if settled:
+            self.plausibility_excess_n = max(self.plausibility_excess_n, excess)
+        if excess > 0.0 and settled:
+            if self._lie_since == math.inf:
+                self._lie_since = now
+            if now - self._lie_since >= CONSISTENCY_DEBOUNCE_S:
+                return Trip(Fault.FT_DISAGREE, f"current and encoder say {self._model_lp:.1f} N "
+                            f"but the FT300 reads {self._ft_lp:.1f} N", self._model_lp)
+        else:
+            self._lie_since = math.inf
+        return None
 
     def _temperature(self, temp_c: float) -> Trip | None:
         c = self.cfg
