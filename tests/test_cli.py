@@ -16,6 +16,8 @@ from qdd_appliance import protocol
 from qdd_appliance.profiles import load_profile
 from qdd_appliance.protocol import CanFrame
 
+from .realtime import RELAXED
+
 ROOT = Path(__file__).resolve().parent.parent
 QDD = [sys.executable, "-m", "qdd_appliance"]
 PROF = load_profile("ak60-6-servo")
@@ -65,9 +67,7 @@ def test_signal_stops_real_time_run_at_zero_current(tmp_path: Path, sig: int) ->
     log = tmp_path / "rt.asc"
     # this test is about the signal path, not timing: a loaded machine must not trip it
     proc = subprocess.Popen([*QDD, "run", "--can-log", str(log), "-q",
-                             "--set", "safety.status_timeout_periods=500",
-                             "--set", "safety.ft_dropout_s=1.0",
-                             "--set", "safety.deadline_burst=500",
+                             *RELAXED,
                              "--set", "safety.force_limit_n=19.9"], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(4.0)  # let it approach and press (no timing is asserted)

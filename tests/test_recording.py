@@ -26,6 +26,8 @@ from qdd_appliance.recording import (
     read_state,
 )
 
+from .realtime import RELAXED
+
 ROOT = Path(__file__).resolve().parent.parent
 QDD = [sys.executable, "-m", "qdd_appliance"]
 PROF = load_profile("ak60-6-servo")
@@ -125,8 +127,7 @@ def test_record_in_blf(tmp_path: Path) -> None:
 def test_real_time_record_is_written_by_the_main_thread(tmp_path: Path) -> None:
     out = tmp_path / "rt"
     # about the recording, not timing: a loaded machine must not trip the run
-    r = _qdd("record", "--duration", "1", "-q", "--set", "safety.status_timeout_periods=500",
-             "--set", "safety.ft_dropout_s=1.0", "--set", "safety.deadline_burst=500", str(out))
+    r = _qdd("record", "--duration", "1", "-q", *RELAXED, str(out))
     assert r.returncode == 0, r.stderr
     meta = json.loads((out / "meta.json").read_text())
     assert meta["clock"] == "monotonic" and meta["rows_dropped"] == 0
