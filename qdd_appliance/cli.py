@@ -23,7 +23,7 @@ import click
 from . import __version__
 from .appliance import Snapshot
 from .candump import DumpPrinter, dump_bus
-from .config import AppConfig, collect_config, load_config
+from .config import AppConfig, collect_config, with_persisted
 from .errors import ConfigError, QddError
 from .exitcodes import EXIT_CONFIG, exit_code
 from .heartbeat import Heartbeat
@@ -60,7 +60,7 @@ def _load(config_path: str, sets: Sequence[str], extra: Sequence[Override] = ()
           ) -> tuple[AppConfig, FirmwareProfile]:
     """The layered configuration and its firmware profile, or exit 2 naming every problem."""
     try:
-        cfg = load_config(config_path, overrides=[*sets, *extra])
+        cfg = with_persisted(config_path, overrides=[*sets, *extra], say=_say)
         return cfg, load_profile(cfg.motor.profile)
     except QddError as exc:
         _fail(exc)

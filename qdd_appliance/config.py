@@ -12,14 +12,16 @@ from __future__ import annotations
 
 import os
 import sys
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 from .bus import ALLOWED_INTERFACES, BusConfig
 from .errors import ConfigError
 from .layered import LayeredTable, Override, Problems, apply_overrides, env_overrides, set_overrides
+from .link.service_config import LinkServiceConfig
+from .link.session import LinkConfig
 from .plant.disturbance import MOTIONS
 from .plant.params import PlantParams, parse_plant_params
 from .profiles import load_profile
@@ -97,6 +99,19 @@ class Ft300Config:
 
 
 @dataclass(frozen=True, slots=True)
+class LinkSection:
+    """``[link]``: the zenoh side (endpoints, profile, TLS) and the MAVLink side (ids,
+    rates, timeouts, signing, the parameter store) of the remote link."""
+
+    session: LinkConfig = field(default_factory=LinkConfig)
+    service: LinkServiceConfig = field(default_factory=LinkServiceConfig)
+
+    @property
+    def enabled(self) -> bool:
+        return self.session.enabled
+
+
+@dataclass(frozen=True, slots=True)
 class AppConfig:
     source: str = "<defaults>"
     bus: BusConfig = field(default_factory=BusConfig)
@@ -107,6 +122,7 @@ class AppConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
     ft300: Ft300Config = field(default_factory=Ft300Config)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    link: LinkSection = field(default_factory=LinkSection)
     #: The overrides applied over the file, as ``origin: key=value`` (for logs and records).
     overrides: tuple[str, ...] = ()
 
@@ -150,6 +166,42 @@ def load_config(path: str | Path, *, env: Mapping[str, str] | None = None,
     return cfg
 
 
+PERSISTED = "persisted"
+
+
+def with_persisted(path: str | Path, *, env: Mapping[str, str] | None = None,
+                   overrides: Sequence[str | Override] = (),
+                   say: Callable[[str], None] = lambda _: None) -> AppConfig:
+    """:func:`load_config`, then the link's persisted parameters (``link.params_path``)
+    layered between the file and the environment. A persisted value that is now
+    refused (the bounds changed, a key was renamed) is dropped and reported through
+    ``say``, not fatal: the device must start."""
+    cfg = load_config(path, env=env, overrides=overrides)
+    store_path = cfg.link.service.params_path
+    if not store_path:
+        return cfg
+    from .link.params import ParamStore  # the link's store; config reads only its pairs
+
+    store = ParamStore(store_path)
+    pairs = store.load()
+    for problem in store.problems:
+        say(f"parameter store: {problem}")
+    origin = f"{PERSISTED} {store_path}"
+    kept = [Override(key, text, origin) for key, text in pairs]
+    while kept:
+        cfg2, problems = collect_config(path, env=env, overrides=overrides, persisted=kept)
+        bad = {pr.key for pr in problems if pr.source == origin}
+        if not problems:
+            return cfg2
+        if not bad:  # the persisted values are fine; something else is wrong
+            raise ConfigProblems(problems)
+        for pr in problems:
+            if pr.source == origin:
+                say(f"parameter store: dropped {pr}")
+        kept = [o for o in kept if o.key not in bad]
+    return cfg
+
+
 def check_config(path: str | Path, *, env: Mapping[str, str] | None = None,
                  overrides: Sequence[str | Override] = ()) -> list[ConfigError]:
     """Every problem with a configuration (empty: it is good)."""
@@ -160,7 +212,8 @@ def check_config(path: str | Path, *, env: Mapping[str, str] | None = None,
 
 
 def collect_config(path: str | Path, *, env: Mapping[str, str] | None = None,
-                   overrides: Sequence[str | Override] = ()
+                   overrides: Sequence[str | Override] = (),
+                   persisted: Sequence[Override] = ()
                    ) -> tuple[AppConfig, list[ConfigError]]:
     """The configuration and every problem found. Where a value is wrong its default
     stands in, so the config is usable for best-effort work (``qdd safe-stop``)
@@ -168,13 +221,16 @@ def collect_config(path: str | Path, *, env: Mapping[str, str] | None = None,
 
     ``overrides`` are ``section.key=value`` strings (``--set``) or ready
     :class:`~qdd_appliance.layered.Override` values (``--force``); they win over ``env``.
+    ``persisted`` (parameters an operator set over the link, kept across reboots) sit
+    between the file and ``env``.
     """
     p = find_config(path)
     data = load_toml(p)
     layered = env_overrides(os.environ if env is None else env)
     ready = [o for o in overrides if isinstance(o, Override)]
     sets, errors = set_overrides(o for o in overrides if isinstance(o, str))
-    return _collect(data, source=str(p), overrides=[*layered, *sets, *ready], errors=errors)
+    return _collect(data, source=str(p), overrides=[*persisted, *layered, *sets, *ready],
+                    errors=errors)
 
 
 def parse_config(data: dict[str, Any], *, source: str,
@@ -201,10 +257,12 @@ def _collect(data: Mapping[str, Any], *, source: str, overrides: Sequence[Overri
     model = _model(root.table("model", optional=True))
     ft300 = _ft300(root.table("ft300", optional=True))
     safety = parse_safety(root.table("safety", optional=True), travel_m=geometry.travel_m)
+    link = _link(root.table("link", optional=True))
     root.done()
     _cross_check(root, bus, motor, sim, control, ft300, safety)
     applied = tuple(f"{o.origin}: {o.key}={o.text}" for o in overrides)
-    cfg = AppConfig(source, bus, motor, geometry, sim, control, model, ft300, safety, applied)
+    cfg = AppConfig(source, bus, motor, geometry, sim, control, model, ft300, safety, link,
+                    applied)
     return cfg, list(problems.items)
 
 
@@ -345,6 +403,53 @@ def _cross_check(root: LayeredTable, bus: BusConfig, motor: MotorConfig, sim: Si
     if control.max_current_a > peak and not p.any_of("control.max_current_a"):
         root.report("control.max_current_a",
                     f"must not exceed the profile's peak current {peak:g} A")
+
+
+def _link(t: LayeredTable) -> LinkSection:
+    values: dict[str, dict[str, Any]] = {"session": {}, "service": {}}
+    for part, cls in (("session", LinkConfig), ("service", LinkServiceConfig)):
+        for f in fields(cls):
+            if not t.has(f.name):
+                continue
+            default = getattr(cls(), f.name)
+            if isinstance(default, bool):
+                values[part][f.name] = t.boolean(f.name, default)
+            elif isinstance(default, int):
+                values[part][f.name] = t.integer(f.name, default)
+            elif isinstance(default, float):
+                values[part][f.name] = t.number(f.name, default)
+            elif isinstance(default, tuple):
+                values[part][f.name] = _strings(t, f.name)
+            else:
+                values[part][f.name] = t.string(f.name, "")
+    t.done()
+    before = len(t.problems)
+    try:
+        session = LinkConfig(**values["session"])
+    except ConfigError as exc:
+        if len(t.problems) == before:
+            t.report(exc.key.removeprefix("link.") or "enabled",
+                     exc.message.removeprefix(f"{exc.key}: "))
+        session = LinkConfig()
+    try:
+        service = LinkServiceConfig(**values["service"])
+    except ConfigError as exc:
+        if len(t.problems) == before:
+            t.report(exc.key.removeprefix("link.") or "enabled",
+                     exc.message.removeprefix(f"{exc.key}: "))
+        service = LinkServiceConfig()
+    return LinkSection(session, service)
+
+
+def _strings(t: LayeredTable, name: str) -> tuple[str, ...]:
+    """A list of strings; from an override, comma-separated text."""
+    raw = t._get(name, [])
+    if isinstance(raw, str):
+        raw = [part.strip() for part in raw.split(",") if part.strip()]
+    if not isinstance(raw, list) or not all(isinstance(x, str) for x in raw):
+        t.report(name, f"must be a list of strings, got {raw!r}")
+        return ()
+    return tuple(raw)
 
 
 def _optional(t: Table, name: str) -> float | None:

@@ -25,7 +25,7 @@ from .tomlread import Table
 ENV_PREFIX = "QDD_"
 #: Sections an environment variable can name, longest first (``sim.plant`` before ``sim``).
 ENV_SECTIONS = ("sim.plant", "bus", "motor", "geometry", "control", "sim", "model", "ft300",
-                "safety")
+                "safety", "link")
 
 Kind = Literal["number", "integer", "boolean", "string", "table"]
 T = TypeVar("T")

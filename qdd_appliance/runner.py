@@ -123,6 +123,9 @@ def run_session(cfg: AppConfig, profile: FirmwareProfile, opts: RunOptions,
             force, cfg = _force_source(stack, cfg, profile, clock, say)
             app = Appliance(cfg, motor, force, clock)
             result.app = app
+            if cfg.link.enabled:  # an operator can reset a FAULT: the run stays up for it
+                app.exit_on_fault = False
+                observers = [*observers, _open_link(stack, cfg, say)]
             for obs in observers:
                 obs.attach(app)
             result.reason = _drive(app, stop, opts, observers, show)
@@ -145,6 +148,18 @@ def _flush(obs: Observer, result: RunResult) -> None:
     except QddError as exc:
         if result.code == EXIT_OK:
             result.reason, result.code = f"error: {exc}", exit_code(exc)
+
+
+def _open_link(stack: ExitStack, cfg: AppConfig, say: Callable[[str], None]) -> Observer:
+    """The remote link, closed when the run ends (after the loop's zero current)."""
+    from .link.service import LinkService  # zenoh and pymavlink only when the link is on
+
+    service = LinkService(cfg.link.session, cfg.link.service, say=say)
+    service.start()
+    stack.callback(service.close)
+    say(f"link: device {cfg.link.session.device!r} on zenoh "
+        f"({cfg.link.session.profile} profile)")
+    return service
 
 
 def open_on(stack: ExitStack, cfg: AppConfig) -> can.BusABC:

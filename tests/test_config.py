@@ -261,3 +261,34 @@ def test_run_refuses_a_bad_environment_variable() -> None:
                        timeout=60, env={"PATH": "/usr/bin:/bin", "QDD_CONTROL_FORCE_N": "-1"})
     assert r.returncode == 2
     assert "environment QDD_CONTROL_FORCE_N:control.force_n: must be >= 0.0" in r.stderr
+
+
+def test_link_section_parses_and_names_bad_keys() -> None:
+    cfg = load_config(SIM, env={"QDD_LINK_CONNECT": "tcp/127.0.0.1:1,tcp/127.0.0.1:2"},
+                      overrides=["link.enabled=true", "link.probe_rate_hz=50"])
+    assert cfg.link.enabled and cfg.link.session.connect == ("tcp/127.0.0.1:1",
+                                                             "tcp/127.0.0.1:2")
+    assert cfg.link.service.probe_rate_hz == 50.0
+    assert _check(SIM, "link.device=a/b")[0].startswith("--set:link.device: 'a/b' is not")
+    assert _check(SIM, "link.probe_rate_hz=5000") == [
+        "--set:link.probe_rate_hz: must be a number above 0 and at most 1000, got 5000.0"]
+    assert _check(SIM, "link.colour=blue") == ["--set:link.colour: unknown key"]
+
+
+def test_persisted_parameters_sit_between_file_and_environment(tmp_path: Path) -> None:
+    from qdd_appliance.config import with_persisted
+
+    store = tmp_path / "params.toml"
+    store.write_text("[safety]\nforce_limit_n = 12.5\nvelocity_limit_m_s = 9.0\n"
+                     "[control]\nforce_n = 6.0\n")
+    said: list[str] = []
+    sets = [f"link.params_path={store}"]
+    cfg = with_persisted(SIM, env={}, overrides=sets, say=said.append)
+    assert cfg.safety.force_limit_n == 12.5 and cfg.control.force_n == 6.0
+    # a persisted value past its bound is dropped and reported, the rest kept
+    assert cfg.safety.velocity_limit_m_s == 0.25
+    assert any("velocity_limit_m_s" in s for s in said)
+    # the environment and --set still win over what was persisted
+    cfg = with_persisted(SIM, env={"QDD_CONTROL_FORCE_N": "4"},
+                         overrides=[*sets, "safety.force_limit_n=14"])
+    assert cfg.control.force_n == 4.0 and cfg.safety.force_limit_n == 14.0

@@ -1,0 +1,179 @@
+"""Telemetry messages from the appliance's plain values: pure builders, time passed in.
+
+- :class:`Sample`: what the control loop hands over at the probe-state rate (three
+  references: the tick's snapshot, the estimate, the motor's last status);
+- :func:`probe_state` (QDD_PROBE_STATE), :func:`loop_stats` (QDD_LOOP_STATS),
+  :func:`sys_status` (SYS_STATUS);
+- :func:`event_cause`, :func:`event_message` and :func:`event_severity`: a state
+  machine :class:`~..safety.states.Event` as QDD_EVENT and its STATUSTEXT;
+- :class:`Interval`: the running summary QDD_HIGH_LATENCY reports.
+
+``t_s`` arguments are seconds since the appliance started (``time_boot_*`` fields).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ..appliance import Snapshot
+from ..estimation.kalman import Estimate
+from ..loop import LoopStats
+from ..protocol.status import MotorStatus
+from ..safety.states import Event, State
+from .dialect import qdd as mav2
+from .frames import boot_ms, boot_us, event, high_latency
+
+_SENSORS = mav2.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+
+
+@dataclass(frozen=True, slots=True)
+class Sample:
+    """One probe-state sample, as the loop hands it over (no copying, no packing)."""
+
+    snapshot: Snapshot
+    estimate: Estimate | None
+    status: MotorStatus | None
+
+
+def state_of(phase: str) -> int:
+    """The QDD_STATE of a snapshot's ``phase`` (a State name)."""
+    try:
+        return int(State[phase])
+    except KeyError:
+        return int(State.FAULT)
+
+
+def _std(var: float) -> float:
+    return math.sqrt(var) if math.isfinite(var) and var >= 0.0 else math.nan
+
+
+def probe_state(t_s: float, s: Sample) -> mav2.MAVLink_qdd_probe_state_message:
+    snap, est = s.snapshot, s.estimate
+    return mav2.MAVLink_qdd_probe_state_message(
+        time_boot_us=boot_us(t_s), force_setpoint=snap.setpoint_n, force=snap.force_n,
+        force_std=_std(est.force_var) if est else math.nan,
+        force_ft=snap.measured_force_n, position=snap.position_mm,
+        velocity=est.velocity_m_s * 1000.0 if est else math.nan,
+        position_std=_std(est.position_var) * 1000.0 if est else math.nan,
+        current_cmd=snap.current_a,
+        current=s.status.current_a if s.status is not None else math.nan,
+        temperature=snap.temperature_c, state=state_of(snap.phase),
+        fault_flags=snap.faults & 0xFFFFFFFF, loop_rate=snap.rate_hz,
+        missed_deadlines=min(max(snap.missed, 0), 0xFFFFFFFF))
+
+
+def loop_stats(t_s: float, stats: LoopStats | None, *, telemetry_drops: int
+               ) -> mav2.MAVLink_qdd_loop_stats_message:
+    """QDD_LOOP_STATS; what the loop does not measure (percentiles, CAN load) is NaN."""
+    nan = math.nan
+    rate = stats.rate_hz if stats else nan
+    missed = stats.missed if stats else 0
+    late_us = stats.max_late_s * 1e6 if stats else nan
+    return mav2.MAVLink_qdd_loop_stats_message(
+        boot_ms(t_s), rate, min(missed, 0xFFFFFFFF), nan, nan, late_us, nan, nan, nan, nan,
+        min(telemetry_drops, 0xFFFFFFFF))
+
+
+def sys_status(*, healthy: bool, drop_rate: float, errors_comm: int, refused: int,
+               telemetry_drops: int) -> mav2.MAVLink_sys_status_message:
+    """SYS_STATUS: the motor outputs as the one sensor (healthy unless in FAULT),
+    ``drop_rate`` (0..1) of telemetry, frames refused by the codec, commands refused."""
+    def u16(n: int) -> int:
+        return min(max(n, 0), 0xFFFF)
+    return mav2.MAVLink_sys_status_message(
+        _SENSORS, _SENSORS, _SENSORS if healthy else 0, 0, 0xFFFF, -1, -1,
+        u16(round(drop_rate * 10000)), u16(errors_comm), u16(refused), u16(telemetry_drops),
+        0, 0)
+
+
+# -- events -----------------------------------------------------------------------------
+
+def event_cause(ev: Event) -> int:
+    """The QDD_EVENT_CAUSE of a state machine event."""
+    cause, a, b = ev.cause, ev.from_state, ev.to_state
+    if a is State.BOOT:
+        return mav2.QDD_EVENT_CAUSE_SELFTEST
+    if b is State.FAULT or "then FAULT" in cause or "link lost" in cause:
+        return mav2.QDD_EVENT_CAUSE_FAULT
+    if a is State.FAULT and b is State.STANDBY:
+        return mav2.QDD_EVENT_CAUSE_RESET
+    if a is State.ARMED and b is State.IN_CONTACT:
+        return mav2.QDD_EVENT_CAUSE_CONTACT
+    if "fade-out" in cause or "stopped" in cause or "duration reached" in cause:
+        return mav2.QDD_EVENT_CAUSE_SHUTDOWN
+    if a is State.RELEASING and b is State.STANDBY:
+        return mav2.QDD_EVENT_CAUSE_RELEASED
+    if "operator" in cause or "armed" in cause:
+        return mav2.QDD_EVENT_CAUSE_COMMAND
+    return mav2.QDD_EVENT_CAUSE_UNKNOWN
+
+
+def event_text(ev: Event) -> str:
+    if ev.from_state is ev.to_state:
+        return f"{ev.to_state.name}: {ev.cause}"
+    return f"{ev.from_state.name}->{ev.to_state.name}: {ev.cause}"
+
+
+def event_severity(ev: Event) -> int:
+    """MAV_SEVERITY of the event's STATUSTEXT."""
+    if ev.to_state is State.FAULT and ev.from_state is not State.FAULT:
+        return mav2.MAV_SEVERITY_CRITICAL
+    if event_cause(ev) == mav2.QDD_EVENT_CAUSE_FAULT:
+        return mav2.MAV_SEVERITY_ERROR
+    if ev.from_state is ev.to_state:
+        return mav2.MAV_SEVERITY_NOTICE
+    return mav2.MAV_SEVERITY_INFO
+
+
+def event_message(t_s: float, ev: Event) -> mav2.MAVLink_qdd_event_message:
+    """QDD_EVENT for ``ev``; its ``seq`` counts from 1 (the machine's from 0)."""
+    return event(t_s, (ev.seq + 1) & 0xFFFFFFFF, from_state=int(ev.from_state),
+                 to_state=int(ev.to_state), fault_flags=ev.faults & 0xFFFFFFFF,
+                 cause=event_cause(ev), text=event_text(ev), value=ev.value,
+                 force=ev.force_n, position=ev.position_mm)
+
+
+# -- the high-latency summary -------------------------------------------------------------
+
+@dataclass(slots=True)
+class Interval:
+    """Force mean and maximum and the events since the last QDD_HIGH_LATENCY."""
+
+    force_sum: float = 0.0
+    force_n: int = 0
+    force_max: float = math.nan
+    events: int = 0
+    last_event_seq: int = 0
+
+    def add_sample(self, force_n: float) -> None:
+        if math.isfinite(force_n):
+            self.force_sum += force_n
+            self.force_n += 1
+            self.force_max = force_n if math.isnan(self.force_max) else max(self.force_max,
+                                                                             force_n)
+
+    def add_event(self, ev: Event) -> None:
+        self.events += 1
+        self.last_event_seq = (ev.seq + 1) & 0xFFFFFFFF
+
+    def message(self, t_s: float, last: Sample | None, *, last_command: tuple[int, int, int]
+                ) -> mav2.MAVLink_qdd_high_latency_message:
+        """The summary, then a fresh interval (``last_event_seq`` is kept)."""
+        snap = last.snapshot if last is not None else None
+        cmd, rid, result = last_command
+        msg = high_latency(
+            t_s, state=state_of(snap.phase) if snap else int(State.BOOT),
+            fault_flags=(snap.faults & 0xFFFFFFFF) if snap else 0,
+            force_setpoint=snap.setpoint_n if snap else math.nan,
+            force_mean=self.force_sum / self.force_n if self.force_n else math.nan,
+            force_max=self.force_max, position_mm=snap.position_mm if snap else math.nan,
+            temperature_c=snap.temperature_c if snap else math.nan, events=self.events,
+            last_event_seq=self.last_event_seq, last_command=cmd, last_command_id=rid,
+            last_command_result=result)
+        self.force_sum, self.force_n, self.force_max, self.events = 0.0, 0, math.nan, 0
+        return msg
+
+
+__all__ = ["Interval", "Sample", "event_cause", "event_message", "event_severity",
+           "event_text", "loop_stats", "probe_state", "state_of", "sys_status"]
