@@ -30,7 +30,7 @@ from dataclasses import dataclass, fields, replace
 from typing import Any, Protocol
 
 from .clock import Clock
-from .config import AppConfig
+from .config import GAIN_BOUNDS, AppConfig
 from .control.base import ForceController, clamp
 from .control.model_informed import ModelInformed
 from .control.pid import ForcePid, PidGains
@@ -64,7 +64,7 @@ MAX_DT_S = 0.1  # beyond this the loop is not running: the status timeout trips 
 
 PARAM_PREFIX = "param:"
 #: Upper bounds for gains set at run time (a typo must not become a violent loop).
-GAIN_MAX = {"control.kp": 5.0, "control.ki": 200.0, "control.kd": 0.5}
+GAIN_MAX = {f"control.{k}": v for k, v in GAIN_BOUNDS.items()}
 COMMANDS = ("arm", "disarm", "set_force", "release", "retract", "estop", "reset", "set_zero")
 
 
@@ -322,6 +322,8 @@ class Appliance:
         s = self.cfg.safety
         if self.motor.status_age() > self.interlocks.status_timeout_s:
             return "no recent motor status"
+        if not self.link_ok:
+            return "no operator on the link"
         if not s.travel_min_m - s.end_zone_m <= self._x <= s.travel_max_m - s.end_zone_m:
             return (f"probe at {self._x * 1000:.1f} mm, outside the soft travel "
                     f"{s.travel_min_m * 1000:g} .. {(s.travel_max_m - s.end_zone_m) * 1000:g} mm")

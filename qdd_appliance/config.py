@@ -452,8 +452,13 @@ def _strings(t: LayeredTable, name: str) -> tuple[str, ...]:
     return tuple(raw)
 
 
+#: The gains' upper bounds (the appliance's run-time GAIN_MAX: a typo must not make a
+#: violent loop, from a file any more than from the link).
+GAIN_BOUNDS = {"kp": 5.0, "ki": 200.0, "kd": 0.5}
+
+
 def _optional(t: Table, name: str) -> float | None:
-    return t.number(name, min=0.0) if t.has(name) else None
+    return t.number(name, min=0.0, max=GAIN_BOUNDS.get(name)) if t.has(name) else None
 
 
 def check_profile_fit(cfg: AppConfig, peak_current_a: float) -> None:

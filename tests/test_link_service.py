@@ -523,12 +523,9 @@ def test_without_operators_the_link_counts_as_ok_unless_required(
         rig.app.submit("arm", reply=verdicts.append)
     lax.wait_state(State.ARMED)
     strict.wait_state(State.STANDBY)
-    assert [v.accepted for v in verdicts] == [True, True]
-    # the appliance does not refuse to arm, but its link-loss policy releases at once
-    causes = [(e.to_state, e.cause) for e in strict.app.machine.events][1:]
-    assert causes[0] == (State.ARMED, "armed by operator")
-    assert causes[1] == (State.RELEASING, "operator link lost: release")
-    assert causes[-1][0] is State.STANDBY
+    assert [(v.accepted, v.reason) for v in verdicts] == [
+        (True, ""), (False, "no operator on the link")]
+    assert all(e.to_state is not State.ARMED for e in strict.app.machine.events)
 
 
 @pytest.mark.parametrize(("changes", "key"), [
