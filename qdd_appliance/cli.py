@@ -439,5 +439,9 @@ except ModuleNotFoundError as exc:
 else:
     main.add_command(_bench)
 
+from .cli_link import register as register_link_commands  # noqa: E402 (after main exists)
+
+register_link_commands(main)
+
 if __name__ == "__main__":
     main()

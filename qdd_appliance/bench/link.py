@@ -1,0 +1,214 @@
+"""``qdd bench link``: the remote link on loopback: telemetry latency and drops, command
+round trip.
+
+Every measurement uses two real zenoh sessions in this process on 127.0.0.1 (one
+listens on a free port, the other connects; multicast scouting off), so both ends
+read one monotonic clock.
+
+- Telemetry, at each rate (100 and 1000 Hz): a publisher thread offers
+  QDD_PROBE_STATE frames on absolute deadlines through the appliance's own
+  :class:`~qdd_appliance.link.outbox.Outbox` (best effort, drop-on-full), each
+  stamped with its send time (``time_boot_us``) and numbered (``missed_deadlines``
+  carries the sample number); an operator's
+  :class:`~qdd_appliance.link.monitor.Monitor` receives. Latency is receive time
+  minus send time; drops are frames offered and never received (the outbox's own
+  refusals are reported apart).
+- Command round trip: :meth:`Operator.send_command` (``set-force``, accepted in any
+  state, alternating 5.0 / 5.5 N) against the real
+  :class:`~qdd_appliance.link.service.LinkService` attached to an
+  :class:`~qdd_appliance.appliance.Appliance` running its real-time loop on the
+  virtual plant, so each round trip includes the wait for the next control tick
+  (the loop executes commands) and the service thread's 10 ms cycle at worst. The
+  loop's missed deadlines during that run are reported too.
+
+Wall-clock numbers: a benchmark, never a test.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import threading
+import time
+import uuid
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from ..appliance import Appliance
+from ..bus import open_bus
+from ..clock import MonotonicClock
+from ..config import AppConfig
+from ..driver import AkMotor
+from ..link import frames, keys
+from ..link.dialect import qdd as mav2
+from ..link.operator import Operator
+from ..link.outbox import Outbox
+from ..link.session import LinkConfig, open_session
+from ..plant.sim import RealtimePlantThread
+from ..profiles import FirmwareProfile
+from ..simulation import make_plant
+
+DEVICE = "bench"
+SETTLE_S = 0.5  # after the last frame, wait this long for stragglers
+WARMUP_S = 10.0
+
+
+def _free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def _ms(values: list[float]) -> dict[str, float | None]:
+    if not values:
+        return {"median": None, "p99": None, "max": None}
+    a = np.asarray(values) * 1e3
+    return {"median": round(float(np.median(a)), 3),
+            "p99": round(float(np.percentile(a, 99)), 3), "max": round(float(a.max()), 3)}
+
+
+def _probe(n: int, sent_s: float) -> mav2.MAVLink_qdd_probe_state_message:
+    return mav2.MAVLink_qdd_probe_state_message(
+        frames.boot_us(sent_s), 5.0, 5.0, 0.1, math.nan, 40.0, 0.0, 0.01, 0.2, 0.2, 25.0,
+        mav2.QDD_STATE_IN_CONTACT, 0, 1000.0, n)
+
+
+def telemetry_latency(rate_hz: float, seconds: float) -> dict[str, Any]:
+    """Latency and drops of QDD_PROBE_STATE at ``rate_hz`` for ``seconds``."""
+    ep = _free_endpoint()
+    key = keys.device_keys(DEVICE).telemetry("QDD_PROBE_STATE")
+    codec = frames.MavCodec(1, 25)
+    with open_session(LinkConfig(listen=(ep,))) as session:
+        outbox = Outbox(session)
+        outbox.start()
+        with Operator(LinkConfig(connect=(ep,)), name="bench-monitor", passive=True) as op, \
+                op.monitor([DEVICE], history=False) as mon:
+            _warm_up(outbox, codec, key, mon)
+            before = outbox.stats()
+            sent: list[float] = []
+            pub = threading.Thread(target=_publish, args=(outbox, codec, key, rate_hz,
+                                                         seconds, sent), daemon=True)
+            pub.start()
+            latency: dict[int, float] = {}
+            end = math.inf
+            while time.monotonic() < end:
+                if not pub.is_alive() and end == math.inf:
+                    end = time.monotonic() + SETTLE_S
+                r = mon.get(0.05)
+                if r is not None and isinstance(r.msg, mav2.MAVLink_qdd_probe_state_message):
+                    latency.setdefault(r.msg.missed_deadlines,
+                                       r.t - r.msg.time_boot_us / 1e6)
+            after = outbox.stats()
+        outbox.stop()
+    n = len(sent)
+    got = [v for k, v in latency.items() if 0 <= k < n]
+    return {"rate_hz": rate_hz, "seconds": seconds, "sent": n,
+            "achieved_rate_hz": round(n / max(1e-9, sent[-1] - sent[0]), 1) if n > 1 else 0.0,
+            "received": len(got), "dropped": n - len(got),
+            "outbox_dropped": after.dropped - before.dropped,
+            "latency_ms": _ms(got)}
+
+
+def _warm_up(outbox: Outbox, codec: frames.MavCodec, key: str, mon: Any) -> None:
+    """Offer frames until one arrives: the publisher is declared and the route is up."""
+    deadline = time.monotonic() + WARMUP_S
+    while time.monotonic() < deadline:
+        outbox.offer(key, codec.pack(_probe(1 << 31, time.monotonic())))
+        r = mon.get(0.05)
+        if r is not None:
+            while mon.get(0.1) is not None:  # drain the warm-up frames
+                pass
+            return
+    raise RuntimeError("no telemetry crossed loopback within 10 s")
+
+
+def _publish(outbox: Outbox, codec: frames.MavCodec, key: str, rate_hz: float,
+             seconds: float, sent: list[float]) -> None:
+    period = 1.0 / rate_hz
+    t0 = time.monotonic()
+    for k in range(int(seconds * rate_hz)):
+        wake = t0 + k * period
+        if (ahead := wake - time.monotonic()) > 0:
+            time.sleep(ahead)
+        now = time.monotonic()
+        outbox.offer(key, codec.pack(_probe(k, now)))
+        sent.append(now)
+
+
+def command_round_trip(cfg: AppConfig, profile: FirmwareProfile, commands: int
+                       ) -> dict[str, Any]:
+    """``commands`` set-force round trips against LinkService + Appliance in real time."""
+    from ..link.service import LinkService, LinkServiceConfig  # the appliance side
+
+    cfg = replace(cfg, bus=replace(cfg.bus, channel=f"linkbench-{uuid.uuid4().hex}"),
+                  control=replace(cfg.control, auto_arm=False))
+    ep = _free_endpoint()
+    host_bus, plant_bus = open_bus(cfg.bus), open_bus(cfg.bus)
+    stop = threading.Event()
+    rtts: list[float] = []
+    results: dict[str, int] = {}
+    attempts = 0
+    try:
+        clock = MonotonicClock()
+        plant = make_plant(cfg, plant_bus, profile)
+        app = Appliance(cfg, AkMotor(host_bus, profile, cfg.motor.motor_id, clock=clock.now),
+                        plant.ft300, clock)
+        app.exit_on_fault = False
+        service = LinkService(LinkConfig(device=DEVICE, listen=(ep,)), LinkServiceConfig())
+        service.attach(app)
+        with RealtimePlantThread(plant):
+            loop = threading.Thread(target=app.run, args=(stop,),
+                                    kwargs={"on_tick": service.on_tick}, daemon=True)
+            loop.start()
+            with Operator(LinkConfig(connect=(ep,)), name="bench-operator") as op:
+                op.attach(DEVICE)
+                op.send_command(DEVICE, "set-force", 5.0, timeout=2.0)  # routes up
+                for i in range(commands):
+                    res = op.send_command(DEVICE, "set-force", 5.0 + 0.5 * (i % 2),
+                                          timeout=1.0, retries=3)
+                    results[res.outcome] = results.get(res.outcome, 0) + 1
+                    attempts += res.attempts
+                    if res.accepted:
+                        rtts.append(res.rtt_s)
+            stop.set()
+            loop.join(5.0)
+        service.close()
+        stats = app.last_loop_stats
+    finally:
+        stop.set()
+        host_bus.shutdown()
+        plant_bus.shutdown()
+    missed = None if stats is None else round(
+        100.0 * stats.missed / max(1, stats.ticks + stats.missed), 4)
+    return {"target": "LinkService + Appliance, real-time loop on the virtual plant",
+            "commands": commands, "results": results, "attempts": attempts,
+            "rtt_ms": _ms(rtts), "loop_missed_pct": missed}
+
+
+def run_link_bench(cfg: AppConfig, profile: FirmwareProfile, *,
+                   rates: tuple[float, ...] = (100.0, 1000.0), seconds: float = 5.0,
+                   commands: int = 200) -> dict[str, Any]:
+    return {"telemetry": [telemetry_latency(r, seconds) for r in rates],
+            "command": command_round_trip(cfg, profile, commands)}
+
+
+def table(result: dict[str, Any]) -> str:
+    """``qdd bench link`` for people."""
+    def ms(d: dict[str, Any]) -> str:
+        return f"median {d['median']} ms, p99 {d['p99']} ms, max {d['max']} ms"
+
+    lines = []
+    for t in result["telemetry"]:
+        lines.append(f"telemetry {t['rate_hz']:>6g} Hz: {t['received']}/{t['sent']} received, "
+                     f"{t['dropped']} dropped ({t['outbox_dropped']} by the outbox); "
+                     f"latency {ms(t['latency_ms'])}")
+    c = result["command"]
+    lines.append(f"command round trip ({c['target']}): {c['commands']} commands, "
+                 f"{c['results']}, {c['attempts']} sends; {ms(c['rtt_ms'])}; "
+                 f"loop missed {c['loop_missed_pct']} %")
+    return "\n".join(lines)
+
+
+__all__ = ["command_round_trip", "run_link_bench", "table", "telemetry_latency"]

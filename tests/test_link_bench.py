@@ -1,0 +1,19 @@
+"""``qdd bench link`` runs end to end (structure only: its numbers are wall-clock)."""
+
+from __future__ import annotations
+
+from qdd_appliance.bench.link import command_round_trip, table, telemetry_latency
+from qdd_appliance.config import load_config
+from qdd_appliance.profiles import load_profile
+
+
+def test_bench_link_measures_telemetry_and_round_trips() -> None:
+    tel = telemetry_latency(200.0, 0.3)
+    assert tel["sent"] == 60 and tel["received"] + tel["dropped"] == 60
+    assert tel["received"] > 0 and tel["latency_ms"]["median"] > 0
+    cfg = load_config("configs/sim.toml", env={})
+    cmd = command_round_trip(cfg, load_profile(cfg.motor.profile), 3)
+    assert cmd["results"] == {"ACCEPTED": 3} and cmd["rtt_ms"]["median"] > 0
+    assert "LinkService" in cmd["target"]
+    text = table({"telemetry": [tel], "command": cmd})
+    assert "telemetry    200 Hz" in text and "command round trip" in text

@@ -1,0 +1,125 @@
+"""The operator client and ``qdd cmd / param / monitor`` end to end against the real
+LinkService and an Appliance on the virtual plant, over zenoh on loopback.
+
+One rig (tests/linkrig.py: the appliance in paced lockstep on a thread) serves the
+whole module; the test that arms runs last.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from qdd_appliance.appliance import Appliance
+from qdd_appliance.cli_link import EXIT_OK, EXIT_REFUSED, link_cli
+from qdd_appliance.link.dialect import qdd as mav2
+from qdd_appliance.link.frames import SigningConfig
+from qdd_appliance.link.monitor import Received
+from qdd_appliance.link.operator import Operator, float32
+from qdd_appliance.link.service import LinkService
+from qdd_appliance.link.session import LinkConfig
+from qdd_appliance.safety.states import State
+
+from .linkrig import WAIT_S, linked_appliance
+
+KEY = bytes(range(32))
+
+
+@dataclass
+class Rig:
+    endpoint: str
+    device: str
+    app: Appliance
+    service: LinkService
+    op: Operator
+
+
+@pytest.fixture(scope="module")
+def rig() -> Iterator[Rig]:
+    with linked_appliance(signing_key=KEY) as la:
+        op = Operator(LinkConfig(connect=(la.endpoint,)), name="e2e",
+                      signing=SigningConfig(KEY, link_id=9))
+        op.attach(la.device)
+        try:
+            yield Rig(la.endpoint, la.device, la.app, la.service, op)
+        finally:
+            op.close()
+
+
+def _heartbeat(rig: Rig, state: int) -> Received:
+    with rig.op.monitor([rig.device]) as mon:
+        deadline = time.monotonic() + WAIT_S
+        while time.monotonic() < deadline:
+            r = mon.get(0.1)
+            if r is not None and isinstance(r.msg, mav2.MAVLink_heartbeat_message) \
+                    and r.msg.custom_mode == state:
+                return r
+    raise AssertionError(f"no HEARTBEAT in state {state}")
+
+
+def _cli(rig: Rig, *args: str) -> tuple[int, str, str]:
+    res = CliRunner().invoke(link_cli, [*args, "--connect", rig.endpoint])
+    return res.exit_code, res.stdout, res.stderr
+
+
+def test_monitor_and_qdd_monitor_see_the_standby_appliance(rig: Rig) -> None:
+    hb = _heartbeat(rig, mav2.QDD_STATE_STANDBY).msg
+    assert isinstance(hb, mav2.MAVLink_heartbeat_message)
+    assert hb.system_status == mav2.MAV_STATE_STANDBY
+    assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 25)
+    code, out, err = _cli(rig, "monitor", "--once", "--device", rig.device)
+    assert code == EXIT_OK, err
+    assert out.startswith(rig.device) and "STANDBY" in out and "safe" in out
+
+
+def test_parameters_list_get_set_and_a_refusal(rig: Rig) -> None:
+    names = [p.name for p in rig.op.param_list(rig.device)]
+    assert "CTL_FORCE" in names and "SAF_FORCE_LIM" in names
+    limit = rig.op.param_get(rig.device, "SAF_FORCE_LIM")
+    refused = rig.op.param_set(rig.device, "SAF_FORCE_LIM", 50.0)
+    assert not refused.accepted and refused.value == limit.value and refused.text
+    force = rig.op.param_set(rig.device, "CTL_FORCE", 4.5)
+    assert force.accepted and force.value == float32(4.5)
+    assert rig.app.setpoint_n == pytest.approx(4.5)
+
+
+def test_a_refused_command_and_a_repeated_request_id(rig: Rig) -> None:
+    res = rig.op.send_command(rig.device, "set-force", 500, timeout=2.0)
+    assert res.result == mav2.MAV_RESULT_DENIED and res.reason == mav2.QDD_CMD_REASON_RANGE
+    assert f"#{res.request_id}" in res.text and "refused" in res.text
+    with Operator(LinkConfig(connect=(rig.endpoint,)), name="dup", passive=True,
+                  signing=SigningConfig(KEY, link_id=10), request_ids=lambda: 4242) as dup:
+        first = dup.send_command(rig.device, "set-force", 6.0, timeout=2.0)
+        again = dup.send_command(rig.device, "set-force", 7.0, timeout=2.0)  # same id
+    assert first.accepted and again.accepted and again.request_id == 4242
+    assert rig.app.setpoint_n == 6.0  # the repeat was answered, not executed
+
+
+def test_unsigned_commands_get_no_answer(rig: Rig) -> None:
+    before = rig.service.stats().codec.unsigned
+    with Operator(LinkConfig(connect=(rig.endpoint,)), name="nokey", passive=True) as op:
+        res = op.send_command(rig.device, "estop", timeout=0.3, retries=1)
+    assert res.result is None and rig.app.state is State.STANDBY
+    assert rig.service.stats().codec.unsigned >= before + 2
+
+
+def test_qdd_cmd_arms_and_the_heartbeat_goes_active(rig: Rig, tmp_path: Path) -> None:
+    key = tmp_path / "link.key"
+    key.write_text(KEY.hex())
+    code, _, err = _cli(rig, "cmd", rig.device, "reset", "--signing-key", str(key),
+                        "--timeout", "2")
+    assert code == EXIT_REFUSED and "DENIED" in err  # nothing to reset in STANDBY
+    code, out, err = _cli(rig, "cmd", rig.device, "arm", "5", "--signing-key", str(key),
+                          "--timeout", "2")
+    assert code == EXIT_OK, err
+    assert "ACCEPTED" in out
+    hb = _heartbeat(rig, mav2.QDD_STATE_ARMED).msg
+    assert isinstance(hb, mav2.MAVLink_heartbeat_message)
+    assert hb.system_status == mav2.MAV_STATE_ACTIVE
+    assert hb.base_mode & mav2.MAV_MODE_FLAG_SAFETY_ARMED
+    assert rig.app.state in (State.ARMED, State.IN_CONTACT)
