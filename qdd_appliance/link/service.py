@@ -484,9 +484,13 @@ class LinkService:
 
     def _submit(self, token: int, step: Step) -> None:
         assert self._app is not None
-        put = self._replies.put
-        self._app.submit(step.command, step.value,
-                         reply=lambda verdict: put(_CmdReply(token, verdict)))
+        put, wake = self._replies.put, self._wake.set
+
+        def reply(verdict: Verdict) -> None:  # the loop's thread: one put, one flag
+            put(_CmdReply(token, verdict))
+            wake()  # answer now, not at the service thread's next 10 ms cycle
+
+        self._app.submit(step.command, step.value, reply=reply)
 
     def _send_ack(self, ack: Ack) -> None:
         self._offer(self.keys.ack, ack.message(), "ack")
@@ -541,10 +545,11 @@ class LinkService:
                              f"PARAM_SET refused: {parsed}", "ack")
             return
         entry, value = parsed
-        put, params = self._replies.put, app.parameters
+        put, params, wake = self._replies.put, app.parameters, self._wake.set
 
         def reply(verdict: Verdict) -> None:  # the loop's thread: one dict copy, one put
             put(_ParamReply(entry, value, verdict, params().get(entry.key, math.nan)))
+            wake()
 
         app.submit_param(entry.key, value, reply=reply)
 
