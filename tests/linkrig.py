@@ -21,7 +21,7 @@ from qdd_appliance.clock import LockstepClock
 from qdd_appliance.config import load_config
 from qdd_appliance.driver import AkMotor
 from qdd_appliance.link.service import LinkService, LinkServiceConfig
-from qdd_appliance.link.session import LinkConfig
+from qdd_appliance.link.session import LinkConfig, Profile
 from qdd_appliance.profiles import load_profile
 from qdd_appliance.simulation import make_plant
 
@@ -40,8 +40,8 @@ class LinkedAppliance:
 
 
 @contextlib.contextmanager
-def linked_appliance(*, signing_key: bytes | None = None,
-                     status_rate_hz: float = 4.0) -> Iterator[LinkedAppliance]:
+def linked_appliance(*, signing_key: bytes | None = None, status_rate_hz: float = 4.0,
+                     profile: Profile = "normal") -> Iterator[LinkedAppliance]:
     cfg = load_config("configs/sim.toml", env={})
     cfg = replace(cfg, bus=replace(cfg.bus, channel=f"rig-{uuid.uuid4().hex}"),
                   control=replace(cfg.control, auto_arm=False),
@@ -57,7 +57,7 @@ def linked_appliance(*, signing_key: bytes | None = None,
     app.exit_on_fault = False  # a linked appliance waits in FAULT for a reset
     device, endpoint = f"rig{uuid.uuid4().hex[:8]}", f"tcp/127.0.0.1:{free_port()}"
     service = LinkService(
-        LinkConfig(device=device, listen=(endpoint,)),
+        LinkConfig(device=device, listen=(endpoint,), profile=profile),
         LinkServiceConfig(signing_key=None if signing_key is None else signing_key.hex(),
                           status_rate_hz=status_rate_hz))
     stop = threading.Event()
