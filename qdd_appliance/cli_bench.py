@@ -61,16 +61,39 @@ def bench_force(config_path: str, as_json: bool, plot_dir: str | None, motion: s
 
 @bench.command("loop")
 @click.option("--config", "-c", "config_path", default="configs/sim.toml", show_default=True)
+@click.option("--set", "sets", multiple=True, metavar="SECTION.KEY=VALUE",
+              help="Override one config value (repeatable), as for qdd run.")
 @click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
 @click.option("--seconds", type=click.FloatRange(1.0, 600.0), default=30.0, show_default=True)
-@click.option("--rt", is_flag=True, help="Ask for SCHED_FIFO (root or CAP_SYS_NICE).")
-def bench_loop(config_path: str, as_json: bool, seconds: float, rt: bool) -> None:
-    """The real-time loop at its configured rate with the plant in-process."""
-    from .bench.loop import run_loop_bench
+@click.option("--rt", is_flag=True,
+              help="SCHED_FIFO for the control loop only (root or CAP_SYS_NICE).")
+@click.option("--plant", "plant_mode", type=click.Choice(["process", "thread"]),
+              default="process", show_default=True,
+              help="Where the virtual plant runs: a child process on an inter-process CAN "
+                   "bus, or a thread of this process on python-can's virtual bus.")
+@click.option("--pin/--no-pin", default=True, show_default=True,
+              help="With --plant process: the loop on the last CPU, the plant on the others.")
+@click.option("--plant-rt", is_flag=True,
+              help="With --plant process: SCHED_FIFO for the plant too, below the loop "
+                   "(a plant that is never starved, like a motor).")
+def bench_loop(config_path: str, sets: tuple[str, ...], as_json: bool, seconds: float,
+               rt: bool, plant_mode: str, pin: bool, plant_rt: bool) -> None:
+    """The real-time loop at its configured rate against the virtual plant.
 
-    cfg, profile = _load(config_path)
+    Ctrl-C ends the run early (fade-out, zero current) and still reports."""
+    from .bench.loop import run_loop_bench
+    from .cli import _load as load
+    from .cli import _stop_on_signals
+
+    if plant_mode == "thread" and plant_rt:
+        raise click.UsageError("--plant-rt needs --plant process")
+    cfg, profile = load(config_path, sets)
     sys.setswitchinterval(0.0005)  # let the loop thread win the GIL within half a period
-    result = run_loop_bench(cfg, profile, seconds=seconds, realtime=rt)
+    result = run_loop_bench(cfg, profile, seconds=seconds, realtime=rt,
+                            plant="thread" if plant_mode == "thread" else "process", pin=pin,
+                            plant_realtime=plant_rt, stop=_stop_on_signals())
+    if sets:
+        result["overrides"] = list(sets)
     if as_json:
         click.echo(json.dumps(result, indent=1))
     else:
@@ -101,3 +124,25 @@ def bench_faults(config_path: str, as_json: bool, only: tuple[str, ...]) -> None
         click.echo(table(results))
     if not all(r.passed for r in results):
         sys.exit(1)
+
+
+@bench.command("link")
+@click.option("--config", "-c", "config_path", default="configs/sim.toml", show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
+@click.option("--seconds", type=click.FloatRange(0.5, 600.0), default=5.0, show_default=True,
+              help="Telemetry run per rate.")
+@click.option("--commands", type=click.IntRange(1, 100000), default=200, show_default=True,
+              help="Command round trips.")
+def bench_link(config_path: str, as_json: bool, seconds: float, commands: int) -> None:
+    """The remote link on loopback: telemetry latency and drops at 100 and 1000 Hz, and the
+    command round trip against a real appliance."""
+    from .bench.link import run_link_bench, table
+
+    cfg, profile = _load(config_path)
+    sys.setswitchinterval(0.0005)
+    result = run_link_bench(cfg, profile, seconds=seconds, commands=commands)
+    if as_json:
+        click.echo(json.dumps({"command": "qdd bench link " + " ".join(sys.argv[3:]),
+                               **result}, indent=1))
+    else:
+        click.echo(table(result))

@@ -1,9 +1,20 @@
-"""``qdd bench loop``: the real-time loop at 1 kHz with the plant in-process.
+"""``qdd bench loop``: the real-time loop at 1 kHz against the virtual plant.
 
 Measures what the loop achieves on this machine in real time: rate, missed
 deadlines, period jitter, the control path's compute time per cycle, CAN traffic
 and bus load. The numbers are wall-clock measurements, so they belong to a
 benchmark, never to a test.
+
+The plant runs where :attr:`LoopOptions.plant` says:
+
+- ``"process"`` (the default): in a child process on an
+  :class:`~qdd_appliance.plant.ipcbus.IpcBus`, so the loop's process holds only
+  the appliance, as on the Pi, where the plant is the motor on the CAN bus. By
+  default the loop is pinned to the last CPU and the plant to the others, as the
+  Pi's unit pins the loop to core 3 (else the scheduler likes to wake the plant on
+  the loop's CPU, right after each command);
+- ``"thread"``: in a thread of the loop's own process on python-can's ``virtual``
+  bus, sharing its GIL (the first version of this benchmark).
 """
 
 from __future__ import annotations
@@ -12,77 +23,190 @@ import os
 import threading
 import time
 import uuid
-from dataclasses import replace
-from typing import Any
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal
 
+import can
 import numpy as np
 
-from ..appliance import Appliance
+from ..appliance import Appliance, ForceSource
 from ..bus import open_bus
 from ..clock import MonotonicClock
 from ..config import AppConfig
 from ..driver import AkMotor
+from ..plant.process import PlantProcess
 from ..plant.sim import RealtimePlantThread
 from ..profiles import FirmwareProfile
+from ..safety.states import State
 from ..simulation import make_plant
 
 #: Bits on the wire for one extended 8-byte data frame at worst-case stuffing
 #: (CAN 2.0B: 67 + 64 data bits, one stuff bit per 4 of the 98 stuffable).
 EXTENDED_FRAME_BITS = 160
 STANDARD_FRAME_BITS = 135
+RT_PRIORITY = 20  # the control loop with --rt
+PLANT_RT_PRIORITY = 10  # the plant process with --plant-rt: below the loop
+
+PlantMode = Literal["process", "thread"]
+PLANT_MODES: tuple[PlantMode, ...] = ("process", "thread")
 
 
-def _realtime_priority(priority: int) -> bool:
-    """SCHED_FIFO for the calling thread where the OS allows it (systemd grants it on the Pi)."""
+@dataclass(frozen=True, slots=True)
+class LoopOptions:
+    seconds: float = 30.0
+    realtime: bool = False  # SCHED_FIFO for the control loop's thread
+    plant: PlantMode = "process"
+    pin: bool = True  # process: the loop on the last CPU, the plant on the others
+    plant_realtime: bool = False  # process: SCHED_FIFO (below the loop) for the plant
+    stop: threading.Event | None = None  # set it to end the run early (Ctrl-C)
+
+
+def _realtime_priority(priority: int, pid: int = 0) -> bool:
+    """SCHED_FIFO for the calling thread (or ``pid``) where the OS allows it (systemd
+    grants it on the Pi)."""
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(priority))
     except (OSError, AttributeError):
         return False
     return True
 
 
-def run_loop_bench(cfg: AppConfig, profile: FirmwareProfile, *, seconds: float = 30.0,
-                   realtime: bool = False) -> dict[str, Any]:
-    cfg = replace(cfg, bus=replace(cfg.bus, channel=f"loopbench-{uuid.uuid4().hex}"))
+def _split_cpus() -> tuple[set[int], set[int]] | None:
+    """(the control loop's CPU, the plant's CPUs), or None on one CPU."""
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+    except (OSError, AttributeError):
+        return None
+    return ({cpus[-1]}, set(cpus[:-1])) if len(cpus) > 1 else None
+
+
+@contextmanager
+def _on_cpus(cpus: set[int] | None) -> Iterator[None]:
+    """The calling thread on ``cpus`` for the block (None: unchanged)."""
+    if cpus is None:
+        yield
+        return
+    before = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, cpus)
+    try:
+        yield
+    finally:
+        os.sched_setaffinity(0, before)
+
+
+class _Ticks:
+    """Each tick's start and compute time (tick start to command sent)."""
+
+    def __init__(self, n: int) -> None:
+        self.starts = np.zeros(n)
+        self.compute = np.zeros(n)
+        self.count = 0
+
+    def __call__(self, t: float) -> None:
+        k = self.count
+        if k < len(self.starts):
+            self.starts[k] = t
+            self.compute[k] = time.monotonic() - t
+            self.count = k + 1
+
+
+@dataclass(slots=True)
+class _Run:
+    app: Appliance
+    reason: str
+    wall_s: float
+    scheduler: str
+    frames: int = 0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def _run_appliance(cfg: AppConfig, profile: FirmwareProfile, bus: can.BusABC,
+                   force: ForceSource, opts: LoopOptions, ticks: _Ticks) -> _Run:
+    """The appliance's loop on this thread (SCHED_FIFO first, if asked and allowed)."""
     clock = MonotonicClock()
-    n = int(seconds * cfg.control.rate_hz) + 10
-    starts = np.zeros(n)
-    compute = np.zeros(n)
-    count = [0]
+    motor = AkMotor(bus, profile, cfg.motor.motor_id, clock=clock.now)
+    app = Appliance(cfg, motor, force, clock)
+    scheduler = "default scheduler"
+    # only the control loop asks for SCHED_FIFO, as on the Pi (where the plant is the
+    # real motor); the plant, started before, keeps the default scheduler
+    if opts.realtime and _realtime_priority(RT_PRIORITY):
+        scheduler = f"SCHED_FIFO {RT_PRIORITY} (control loop only)"
+    t0 = time.monotonic()
+    reason = app.run(opts.stop or threading.Event(), duration_s=opts.seconds, on_tick=ticks)
+    return _Run(app, reason, time.monotonic() - t0, scheduler)
+
+
+def _in_thread(cfg: AppConfig, profile: FirmwareProfile, opts: LoopOptions,
+               ticks: _Ticks) -> _Run:
+    cfg = replace(cfg, bus=replace(cfg.bus, channel=f"loopbench-{uuid.uuid4().hex}"))
     host_bus, plant_bus = open_bus(cfg.bus), open_bus(cfg.bus)
     try:
         plant = make_plant(cfg, plant_bus, profile)
-        motor = AkMotor(host_bus, profile, cfg.motor.motor_id, clock=clock.now)
-        app = Appliance(cfg, motor, plant.ft300, clock)
-
-        def on_tick(t: float) -> None:
-            k = count[0]
-            if k < n:
-                starts[k] = t
-                compute[k] = time.monotonic() - t
-                count[0] = k + 1
-
-        scheduler = "default scheduler"
         with RealtimePlantThread(plant):  # started first: the plant thread stays non-RT
-            # only the control loop asks for SCHED_FIFO, as on the Pi (where the plant
-            # is the real motor); the plant thread keeps the default scheduler
-            if realtime and _realtime_priority(20):
-                scheduler = "SCHED_FIFO 20 (control loop only)"
-            t0 = time.monotonic()
-            reason = app.run(threading.Event(), duration_s=seconds, on_tick=on_tick)
-            wall = time.monotonic() - t0
-        rx, tx = plant.firmware.counters.rx_valid, plant.firmware.counters.tx
-        stats = app.last_loop_stats
+            run = _run_appliance(cfg, profile, host_bus, plant.ft300, opts, ticks)
+        c = plant.firmware.counters
+        run.frames = c.rx_valid + c.tx
     finally:
         host_bus.shutdown()
         plant_bus.shutdown()
-    k = count[0]
-    period = np.diff(starts[:k]) * 1e3
-    nominal_ms = 1e3 / cfg.control.rate_hz
-    jitter = np.abs(period - nominal_ms)
-    frames = rx + tx
+    return run
+
+
+def _in_process(cfg: AppConfig, profile: FirmwareProfile, opts: LoopOptions,
+                ticks: _Ticks) -> _Run:
+    split = _split_cpus() if opts.pin else None
+    plant_sched = "default scheduler"
+    with PlantProcess(cfg, profile) as plant:  # started first: the child stays non-RT
+        pid = plant.pid
+        assert pid is not None
+        if split is not None:
+            os.sched_setaffinity(pid, split[1])
+        if opts.plant_realtime and _realtime_priority(PLANT_RT_PRIORITY, pid):
+            plant_sched = f"SCHED_FIFO {PLANT_RT_PRIORITY}"
+        with _on_cpus(split[0] if split else None):
+            run = _run_appliance(cfg, profile, plant.bus, plant.force, opts, ticks)
+        run.frames = plant.bus.frames_sent + plant.bus.frames_received
+    report = plant.report
+    run.extra = {
+        "loop_cpus": sorted(split[0]) if split else None,
+        "plant_cpus": sorted(split[1]) if split else None,
+        "plant_scheduler": plant_sched,
+        "plant_exit": ("no report" if report is None else report.error or "ok")
+        + f" (code {plant.exitcode})",
+        "plant_last_frame": str(report.last_received) if report and report.last_received
+        else None,
+        "ft300_samples": plant.force.received,
+        "ft300_dropped": report.ft_samples_dropped if report else None,
+    }
+    return run
+
+
+def run_loop_bench(cfg: AppConfig, profile: FirmwareProfile, *, seconds: float = 30.0,
+                   realtime: bool = False, plant: PlantMode = "process", pin: bool = True,
+                   plant_realtime: bool = False, stop: threading.Event | None = None
+                   ) -> dict[str, Any]:
+    """Run the appliance for ``seconds`` in real time (see :class:`LoopOptions`); every
+    figure as a dict."""
+    if plant not in PLANT_MODES:
+        raise ValueError(f"plant must be one of {PLANT_MODES}, got {plant!r}")
+    opts = LoopOptions(seconds, realtime, plant, pin, plant_realtime, stop)
+    ticks = _Ticks(int(seconds * cfg.control.rate_hz) + 10)
+    run = (_in_process if plant == "process" else _in_thread)(cfg, profile, opts, ticks)
+    return _summary(cfg, profile, run, ticks, plant)
+
+
+def _summary(cfg: AppConfig, profile: FirmwareProfile, run: _Run, ticks: _Ticks,
+             plant: PlantMode) -> dict[str, Any]:
+    k, wall, stats = ticks.count, run.wall_s, run.app.last_loop_stats
+    period = np.diff(ticks.starts[:k]) * 1e3
+    jitter = np.abs(period - 1e3 / cfg.control.rate_hz) if k > 1 else np.zeros(1)
+    compute = ticks.compute[:k] * 1e3 if k else np.zeros(1)
     bits = EXTENDED_FRAME_BITS if profile.ids.extended else STANDARD_FRAME_BITS
+    events = run.app.machine.events
     return {
+        "plant": plant,
         "rate_hz_target": cfg.control.rate_hz,
         "seconds": round(wall, 3),
         "ticks": int(k),
@@ -90,15 +214,19 @@ def run_loop_bench(cfg: AppConfig, profile: FirmwareProfile, *, seconds: float =
         "missed_deadlines": int(stats.missed) if stats else None,
         "missed_pct": round(100.0 * stats.missed / max(1, stats.ticks + stats.missed), 4)
         if stats else None,
-        "period_ms_median": round(float(np.median(period)), 4),
+        "period_ms_median": round(float(np.median(period)), 4) if k > 1 else None,
         "jitter_ms_median": round(float(np.median(jitter)), 4),
         "jitter_ms_p99": round(float(np.percentile(jitter, 99)), 4),
         "jitter_ms_max": round(float(jitter.max()), 4),
-        "compute_ms_median": round(float(np.median(compute[:k]) * 1e3), 4),
-        "compute_ms_p99": round(float(np.percentile(compute[:k], 99) * 1e3), 4),
-        "can_frames_per_s": round(frames / wall, 1),
-        "bus_load_pct_at_1mbit": round(100.0 * frames / wall * bits / 1e6, 2),
-        "scheduler": scheduler,
-        "exit": reason,
-        "phase_at_end": app.phase,
+        "compute_ms_median": round(float(np.median(compute)), 4),
+        "compute_ms_p99": round(float(np.percentile(compute, 99)), 4),
+        "can_frames_per_s": round(run.frames / wall, 1),
+        "bus_load_pct_at_1mbit": round(100.0 * run.frames / wall * bits / 1e6, 2),
+        "scheduler": run.scheduler,
+        "reached_contact": any(e.to_state is State.IN_CONTACT for e in events),
+        "faults": [e.cause for e in events if e.to_state is State.FAULT],
+        "exit": run.reason,
+        "phase_at_end": run.app.phase,
+        "last_command": str(run.app.motor.last_command),
+        **run.extra,
     }

@@ -1,0 +1,165 @@
+"""A python-can bus between two processes: one end of a Unix socket pair per node.
+
+:class:`IpcBus` is a :class:`can.BusABC` backend over one end of a connected
+``AF_UNIX`` / ``SOCK_SEQPACKET`` pair (:func:`socket_pair`): a CAN bus with two
+nodes on it. What one end sends, the other receives, in order, one datagram per
+frame (:data:`FRAME`, 22 bytes); a node does not receive its own frames. The pair has
+no address and no port, so no traffic can leave the host.
+
+- ``recv(timeout)`` waits at most ``timeout`` (``select``; 0 never blocks, None waits).
+- ``send(msg, timeout)`` waits at most ``timeout`` for room in the socket's buffer
+  (about :data:`SEND_BUFFER_BYTES`: thousands of frames), then raises.
+- Each frame is stamped ``time.time()`` when it is sent, like python-can's ``virtual``.
+- When the other end closes, ``recv`` and ``send`` raise :class:`can.CanOperationError`
+  and :attr:`IpcBus.peer_closed` is set: a closed peer never looks like a quiet bus.
+- ``shutdown()`` closes this end (the peer then sees the close); it is idempotent.
+
+Classic CAN only (up to 8 data bytes, 11- or 29-bit ids); every error is a
+:class:`can.CanOperationError`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import select
+import socket
+import struct
+import time
+
+import can
+import can.typechecking
+
+#: timestamp (s, f64), arbitration id (u32), flags (u8), dlc (u8), data (8 bytes, padded)
+FRAME = struct.Struct("<dIBB8s")
+FLAG_EXTENDED = 0x01
+FLAG_REMOTE = 0x02
+FLAG_ERROR = 0x04
+MAX_STANDARD_ID = 0x7FF
+MAX_EXTENDED_ID = 0x1FFF_FFFF
+#: asked for on both ends (the kernel doubles it, and caps it at net.core.wmem_max)
+SEND_BUFFER_BYTES = 1 << 20
+
+
+def socket_pair() -> tuple[socket.socket, socket.socket]:
+    """Two connected ends of a bus, one for each process."""
+    ends = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    for end in ends:
+        with contextlib.suppress(OSError):  # a smaller buffer still works
+            end.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER_BYTES)
+    return ends
+
+
+def encode(msg: can.Message) -> bytes:
+    """One frame as :data:`FRAME`, stamped now; CanOperationError if it is not classic CAN."""
+    data = bytes(msg.data or b"")
+    if msg.is_fd or len(data) > 8 or not 0 <= msg.dlc <= 8:
+        raise can.CanOperationError(f"only classic CAN frames (<= 8 bytes) fit: {msg}")
+    limit = MAX_EXTENDED_ID if msg.is_extended_id else MAX_STANDARD_ID
+    if not 0 <= msg.arbitration_id <= limit:
+        raise can.CanOperationError(f"arbitration id 0x{msg.arbitration_id:X} out of range")
+    flags = ((FLAG_EXTENDED if msg.is_extended_id else 0)
+             | (FLAG_REMOTE if msg.is_remote_frame else 0)
+             | (FLAG_ERROR if msg.is_error_frame else 0))
+    dlc = msg.dlc if msg.is_remote_frame else len(data)
+    return FRAME.pack(time.time(), msg.arbitration_id, flags, dlc, data)
+
+
+def decode(record: bytes, channel: str | None = None) -> can.Message:
+    """A received :data:`FRAME` as a message; CanOperationError if it is not one."""
+    if len(record) != FRAME.size:
+        raise can.CanOperationError(f"{len(record)}-byte record is not a frame "
+                                    f"({FRAME.size} bytes)")
+    timestamp, arbitration_id, flags, dlc, data = FRAME.unpack(record)
+    remote = bool(flags & FLAG_REMOTE)
+    try:
+        return can.Message(timestamp=timestamp, arbitration_id=arbitration_id,
+                           is_extended_id=bool(flags & FLAG_EXTENDED), is_remote_frame=remote,
+                           is_error_frame=bool(flags & FLAG_ERROR), dlc=dlc,
+                           data=None if remote else data[:dlc], channel=channel, check=True)
+    except ValueError as exc:
+        raise can.CanOperationError(f"malformed frame: {exc}") from exc
+
+
+class IpcBus(can.BusABC):
+    """One node's end of a two-node bus between processes (see the module doc)."""
+
+    def __init__(self, sock: socket.socket, *, channel: str = "ipc",
+                 can_filters: can.typechecking.CanFilters | None = None, **kwargs: object) -> None:
+        if sock.family != socket.AF_UNIX or sock.type != socket.SOCK_SEQPACKET:
+            raise can.CanInitializationError("IpcBus needs an AF_UNIX SOCK_SEQPACKET socket")
+        sock.setblocking(False)
+        self._sock = sock
+        self.channel_info = f"{channel} (unix seqpacket fd {sock.fileno()})"
+        self._channel = channel
+        self.peer_closed = False
+        self.frames_sent = 0
+        self.frames_received = 0
+        super().__init__(channel=channel, can_filters=can_filters, **kwargs)
+
+    def fileno(self) -> int:
+        return self._sock.fileno()
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._check_open()
+        record = encode(msg)
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            try:
+                self._sock.send(record, socket.MSG_NOSIGNAL)
+            except BlockingIOError:
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0:
+                    raise can.CanOperationError(
+                        f"{self._channel}: transmit buffer full for {timeout:g} s "
+                        f"(the other end is not reading)") from None
+                self._select(write=True, timeout=left)
+                continue
+            except OSError as exc:
+                raise self._failure("send", exc) from exc
+            self.frames_sent += 1
+            return
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        self._check_open()
+        if not self._select(write=False, timeout=timeout):
+            return None, False
+        try:
+            record = self._sock.recv(FRAME.size + 1)  # one byte more shows an oversize record
+        except BlockingIOError:
+            return None, False
+        except OSError as exc:
+            raise self._failure("receive", exc) from exc
+        if not record:
+            self.peer_closed = True
+            raise can.CanOperationError(f"{self._channel}: the other end closed the bus")
+        self.frames_received += 1
+        return decode(record, self._channel), False
+
+    def shutdown(self) -> None:
+        if self._is_shutdown:
+            return
+        super().shutdown()
+        self._sock.close()
+
+    def _select(self, *, write: bool, timeout: float | None) -> bool:
+        """Wait until the socket is ready (readable, or writable), at most ``timeout``."""
+        wait = None if timeout is None else max(0.0, timeout)
+        try:
+            ready = select.select([], [self._sock], [], wait)[1] if write else \
+                select.select([self._sock], [], [], wait)[0]
+        except (OSError, ValueError) as exc:
+            raise can.CanOperationError(f"{self._channel}: select failed: {exc}") from exc
+        return bool(ready)
+
+    def _failure(self, what: str, exc: OSError) -> can.CanOperationError:
+        if isinstance(exc, BrokenPipeError | ConnectionResetError):
+            self.peer_closed = True
+            return can.CanOperationError(f"{self._channel}: the other end closed the bus")
+        return can.CanOperationError(f"{self._channel}: {what} failed: {exc}")
+
+    def _check_open(self) -> None:
+        if self._is_shutdown:
+            raise can.CanOperationError(f"{self._channel}: the bus is shut down")
+
+
+__all__ = ["FRAME", "IpcBus", "decode", "encode", "socket_pair"]
