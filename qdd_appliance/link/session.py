@@ -12,6 +12,56 @@ Two profiles:
   :data:`HIGH_LATENCY`.
 
 :func:`open_session` converts zenoh's errors into :class:`LinkSessionError`.
+
+Security (zenoh 1.x; ``configs/link-secure.toml`` shows the ``[link]`` keys, and
+``tests/test_link_security.py`` checks each on loopback):
+
+- TLS: ``tls/HOST:PORT`` endpoints. A listener needs ``tls_cert`` and ``tls_key``
+  (PEM; zenoh's ``listen_certificate`` / ``listen_private_key``); a connector needs
+  ``tls_root_ca``, the CA that signed the listener's certificate
+  (``root_ca_certificate``). The listener's
+  certificate must name the host the connector dials in its subjectAltName
+  (``IP:127.0.0.1``, ``DNS:localhost``, ...) unless ``tls_verify_name = false``
+  (``verify_name_on_connect``; then any certificate of that CA will do). One
+  ``tls_cert``/``tls_key`` pair serves both sides of a peer (it also becomes
+  ``connect_certificate`` / ``connect_private_key``), so give it both ``serverAuth``
+  and ``clientAuth`` when it is used for mTLS.
+- mTLS: ``tls_mtls = true`` on both sides (``enable_mtls``), each with
+  ``tls_root_ca``, ``tls_cert`` and ``tls_key``. The listener refuses a connector
+  without a certificate, or with one its ``tls_root_ca`` did not sign.
+- User/password: a connector sets ``user`` and ``password``
+  (``transport/auth/usrpwd``); the listener sets ``auth_dictionary_file``
+  (``dictionary_file``): one ``user:password`` per line, split at the first ``:``,
+  blank lines allowed, no comments. A connector that is not in it, or has the wrong
+  password, or none, is refused. zenoh refuses a connector that offers a password
+  to a listener without a dictionary too: both sides must agree. This authenticates
+  the session but does not encrypt it: use it over ``tls/``. Checked before the
+  session opens (:class:`~qdd_appliance.errors.ConfigError` naming
+  ``link.auth_dictionary_file`` and the line; never the password).
+- Access control: ``access_control_file``, a JSON5 file with the value of zenoh's
+  ``access_control`` setting (``enabled``, ``default_permission``, ``rules``,
+  ``subjects``, ``policies``); ``configs/link-acl.json5`` is the appliance's
+  example (default deny; operators may command, subscribe and declare presence).
+  It acts inside this session, on each remote session: ``ingress`` is what a peer
+  sends us, ``egress`` what we send it; operators need no ACL of their own. It is
+  checked against zenoh's schema before the session opens; a file that does not
+  say ``enabled: true`` is refused (an ACL that is silently off is worse than
+  none), and so is one without all of ``rules``, ``subjects`` and ``policies``
+  (zenoh would refuse to open).
+
+  Limitations of zenoh 1.x's ACL: a subject matches a remote session by
+  ``usernames`` (needs the dictionary), ``cert_common_names`` (needs mTLS),
+  ``interfaces``, ``link_protocols`` or ``zids``; the values of one property are
+  alternatives, but every property listed in a subject must match, so "a password
+  user OR a certificate" takes two subjects. A wildcard declaration
+  (``qdd/*/telemetry/**``) is allowed only if an allowed key expression includes
+  all of it, so pinning the rules to one device makes operators name the device.
+  ``**`` does not match ``@``-chunks: the events history (zenoh-ext's ``@adv``
+  keys) needs its own rules, and the cache's replies are checked on the samples'
+  own key (``qdd/<device>/events``) as well. Denied messages vanish without an
+  error on either side, and with default deny the command receiver must also
+  allow its *egress* ``declare_subscriber`` on ``qdd/<device>/cmd``, or operators
+  never send a command. The rules are read once, at open.
 """
 
 from __future__ import annotations
@@ -19,6 +69,7 @@ from __future__ import annotations
 import json
 import re
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import zenoh
@@ -39,6 +90,7 @@ HIGH_LATENCY: dict[str, int] = {
 }
 
 _ENDPOINT = re.compile(r"[a-z][a-z0-9]*/\S+")
+_PATHS = ("tls_root_ca", "tls_cert", "tls_key", "auth_dictionary_file", "access_control_file")
 
 
 class LinkSessionError(LinkError):
@@ -59,8 +111,14 @@ class LinkConfig:
     tls_cert: str | None = None
     tls_key: str | None = None
     tls_mtls: bool = False
+    #: the listener's certificate must name the host dialled (zenoh's default).
+    tls_verify_name: bool = True
     user: str | None = None
     password: str | None = None
+    #: ``user:password`` lines; the users a listener admits.
+    auth_dictionary_file: str | None = None
+    #: zenoh's ``access_control`` value (JSON5), e.g. ``configs/link-acl.json5``.
+    access_control_file: str | None = None
     #: zenoh timestamps on samples; the events history cache needs them.
     timestamping: bool = True
 
@@ -81,10 +139,23 @@ class LinkConfig:
         if self.mode == "client" and not self.connect:
             raise ConfigError("a client needs at least one endpoint to connect to",
                               key="link.connect")
+        for field in _PATHS:
+            if getattr(self, field) == "":
+                raise ConfigError("must be a file path, not empty", key=f"link.{field}")
         self._check_tls()
+        self._check_auth()
+
+    def _check_auth(self) -> None:
         if (self.user is None) != (self.password is None):
             raise ConfigError("user and password go together",
                               key="link.password" if self.password is None else "link.user")
+        if self.user == "" or (self.user is not None and ":" in self.user):
+            raise ConfigError("a user name must be non-empty and without ':'", key="link.user")
+        if self.password == "":
+            raise ConfigError("a password must not be empty", key="link.password")
+        if self.auth_dictionary_file is not None and not self.listen:
+            raise ConfigError("the dictionary admits incoming sessions: it needs a listen "
+                              "endpoint", key="link.auth_dictionary_file")
 
     def _check_tls(self) -> None:
         if (self.tls_cert is None) != (self.tls_key is None):
@@ -107,7 +178,11 @@ def _insert(cfg: zenoh.Config, key: str, value: object, *, link_key: str) -> Non
 
 
 def zenoh_config(cfg: LinkConfig) -> zenoh.Config:
-    """The zenoh configuration for ``cfg``; multicast scouting is always off."""
+    """The zenoh configuration for ``cfg``; multicast scouting is always off.
+
+    Reads and checks ``auth_dictionary_file`` and ``access_control_file``: ConfigError
+    naming the key when one is unreadable or invalid.
+    """
     z = zenoh.Config()
     _insert(z, "mode", cfg.mode, link_key="link.mode")
     _insert(z, "scouting/multicast/enabled", False, link_key="link")
@@ -131,16 +206,76 @@ def _insert_security(z: zenoh.Config, cfg: LinkConfig) -> None:
             _insert(z, f"{tls}/{side}_private_key", cfg.tls_key, link_key="link.tls_key")
     if cfg.tls_mtls:
         _insert(z, f"{tls}/enable_mtls", True, link_key="link.tls_mtls")
+    _insert(z, f"{tls}/verify_name_on_connect", cfg.tls_verify_name,
+            link_key="link.tls_verify_name")
+    usrpwd = "transport/auth/usrpwd"
     if cfg.user is not None and cfg.password is not None:
-        _insert(z, "transport/auth/usrpwd/user", cfg.user, link_key="link.user")
-        _insert(z, "transport/auth/usrpwd/password", cfg.password, link_key="link.password")
+        _insert(z, f"{usrpwd}/user", cfg.user, link_key="link.user")
+        _insert(z, f"{usrpwd}/password", cfg.password, link_key="link.password")
+    if cfg.auth_dictionary_file is not None:
+        check_dictionary(cfg.auth_dictionary_file)
+        _insert(z, f"{usrpwd}/dictionary_file", cfg.auth_dictionary_file,
+                link_key="link.auth_dictionary_file")
+    if cfg.access_control_file is not None:
+        _insert_access_control(z, cfg.access_control_file)
+
+
+def _read(path: str, *, key: str) -> str:
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"cannot read {path}: {e}", key=key) from e
+
+
+def check_dictionary(path: str) -> list[str]:
+    """The user names in a zenoh ``user:password`` dictionary file.
+
+    Applies zenoh's own rules (split at the first ``:``, neither part empty, blank
+    lines skipped), and refuses a file that names nobody; errors name the line, never
+    a password.
+    """
+    key = "link.auth_dictionary_file"
+    users: list[str] = []
+    for n, line in enumerate(_read(path, key=key).split("\n"), start=1):
+        line = line.removesuffix("\r")
+        if not line:
+            continue
+        user, colon, password = line.partition(":")
+        if not colon or not user or not password:
+            raise ConfigError(f"{path} line {n}: not 'user:password' (no comments; neither "
+                              "part empty)", key=key)
+        users.append(user)
+    if not users:
+        raise ConfigError(f"{path} lists no user: nobody could connect", key=key)
+    return users
+
+
+def _insert_access_control(z: zenoh.Config, path: str) -> None:
+    key = "link.access_control_file"
+    text = _read(path, key=key)
+    try:
+        z.insert_json5("access_control", text)
+    except zenoh.ZError as e:
+        hint = (" (the file holds the value of access_control, without the "
+                "'access_control:' around it)" if "`access_control`" in str(e) else "")
+        raise ConfigError(f"{path} is not a zenoh access_control value{hint}: {e}",
+                          key=key) from e
+    if json.loads(z.get_json("access_control/enabled")) is not True:
+        raise ConfigError(f"{path} does not say 'enabled: true': access control would be "
+                          "off", key=key)
+    missing = [part for part in ("rules", "subjects", "policies")
+               if json.loads(z.get_json(f"access_control/{part}")) is None]
+    if missing:
+        raise ConfigError(f"{path} has no {', '.join(missing)}: zenoh needs all three lists "
+                          "(they may be empty)", key=key)
 
 
 def open_session(cfg: LinkConfig) -> zenoh.Session:
     """Open a zenoh session for ``cfg``; close it (or use ``with``) when done.
 
     Raises :class:`LinkSessionError` when zenoh cannot open it (a port in use,
-    a client that cannot reach its router, bad TLS files).
+    a client that cannot reach its router or is refused by it, bad TLS files), and
+    ConfigError for a bad dictionary or access-control file (:func:`zenoh_config`).
     """
     z = zenoh_config(cfg)
     try:
