@@ -59,6 +59,7 @@ APPROACH_KI = 4000.0  # N per m of position lag (the integral carries the dampin
 FORCE_RATE_TAU_S = 0.005  # low-pass on the estimated force's rate of change
 AUTO_ARM_WAIT_S = 2.0  # control.auto_arm: arm as soon as the checks allow, within this
 GC_EVERY_TICKS = 1000
+SHADOW_EVERY = 2  # the sensorless twin steps every this many ticks (500 Hz at 1 kHz)
 TRACK_TICKS = 64  # the probe's recent places, to find where it was at an FT300 sample
 MAX_DT_S = 0.1  # beyond this the loop is not running: the status timeout trips first
 
@@ -120,6 +121,8 @@ class Appliance:
             cfg.control, feedback="sensorless")), self.model, motor.profile)
             if cfg.control.feedback == "fused" else None)
         self._shadow_force = math.nan
+        self._shadow_q = self._shadow_t = 0.0  # current x time, and time, since its step
+        self._shadow_n = 0
         self.machine = SafetyMachine()
         self.fused = cfg.control.feedback == "fused" or cfg.control.controller == "paper"
         self.interlocks = Interlocks(
@@ -317,6 +320,8 @@ class Appliance:
         self.estimator.restart(now)
         if self._shadow is not None:
             self._shadow.restart(now)
+            self._shadow_q = self._shadow_t = 0.0
+            self._shadow_n = 0
 
     def _arm_refusal(self) -> str | None:
         s = self.cfg.safety
@@ -361,19 +366,16 @@ class Appliance:
             status = None
             self.interlocks.bus_result(False)
         self.estimator.advance(self._sent[1], dt)  # the filter runs one period behind
-        shadow = self._shadow
-        if shadow is not None:
-            shadow.advance(self._sent[1], dt)
         self._new_status = status is not None
+        fresh_encoder = False
         if status is not None:
             x = status.position_rad * self._r
             if self.interlocks.encoder_plausible(x):
                 self._x, self._v = x, status.velocity_rad_s * self._r
                 self.estimator.update_encoder(self._x, self._v, dt)
-                if shadow is not None:
-                    shadow.update_encoder(self._x, self._v, dt)
-        if shadow is not None:
-            self._shadow_force = shadow.estimate(self._sent[0], dt).force_n
+                fresh_encoder = True
+        if self._shadow is not None:
+            self._step_shadow(self._shadow, dt, fresh_encoder)
         for s in self.force_source.poll():
             self.estimator.update_force(s.force_n, s.t_measured)
             if math.isfinite(s.force_n):
@@ -400,6 +402,24 @@ class Appliance:
             if ti <= t:
                 break
         return x
+
+    def _step_shadow(self, shadow: ForceEstimator, dt: float, fresh_encoder: bool) -> None:
+        """The sensorless twin, decimated: it only has to notice a lying FT300 within
+        tens of ms, so it steps every SHADOW_EVERY ticks with the mean current of the
+        interval (the filter's discretisation is exact for any step), at half
+        the cost of running it every tick (every 4th tick caught the dead FT300 of the
+        fault matrix after 132 ms instead of 88)."""
+        self._shadow_q += self._sent[1] * dt
+        self._shadow_t += dt
+        self._shadow_n += 1
+        if self._shadow_n < SHADOW_EVERY or not fresh_encoder:
+            return
+        span = self._shadow_t
+        shadow.advance(self._shadow_q / span, span)
+        shadow.update_encoder(self._x, self._v, span)
+        self._shadow_force = shadow.estimate(self._sent[0], dt).force_n
+        self._shadow_q = self._shadow_t = 0.0
+        self._shadow_n = 0
 
     def tick(self, now: float, dt: float) -> float:
         """One control period; returns the current to command."""

@@ -23,7 +23,7 @@ import os
 import threading
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
@@ -123,19 +123,46 @@ class _Run:
 
 
 def _run_appliance(cfg: AppConfig, profile: FirmwareProfile, bus: can.BusABC,
-                   force: ForceSource, opts: LoopOptions, ticks: _Ticks) -> _Run:
-    """The appliance's loop on this thread (SCHED_FIFO first, if asked and allowed)."""
+                   force: ForceSource, opts: LoopOptions, ticks: _Ticks,
+                   side_cpus: set[int] | None = None) -> _Run:
+    """The appliance's loop on this thread (SCHED_FIFO first, if asked and allowed).
+    With ``[link] enabled``, the remote link runs too, as under ``qdd run``: its threads
+    start on ``side_cpus`` (off the loop's CPU, like the plant)."""
     clock = MonotonicClock()
     motor = AkMotor(bus, profile, cfg.motor.motor_id, clock=clock.now)
     app = Appliance(cfg, motor, force, clock)
+    on_tick: Callable[[float], None] = ticks
+    link = None
+    if cfg.link.enabled:
+        from ..link.service import LinkService  # zenoh only when asked for
+
+        link = LinkService(cfg.link.session, cfg.link.service)
+        with _on_cpus(side_cpus):
+            link.attach(app)
+        service = link
+
+        def on_tick(t: float) -> None:
+            ticks(t)
+            service.on_tick(t)
+
     scheduler = "default scheduler"
     # only the control loop asks for SCHED_FIFO, as on the Pi (where the plant is the
     # real motor); the plant, started before, keeps the default scheduler
     if opts.realtime and _realtime_priority(RT_PRIORITY):
         scheduler = f"SCHED_FIFO {RT_PRIORITY} (control loop only)"
     t0 = time.monotonic()
-    reason = app.run(opts.stop or threading.Event(), duration_s=opts.seconds, on_tick=ticks)
-    return _Run(app, reason, time.monotonic() - t0, scheduler)
+    try:
+        reason = app.run(opts.stop or threading.Event(), duration_s=opts.seconds,
+                         on_tick=on_tick)
+    finally:
+        if link is not None:
+            stats = link.stats()
+            link.close()
+    run = _Run(app, reason, time.monotonic() - t0, scheduler)
+    if link is not None:
+        run.extra["link"] = {"probe_rate_hz": cfg.link.service.probe_rate_hz,
+                             "stats": str(stats)}
+    return run
 
 
 def _in_thread(cfg: AppConfig, profile: FirmwareProfile, opts: LoopOptions,
@@ -166,10 +193,11 @@ def _in_process(cfg: AppConfig, profile: FirmwareProfile, opts: LoopOptions,
         if opts.plant_realtime and _realtime_priority(PLANT_RT_PRIORITY, pid):
             plant_sched = f"SCHED_FIFO {PLANT_RT_PRIORITY}"
         with _on_cpus(split[0] if split else None):
-            run = _run_appliance(cfg, profile, plant.bus, plant.force, opts, ticks)
+            run = _run_appliance(cfg, profile, plant.bus, plant.force, opts, ticks,
+                                 side_cpus=split[1] if split else None)
         run.frames = plant.bus.frames_sent + plant.bus.frames_received
     report = plant.report
-    run.extra = {
+    run.extra |= {
         "loop_cpus": sorted(split[0]) if split else None,
         "plant_cpus": sorted(split[1]) if split else None,
         "plant_scheduler": plant_sched,
