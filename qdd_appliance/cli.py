@@ -32,9 +32,9 @@ from .profiles import FirmwareProfile, available_profiles, load_profile
 from .runner import EventLog, RunOptions, RunResult, make_logger, open_on, run_session
 
 DEFAULT_CONFIG = "configs/sim.toml"
-EXIT_CODES_HELP = ("Exit codes: 0 ok, 1 tripped or fault (force limit, motor fault, status "
-                   "timeout), 2 configuration or usage error, 3 bus error (CAN bus or FT300 "
-                   "serial port).")
+EXIT_CODES_HELP = ("Exit codes: 0 ok, 1 FAULT (an interlock, a failed self-test, an "
+                   "emergency stop), 2 configuration or usage error, 3 bus error (CAN bus or "
+                   "FT300 serial port). qdd cmd and qdd param: see their own help.")
 
 
 def _fail(exc: QddError, code: int | None = None) -> NoReturn:
