@@ -59,7 +59,8 @@ APPROACH_KI = 4000.0  # N per m of position lag (the integral carries the dampin
 FORCE_RATE_TAU_S = 0.005  # low-pass on the estimated force's rate of change
 AUTO_ARM_WAIT_S = 2.0  # control.auto_arm: arm as soon as the checks allow, within this
 GC_EVERY_TICKS = 1000
-SHADOW_EVERY = 2  # the sensorless twin steps every this many ticks (500 Hz at 1 kHz)
+SHADOW_RATE_HZ = 500.0  # the sensorless twin steps at about this rate (every 2nd tick at
+#   1 kHz; every tick at the paper's 142.8 Hz, where 14 ms steps made it part from the FT300)
 TRACK_TICKS = 64  # the probe's recent places, to find where it was at an FT300 sample
 MAX_DT_S = 0.1  # beyond this the loop is not running: the status timeout trips first
 
@@ -123,6 +124,7 @@ class Appliance:
         self._shadow_force = math.nan
         self._shadow_q = self._shadow_t = 0.0  # current x time, and time, since its step
         self._shadow_n = 0
+        self._shadow_every = max(1, round(cfg.control.rate_hz / SHADOW_RATE_HZ))
         self.machine = SafetyMachine()
         self.fused = cfg.control.feedback == "fused" or cfg.control.controller == "paper"
         self.interlocks = Interlocks(
@@ -405,14 +407,14 @@ class Appliance:
 
     def _step_shadow(self, shadow: ForceEstimator, dt: float, fresh_encoder: bool) -> None:
         """The sensorless twin, decimated: it only has to notice a lying FT300 within
-        tens of ms, so it steps every SHADOW_EVERY ticks with the mean current of the
+        tens of ms, so it steps at SHADOW_RATE_HZ with the mean current of the
         interval (the filter's discretisation is exact for any step), at half
         the cost of running it every tick (every 4th tick caught the dead FT300 of the
         fault matrix after 132 ms instead of 88)."""
         self._shadow_q += self._sent[1] * dt
         self._shadow_t += dt
         self._shadow_n += 1
-        if self._shadow_n < SHADOW_EVERY or not fresh_encoder:
+        if self._shadow_n < self._shadow_every or not fresh_encoder:
             return
         span = self._shadow_t
         shadow.advance(self._shadow_q / span, span)

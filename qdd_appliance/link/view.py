@@ -45,6 +45,9 @@ def _fmt(value: float, spec: str) -> str:
     return "    -" if math.isnan(value) else format(value, spec)
 
 
+ENERGISED_STATES = (2, 3, 4)  # QDD_STATE: ARMED, IN_CONTACT, RELEASING
+
+
 @dataclass
 class DeviceView:
     """The latest of one device; feed it with :meth:`update`."""
@@ -95,6 +98,8 @@ class DeviceView:
     def _probe(self, msg: mav2.MAVLink_qdd_probe_state_message) -> None:
         self.samples += 1
         self.state = int(msg.state)
+        # energised exactly in ARMED, IN_CONTACT and RELEASING: newer than the last beat
+        self.armed = self.state in ENERGISED_STATES
         self.setpoint_n, self.force_n = float(msg.force_setpoint), float(msg.force)
         self.force_ft_n, self.position_mm = float(msg.force_ft), float(msg.position)
         self.temperature_c, self.current_a = float(msg.temperature), float(msg.current)
