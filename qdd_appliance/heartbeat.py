@@ -6,9 +6,11 @@ the loop's own thread; nothing here runs on another thread). It sends
 - ``READY=1`` (and a first ``STATUS=``) on the first healthy tick: the loop runs
   and the motor has answered;
 - ``WATCHDOG=1`` at most every :meth:`Notifier.watchdog_interval` seconds, and
-  only while the loop is healthy: not tripped, and the motor's last status
-  younger than ``safety.status_timeout_periods``. A stalled or tripped loop stops
-  pinging, and systemd's watchdog takes over;
+  only while the loop is healthy: running, and the motor's last status younger
+  than ``safety.status_timeout_periods``. A stalled loop stops pinging, and
+  systemd's watchdog takes over. A loop that holds a latched FAULT for an operator
+  to reset (a linked appliance) keeps pinging whatever the motor says: the loop is
+  alive and at zero current, and a watchdog restart would forget the latch;
 - ``STATUS=`` with the status line every ``status_every_s``.
 
 The rate limits use real monotonic time (the watchdog is real time, even when the
@@ -45,7 +47,11 @@ class Heartbeat:
 
     def healthy(self) -> bool:
         app = self._app
-        if app is None or app.phase not in HEALTHY_PHASES or app.motor.last_status is None:
+        if app is None:
+            return False
+        if app.phase == "fault":
+            return not app.exit_on_fault  # held for a reset: alive; else it is ending
+        if app.phase not in HEALTHY_PHASES or app.motor.last_status is None:
             return False
         return app.motor.status_age() <= app.interlocks.status_timeout_s
 

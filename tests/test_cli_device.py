@@ -273,7 +273,8 @@ def _stub_app(phase: str = "armed", status: bool = True, age: float = 0.0) -> An
     st = MotorStatus(104, 0.0, 0.0, 0.0, 25.0, 0) if status else None
     motor = SimpleNamespace(last_status=st, status_age=lambda: age)
     interlocks = SimpleNamespace(status_timeout_s=0.05)
-    return SimpleNamespace(phase=phase, motor=motor, interlocks=interlocks, snapshot=None)
+    return SimpleNamespace(phase=phase, motor=motor, interlocks=interlocks, snapshot=None,
+                           exit_on_fault=True)
 
 
 def test_heartbeat_pings_only_while_the_loop_is_healthy(notify_socket: Any) -> None:
@@ -298,8 +299,14 @@ def test_heartbeat_pings_only_while_the_loop_is_healthy(notify_socket: Any) -> N
     hb.on_tick(0.0)
     app.motor.status_age = lambda: 0.0
     app.phase = "fault"
-    hb.on_tick(0.0)
+    hb.on_tick(0.0)  # a FAULT that ends the run: no more pings
     assert hb.pings == 2 and notifier.sent == 4
+    now[0] = 0.3
+    app.exit_on_fault = False  # a linked appliance holds the FAULT for a reset: alive
+    app.motor.status_age = lambda: 0.5  # whatever the motor says
+    hb.on_tick(0.0)
+    assert sock.recv(100) == b"WATCHDOG=1"
+    assert hb.pings == 3
     hb.stopping("tripped: force limit")
     assert [sock.recv(100) for _ in range(2)] == [b"STATUS=stopped: tripped: force limit",
                                                   b"STOPPING=1"]
