@@ -27,7 +27,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from .faults import Fault, Trip
+from .faults import Fault, Trip, fault_names
 from .states import ENERGISED, MAV_STATE, MAV_STATE_EMERGENCY, Event, State
 
 HISTORY = 256
@@ -188,9 +188,9 @@ class SafetyMachine:
             return Verdict.no(f"reset needs FAULT, appliance is {self.state.name}")
         if still_wrong:
             return Verdict.no(f"cause not cleared: {still_wrong}")
-        cleared = self.faults
+        cleared = ", ".join(fault_names(self.faults)) or "nothing"
         self.faults, self.fault_cause = Fault.NONE, ""
-        self._go(State.STANDBY, t, "fault reset by operator", float(int(cleared)))
+        self._go(State.STANDBY, t, f"fault reset by operator (cleared {cleared})")
         return Verdict.ok()
 
 
