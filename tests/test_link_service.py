@@ -518,13 +518,17 @@ def test_without_operators_the_link_counts_as_ok_unless_required(
     time.sleep(0.5)  # both booted; the FT300 is streaming
     assert lax.app.link_ok and lax.service.stats().link_ok
     assert not strict.app.link_ok
-    verdicts: list[Any] = []
-    for rig in (lax, strict):
-        rig.app.submit("arm", reply=verdicts.append)
+    verdicts: dict[str, list[Any]] = {"lax": [], "strict": []}
+    lax.app.submit("arm", reply=verdicts["lax"].append)
+    strict.app.submit("arm", reply=verdicts["strict"].append)
     lax.wait_state(State.ARMED)
     strict.wait_state(State.STANDBY)
-    assert [(v.accepted, v.reason) for v in verdicts] == [
-        (True, ""), (False, "no operator on the link")]
+    deadline = time.monotonic() + 5.0
+    while not all(verdicts.values()) and time.monotonic() < deadline:
+        time.sleep(0.01)  # each loop answers on its own thread, in its own time
+    assert [(v.accepted, v.reason) for v in verdicts["lax"]] == [(True, "")]
+    assert [(v.accepted, v.reason) for v in verdicts["strict"]] == [
+        (False, "no operator on the link")]
     assert all(e.to_state is not State.ARMED for e in strict.app.machine.events)
 
 
