@@ -98,7 +98,7 @@ def test_zero_trip_overrides_a_pending_release() -> None:
 def _assess(il: Interlocks, now: float, **kw: object) -> Trip | None:
     args: dict[str, object] = dict(
         status=MotorStatus(104, 0.0, 0.0, 0.5, 30.0, 0), status_age_s=0.0, new_status=True,
-        commanded_a=0.5, force_n=5.0, force_rate_n_s=0.0, residual_n=0.0,
+        force_n=5.0, force_rate_n_s=0.0, residual_n=0.0,
         ft_pair_min_n=5.0, ft_age_s=0.0, ft_ref_n=5.0, ft_ref_x_m=0.02, position_m=0.02,
         velocity_m_s=0.0, estimator_ok=True, missed=0)
     args.update(kw)

@@ -54,6 +54,23 @@ CONSISTENCY_DEBOUNCE_S = 0.02
 CONSISTENCY_SETTLE_S = 0.3  # judged from this long after contact (not the contact transient)
 
 
+class _Held:
+    """Whether a condition has held without a break for a given time (a debounce)."""
+
+    __slots__ = ("since",)
+
+    def __init__(self) -> None:
+        self.since = math.inf
+
+    def __call__(self, holds: bool, now: float, for_s: float) -> bool:
+        if not holds:
+            self.since = math.inf
+            return False
+        if self.since == math.inf:
+            self.since = now
+        return now - self.since >= for_s
+
+
 class Interlocks:
     def __init__(self, cfg: SafetyConfig, *, rate_hz: float, fused: bool,
                  moving_mass_kg: float = 0.7, force_per_amp: float = 9.7,
@@ -62,7 +79,6 @@ class Interlocks:
         self.push_cap_a = math.inf  # the stopping bound's governor (see the module)
         self.moving_mass_kg = moving_mass_kg
         self.rate_hz = rate_hz
-        self.period = 1.0 / rate_hz
         self.fused = fused
         self.configure(cfg)
         self._error_name = error_name or {}
@@ -78,9 +94,11 @@ class Interlocks:
 
     def reset(self, now: float = 0.0) -> None:
         """Forget every debounce (at start and after a fault reset)."""
-        self._rate_since = math.inf
-        self._vel_since = math.inf
-        self._disagree_since = math.inf
+        self._rate_high = _Held()
+        self._too_fast = _Held()
+        self._disagreeing = _Held()
+        self._lying = _Held()  # the FT300 well below the sensorless twin
+        self._in_contact = _Held()
         self._glitches = 0
         self._last_x: float | None = None
         self._frozen_key: tuple[float, float, float, float] | None = None
@@ -89,12 +107,8 @@ class Interlocks:
         self._model_lp = math.nan  # low-passed sensorless force estimate
         self._ft_lp = math.nan
         self._lp_t = math.nan
-        self._lie_since = math.inf
-        self._contact_since = math.inf
-        self.plausibility_excess_n = -math.inf  # how close the check came (diagnostics)
         self._missed_base = 0
         self.bus_errors = 0
-        self.glitches_total = 0
         self.derate = 1.0
         self.warnings = Fault.NONE
 
@@ -107,7 +121,6 @@ class Interlocks:
         if not math.isfinite(x_m) or (last is not None
                                       and abs(x_m - last) > self.cfg.encoder_jump_m):
             self._glitches += 1
-            self.glitches_total += 1
             if self._glitches >= self.cfg.encoder_glitch_limit:
                 self._last_x = x_m if math.isfinite(x_m) else last  # accept the new place
             return False
@@ -121,7 +134,7 @@ class Interlocks:
     # --- per-tick -----------------------------------------------------------------
 
     def assess(self, now: float, state: State, *, status: MotorStatus | None,
-               status_age_s: float, new_status: bool, commanded_a: float,
+               status_age_s: float, new_status: bool,
                force_n: float, force_rate_n_s: float, residual_n: float,
                ft_pair_min_n: float, ft_age_s: float, ft_ref_n: float, ft_ref_x_m: float,
                position_m: float,
@@ -169,24 +182,24 @@ class Interlocks:
                 return trip
             if self.fused:
                 trip = self._ft(now, residual_n, ft_age_s)
-                if state is not State.IN_CONTACT:
-                    self._contact_since = math.inf
-                elif self._contact_since == math.inf:
-                    self._contact_since = now
+                settled = self._in_contact(state is State.IN_CONTACT, now,
+                                           CONSISTENCY_SETTLE_S)
                 if trip is None:
-                    trip = self._ft_plausible(now, model_force_n, ft_latest_n, ft_age_s)
+                    trip = self._ft_plausible(now, model_force_n, ft_latest_n, ft_age_s,
+                                              settled)
                 if trip is not None:
                     return trip
         else:
             self._lp_t = math.nan  # the filters restart with the next energised tick
         return self._deadlines(now, missed)
 
-    def _ft_plausible(self, now: float, model_n: float, ft_n: float,
-                      ft_age_s: float) -> Trip | None:
-        """The sensorless estimate (current and encoder only) against the FT300 (module)."""
+    def _ft_plausible(self, now: float, model_n: float, ft_n: float, ft_age_s: float,
+                      settled: bool) -> Trip | None:
+        """The sensorless estimate (current and encoder only) against the FT300 (module);
+        ``settled``: in contact for CONSISTENCY_SETTLE_S."""
         if math.isnan(self._lp_t) or not (math.isfinite(ft_n) and math.isfinite(model_n)):
             self._lp_t, self._model_lp, self._ft_lp = now, model_n, ft_n
-            self._lie_since = math.inf
+            self._lying(False, now, 0.0)
             return None
         dt = now - self._lp_t
         self._lp_t = now
@@ -196,18 +209,10 @@ class Interlocks:
         self._model_lp += a * (model_n - self._model_lp)
         if ft_age_s <= 0.5 * self.cfg.ft_dropout_s:
             self._ft_lp += a * (ft_n - self._ft_lp)
-        excess = self._model_lp - self._ft_lp - self.cfg.ft_disagree_n
-        settled = now - self._contact_since >= CONSISTENCY_SETTLE_S
-        if settled:
-            self.plausibility_excess_n = max(self.plausibility_excess_n, excess)
-        if excess > 0.0 and settled:
-            if self._lie_since == math.inf:
-                self._lie_since = now
-            if now - self._lie_since >= CONSISTENCY_DEBOUNCE_S:
-                return Trip(Fault.FT_DISAGREE, f"current and encoder say {self._model_lp:.1f} N "
-                            f"but the FT300 reads {self._ft_lp:.1f} N", self._model_lp)
-        else:
-            self._lie_since = math.inf
+        lying = settled and self._model_lp - self._ft_lp > self.cfg.ft_disagree_n
+        if self._lying(lying, now, CONSISTENCY_DEBOUNCE_S):
+            return Trip(Fault.FT_DISAGREE, f"current and encoder say {self._model_lp:.1f} N "
+                        f"but the FT300 reads {self._ft_lp:.1f} N", self._model_lp)
         return None
 
     def _temperature(self, temp_c: float) -> Trip | None:
@@ -247,14 +252,9 @@ class Interlocks:
                         f"{limit:g} N (FT300, two samples)", ft_pair_min_n)
         if not energised:
             return None
-        if rate_n_s > c.force_rate_limit_n_s:
-            if self._rate_since == math.inf:
-                self._rate_since = now
-            if now - self._rate_since >= c.force_rate_debounce_s:
-                return Trip(Fault.FORCE_RATE, f"contact force rising at {rate_n_s:.0f} N/s "
-                            f"(limit {c.force_rate_limit_n_s:g} N/s)", rate_n_s)
-        else:
-            self._rate_since = math.inf
+        if self._rate_high(rate_n_s > c.force_rate_limit_n_s, now, c.force_rate_debounce_s):
+            return Trip(Fault.FORCE_RATE, f"contact force rising at {rate_n_s:.0f} N/s "
+                        f"(limit {c.force_rate_limit_n_s:g} N/s)", rate_n_s)
         return None
 
     def _stopping(self, bound_n: float, v: float) -> Trip | None:
@@ -277,14 +277,9 @@ class Interlocks:
         if x < c.travel_min_m - c.end_zone_m:
             return Trip(Fault.TRAVEL, f"probe at {x * 1000:.1f} mm behind the soft limit "
                         f"{c.travel_min_m * 1000:g} mm", x)
-        if abs(v) > c.velocity_limit_m_s:
-            if self._vel_since == math.inf:
-                self._vel_since = now
-            if now - self._vel_since >= c.velocity_debounce_s:
-                return Trip(Fault.VELOCITY, f"probe speed {abs(v) * 1000:.0f} mm/s above "
-                            f"{c.velocity_limit_m_s * 1000:g} mm/s", v)
-        else:
-            self._vel_since = math.inf
+        if self._too_fast(abs(v) > c.velocity_limit_m_s, now, c.velocity_debounce_s):
+            return Trip(Fault.VELOCITY, f"probe speed {abs(v) * 1000:.0f} mm/s above "
+                        f"{c.velocity_limit_m_s * 1000:g} mm/s", v)
         return None
 
     def _ft(self, now: float, residual_n: float, ft_age_s: float) -> Trip | None:
@@ -292,15 +287,10 @@ class Interlocks:
         if ft_age_s > c.ft_dropout_s:
             return Trip(Fault.FT_DROPOUT, f"no FT300 sample for {min(ft_age_s, 99.0) * 1000:.0f}"
                         f" ms (limit {c.ft_dropout_s * 1000:g} ms)", ft_age_s, "release")
-        if abs(residual_n) > c.ft_disagree_n:
-            if self._disagree_since == math.inf:
-                self._disagree_since = now
-            if now - self._disagree_since >= c.ft_disagree_s:
-                return Trip(Fault.FT_DISAGREE, f"motor current and FT300 disagree by "
-                            f"{residual_n:+.1f} N (limit {c.ft_disagree_n:g} N)", residual_n,
-                            "release")
-        else:
-            self._disagree_since = math.inf
+        if self._disagreeing(abs(residual_n) > c.ft_disagree_n, now, c.ft_disagree_s):
+            return Trip(Fault.FT_DISAGREE, f"motor current and FT300 disagree by "
+                        f"{residual_n:+.1f} N (limit {c.ft_disagree_n:g} N)", residual_n,
+                        "release")
         return None
 
     def _deadlines(self, now: float, missed: int) -> Trip | None:
