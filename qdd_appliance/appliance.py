@@ -269,11 +269,7 @@ class Appliance:
         if name == "estop":
             return m.estop(now)
         if name == "arm":
-            verdict = m.arm(now, self._arm_refusal(),
-                            cause="armed by operator" if math.isnan(value) else "auto-armed")
-            if verdict.accepted:
-                self._begin_approach()
-            return verdict
+            return self._arm(now, "armed by operator")
         if name == "disarm":
             return m.disarm(now)
         if name in ("release", "retract"):
@@ -293,6 +289,12 @@ class Appliance:
         if name == "set_zero":
             return self._set_zero()
         return Verdict.no(f"unknown command {name!r}; known: {', '.join(COMMANDS)}")
+
+    def _arm(self, now: float, cause: str) -> Verdict:
+        verdict = self.machine.arm(now, self._arm_refusal(), cause=cause)
+        if verdict.accepted:
+            self._begin_approach()
+        return verdict
 
     def _set_force(self, value: float) -> Verdict:
         top = self.cfg.safety.setpoint_max_n()
@@ -452,7 +454,7 @@ class Appliance:
         pair = min(self._last_two_ft)
         return self.interlocks.assess(
             now, self.machine.state, status=st, status_age_s=self.motor.status_age(),
-            new_status=self._new_status, commanded_a=self._sent[0], force_n=est.force_n,
+            new_status=self._new_status, force_n=est.force_n,
             force_rate_n_s=self._force_rate, residual_n=est.friction_residual_n,
             ft_pair_min_n=pair, ft_age_s=now - self._last_ft_time,
             ft_ref_n=self._ft_ref[0], ft_ref_x_m=self._ft_ref[1],
@@ -464,7 +466,7 @@ class Appliance:
         refusal = self._arm_refusal()
         if refusal is None:
             self._auto_arm_until = -math.inf
-            self._execute("arm", 1.0, now)
+            self._arm(now, "auto-armed")
         elif refusal != self._arm_refused:
             self._arm_refused = refusal
             self.machine.note(now, f"auto-arm waiting: {refusal}")
