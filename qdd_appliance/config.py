@@ -15,7 +15,7 @@ import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from .bus import ALLOWED_INTERFACES, BusConfig
 from .errors import ConfigError
@@ -424,21 +424,23 @@ def _link(t: LayeredTable) -> LinkSection:
                 values[part][f.name] = t.string(f.name, "")
     t.done()
     before = len(t.problems)
+    return LinkSection(_validated(LinkConfig, values["session"], t, before),
+                       _validated(LinkServiceConfig, values["service"], t, before))
+
+
+_D = TypeVar("_D", LinkConfig, LinkServiceConfig)
+
+
+def _validated(cls: type[_D], values: dict[str, Any], t: LayeredTable, before: int) -> _D:
+    """``cls(**values)``, whose construction validates; its first complaint becomes a
+    problem at its key (unless a value was already wrong), and the defaults stand in."""
     try:
-        session = LinkConfig(**values["session"])
+        return cls(**values)
     except ConfigError as exc:
         if len(t.problems) == before:
             t.report(exc.key.removeprefix("link.") or "enabled",
                      exc.message.removeprefix(f"{exc.key}: "))
-        session = LinkConfig()
-    try:
-        service = LinkServiceConfig(**values["service"])
-    except ConfigError as exc:
-        if len(t.problems) == before:
-            t.report(exc.key.removeprefix("link.") or "enabled",
-                     exc.message.removeprefix(f"{exc.key}: "))
-        service = LinkServiceConfig()
-    return LinkSection(session, service)
+        return cls()
 
 
 def _strings(t: LayeredTable, name: str) -> tuple[str, ...]:
