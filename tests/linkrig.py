@@ -1,9 +1,11 @@
 """The real appliance side of the link for end-to-end tests: an Appliance on the virtual
-plant with a LinkService listening on a free loopback port.
+plant (:func:`make_appliance`), run on a thread (:func:`run_paced`), and with a
+LinkService listening on a free loopback port (:func:`linked_appliance`).
 
-The appliance runs in lockstep on a thread, paced to ``SPEED`` simulated seconds per
-wall second (as in test_link_service), so nothing depends on this machine keeping a
-real-time 1 kHz loop. Auto-arm is off, the tissue surface is 10 mm away and still.
+The appliance runs in lockstep, paced to ``SPEED`` simulated seconds per wall second,
+so zenoh's threads and the service thread get the CPU and nothing depends on this
+machine keeping a real-time 1 kHz loop. Auto-arm is off, the tissue surface is 10 mm
+away and still.
 """
 
 from __future__ import annotations
@@ -12,8 +14,10 @@ import contextlib
 import threading
 import time
 import uuid
-from collections.abc import Iterator
-from dataclasses import dataclass, replace
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field, replace
+
+import can
 
 from qdd_appliance.appliance import Appliance
 from qdd_appliance.bus import open_bus
@@ -32,6 +36,63 @@ WAIT_S = 10.0
 
 
 @dataclass
+class Running:
+    app: Appliance
+    stop: threading.Event
+    thread: threading.Thread
+    buses: list[can.BusABC]
+    error: list[BaseException] = field(default_factory=list)
+
+    def end(self) -> None:
+        self.stop.set()
+        self.thread.join(10.0)
+        for bus in self.buses:
+            bus.shutdown()
+        assert not self.thread.is_alive() and not self.error, self.error
+
+
+def make_appliance() -> tuple[Appliance, LockstepClock, list[can.BusABC]]:
+    cfg = load_config("configs/sim.toml", env={})
+    cfg = replace(cfg, bus=replace(cfg.bus, channel=f"link-{uuid.uuid4().hex}"),
+                  control=replace(cfg.control, auto_arm=False),
+                  sim=replace(cfg.sim, motion="none",
+                              params=replace(cfg.sim.params, surface_m=0.010)))
+    prof = load_profile(cfg.motor.profile)
+    clock = LockstepClock()
+    plant_bus, host_bus = open_bus(cfg.bus), open_bus(cfg.bus)
+    plant = make_plant(cfg, plant_bus, prof)
+    clock.add_hook(plant.advance_to)
+    motor = AkMotor(host_bus, prof, cfg.motor.motor_id, clock=clock.now)
+    app = Appliance(cfg, motor, plant.ft300, clock)
+    app.exit_on_fault = False  # a linked appliance waits in FAULT for a reset
+    return app, clock, [host_bus, plant_bus]
+
+
+def run_paced(app: Appliance, buses: list[can.BusABC],
+              on_tick: Callable[[float], None]) -> Running:
+    stop = threading.Event()
+    t0 = time.monotonic()
+
+    def tick(t: float) -> None:
+        on_tick(t)
+        ahead = t / SPEED - (time.monotonic() - t0)
+        if ahead > 0.002:
+            time.sleep(ahead)
+
+    running = Running(app, stop, threading.Thread(target=lambda: None), buses)
+
+    def target() -> None:
+        try:
+            app.run(stop, on_tick=tick)
+        except BaseException as exc:
+            running.error.append(exc)
+
+    running.thread = threading.Thread(target=target, name="test-loop", daemon=True)
+    running.thread.start()
+    return running
+
+
+@dataclass
 class LinkedAppliance:
     endpoint: str  # the service's zenoh listener
     device: str
@@ -42,42 +103,21 @@ class LinkedAppliance:
 @contextlib.contextmanager
 def linked_appliance(*, signing_key: bytes | None = None, status_rate_hz: float = 4.0,
                      profile: Profile = "normal") -> Iterator[LinkedAppliance]:
-    cfg = load_config("configs/sim.toml", env={})
-    cfg = replace(cfg, bus=replace(cfg.bus, channel=f"rig-{uuid.uuid4().hex}"),
-                  control=replace(cfg.control, auto_arm=False),
-                  sim=replace(cfg.sim, motion="none",
-                              params=replace(cfg.sim.params, surface_m=0.010)))
-    prof = load_profile(cfg.motor.profile)
-    clock = LockstepClock()
-    plant_bus, host_bus = open_bus(cfg.bus), open_bus(cfg.bus)
-    plant = make_plant(cfg, plant_bus, prof)
-    clock.add_hook(plant.advance_to)
-    app = Appliance(cfg, AkMotor(host_bus, prof, cfg.motor.motor_id, clock=clock.now),
-                    plant.ft300, clock)
-    app.exit_on_fault = False  # a linked appliance waits in FAULT for a reset
+    app, _clock, buses = make_appliance()
     device, endpoint = f"rig{uuid.uuid4().hex[:8]}", f"tcp/127.0.0.1:{free_port()}"
     service = LinkService(
         LinkConfig(device=device, listen=(endpoint,), profile=profile),
         LinkServiceConfig(signing_key=None if signing_key is None else signing_key.hex(),
                           status_rate_hz=status_rate_hz))
-    stop = threading.Event()
-    t0 = time.monotonic()
-
-    def tick(t: float) -> None:
-        service.on_tick(t)
-        if (ahead := t / SPEED - (time.monotonic() - t0)) > 0.002:
-            time.sleep(ahead)
-
-    loop = threading.Thread(target=app.run, args=(stop,), kwargs={"on_tick": tick},
-                            daemon=True, name="rig-loop")
+    running: Running | None = None
     try:
         service.attach(app)
-        loop.start()
+        running = run_paced(app, buses, service.on_tick)
         yield LinkedAppliance(endpoint, device, app, service)
     finally:
-        stop.set()
-        if loop.is_alive():
-            loop.join(10.0)
+        if running is not None:
+            running.stop.set()
+            running.thread.join(10.0)
         service.close()
-        host_bus.shutdown()
-        plant_bus.shutdown()
+        for bus in buses:
+            bus.shutdown()

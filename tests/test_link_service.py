@@ -17,95 +17,32 @@ import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import can
 import pytest
 import zenoh
 from pymavlink.dialects.v20 import common as stock
 
 from qdd_appliance.appliance import Appliance
-from qdd_appliance.bus import open_bus
-from qdd_appliance.clock import LockstepClock
-from qdd_appliance.config import load_config
-from qdd_appliance.driver import AkMotor
 from qdd_appliance.errors import ConfigError
 from qdd_appliance.link import keys
 from qdd_appliance.link.dialect import qdd
 from qdd_appliance.link.frames import MavCodec, SigningConfig, command_long
 from qdd_appliance.link.service import LinkService, LinkServiceConfig
 from qdd_appliance.link.session import LinkConfig, open_session
-from qdd_appliance.profiles import load_profile
 from qdd_appliance.safety.states import State
-from qdd_appliance.simulation import make_plant
 
 from .delayproxy import free_port
+from .linkrig import Running, make_appliance, run_paced
 
 KEY = bytes(range(32))
-SPEED = 2.0  # simulated seconds per wall second
 WAIT_S = 10.0
 US = (1, 25)
 
 
-# -- the appliance on a thread ----------------------------------------------------------
-
-@dataclass
-class Running:
-    app: Appliance
-    stop: threading.Event
-    thread: threading.Thread
-    buses: list[can.BusABC]
-    error: list[BaseException] = field(default_factory=list)
-
-    def end(self) -> None:
-        self.stop.set()
-        self.thread.join(10.0)
-        for bus in self.buses:
-            bus.shutdown()
-        assert not self.thread.is_alive() and not self.error, self.error
-
-
-def make_appliance() -> tuple[Appliance, LockstepClock, list[can.BusABC]]:
-    cfg = load_config("configs/sim.toml", env={})
-    cfg = replace(cfg, bus=replace(cfg.bus, channel=f"link-{uuid.uuid4().hex}"),
-                  control=replace(cfg.control, auto_arm=False),
-                  sim=replace(cfg.sim, motion="none",
-                              params=replace(cfg.sim.params, surface_m=0.010)))
-    prof = load_profile(cfg.motor.profile)
-    clock = LockstepClock()
-    plant_bus, host_bus = open_bus(cfg.bus), open_bus(cfg.bus)
-    plant = make_plant(cfg, plant_bus, prof)
-    clock.add_hook(plant.advance_to)
-    motor = AkMotor(host_bus, prof, cfg.motor.motor_id, clock=clock.now)
-    app = Appliance(cfg, motor, plant.ft300, clock)
-    app.exit_on_fault = False  # a linked appliance waits in FAULT for a reset
-    return app, clock, [host_bus, plant_bus]
-
-
-def run_paced(app: Appliance, buses: list[can.BusABC],
-              on_tick: Callable[[float], None]) -> Running:
-    stop = threading.Event()
-    t0 = time.monotonic()
-
-    def tick(t: float) -> None:
-        on_tick(t)
-        ahead = t / SPEED - (time.monotonic() - t0)
-        if ahead > 0.002:
-            time.sleep(ahead)
-
-    running = Running(app, stop, threading.Thread(target=lambda: None), buses)
-
-    def target() -> None:
-        try:
-            app.run(stop, on_tick=tick)
-        except BaseException as exc:
-            running.error.append(exc)
-
-    running.thread = threading.Thread(target=target, name="test-loop", daemon=True)
-    running.thread.start()
-    return running
+# -- the appliance on a thread: tests/linkrig.py (make_appliance, run_paced) --------
 
 
 # -- the operator -------------------------------------------------------------------------
