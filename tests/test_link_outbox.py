@@ -21,9 +21,8 @@ from qdd_appliance.link.outbox import (
     Qos,
     qos_for_key,
 )
-from qdd_appliance.link.session import LinkConfig, open_session
 
-from .delayproxy import free_port
+from .zenohpair import connected_sessions
 
 WAIT_S = 10.0
 K = keys.device_keys("bench")
@@ -37,13 +36,7 @@ class Pair:
 
 @pytest.fixture
 def pair() -> Iterator[Pair]:
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    with open_session(LinkConfig(listen=(ep,))) as a, \
-            open_session(LinkConfig(connect=(ep,))) as b:
-        deadline = time.monotonic() + WAIT_S
-        while not (a.info.peers_zid() and b.info.peers_zid()):
-            assert time.monotonic() < deadline, "the two sessions did not connect"
-            time.sleep(0.02)
+    with connected_sessions() as (a, b):
         yield Pair(a, b)
 
 

@@ -22,6 +22,7 @@ from qdd_appliance.link.session import (
 )
 
 from .delayproxy import free_port
+from .zenohpair import connected_sessions
 
 WAIT_S = 10.0
 
@@ -164,13 +165,7 @@ class Pair:
 
 @pytest.fixture
 def pair() -> Iterator[Pair]:
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    with open_session(LinkConfig(listen=(ep,))) as a, \
-            open_session(LinkConfig(connect=(ep,))) as b:
-        deadline = time.monotonic() + WAIT_S
-        while not (a.info.peers_zid() and b.info.peers_zid()):
-            assert time.monotonic() < deadline, "the two sessions did not connect"
-            time.sleep(0.02)
+    with connected_sessions() as (a, b):
         yield Pair(a, b)
 
 
