@@ -68,7 +68,7 @@ class EstimatorTuning:
     stick_speed_m_s: float = 0.0015  # below this the gearbox may be stuck
     position_noise_m: float = 5e-5  # encoder: 0.1 deg quantum / sqrt(12) at 48 mm
     velocity_noise_m_s: float = 3e-3  # status speed quantum, filter lag, unmodelled dynamics
-    ft_noise_n: float = 0.6  # the FT300 channel as calibrated (sensor + arm vibration)
+    ft_noise_n: float = 0.56  # the FT300 channel as calibrated (sensor + arm vibration)
     # Surface speed for the controller's feed-forward: the smooth tracker, blended (with
     # surface_model) toward the probe speed corrected by the force rate,
     # v_p - dFc/dt / k_tissue, while the force moves faster than sudden_rate_n_s. The fast

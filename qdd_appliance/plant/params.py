@@ -53,7 +53,7 @@ class PlantParams:
     # --- sensing --------------------------------------------------------------------
     current_noise_a: float = 0.02
     ft_rate_hz: float = 100.0
-    ft_noise_n: float = 0.6  # fitted to the paper table (see docs): sensor + arm vibration
+    ft_noise_n: float = 0.56  # fitted to the paper table (see docs): sensor + arm vibration
     ft_latency_s: float = 0.010
     ft_quantum_n: float = 0.01
     # --- emulated firmware and timing ---------------------------------------------
