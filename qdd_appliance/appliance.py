@@ -32,6 +32,7 @@ from typing import Any, Protocol
 from .clock import Clock
 from .config import GAIN_BOUNDS, AppConfig
 from .control.base import ForceController, clamp
+from .control.dither import Dither
 from .control.model_informed import ModelInformed
 from .control.pid import ForcePid, PidGains
 from .driver import AkMotor
@@ -164,6 +165,10 @@ class Appliance:
         self._arm_refused = ""
         self._missed = 0
         self._max_a = min(cfg.control.max_current_a, motor.profile.current_limit_a)
+        c = cfg.control
+        # sensorless: keep the gearbox sliding, so its friction is known (control/dither.py)
+        self._dither = Dither(c.sensorless_dither_a if not self.fused else 0.0,
+                              c.sensorless_dither_hz)
         self._params = self._param_table()
 
     # --- reading ------------------------------------------------------------------
@@ -446,6 +451,8 @@ class Appliance:
             return 0.0  # FAULT, STANDBY, BOOT: never energised
         if m.pending is not None or self._fade_from_a is not None:
             return amps  # a ramp down from what was last sent: already within the limits
+        if m.state is State.IN_CONTACT and self._dither.active:
+            amps += self._dither.at(now)  # before the limits: they bound the sum
         return self.interlocks.limit_current(amps, self._max_a, position_m=est.position_m,
                                              velocity_m_s=est.velocity_m_s)
 

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from .bus import ALLOWED_INTERFACES, BusConfig
+from .control.dither import MIN_SAMPLES_PER_PERIOD
 from .errors import ConfigError
 from .layered import LayeredTable, Override, Problems, apply_overrides, env_overrides, set_overrides
 from .link.service_config import LinkServiceConfig
@@ -84,6 +85,9 @@ class ControlConfig:
     contact_threshold_n: float = 0.5
     max_current_a: float = 6.0
     auto_arm: bool = False  # arm after the self-test without an operator (demo, bench)
+    #: sensorless only: a sinusoidal current that keeps the gearbox sliding (control/dither.py)
+    sensorless_dither_a: float = 3.0
+    sensorless_dither_hz: float = 100.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -335,7 +339,23 @@ def _control(t: LayeredTable) -> ControlConfig:
                                      positive=True, max=5.0),
         max_current_a=t.number("max_current_a", c.max_current_a, positive=True),
         auto_arm=t.boolean("auto_arm", c.auto_arm),
+        sensorless_dither_a=t.number("sensorless_dither_a", c.sensorless_dither_a,
+                                     min=0.0, max=5.0),
+        sensorless_dither_hz=t.number("sensorless_dither_hz", c.sensorless_dither_hz,
+                                      min=10.0, max=500.0),
     )
+    if (control.feedback == "sensorless" and control.sensorless_dither_a > 0
+            and control.rate_hz < MIN_SAMPLES_PER_PERIOD * control.sensorless_dither_hz
+            and not t.problems.any_of("control.rate_hz", "control.sensorless_dither_hz")):
+        t.report("sensorless_dither_hz",
+                 f"{control.sensorless_dither_hz:g} Hz needs control.rate_hz of at least "
+                 f"{MIN_SAMPLES_PER_PERIOD * control.sensorless_dither_hz:g} Hz "
+                 f"({MIN_SAMPLES_PER_PERIOD:g} samples per period); lower it or set "
+                 "sensorless_dither_a = 0")
+    if (control.sensorless_dither_a > control.max_current_a / 2
+            and not t.problems.any_of("control.sensorless_dither_a", "control.max_current_a")):
+        t.report("sensorless_dither_a", f"{control.sensorless_dither_a:g} A is more than half "
+                 f"of control.max_current_a ({control.max_current_a:g} A)")
     t.done()
     return control
 

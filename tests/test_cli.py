@@ -13,6 +13,7 @@ import can
 import pytest
 
 from qdd_appliance import protocol
+from qdd_appliance.plant.params import PlantParams
 from qdd_appliance.profiles import load_profile
 from qdd_appliance.protocol import CanFrame
 
@@ -121,3 +122,11 @@ def test_plant_characterize_matches_the_hardware_facts() -> None:
     assert out["force_per_amp_n_per_a"] == pytest.approx(ideal, rel=0.02)
     # the belt mode: probe mass on belt compliance
     assert out["belt_mode_hz"] == pytest.approx(out["belt_mode_model_hz"], rel=0.10)
+    # the friction sweep, from current and encoder only: the plant's sliding friction
+    # (gearbox + rail Coulomb) and the paper's motor damping b_m (N/r)^2
+    p = PlantParams()
+    assert out["friction_coulomb_n"] == pytest.approx(
+        p.gearbox_coulomb_n + p.rail_coulomb_n, rel=0.05)
+    assert out["friction_damping_n_s_per_m"] == pytest.approx(
+        out["friction_damping_nominal_n_s_per_m"], rel=0.03)
+    assert out["gear_coulomb_n"] == pytest.approx(out["friction_coulomb_n"] - 0.3)

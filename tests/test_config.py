@@ -242,6 +242,20 @@ def test_cross_checks_are_kept() -> None:
         "--set:sim.plant.start_position_m: must lie within the travel"]
 
 
+def test_sensorless_dither_is_checked_against_rate_and_current() -> None:
+    (problem,) = _check(SIM, "control.feedback=sensorless", "control.rate_hz=142.8")
+    assert "control.sensorless_dither_hz: 100 Hz needs control.rate_hz of at least 400 Hz" \
+        in problem
+    assert _check(SIM, "control.feedback=sensorless", "control.rate_hz=142.8",
+                  "control.sensorless_dither_a=0") == []
+    assert _check(SIM, "control.rate_hz=142.8") == []  # fused: no dither, nothing to check
+    assert _check(SIM, "control.sensorless_dither_a=3.5") == [
+        "--set:control.sensorless_dither_a: 3.5 A is more than half of "
+        "control.max_current_a (6 A)"]
+    assert _check(SIM, "control.sensorless_dither_a=-1") == [
+        "--set:control.sensorless_dither_a: must be >= 0.0, got -1.0"]
+
+
 def test_a_cross_check_on_a_bad_value_is_not_reported_twice() -> None:
     assert _check(SIM, "control.force_n=x") == [
         "--set:control.force_n: must be a number, got 'x'"]

@@ -9,6 +9,7 @@ import pytest
 
 from qdd_appliance.bench.trial import Case, run_trial
 from qdd_appliance.config import load_config
+from qdd_appliance.control.dither import Dither
 from qdd_appliance.control.model_informed import ModelInformed
 from qdd_appliance.control.paper import PAPER_GAINS, PaperPid, paper_gains
 from qdd_appliance.control.pid import ForcePid, PidGains
@@ -105,3 +106,27 @@ def test_short_lockstep_closed_loop_holds_force(controller: str) -> None:
     assert abs(r.true.mean_n - 5.0) < 0.3
     assert r.true.rmse_n < 0.8
     assert not math.isnan(r.estimator_rmse_n)
+
+
+def test_dither_is_a_sine_of_the_time_passed_in() -> None:
+    d = Dither(3.0, 100.0)
+    assert d.active and d.at(0.0) == 0.0
+    assert d.at(0.0025) == pytest.approx(3.0)  # a quarter period
+    assert d.at(0.0075) == pytest.approx(-3.0)
+    assert d.at(1.0025) == pytest.approx(d.at(0.0025))
+    off = Dither(0.0, 100.0)
+    assert not off.active and off.at(0.0025) == 0.0
+
+
+def test_dither_makes_the_sensorless_estimate_track_under_breathing() -> None:
+    """Without the FT300 the gearbox sticks at each reversal of the breathing and the
+    estimate is blind; the dither keeps it sliding (docs/benchmarks.md: 2.4 N -> 0.2 N)."""
+    prof = load_profile("ak60-6-servo")
+    case = Case("breathing", 5.0, "model", "sensorless", 1000.0, 1, PlantParams())
+    dithered = run_trial(load_config("configs/sim.toml"), prof, case)
+    plain = run_trial(load_config("configs/sim.toml",
+                                  overrides=["control.sensorless_dither_a=0"]), prof, case)
+    assert dithered.exit_reason == plain.exit_reason == "duration reached"
+    assert dithered.estimator_rmse_n < 0.4
+    assert dithered.true.rmse_n < 0.5
+    assert plain.estimator_rmse_n > 3 * dithered.estimator_rmse_n

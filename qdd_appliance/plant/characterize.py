@@ -10,7 +10,12 @@ driver and read from the status frames and the FT300 model:
   down; the slope of FT300 force against current (friction shifts the two sweeps
   in opposite directions and cancels from the slope);
 * belt-mode natural frequency: probe free, a stepped-sine current; the peak of the
-  FT300's response (it sees the probe's inertial reaction) per amp.
+  FT300's response (it sees the probe's inertial reaction) per amp;
+* sliding friction: probe free, constant currents out and back; the encoder's
+  steady speed at each. Force per amp times current is Coulomb friction plus
+  damping times speed, fitted by least squares. This one needs only the motor:
+  it is what sets ``[model] gear_coulomb_n``, the friction the sensorless
+  estimator believes.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from ..bus import BusConfig, open_bus
 from ..clock import LockstepClock
 from ..config import AppConfig
 from ..driver import AkMotor
+from ..errors import MotorError
 from ..profiles import FirmwareProfile
 from .params import PlantParams
 from .physics import PlantState
@@ -176,9 +182,62 @@ def belt_mode(cfg: AppConfig, profile: FirmwareProfile) -> dict[str, float]:
                 2 * math.pi)}
 
 
+FRICTION_LEVELS_A = (0.5, 0.7, 0.9, 1.1)
+FRICTION_SEGMENT_S = 0.8
+
+
+def friction_sweep(cfg: AppConfig, profile: FirmwareProfile) -> dict[str, float]:
+    """Sliding friction and damping at the probe, from current and encoder only.
+
+    Each level drives the free probe out for FRICTION_SEGMENT_S, then back as long
+    (so it stays inside the travel), and the speed is the slope of the encoder
+    position over the segment's steady part. In the estimator's own units,
+    nominal force per amp times current = F_c sign(v) + c v, solved by least
+    squares; the rail's nominal share is taken off to give the gearbox's."""
+    p = _bench_params(cfg, start_position_m=0.015)
+    bench = _Bench(profile, cfg.motor.motor_id, p, cfg.sim.seed)
+    r = cfg.geometry.pulley_radius_m
+    kf = profile.motor.gear_ratio * profile.motor.torque_constant_nm_per_a / r
+    segments = [(sign * amps) for amps in FRICTION_LEVELS_A for sign in (1.0, -1.0)]
+    track: list[tuple[float, float]] = []
+    dt = 1.0 / RATE_HZ
+    try:
+        for amps in segments:
+            for _ in range(round(FRICTION_SEGMENT_S * RATE_HZ)):
+                st = bench.motor.poll()
+                if st is not None:
+                    track.append((bench.clock.now(), st.position_rad * r))
+                bench.motor.command_current(amps)
+                bench.clock.advance(dt)
+    finally:
+        bench.close()
+    arr = np.array(track)
+    rows, forces = [], []
+    for n, amps in enumerate(segments):
+        t0 = n * FRICTION_SEGMENT_S
+        sel = (arr[:, 0] >= t0 + 0.3 * FRICTION_SEGMENT_S) & (
+            arr[:, 0] < t0 + 0.95 * FRICTION_SEGMENT_S)
+        v = float(np.polyfit(arr[sel, 0], arr[sel, 1], 1)[0])
+        if abs(v) < 1e-4:
+            continue  # did not break away: no sliding friction to read
+        rows.append((math.copysign(1.0, v), v))
+        forces.append(kf * amps)
+    if len(rows) < 3:
+        raise MotorError("friction sweep: the probe did not slide at enough levels "
+                         f"({len(rows)} of {len(segments)})")
+    (coulomb, damping), *_ = np.linalg.lstsq(np.array(rows), np.array(forces), rcond=None)
+    nominal_damping = cfg.model.motor_damping_nm_s_per_rad * (
+        profile.motor.gear_ratio / r) ** 2
+    return {"friction_coulomb_n": float(coulomb),
+            "friction_damping_n_s_per_m": float(damping),
+            "friction_damping_nominal_n_s_per_m": float(nominal_damping),
+            "gear_coulomb_n": float(coulomb) - cfg.model.rail_coulomb_n}
+
+
 def characterize(cfg: AppConfig, profile: FirmwareProfile) -> dict[str, Any]:
     out: dict[str, Any] = {"profile": profile.name}
     out.update(backdrive_force(cfg, profile))
     out.update(force_per_amp(cfg, profile))
     out.update(belt_mode(cfg, profile))
+    out.update(friction_sweep(cfg, profile))
     return {k: (round(v, 4) if isinstance(v, float) else v) for k, v in out.items()}
