@@ -66,6 +66,8 @@ TRACK_TICKS = 64  # the probe's recent places, to find where it was at an FT300 
 MAX_DT_S = 0.1  # beyond this the loop is not running: the status timeout trips first
 
 PARAM_PREFIX = "param:"
+#: The span of encoder progress the current limit's damping headroom believes.
+ENCODER_SPAN_S = 0.010
 #: Upper bounds for gains set at run time (a typo must not become a violent loop).
 GAIN_MAX = {f"control.{k}": v for k, v in GAIN_BOUNDS.items()}
 COMMANDS = ("arm", "disarm", "set_force", "release", "retract", "estop", "reset", "set_zero")
@@ -118,7 +120,9 @@ class Appliance:
         self.model = model or nominal_model(cfg, motor.profile)
         self.estimator = estimator or build_estimator(cfg, self.model, motor.profile)
         self.controller = controller or build_controller(cfg, self.model)
-        # fused: a sensorless twin of the estimator, so the FT300 can be doubted
+        # fused: a sensorless twin of the estimator, so the FT300 can be doubted (being
+        # sensorless, it keeps the force's slow random walk at every speed: see
+        # ForceEstimator._regime)
         self._shadow = (build_estimator(replace(cfg, control=replace(
             cfg.control, feedback="sensorless")), self.model, motor.profile)
             if cfg.control.feedback == "fused" else None)
@@ -132,6 +136,7 @@ class Appliance:
             cfg.safety, rate_hz=cfg.control.rate_hz, fused=self.fused,
             moving_mass_kg=self.model.probe_mass_kg + self.model.reflected_mass_kg,
             force_per_amp=self.model.force_per_amp,
+            damping_n_s_per_m=self.model.damping_n_s_per_m,
             error_name=dict(motor.profile.error_codes))
         self.setpoint_n = cfg.control.force_n
         self.exit_reason = ""
@@ -146,6 +151,8 @@ class Appliance:
         self._last_ft_time = -math.inf
         self._ft_ref = (-math.inf, 0.0)  # the last FT300 sample, and the probe's place then
         self._track: deque[tuple[float, float]] = deque(maxlen=TRACK_TICKS)  # (t, x)
+        self._encoder: deque[tuple[float, float]] = deque(  # (t, encoder x) for the headroom
+            maxlen=max(2, round(ENCODER_SPAN_S * cfg.control.rate_hz) + 1))
         self._speed_ref = 0.0
         self._speed_int = 0.0
         self._r = cfg.geometry.pulley_radius_m
@@ -165,6 +172,11 @@ class Appliance:
         self._arm_refused = ""
         self._missed = 0
         self._max_a = min(cfg.control.max_current_a, motor.profile.current_limit_a)
+        # the damping headroom beyond max_current_a only with the FT300 watching: sensorless,
+        # the headroom and the surface feed-forward ran the probe into the speed interlock
+        # in the sudden movement (docs/benchmarks.md)
+        self._peak_a = (min(max(cfg.control.transient_current_a, self._max_a),
+                            motor.profile.current_limit_a) if self.fused else self._max_a)
         c = cfg.control
         # sensorless: keep the gearbox sliding, so its friction is known (control/dither.py)
         self._dither = Dither(c.sensorless_dither_a if not self.fused else 0.0,
@@ -247,6 +259,8 @@ class Appliance:
         g = pid._pending or pid.gains
         name = key.removeprefix("control.")
         pid.set_gains(PidGains(**{**{"kp": g.kp, "ki": g.ki, "kd": g.kd}, name: value}))
+        if isinstance(self.controller, ModelInformed):
+            self.controller.reference_gains = None  # the operator's gains: off the schedule
         return Verdict.ok("applied bumplessly at the next tick")
 
     def _set_safety(self, name: str, value: float) -> Verdict:
@@ -310,6 +324,8 @@ class Appliance:
             return Verdict.no(f"force setpoint {value:g} N above {top:g} N (the limit "
                               f"{self.cfg.safety.force_limit_n:g} N less the margin)")
         self.setpoint_n = float(value)
+        if isinstance(self.controller, ModelInformed):
+            self.controller.retarget(self.setpoint_n)
         return Verdict.ok()
 
     def _set_zero(self) -> Verdict:
@@ -382,6 +398,7 @@ class Appliance:
             if self.interlocks.encoder_plausible(x):
                 self._x, self._v = x, status.velocity_rad_s * self._r
                 self.estimator.update_encoder(self._x, self._v, dt)
+                self._encoder.append((now, self._x))
                 fresh_encoder = True
         if self._shadow is not None:
             self._step_shadow(self._shadow, dt, fresh_encoder)
@@ -401,6 +418,14 @@ class Appliance:
             self._force_rate += a * ((f - self._force_prev) / dt - self._force_rate)
         self._force_prev = f
         return est
+
+    def _encoder_speed(self) -> float:
+        """The encoder's progress over the last ENCODER_SPAN_S (m/s): slow and coarse,
+        but it cannot be frozen into motion."""
+        if len(self._encoder) < 2:
+            return 0.0
+        (t0, x0), (t1, x1) = self._encoder[0], self._encoder[-1]
+        return (x1 - x0) / (t1 - t0) if t1 > t0 else 0.0
 
     def _position_at(self, t: float) -> float:
         """The probe's estimated place at time ``t`` (from the last TRACK_TICKS ticks; the
@@ -454,7 +479,9 @@ class Appliance:
         if m.state is State.IN_CONTACT and self._dither.active:
             amps += self._dither.at(now)  # before the limits: they bound the sum
         return self.interlocks.limit_current(amps, self._max_a, position_m=est.position_m,
-                                             velocity_m_s=est.velocity_m_s)
+                                             velocity_m_s=est.velocity_m_s,
+                                             peak_a=self._peak_a, motor_velocity_m_s=self._v,
+                                             encoder_speed_m_s=self._encoder_speed())
 
     def _assess(self, now: float, est: Estimate) -> Trip | None:
         st = self.motor.last_status

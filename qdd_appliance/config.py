@@ -83,7 +83,9 @@ class ControlConfig:
     kd: float | None = None
     approach_speed_m_s: float = 0.010
     contact_threshold_n: float = 0.5
-    max_current_a: float = 6.0
+    max_current_a: float = 6.0  # what may push the probe at standstill
+    #: beyond max_current_a, only as far as the motor damping takes it at the probe's speed
+    transient_current_a: float = 10.0
     auto_arm: bool = False  # arm after the self-test without an operator (demo, bench)
     #: sensorless only: a sinusoidal current that keeps the gearbox sliding (control/dither.py)
     sensorless_dither_a: float = 3.0
@@ -338,6 +340,8 @@ def _control(t: LayeredTable) -> ControlConfig:
         contact_threshold_n=t.number("contact_threshold_n", c.contact_threshold_n,
                                      positive=True, max=5.0),
         max_current_a=t.number("max_current_a", c.max_current_a, positive=True),
+        transient_current_a=t.number("transient_current_a", c.transient_current_a,
+                                     positive=True),
         auto_arm=t.boolean("auto_arm", c.auto_arm),
         sensorless_dither_a=t.number("sensorless_dither_a", c.sensorless_dither_a,
                                      min=0.0, max=5.0),
@@ -422,6 +426,9 @@ def _cross_check(root: LayeredTable, bus: BusConfig, motor: MotorConfig, sim: Si
         return
     if control.max_current_a > peak and not p.any_of("control.max_current_a"):
         root.report("control.max_current_a",
+                    f"must not exceed the profile's peak current {peak:g} A")
+    if control.transient_current_a > peak and not p.any_of("control.transient_current_a"):
+        root.report("control.transient_current_a",
                     f"must not exceed the profile's peak current {peak:g} A")
 
 

@@ -44,18 +44,27 @@ def _gains(cfg: AppConfig, default: PidGains) -> PidGains:
                     default.kd if c.kd is None else c.kd)
 
 
+#: The model-informed feed-forward never asks for more than this share of the speed limit.
+FEEDFORWARD_SPEED_SHARE = 0.8
+
+
 def build_controller(cfg: AppConfig, model: NominalModel, *, sudden: bool = False
                      ) -> ForceController:
     c = cfg.control
-    limit = c.max_current_a
-    if c.controller == "paper":
-        pid = PaperPid.for_target(c.force_n, limit, sudden=sudden)
+    if c.controller == "paper":  # as published: a plain clamp at the current limit
+        pid = PaperPid.for_target(c.force_n, c.max_current_a, sudden=sudden)
         if c.kp is not None or c.ki is not None or c.kd is not None:
             g = _gains(cfg, PidGains(pid.kp, pid.ki, pid.kd))
-            pid = PaperPid(g.kp, g.ki, g.kd, limit)
+            pid = PaperPid(g.kp, g.ki, g.kd, c.max_current_a)
         return pid
+    # the appliance's controllers may ask up to the transient limit; the interlocks allow
+    # beyond max_current_a only what the motor's damping takes at the probe's speed
+    limit = max(c.max_current_a, c.transient_current_a)
     if c.controller == "pid":
         kp, ki, kd = paper_gains(c.force_n)  # the published schedule, with our PID's guards
         feedback = "sensor" if c.feedback == "fused" else "estimate"
         return ForcePid(_gains(cfg, PidGains(kp, ki, kd)), limit, feedback=feedback)
-    return ModelInformed.default(model, limit, _gains(cfg, MODEL_GAINS))
+    own = c.kp is not None or c.ki is not None or c.kd is not None
+    ctl = ModelInformed.default(model, limit, c.force_n, _gains(cfg, MODEL_GAINS) if own else None)
+    ctl.surface_speed_cap_m_s = FEEDFORWARD_SPEED_SHARE * cfg.safety.velocity_limit_m_s
+    return ctl

@@ -161,3 +161,24 @@ def test_an_exception_in_any_module_still_ends_at_zero_current(where: str) -> No
     for _ in range(3):
         clock.advance(0.001)
     assert abs(plant.state.current_a) < 0.05
+
+
+@pytest.mark.parametrize("feedback", ["fused", "sensorless"])
+def test_the_damping_headroom_needs_the_ft300_and_the_dither_does_not(feedback: str) -> None:
+    """Fused: current beyond max_current_a up to transient_current_a, as the damping takes
+    it, and no dither. Sensorless: the plain limit, and the dither in contact."""
+    cfg = load_config("configs/sim.toml")
+    cfg = replace(cfg, bus=replace(cfg.bus, channel=f"app-{uuid.uuid4().hex}"),
+                  control=replace(cfg.control, feedback=feedback))
+    prof = load_profile(cfg.motor.profile)
+    clock = LockstepClock()
+    bus = open_bus(cfg.bus)
+    try:
+        app = Appliance(cfg, AkMotor(bus, prof, cfg.motor.motor_id, clock=clock.now),
+                        make_plant(cfg, open_bus(cfg.bus), prof).ft300, clock)
+        fused = feedback == "fused"
+        assert app._max_a == 6.0
+        assert app._peak_a == (10.0 if fused else 6.0)
+        assert app._dither.active is not fused
+    finally:
+        bus.shutdown()

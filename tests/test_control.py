@@ -10,7 +10,7 @@ import pytest
 from qdd_appliance.bench.trial import Case, run_trial
 from qdd_appliance.config import load_config
 from qdd_appliance.control.dither import Dither
-from qdd_appliance.control.model_informed import ModelInformed
+from qdd_appliance.control.model_informed import DEFAULT_GAINS, ModelInformed, scheduled
 from qdd_appliance.control.paper import PAPER_GAINS, PaperPid, paper_gains
 from qdd_appliance.control.pid import ForcePid, PidGains
 from qdd_appliance.estimation.kalman import Estimate
@@ -84,7 +84,7 @@ def test_derivative_is_on_the_measurement_not_the_setpoint() -> None:
 def test_model_informed_feedforward_and_limit() -> None:
     cfg = load_config("configs/sim.toml")
     model = nominal_model(cfg, load_profile("ak60-6-servo"))
-    ctl = ModelInformed.default(model, limit=6.0)
+    ctl = ModelInformed.default(model, limit=6.0, force_n=5.0)
     ff = ctl.feedforward(5.0, est(5.0, v=0.0))
     assert ff == pytest.approx((5.0 - model.gravity_n) / model.force_per_amp, rel=1e-3)
     moving = ctl.feedforward(5.0, est(5.0, v=0.01))
@@ -126,7 +126,36 @@ def test_dither_makes_the_sensorless_estimate_track_under_breathing() -> None:
     dithered = run_trial(load_config("configs/sim.toml"), prof, case)
     plain = run_trial(load_config("configs/sim.toml",
                                   overrides=["control.sensorless_dither_a=0"]), prof, case)
-    assert dithered.exit_reason == plain.exit_reason == "duration reached"
+    assert dithered.exit_reason == "duration reached"
     assert dithered.estimator_rmse_n < 0.4
     assert dithered.true.rmse_n < 0.5
-    assert plain.estimator_rmse_n > 3 * dithered.estimator_rmse_n
+    # undithered, the estimate is blind while stuck: far worse, or the loop trips
+    assert (plain.exit_reason != "duration reached"
+            or plain.estimator_rmse_n > 3 * dithered.estimator_rmse_n)
+
+
+def test_model_gains_follow_the_tissue_schedule_and_the_setpoint() -> None:
+    g = DEFAULT_GAINS
+    assert scheduled(g, 5.0) == g and scheduled(g, 2.5) == g  # noise-limited below 5 N
+    at15 = scheduled(g, 15.0)
+    f = (5.0 / 15.0) ** (1.0 / 3.0)  # tissue stiffens as F^(1/3): constant crossover
+    assert (at15.kp, at15.ki, at15.kd) == pytest.approx((g.kp * f, g.ki * f, g.kd * f))
+    model = nominal_model(load_config("configs/sim.toml"), load_profile("ak60-6-servo"))
+    ctl = ModelInformed.default(model, limit=6.0, force_n=15.0)
+    assert ctl.pid.gains == at15
+    ctl.retarget(5.0)  # a new setpoint moves along the schedule, bumplessly
+    assert ctl.pid._pending == g
+    own = ModelInformed.default(model, limit=6.0, force_n=15.0, gains=PidGains(1, 2, 0))
+    own.retarget(5.0)  # the operator's own gains stay
+    assert own.pid.gains == PidGains(1, 2, 0) and own.pid._pending is None
+
+
+def test_model_feedforward_surface_speed_is_bounded() -> None:
+    model = nominal_model(load_config("configs/sim.toml"), load_profile("ak60-6-servo"))
+    ctl = ModelInformed.default(model, limit=10.0, force_n=5.0)
+    ctl.surface_speed_cap_m_s = 0.2
+    assert ctl.feedforward(5.0, est(5.0, v=0.5)) == pytest.approx(
+        ctl.feedforward(5.0, est(5.0, v=0.2)))
+    assert ctl.feedforward(5.0, est(5.0, v=-0.5)) == pytest.approx(
+        ctl.feedforward(5.0, est(5.0, v=-0.2)))
+    assert ctl.feedforward(5.0, est(5.0, v=0.1)) < ctl.feedforward(5.0, est(5.0, v=0.2))

@@ -133,3 +133,21 @@ def test_discretisation_is_stable_at_both_loop_rates(dt: float) -> None:
         est.update_encoder(float(est.kf.x[0, 0]), float(est.kf.x[1, 0]), dt)
     assert est.healthy()
     assert np.all(np.abs(est.kf.x) < 1e3)
+
+
+def test_fast_sliding_needs_the_encoder_to_move() -> None:
+    """Above fast_speed_m_s the contact force may move faster, but only while the encoder's
+    position confirms the speed: a frozen status repeating a speed does not count."""
+    est = _estimator()
+    fast = est.tuning.fast_speed_m_s * 1.5
+    est.reset(0.0, 0.01)
+    for k in range(1, 20):  # moving for real
+        est.advance(0.0, 0.001)
+        est.update_encoder(0.01 + fast * k * 0.001, fast, 0.001)
+    assert est._regime(fast) == 2
+    est.reset(0.0, 0.01)
+    for _ in range(1, 20):  # the same speed reported, the position frozen
+        est.advance(0.0, 0.001)
+        est.update_encoder(0.01, fast, 0.001)
+    assert est._regime(fast) == 0
+    assert est._regime(0.0) == 1

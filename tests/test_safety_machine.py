@@ -138,6 +138,27 @@ def test_stopping_bound_trips_before_the_force_gets_there() -> None:
     assert il.limit_current(3.0, 6.0, position_m=0.02, velocity_m_s=0.02) == il.push_cap_a
 
 
+def test_current_beyond_the_limit_only_as_far_as_damping_takes_it() -> None:
+    kf, c = 9.7, 464.0
+    il = Interlocks(SafetyConfig(), rate_hz=1000.0, fused=True, force_per_amp=kf,
+                    damping_n_s_per_m=c)
+
+    def lim(amps: float, v: float, motor: float | None = None, enc: float | None = None
+            ) -> float:
+        return il.limit_current(amps, 6.0, position_m=0.02, velocity_m_s=v, peak_a=10.0,
+                                motor_velocity_m_s=v if motor is None else motor,
+                                encoder_speed_m_s=v if enc is None else enc)
+
+    assert lim(9.0, 0.0) == 6.0 and lim(-9.0, 0.0) == -6.0  # standstill: the plain limit
+    assert lim(9.0, 0.05) == pytest.approx(6.0 + c * 0.05 / kf)  # with the motion: c v / Kf
+    assert lim(-9.0, -0.05) == pytest.approx(-(6.0 + c * 0.05 / kf))
+    assert lim(9.0, -0.05) == 6.0  # against the motion: none
+    assert lim(20.0, 0.2) == 10.0  # never past the peak
+    assert lim(9.0, 0.05, enc=0.0) == 6.0  # a frozen status: the encoder stands still
+    assert lim(9.0, 0.05, motor=0.01) == pytest.approx(6.0 + c * 0.01 / kf)  # the smallest
+    assert il.limit_current(9.0, 6.0, position_m=0.02, velocity_m_s=0.05) == 6.0  # no peak
+
+
 def test_temperature_derates_before_it_trips() -> None:
     il = Interlocks(SafetyConfig(), rate_hz=1000.0, fused=False)
     assert _assess(il, 0.0, status=MotorStatus(104, 0.0, 0.0, 0.5, 75.0, 0)) is None

@@ -54,6 +54,8 @@ from .motion import MotionTracker
 P, V, E, VP, FC, FR, I, VF = range(8)  # noqa: E741 (I is the current state)
 N_STATES = 8
 DT_QUANTUM_S = 5e-5
+PROGRESS_SPAN_S = 0.010  # the encoder progress that confirms fast sliding
+PROGRESS_TICKS = 11  # at 1 kHz; at slower rates the span is longer, which only delays
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,6 +68,12 @@ class EstimatorTuning:
     # gearbox sticks, a change in the motor's force balance is far more likely to be static
     # friction taking up the slack than the load changing
     stick_speed_m_s: float = 0.0015  # below this the gearbox may be stuck
+    # Above fast_speed_m_s the gearbox slides for sure (breathing moves the probe at
+    # 15 mm/s at most), so its friction is known and a change in the motor's force balance
+    # is the contact force moving: the force's random walk is faster, the residual's slower.
+    fast_speed_m_s: float = 0.06
+    contact_force_rate_fast_n: float = 10.0
+    residual_fast_n: float = 0.5
     position_noise_m: float = 5e-5  # encoder: 0.1 deg quantum / sqrt(12) at 48 mm
     velocity_noise_m_s: float = 3e-3  # status speed quantum, filter lag, unmodelled dynamics
     ft_noise_n: float = 0.56  # the FT300 channel as calibrated (sensor + arm vibration)
@@ -123,7 +131,7 @@ class ForceEstimator:
         self._h_ft[0, V] = self.c_belt
         self._h_ft[0, VP] = -self.c_belt
         self._r_ft = np.array([[t.ft_noise_n ** 2]])
-        self._cache: dict[tuple[float, bool], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._cache: dict[tuple[float, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._history: deque[tuple[float, float, float]] = deque(maxlen=256)  # t, H x, H P H
         self.t = 0.0
         self.initialised = False
@@ -136,11 +144,13 @@ class ForceEstimator:
         self.motion = MotionTracker(bandwidth_hz=self.tuning.motion_bandwidth_hz,
                                     lead=self.tuning.motion_lead)
         self._gated_in_row = 0
+        self._positions: deque[tuple[float, float]] = deque(maxlen=PROGRESS_TICKS)
 
     def restart(self, t: float) -> None:
         """Forget everything; the next encoder reading initialises the filter at ``t``."""
         self.t, self.initialised = t, False
         self._history.clear()
+        self._positions.clear()
         self._fc_prev, self._fc_rate = math.nan, 0.0
 
     def reset(self, t: float, position_m: float, velocity_m_s: float = 0.0) -> None:
@@ -154,13 +164,31 @@ class ForceEstimator:
         self.t = t
         self.initialised = True
         self._history.clear()
+        self._positions.clear()
 
     # --- model ----------------------------------------------------------------------
 
-    def _matrices(self, dt: float, sticking: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _regime(self, v: float) -> int:
+        """0: sliding, 1: maybe stuck, 2: sliding fast (friction known for sure). Fast
+        needs the encoder's own progress to agree: a frozen status that repeats a speed
+        while its position stands still must not make the contact force jumpy. And only
+        when fused: without the FT300 nothing anchors a faster-moving force, and the
+        sensorless mode's dither swings the rotor's speed past the threshold anyway
+        (sensorless at 10 N: 0.94 N estimator RMSE with it, 0.21 N without)."""
+        a = abs(v)
+        t = self.tuning
+        if a < t.stick_speed_m_s:
+            return 1
+        progress = self._progress_speed() * math.copysign(1.0, v)
+        if self.fused and a > t.fast_speed_m_s and progress > t.fast_speed_m_s / 2:
+            return 2
+        return 0
+
+    def _matrices(self, dt: float, regime: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        sticking = regime == 1
         # dt quantised to 50 us: a real-time loop's jittering dt must not fill the cache
         dt = max(DT_QUANTUM_S, round(dt / DT_QUANTUM_S) * DT_QUANTUM_S)
-        key = (round(dt, 7), sticking)
+        key = (round(dt, 7), regime)
         cached = self._cache.get(key)
         if cached is not None:
             return cached
@@ -193,8 +221,10 @@ class ForceEstimator:
         e = expm(aug * dt)
         f, bd = e[:n, :n], e[:n, n:]
         q = np.zeros((n, n))
-        q[FC, FC] = tn.contact_force_rate_n ** 2 * dt
-        fr = tn.residual_stick_n if sticking else tn.residual_slide_n
+        fc_rate = tn.contact_force_rate_fast_n if regime == 2 else tn.contact_force_rate_n
+        q[FC, FC] = fc_rate ** 2 * dt
+        fr = (tn.residual_stick_n if sticking else tn.residual_fast_n if regime == 2
+              else tn.residual_slide_n)
         q[FR, FR] = fr ** 2 * dt
         q[I, I] = 1e-4 * dt  # the current loop is well known
         q[VP, VP] = (0.05 ** 2) * dt  # unmodelled probe-side forces (m/s per sqrt(s))
@@ -212,7 +242,7 @@ class ForceEstimator:
         if not self.initialised or dt <= 0:
             return
         v, vp = float(self.kf.x[V, 0]), float(self.kf.x[VP, 0])
-        f, bd, q = self._matrices(dt, abs(v) < self.tuning.stick_speed_m_s)
+        f, bd, q = self._matrices(dt, self._regime(v))
         self.kf.predict(u=self._input(current_a, v, vp), B=bd, F=f, Q=q)
         self.t += dt
         self._record()
@@ -225,7 +255,15 @@ class ForceEstimator:
         if not (math.isfinite(position_m) and math.isfinite(velocity_m_s)):
             return
         self.kf.update(np.array([[position_m], [velocity_m_s]]))
+        self._positions.append((self.t, position_m))
         self._record()
+
+    def _progress_speed(self) -> float:
+        """How fast the encoder's position has actually moved over the last ~10 ms."""
+        if len(self._positions) < 2:
+            return 0.0
+        (t0, x0), (t1, x1) = self._positions[0], self._positions[-1]
+        return (x1 - x0) / (t1 - t0) if t1 - t0 >= PROGRESS_SPAN_S / 2 else 0.0
 
     def update_force(self, force_n: float, t_measured: float) -> bool:
         """Fuse one FT300 sample taken at ``t_measured``. False if refused."""
@@ -282,7 +320,7 @@ class ForceEstimator:
         x, p = self.kf.x, self.kf.P
         if self.initialised and dt > 0:
             v0, vp0 = float(x[V, 0]), float(x[VP, 0])
-            f, bd, q = self._matrices(dt, abs(v0) < self.tuning.stick_speed_m_s)
+            f, bd, q = self._matrices(dt, self._regime(v0))
             x = f @ x + bd @ self._input(current_a, v0, vp0)
             p = f @ p @ f.T + q
         h = self._h_ft

@@ -74,8 +74,10 @@ class _Held:
 class Interlocks:
     def __init__(self, cfg: SafetyConfig, *, rate_hz: float, fused: bool,
                  moving_mass_kg: float = 0.7, force_per_amp: float = 9.7,
+                 damping_n_s_per_m: float = 0.0,
                  error_name: dict[int, str] | None = None) -> None:
         self.force_per_amp = force_per_amp
+        self.damping_n_s_per_m = damping_n_s_per_m
         self.push_cap_a = math.inf  # the stopping bound's governor (see the module)
         self.moving_mass_kg = moving_mass_kg
         self.rate_hz = rate_hz
@@ -310,11 +312,29 @@ class Interlocks:
     # --- output -------------------------------------------------------------------
 
     def limit_current(self, amps: float, max_a: float, *, position_m: float,
-                      velocity_m_s: float) -> float:
-        """The current after the derating interlocks: the temperature derate, the
-        stopping bound's governor, and, near the outer soft limit, no outward push while
-        moving outward faster than the end-zone speed."""
-        cap = max_a * self.derate
+                      velocity_m_s: float, peak_a: float = 0.0,
+                      motor_velocity_m_s: float = 0.0, encoder_speed_m_s: float = 0.0
+                      ) -> float:
+        """The current after the derating interlocks: the limit with its damping headroom,
+        the temperature derate, the stopping bound's governor, and, near the outer soft
+        limit, no outward push while moving outward faster than the end-zone speed.
+
+        Damping headroom: ``max_a`` is what may push the probe at standstill. Current
+        beyond it, up to ``peak_a``, is allowed only in the direction the probe already
+        moves, and only as much as the motor's damping takes at that speed, c v / Kf,
+        with v the smallest of three speeds that must all agree on the direction: the
+        estimator's, the status frame's, and the encoder's progress over the last 10 ms
+        (a frozen status repeats a speed while its position stands still: no headroom).
+        So the force to spare beyond damping is never more than
+        ``max_a`` gives at standstill, while the probe can still follow a surface that
+        moves fast (at 125 mm/s the damping alone takes 58 N, all that 6 A gives)."""
+        cap = max_a
+        if peak_a > max_a and amps != 0.0:
+            sign = math.copysign(1.0, amps)
+            same = min(velocity_m_s * sign, motor_velocity_m_s * sign, encoder_speed_m_s * sign)
+            if same > 0.0:
+                cap = min(peak_a, max_a + self.damping_n_s_per_m * same / self.force_per_amp)
+        cap *= self.derate
         if amps > self.push_cap_a and velocity_m_s > 0.0:
             amps = self.push_cap_a
         if amps > cap:
