@@ -71,9 +71,11 @@ class EstimatorTuning:
     # Above fast_speed_m_s the gearbox slides for sure (breathing moves the probe at
     # 15 mm/s at most), so its friction is known and a change in the motor's force balance
     # is the contact force moving: the force's random walk is faster, the residual's slower.
+    # (10 and 0.5 held the sudden movement as well, but a motor 5 % stronger than believed
+    # then rang the loop into the force-rate interlock: the K_t error reaches the force.)
     fast_speed_m_s: float = 0.06
-    contact_force_rate_fast_n: float = 10.0
-    residual_fast_n: float = 0.5
+    contact_force_rate_fast_n: float = 6.0
+    residual_fast_n: float = 1.0
     position_noise_m: float = 5e-5  # encoder: 0.1 deg quantum / sqrt(12) at 48 mm
     velocity_noise_m_s: float = 3e-3  # status speed quantum, filter lag, unmodelled dynamics
     ft_noise_n: float = 0.56  # the FT300 channel as calibrated (sensor + arm vibration)
