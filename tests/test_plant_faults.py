@@ -9,97 +9,23 @@ from __future__ import annotations
 import itertools
 import math
 import statistics
-import uuid
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field, fields
+from collections.abc import Iterator
+from dataclasses import fields
 
 import can
 import pytest
 
-from qdd_appliance.bus import BusConfig, open_bus, recv_frame
-from qdd_appliance.clock import LockstepClock
-from qdd_appliance.driver import AkMotor
 from qdd_appliance.errors import BusError, MotorFault, StatusTimeout
 from qdd_appliance.plant.faults import FaultHooks
-from qdd_appliance.plant.ft300 import ForceSample
-from qdd_appliance.plant.params import PlantParams
-from qdd_appliance.plant.sim import VirtualPlant
-from qdd_appliance.profiles import FirmwareProfile, load_profile
-from qdd_appliance.protocol import CanFrame, MotorStatus, make_current
+from qdd_appliance.protocol import make_current
 
-SERVO_ID = 104
-DT = 0.001
-#: probe horizontal, no tissue within reach, carriage in mid travel
-FREE_MID = {"surface_m": 10.0, "probe_angle_deg": 90.0, "start_position_m": 0.026}
-
-Command = CanFrame | float | None
-
-
-@dataclass
-class Bench:
-    profile: FirmwareProfile
-    plant: VirtualPlant
-    motor: AkMotor
-    clock: LockstepClock
-    host_bus: can.BusABC
-    statuses: list[MotorStatus] = field(default_factory=list)
-    forces: list[ForceSample] = field(default_factory=list)
-
-    @property
-    def faults(self) -> FaultHooks:
-        return self.plant.faults
-
-    def tick(self, command: Command = None) -> None:
-        self.poll()
-        if isinstance(command, CanFrame):
-            self.motor.send(command)
-        elif command is not None:
-            self.motor.command_current(command)
-        self.clock.advance(DT)
-        self.forces += self.plant.ft300.poll()
-
-    def run(self, ms: int, command: Command = None) -> None:
-        for _ in range(ms):
-            self.tick(command)
-        self.poll()
-
-    def poll(self) -> None:
-        while (status := self.motor.poll()) is not None:
-            self.statuses.append(status)
-
-    def raw_frames(self) -> list[CanFrame]:
-        out = []
-        while (got := recv_frame(self.host_bus, 0.0)) is not None:
-            out.append(got[0])
-        return out
-
-    @property
-    def true_position_rad(self) -> float:
-        fw = self.plant.firmware
-        return self.plant.state.theta / fw.p.gear_ratio - fw.origin_rad
-
-
-MakeBench = Callable[..., Bench]
+from .plantbench import DT, FREE_MID, SERVO_ID, MakeBench, bench_factory
 
 
 @pytest.fixture
 def make_bench() -> Iterator[MakeBench]:
-    buses: list[can.BusABC] = []
-
-    def make(profile: str = "ak60-6-servo", *, seed: int = 3, **params: float) -> Bench:
-        cfg = BusConfig("virtual", f"t-{uuid.uuid4().hex}")
-        plant_bus, host_bus = open_bus(cfg), open_bus(cfg)
-        buses.extend([plant_bus, host_bus])
-        prof = load_profile(profile)
-        clock = LockstepClock()
-        plant = VirtualPlant(plant_bus, prof, params=PlantParams(**params), seed=seed)
-        clock.add_hook(plant.advance_to)
-        motor = AkMotor(host_bus, prof, SERVO_ID, clock=clock.now)
-        return Bench(prof, plant, motor, clock, host_bus)
-
-    yield make
-    for bus in buses:
-        bus.shutdown()
+    with bench_factory(seed=3, collect_forces=True) as make:
+        yield make
 
 
 def _binomial_band(n: int, p: float, sigmas: float = 4.0) -> tuple[float, float]:

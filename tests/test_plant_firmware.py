@@ -7,20 +7,13 @@ fixture shuts the buses down. One tick = 1 ms of simulated time: poll, command, 
 from __future__ import annotations
 
 import math
-import uuid
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from collections.abc import Iterator
 
-import can
 import pytest
 
 from qdd_appliance import protocol
-from qdd_appliance.bus import BusConfig, open_bus, recv_frame
-from qdd_appliance.clock import LockstepClock
-from qdd_appliance.driver import AkMotor, CommandRangeError
+from qdd_appliance.driver import CommandRangeError
 from qdd_appliance.plant.params import PlantParams
-from qdd_appliance.plant.sim import VirtualPlant
-from qdd_appliance.profiles import FirmwareProfile, load_profile
 from qdd_appliance.protocol import (
     CanFrame,
     MitCommand,
@@ -37,81 +30,13 @@ from qdd_appliance.protocol import (
     make_special,
 )
 
-SERVO_ID = 104  # 0x68
-DT = 0.001
-#: probe horizontal, no tissue within reach, carriage in mid travel: free to move both ways
-FREE_MID = {"surface_m": 10.0, "probe_angle_deg": 90.0, "start_position_m": 0.026}
-
-Command = CanFrame | float | None
-
-
-@dataclass
-class Bench:
-    profile: FirmwareProfile
-    plant: VirtualPlant
-    motor: AkMotor
-    clock: LockstepClock
-    host_bus: can.BusABC
-    plant_bus: can.BusABC
-    statuses: list[MotorStatus] = field(default_factory=list)
-
-    def send(self, command: Command) -> None:
-        if isinstance(command, CanFrame):
-            self.motor.send(command)
-        elif command is not None:
-            self.motor.command_current(command)
-
-    def tick(self, command: Command = None) -> None:
-        """poll, command, advance 1 ms (statuses decoded by the driver are kept)."""
-        self.poll()
-        self.send(command)
-        self.clock.advance(DT)
-
-    def run(self, ms: int, command: Command | Callable[[Bench], Command] = None) -> None:
-        for _ in range(ms):
-            self.tick(command(self) if callable(command) else command)
-        self.poll()
-
-    def poll(self) -> None:
-        while (status := self.motor.poll()) is not None:
-            self.statuses.append(status)
-
-    def raw_frames(self) -> list[CanFrame]:
-        """Frames waiting on the host side, read off the bus without the driver."""
-        out = []
-        while (got := recv_frame(self.host_bus, 0.0)) is not None:
-            out.append(got[0])
-        return out
-
-    @property
-    def out_deg(self) -> float:
-        """True output-shaft angle relative to the firmware's origin, degrees."""
-        fw = self.plant.firmware
-        return math.degrees(self.plant.state.theta / fw.p.gear_ratio - fw.origin_rad)
-
-
-MakeBench = Callable[..., Bench]
+from .plantbench import DT, FREE_MID, SERVO_ID, Bench, MakeBench, bench_factory
 
 
 @pytest.fixture
 def make_bench() -> Iterator[MakeBench]:
-    buses: list[can.BusABC] = []
-
-    def make(profile: str = "ak60-6-servo", motor_id: int = SERVO_ID, *, seed: int = 1,
-             **params: float) -> Bench:
-        cfg = BusConfig("virtual", f"t-{uuid.uuid4().hex}")
-        plant_bus, host_bus = open_bus(cfg), open_bus(cfg)
-        buses.extend([plant_bus, host_bus])
-        prof = load_profile(profile)
-        clock = LockstepClock()
-        plant = VirtualPlant(plant_bus, prof, params=PlantParams(**params), seed=seed)
-        clock.add_hook(plant.advance_to)
-        motor = AkMotor(host_bus, prof, motor_id, clock=clock.now)
-        return Bench(prof, plant, motor, clock, host_bus, plant_bus)
-
-    yield make
-    for bus in buses:
-        bus.shutdown()
+    with bench_factory(seed=1, collect_forces=False) as make:
+        yield make
 
 
 # --- query-reply, periodic ----------------------------------------------------------------
