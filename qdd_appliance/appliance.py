@@ -66,8 +66,6 @@ TRACK_TICKS = 64  # the probe's recent places, to find where it was at an FT300 
 MAX_DT_S = 0.1  # beyond this the loop is not running: the status timeout trips first
 
 PARAM_PREFIX = "param:"
-#: The span of encoder progress the current limit's damping headroom believes.
-ENCODER_SPAN_S = 0.010
 #: Upper bounds for gains set at run time (a typo must not become a violent loop).
 GAIN_MAX = {f"control.{k}": v for k, v in GAIN_BOUNDS.items()}
 COMMANDS = ("arm", "disarm", "set_force", "release", "retract", "estop", "reset", "set_zero")
@@ -151,8 +149,6 @@ class Appliance:
         self._last_ft_time = -math.inf
         self._ft_ref = (-math.inf, 0.0)  # the last FT300 sample, and the probe's place then
         self._track: deque[tuple[float, float]] = deque(maxlen=TRACK_TICKS)  # (t, x)
-        self._encoder: deque[tuple[float, float]] = deque(  # (t, encoder x) for the headroom
-            maxlen=max(2, round(ENCODER_SPAN_S * cfg.control.rate_hz) + 1))
         self._speed_ref = 0.0
         self._speed_int = 0.0
         self._r = cfg.geometry.pulley_radius_m
@@ -398,7 +394,6 @@ class Appliance:
             if self.interlocks.encoder_plausible(x):
                 self._x, self._v = x, status.velocity_rad_s * self._r
                 self.estimator.update_encoder(self._x, self._v, dt)
-                self._encoder.append((now, self._x))
                 fresh_encoder = True
         if self._shadow is not None:
             self._step_shadow(self._shadow, dt, fresh_encoder)
@@ -418,14 +413,6 @@ class Appliance:
             self._force_rate += a * ((f - self._force_prev) / dt - self._force_rate)
         self._force_prev = f
         return est
-
-    def _encoder_speed(self) -> float:
-        """The encoder's progress over the last ENCODER_SPAN_S (m/s): slow and coarse,
-        but it cannot be frozen into motion."""
-        if len(self._encoder) < 2:
-            return 0.0
-        (t0, x0), (t1, x1) = self._encoder[0], self._encoder[-1]
-        return (x1 - x0) / (t1 - t0) if t1 > t0 else 0.0
 
     def _position_at(self, t: float) -> float:
         """The probe's estimated place at time ``t`` (from the last TRACK_TICKS ticks; the
@@ -481,7 +468,7 @@ class Appliance:
         return self.interlocks.limit_current(amps, self._max_a, position_m=est.position_m,
                                              velocity_m_s=est.velocity_m_s,
                                              peak_a=self._peak_a, motor_velocity_m_s=self._v,
-                                             encoder_speed_m_s=self._encoder_speed())
+                                             encoder_speed_m_s=self.estimator.progress_speed())
 
     def _assess(self, now: float, est: Estimate) -> Trip | None:
         st = self.motor.last_status

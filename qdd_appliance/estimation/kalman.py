@@ -54,8 +54,8 @@ from .motion import MotionTracker
 P, V, E, VP, FC, FR, I, VF = range(8)  # noqa: E741 (I is the current state)
 N_STATES = 8
 DT_QUANTUM_S = 5e-5
-PROGRESS_SPAN_S = 0.010  # the encoder progress that confirms fast sliding
-PROGRESS_TICKS = 11  # at 1 kHz; at slower rates the span is longer, which only delays
+PROGRESS_SPAN_S = 0.010  # the encoder progress that confirms fast sliding (and headroom)
+PROGRESS_TICKS = 11  # 10 ms at 1 kHz; at slower rates the span is longer: only slower to agree
 
 
 @dataclass(frozen=True, slots=True)
@@ -146,7 +146,7 @@ class ForceEstimator:
         self.motion = MotionTracker(bandwidth_hz=self.tuning.motion_bandwidth_hz,
                                     lead=self.tuning.motion_lead)
         self._gated_in_row = 0
-        self._positions: deque[tuple[float, float]] = deque(maxlen=PROGRESS_TICKS)
+        self._positions: deque[tuple[float, float]] = deque(maxlen=PROGRESS_TICKS)  # (t, x)
 
     def restart(self, t: float) -> None:
         """Forget everything; the next encoder reading initialises the filter at ``t``."""
@@ -181,8 +181,8 @@ class ForceEstimator:
         t = self.tuning
         if a < t.stick_speed_m_s:
             return 1
-        progress = self._progress_speed() * math.copysign(1.0, v)
-        if self.fused and a > t.fast_speed_m_s and progress > t.fast_speed_m_s / 2:
+        if (self.fused and a > t.fast_speed_m_s
+                and self.progress_speed() * math.copysign(1.0, v) > t.fast_speed_m_s / 2):
             return 2
         return 0
 
@@ -260,8 +260,10 @@ class ForceEstimator:
         self._positions.append((self.t, position_m))
         self._record()
 
-    def _progress_speed(self) -> float:
-        """How fast the encoder's position has actually moved over the last ~10 ms."""
+    def progress_speed(self) -> float:
+        """How fast the encoder's position has actually moved over the last ~10 ms (m/s):
+        slow and coarse, but a frozen status cannot fake it. Zero after a restart until
+        half the span is known."""
         if len(self._positions) < 2:
             return 0.0
         (t0, x0), (t1, x1) = self._positions[0], self._positions[-1]
