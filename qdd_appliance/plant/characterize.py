@@ -56,11 +56,14 @@ class _Bench:
         self.clock.add_hook(self.plant.advance_to)
         self.motor = AkMotor(self._buses[1], profile, motor_id, clock=self.clock.now)
         self.forces: list[tuple[float, float]] = []
+        self.positions: list[tuple[float, float]] = []  # (t, output angle) of each status
 
     def run(self, seconds: float, current: Callable[[float], float]) -> None:
         dt = 1.0 / RATE_HZ
         for _ in range(round(seconds * RATE_HZ)):
-            self.motor.poll()
+            st = self.motor.poll()
+            if st is not None:
+                self.positions.append((self.clock.now(), st.position_rad))
             self.motor.command_current(current(self.clock.now()))
             self.clock.advance(dt)
             for s in self.plant.ft300.poll():
@@ -73,6 +76,12 @@ class _Bench:
         self.motor.safe_zero()
         for b in self._buses:
             b.shutdown()
+
+
+def _force_per_amp(cfg: AppConfig, profile: FirmwareProfile) -> float:
+    """N K_t / r: the nominal force per amp at the probe, as the estimator believes it."""
+    return profile.motor.gear_ratio * profile.motor.torque_constant_nm_per_a / (
+        cfg.geometry.pulley_radius_m)
 
 
 def _bench_params(cfg: AppConfig, **changes: Any) -> PlantParams:
@@ -123,7 +132,7 @@ def force_per_amp(cfg: AppConfig, profile: FirmwareProfile) -> dict[str, float]:
     # Preload onto the stop, then a monotone up-sweep: on a monotone sweep the gearbox
     # always sticks the same way, so friction is a constant offset and leaves the slope.
     levels = [0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2]
-    preload, preload_a, hold = 2.0, 0.5, 3.0  # long holds: the FT300 is noisy (0.6 N)
+    preload, preload_a, hold = 2.0, 0.5, 3.0  # long holds: the FT300 is noisy (0.56 N)
 
     def current(t: float) -> float:
         if t < preload:
@@ -140,8 +149,7 @@ def force_per_amp(cfg: AppConfig, profile: FirmwareProfile) -> dict[str, float]:
         means.append((amps, float(np.mean(bench.force_between(t0 + hold / 3, t0 + hold)))))
     arr = np.array(means)
     slope, intercept = (float(v) for v in np.polyfit(arr[:, 0], arr[:, 1], 1))
-    ideal = profile.motor.gear_ratio * profile.motor.torque_constant_nm_per_a / (
-        cfg.geometry.pulley_radius_m)
+    ideal = _force_per_amp(cfg, profile)
     return {"force_per_amp_n_per_a": slope, "friction_offset_n": -intercept,
             "raw_force_per_amp_at_max_n_per_a": float(arr[-1, 1] / arr[-1, 0]),
             "ideal_n_kt_over_r": ideal, "force_per_amp_error_pct": 100 * (slope / ideal - 1)}
@@ -197,21 +205,18 @@ def friction_sweep(cfg: AppConfig, profile: FirmwareProfile) -> dict[str, float]
     p = _bench_params(cfg, start_position_m=0.015)
     bench = _Bench(profile, cfg.motor.motor_id, p, cfg.sim.seed)
     r = cfg.geometry.pulley_radius_m
-    kf = profile.motor.gear_ratio * profile.motor.torque_constant_nm_per_a / r
+    kf = _force_per_amp(cfg, profile)
     segments = [(sign * amps) for amps in FRICTION_LEVELS_A for sign in (1.0, -1.0)]
-    track: list[tuple[float, float]] = []
-    dt = 1.0 / RATE_HZ
+    ticks = round(FRICTION_SEGMENT_S * RATE_HZ)
+
+    def current(t: float) -> float:
+        return segments[min(round(t * RATE_HZ) // ticks, len(segments) - 1)]
+
     try:
-        for amps in segments:
-            for _ in range(round(FRICTION_SEGMENT_S * RATE_HZ)):
-                st = bench.motor.poll()
-                if st is not None:
-                    track.append((bench.clock.now(), st.position_rad * r))
-                bench.motor.command_current(amps)
-                bench.clock.advance(dt)
+        bench.run(FRICTION_SEGMENT_S * len(segments), current)
     finally:
         bench.close()
-    arr = np.array(track)
+    arr = np.array(bench.positions) * (1.0, r)  # (t, belt position at the probe)
     rows, forces = [], []
     for n, amps in enumerate(segments):
         t0 = n * FRICTION_SEGMENT_S
