@@ -51,9 +51,10 @@ FEEDFORWARD_SPEED_SHARE = 0.8
 def build_controller(cfg: AppConfig, model: NominalModel, *, sudden: bool = False
                      ) -> ForceController:
     c = cfg.control
+    own = c.kp is not None or c.ki is not None or c.kd is not None  # the operator's gains
     if c.controller == "paper":  # as published: a plain clamp at the current limit
         pid = PaperPid.for_target(c.force_n, c.max_current_a, sudden=sudden)
-        if c.kp is not None or c.ki is not None or c.kd is not None:
+        if own:
             g = _gains(cfg, PidGains(pid.kp, pid.ki, pid.kd))
             pid = PaperPid(g.kp, g.ki, g.kd, c.max_current_a)
         return pid
@@ -64,7 +65,6 @@ def build_controller(cfg: AppConfig, model: NominalModel, *, sudden: bool = Fals
         kp, ki, kd = paper_gains(c.force_n)  # the published schedule, with our PID's guards
         feedback = "sensor" if c.feedback == "fused" else "estimate"
         return ForcePid(_gains(cfg, PidGains(kp, ki, kd)), limit, feedback=feedback)
-    own = c.kp is not None or c.ki is not None or c.kd is not None
     ctl = ModelInformed.default(model, limit, c.force_n, _gains(cfg, MODEL_GAINS) if own else None)
     ctl.surface_speed_cap_m_s = FEEDFORWARD_SPEED_SHARE * cfg.safety.velocity_limit_m_s
     return ctl

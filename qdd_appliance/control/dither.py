@@ -38,7 +38,5 @@ class Dither:
         return self.amplitude_a > 0.0
 
     def at(self, t: float) -> float:
-        """The dither current at time ``t`` (s)."""
-        if self.amplitude_a <= 0.0:
-            return 0.0
+        """The dither current at time ``t`` (s); zero when not active."""
         return self.amplitude_a * math.sin(2.0 * math.pi * self.frequency_hz * t)
