@@ -114,9 +114,8 @@ class FakeAppliance:
     # -- publishing
 
     def offer(self, key: str, msg: Message) -> None:
-        with self._lock:
-            frame = self._tx.pack(msg)
-        assert self.outbox.offer(key, frame)
+        with self._lock:  # signed and queued in one order (the far end refuses replays)
+            assert self.outbox.offer(key, self._tx.pack(msg))
 
     def publish_status(self, force: float = 4.9, setpoint: float = 5.0) -> None:
         armed = self.state in (mav2.QDD_STATE_ARMED, mav2.QDD_STATE_IN_CONTACT,

@@ -54,7 +54,9 @@ def ground_station() -> Iterator[socket.socket]:
 def bridged(lb: Loopback, device: str, port: int) -> Iterator[UdpBridge]:
     with Operator(lb.link(), name=f"bridge-{device}", passive=True) as op, \
             UdpBridge(op.session, device, "127.0.0.1", port) as br:
-        time.sleep(0.3)  # the bridge's subscriptions reach the appliance
+        # the bridge's publisher sees the appliance's command subscriber; its own
+        # subscriptions reaching the appliance each test proves by a frame received
+        wait_until(br.reaches_appliance, what="the appliance's command subscriber")
         yield br
 
 
@@ -135,12 +137,13 @@ def test_an_absent_ground_station_is_counted_not_fatal(lb: Loopback) -> None:
     with ground_station() as gone:
         port = gone.getsockname()[1]  # closed again: nobody listens there
     with fake_appliance(lb, "lonely") as app, bridged(lb, app.device, port) as br:
-        for _ in range(5):
+        def handled() -> bool:  # keeps publishing: the first may precede our subscriptions
             app.publish_status()
             app.wait_published()
             time.sleep(0.05)
-        wait_until(lambda: br.stats().to_udp + br.stats().to_udp_failed >= 10,
-                   what="ten frames handled")
+            return br.stats().to_udp + br.stats().to_udp_failed >= 10
+
+        wait_until(handled, what="ten frames handled")
         wait_until(lambda: br.stats().refused >= 1, what="a refusal counted")
 
 

@@ -135,9 +135,10 @@ class Operator:
                 self.put(hb)
 
     def put(self, msg: Msg, codec: MavCodec | None = None) -> None:
+        # packed and put under one lock: were the heartbeat thread to put a frame
+        # signed later than ours before ours, the service would refuse ours as a replay
         with self._lock:
-            frame = (codec or self.codec).pack(msg)
-        self.pub.put(frame)
+            self.pub.put((codec or self.codec).pack(msg))
 
     def send(self, command: int, params: Sequence[float] = (), *, rid: int,
              expires_in: float | None = 10.0, confirmation: int = 0,

@@ -109,6 +109,18 @@ class UdpBridge:
         with self._lock:
             return replace(self._stats, dropped=dict(self._stats.dropped))
 
+    def reaches_appliance(self) -> bool:
+        """Whether a subscriber on the device's command key is known (the appliance
+        is up and its declaration reached us); until then a forwarded frame is lost."""
+        pub = self._pub
+        if pub is None:
+            return False
+        try:
+            status: object = pub.matching_status  # a MatchingStatus (the stub says bool)
+        except zenoh.ZError:
+            return False
+        return bool(getattr(status, "matching", status))
+
     # -- lifetime
 
     def start(self) -> None:
