@@ -431,6 +431,50 @@ def plant_characterize(config_path: str, sets: tuple[str, ...], as_json: bool) -
             click.echo(f"{k:<36} {v}")
 
 
+@main.group()
+def calibrate() -> None:
+    """Measure this device through its motor (at the bench, with the appliance stopped)."""
+
+
+@calibrate.command("friction", epilog=EXIT_CODES_HELP)
+@_config_options
+@click.option("--probe-free", is_flag=True,
+              help="Confirm that nothing touches the probe (no patient, phantom or hand): "
+                   "the sweep moves it along its travel. Required.")
+@click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
+def calibrate_friction(config_path: str, sets: tuple[str, ...], probe_free: bool,
+                       as_json: bool) -> None:
+    """Sliding friction and damping from current and encoder: the [model] gear_coulomb_n.
+
+    Constant currents (0.5 to 1.1 A) drive the free probe out and back, level by
+    level, at a few cm/s; a segment ends 4 mm before a soft travel limit, and a
+    speed above 80 % of the interlock's, a late status, a motor error or Ctrl-C
+    stops it. Every exit is at zero current. Stop the appliance first (systemctl
+    stop qdd). With a sim config it runs on an in-process virtual plant.
+    """
+    from .calibration import friction_from_config
+
+    if not probe_free:
+        raise click.UsageError("--probe-free is required: the sweep drives the probe along "
+                               "its travel, so nothing may touch it")
+    cfg, profile = _load(config_path, sets)
+    stop = _stop_on_signals()
+    try:
+        result = friction_from_config(cfg, profile, stop=stop.is_set)
+    except QddError as exc:
+        _fail(exc)
+    if as_json:
+        click.echo(json.dumps(result, indent=2))
+        return
+    for k, v in result.items():
+        click.echo(f"{k:<36} {v}")
+    ratio = result["friction_damping_n_s_per_m"] / result["friction_damping_nominal_n_s_per_m"]
+    click.echo(f"\ndamping is {ratio:.0%} of the model's b_m (N/r)^2; the damping headroom "
+               "(control.transient_current_a) assumes 100 %")
+    click.echo(f"in the config:\n[model]\ngear_coulomb_n = {result['gear_coulomb_n']:.2f}"
+               f"  # qdd calibrate friction, less rail_coulomb_n = {cfg.model.rail_coulomb_n:g}")
+
+
 try:  # the benchmark commands live in their own module
     from .cli_bench import bench as _bench
 except ModuleNotFoundError as exc:

@@ -99,3 +99,10 @@ class SignatureError(LinkError):
     """MAVLink signing is misconfigured (a key that is not 32 bytes, a bad link id)."""
 
     code = "signature"
+
+
+class CalibrationError(QddError):
+    """A calibration did not finish: a guard or a signal stopped it (at zero current),
+    or it gathered too little to fit."""
+
+    code = "calibration"

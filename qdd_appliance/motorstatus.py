@@ -9,16 +9,13 @@ answers with a status.
 from __future__ import annotations
 
 import time
-from contextlib import ExitStack
 
-from .bus import open_bus
 from .config import AppConfig
 from .driver import AkMotor
 from .errors import StatusTimeout
-from .plant.sim import RealtimePlantThread
 from .profiles import FirmwareProfile
 from .protocol import MotorStatus
-from .simulation import make_plant
+from .simulation import configured_motor
 
 LISTEN_S = 0.2
 ATTEMPTS = 3
@@ -45,14 +42,7 @@ def read_status(motor: AkMotor, *, listen_s: float = LISTEN_S, attempts: int = A
 def status_from_config(cfg: AppConfig, profile: FirmwareProfile) -> tuple[MotorStatus, bool]:
     """Open the configured bus and read one status. With ``sim.enabled`` a virtual plant
     runs in this process, in real time, for as long as the read takes."""
-    with ExitStack() as stack:
-        bus = open_bus(cfg.bus)
-        stack.callback(bus.shutdown)
-        motor = AkMotor(bus, profile, cfg.motor.motor_id, clock=time.monotonic)
-        if cfg.sim.enabled:
-            plant_bus = open_bus(cfg.bus)
-            stack.callback(plant_bus.shutdown)
-            stack.enter_context(RealtimePlantThread(make_plant(cfg, plant_bus, profile)))
+    with configured_motor(cfg, profile, clock=time.monotonic) as motor:
         return read_status(motor)
 
 

@@ -12,10 +12,10 @@ driver and read from the status frames and the FT300 model:
 * belt-mode natural frequency: probe free, a stepped-sine current; the peak of the
   FT300's response (it sees the probe's inertial reaction) per amp;
 * sliding friction: probe free, constant currents out and back; the encoder's
-  steady speed at each. Force per amp times current is Coulomb friction plus
-  damping times speed, fitted by least squares. This one needs only the motor:
-  it is what sets ``[model] gear_coulomb_n``, the friction the sensorless
-  estimator believes.
+  steady speed at each, fitted for Coulomb friction, damping and a constant bias
+  (:mod:`qdd_appliance.friction`, the same procedure ``qdd calibrate friction``
+  runs on a device). This one needs only the motor: it is what sets ``[model]
+  gear_coulomb_n``, the friction the sensorless estimator believes.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from ..bus import BusConfig, open_bus
 from ..clock import LockstepClock
 from ..config import AppConfig
 from ..driver import AkMotor
-from ..errors import MotorError
+from ..friction import FrictionFit, SweepPlan, check_plan, fit_friction, run_sweep
 from ..profiles import FirmwareProfile
 from .params import PlantParams
 from .physics import PlantState
@@ -78,7 +78,7 @@ class _Bench:
             b.shutdown()
 
 
-def _force_per_amp(cfg: AppConfig, profile: FirmwareProfile) -> float:
+def force_per_amp_nominal(cfg: AppConfig, profile: FirmwareProfile) -> float:
     """N K_t / r: the nominal force per amp at the probe, as the estimator believes it."""
     return profile.motor.gear_ratio * profile.motor.torque_constant_nm_per_a / (
         cfg.geometry.pulley_radius_m)
@@ -149,7 +149,7 @@ def force_per_amp(cfg: AppConfig, profile: FirmwareProfile) -> dict[str, float]:
         means.append((amps, float(np.mean(bench.force_between(t0 + hold / 3, t0 + hold)))))
     arr = np.array(means)
     slope, intercept = (float(v) for v in np.polyfit(arr[:, 0], arr[:, 1], 1))
-    ideal = _force_per_amp(cfg, profile)
+    ideal = force_per_amp_nominal(cfg, profile)
     return {"force_per_amp_n_per_a": slope, "friction_offset_n": -intercept,
             "raw_force_per_amp_at_max_n_per_a": float(arr[-1, 1] / arr[-1, 0]),
             "ideal_n_kt_over_r": ideal, "force_per_amp_error_pct": 100 * (slope / ideal - 1)}
@@ -190,53 +190,43 @@ def belt_mode(cfg: AppConfig, profile: FirmwareProfile) -> dict[str, float]:
                 2 * math.pi)}
 
 
-FRICTION_LEVELS_A = (0.5, 0.7, 0.9, 1.1)
-FRICTION_SEGMENT_S = 0.8
+def sweep_plan(cfg: AppConfig, rate_hz: float = RATE_HZ) -> SweepPlan:
+    """The friction sweep's plan for this configuration: its soft travel limits, and
+    a speed bound of 80 % of the velocity interlock's."""
+    s = cfg.safety
+    return SweepPlan(rate_hz=rate_hz, travel_min_m=s.travel_min_m, travel_max_m=s.travel_max_m,
+                     speed_limit_m_s=0.8 * s.velocity_limit_m_s)
 
 
-def friction_sweep(cfg: AppConfig, profile: FirmwareProfile) -> dict[str, float]:
-    """Sliding friction and damping at the probe, from current and encoder only.
-
-    Each level drives the free probe out for FRICTION_SEGMENT_S, then back as long
-    (so it stays inside the travel), and the speed is the slope of the encoder
-    position over the segment's steady part. In the estimator's own units,
-    nominal force per amp times current = F_c sign(v) + c v, solved by least
-    squares; the rail's nominal share is taken off to give the gearbox's."""
-    p = _bench_params(cfg, start_position_m=0.015)
-    bench = _Bench(profile, cfg.motor.motor_id, p, cfg.sim.seed)
+def friction_report(cfg: AppConfig, profile: FirmwareProfile,
+                    fit: FrictionFit) -> dict[str, float | int]:
+    """The fit in the config's terms: the gearbox's share, and the nominal damping."""
     r = cfg.geometry.pulley_radius_m
-    kf = _force_per_amp(cfg, profile)
-    segments = [(sign * amps) for amps in FRICTION_LEVELS_A for sign in (1.0, -1.0)]
-    ticks = round(FRICTION_SEGMENT_S * RATE_HZ)
-
-    def current(t: float) -> float:
-        return segments[min(round(t * RATE_HZ) // ticks, len(segments) - 1)]
-
-    try:
-        bench.run(FRICTION_SEGMENT_S * len(segments), current)
-    finally:
-        bench.close()
-    arr = np.array(bench.positions) * (1.0, r)  # (t, belt position at the probe)
-    rows, forces = [], []
-    for n, amps in enumerate(segments):
-        t0 = n * FRICTION_SEGMENT_S
-        sel = (arr[:, 0] >= t0 + 0.3 * FRICTION_SEGMENT_S) & (
-            arr[:, 0] < t0 + 0.95 * FRICTION_SEGMENT_S)
-        v = float(np.polyfit(arr[sel, 0], arr[sel, 1], 1)[0])
-        if abs(v) < 1e-4:
-            continue  # did not break away: no sliding friction to read
-        rows.append((math.copysign(1.0, v), v))
-        forces.append(kf * amps)
-    if len(rows) < 3:
-        raise MotorError("friction sweep: the probe did not slide at enough levels "
-                         f"({len(rows)} of {len(segments)})")
-    (coulomb, damping), *_ = np.linalg.lstsq(np.array(rows), np.array(forces), rcond=None)
     nominal_damping = cfg.model.motor_damping_nm_s_per_rad * (
         profile.motor.gear_ratio / r) ** 2
-    return {"friction_coulomb_n": float(coulomb),
-            "friction_damping_n_s_per_m": float(damping),
+    return {"friction_coulomb_n": fit.coulomb_n,
+            "friction_damping_n_s_per_m": fit.damping_n_s_per_m,
             "friction_damping_nominal_n_s_per_m": float(nominal_damping),
-            "gear_coulomb_n": float(coulomb) - cfg.model.rail_coulomb_n}
+            "friction_bias_n": fit.bias_n,
+            "friction_residual_rms_n": fit.residual_rms_n,
+            "friction_segments_used": fit.segments_used,
+            "gear_coulomb_n": fit.coulomb_n - cfg.model.rail_coulomb_n}
+
+
+def friction_sweep(cfg: AppConfig, profile: FirmwareProfile) -> dict[str, float | int]:
+    """Sliding friction and damping at the probe, from current and encoder only
+    (:mod:`qdd_appliance.friction`), on the bench plant in lockstep."""
+    bench = _Bench(profile, cfg.motor.motor_id, _bench_params(cfg, start_position_m=0.015),
+                   cfg.sim.seed)
+    plan = sweep_plan(cfg)
+    kf = force_per_amp_nominal(cfg, profile)
+    check_plan(plan, force_per_amp_n=kf, force_limit_n=cfg.safety.force_limit_n)
+    try:
+        segments = run_sweep(bench.motor, bench.clock, plan,
+                             radius_m=cfg.geometry.pulley_radius_m)
+    finally:
+        bench.close()
+    return friction_report(cfg, profile, fit_friction(segments, plan, force_per_amp_n=kf))
 
 
 def characterize(cfg: AppConfig, profile: FirmwareProfile) -> dict[str, Any]:

@@ -1,0 +1,54 @@
+"""Calibrations that run through the motor in real time: on the device, or in-process on
+the virtual plant with a sim config (``qdd calibrate ...``).
+
+The appliance must not be running (``systemctl stop qdd``): the sweep commands the
+motor itself, and two commanders on one motor is a fault.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
+
+from .clock import MonotonicClock
+from .config import AppConfig
+from .friction import check_plan, fit_friction, run_sweep
+from .plant.characterize import force_per_amp_nominal, friction_report, sweep_plan
+from .profiles import FirmwareProfile
+from .simulation import configured_motor
+
+#: Real time is less regular than lockstep: a status may come late by a scheduler hiccup.
+#: At the sweep's speeds (~20 mm/s at 1.1 A on the AK60-6) 0.1 s is 2 mm, inside the guard.
+STATUS_TIMEOUT_S = 0.1
+FREE_SURFACE_M = 10.0  # sim: the tissue moved out of reach, as "the probe is free" asks
+
+
+def friction_from_config(cfg: AppConfig, profile: FirmwareProfile, *,
+                         stop: Callable[[], bool] = lambda: False) -> dict[str, Any]:
+    """Run the friction sweep on the configured motor, in real time, and fit it.
+
+    With ``sim.enabled`` a virtual plant runs in this process, with nothing against
+    the probe (its tissue out of reach) and no motion, in the configured pose.
+    ``stop`` is asked every tick; true ends the sweep at zero current."""
+    clock = MonotonicClock()
+    plan = replace(sweep_plan(cfg, rate_hz=cfg.control.rate_hz),
+                   status_timeout_s=STATUS_TIMEOUT_S)
+    kf = force_per_amp_nominal(cfg, profile)
+    check_plan(plan, force_per_amp_n=kf, force_limit_n=cfg.safety.force_limit_n)
+    free = replace(cfg.sim.params, surface_m=FREE_SURFACE_M)
+    with configured_motor(cfg, profile, clock=clock.now, plant_params=free,
+                          still=True) as motor:
+        segments = run_sweep(motor, clock, plan, radius_m=cfg.geometry.pulley_radius_m,
+                             stop=stop)
+    fit = fit_friction(segments, plan, force_per_amp_n=kf)
+    out: dict[str, Any] = {"profile": profile.name, "motor_id": cfg.motor.motor_id,
+                           "virtual_plant": cfg.sim.enabled}
+    out.update({k: round(v, 4) if isinstance(v, float) else v
+                for k, v in friction_report(cfg, profile, fit).items()})
+    out["friction_speeds_mm_s"] = [round(v * 1000, 2) for v in fit.speeds_m_s]
+    out["segments_cut_at_guard"] = sum(s.cut_short for s in segments)
+    return out
+
+
+__all__ = ["STATUS_TIMEOUT_S", "friction_from_config"]
