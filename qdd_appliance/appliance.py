@@ -42,6 +42,7 @@ from .estimation.model import NominalModel
 from .loop import DeadlineScheduler, LoopStats
 from .plant.ft300 import ForceSample
 from .protocol import make_set_origin
+from .queues import drain
 from .safety.faults import Fault, Trip
 from .safety.interlocks import Interlocks
 from .safety.limits import BOUNDS as SAFETY_BOUNDS
@@ -207,11 +208,7 @@ class Appliance:
         return dict(self._params)
 
     def _drain(self, now: float) -> None:
-        while True:
-            try:
-                name, value, reply = self._commands.get_nowait()
-            except queue.Empty:
-                return
+        for name, value, reply in drain(self._commands):
             if name.startswith(PARAM_PREFIX):
                 verdict = self._set_param(name[len(PARAM_PREFIX):], value)
             else:

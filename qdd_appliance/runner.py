@@ -42,6 +42,7 @@ from .forcesource import device_force_source
 from .plant.sim import RealtimePlantThread
 from .profiles import FirmwareProfile
 from .protocol import CanFrame
+from .queues import drain
 from .safety.states import Event, State
 from .simulation import make_plant
 
@@ -88,11 +89,7 @@ class EventLog:
         """Nothing per tick: events arrive through the listener."""
 
     def flush(self) -> None:
-        while True:
-            try:
-                ev = self._pending.get_nowait()
-            except queue.Empty:
-                return
+        for ev in drain(self._pending):
             self._say(f"event {ev.line()}")
 
 

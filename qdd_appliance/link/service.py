@@ -59,6 +59,7 @@ from typing import TYPE_CHECKING, Protocol
 import zenoh
 
 from ..errors import FrameError, LinkError, QddError
+from ..queues import drain
 from ..safety.machine import Verdict
 from ..safety.states import Event, State
 from . import telemetry
@@ -431,11 +432,7 @@ class LinkService:
     # receiving
 
     def _serve_inbox(self, now: float) -> None:
-        while True:
-            try:
-                what, data, appeared = self._inbox.get_nowait()
-            except queue.Empty:
-                return
+        for what, data, appeared in drain(self._inbox):
             if what == "presence":
                 assert isinstance(data, str)
                 self._presence(data, appeared, now)
@@ -498,11 +495,7 @@ class LinkService:
             self._statustext(self.keys.ack, ack.severity, ack.text, "ack")
 
     def _serve_replies(self) -> None:
-        while True:
-            try:
-                reply = self._replies.get_nowait()
-            except queue.Empty:
-                return
+        for reply in drain(self._replies):
             if isinstance(reply, _CmdReply):
                 nxt = self.gate.advance(reply.token, reply.verdict, self._wall())
                 if isinstance(nxt, Step):
