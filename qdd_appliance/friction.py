@@ -152,10 +152,11 @@ def _drive(motor: AkMotor, clock: Clock, plan: SweepPlan, seg: Segment, ticks: i
             speed = st.velocity_rad_s * radius_m
             if abs(speed) > plan.speed_limit_m_s:
                 motor.safe_zero()
-                raise CalibrationError(f"friction sweep stopped: the probe moved at "
-                                 f"{speed * 1000:+.0f} mm/s at {seg.amps:+.2f} A, above "
-                                 f"the sweep's {plan.speed_limit_m_s * 1000:g} mm/s (is the "
-                                 f"probe free, and the profile's torque constant right?)")
+                raise CalibrationError(
+                    f"friction sweep stopped: the probe moved at {speed * 1000:+.0f} mm/s "
+                    f"at {seg.amps:+.2f} A, above the sweep's "
+                    f"{plan.speed_limit_m_s * 1000:g} mm/s (is the probe free, and the "
+                    "profile's torque constant right?)")
             seg.samples.append((now - t0, x))
         if (direction > 0 and x > plan.travel_max_m - plan.guard_m) or (
                 direction < 0 and x < plan.travel_min_m + plan.guard_m):
@@ -193,9 +194,10 @@ def fit_friction(segments: list[Segment], plan: SweepPlan, *,
         speeds.append(v)
     directions = {r[0] for r in rows}
     if len(rows) < 4 or len(directions) < 2:
-        raise CalibrationError(f"friction sweep: the probe slid steadily in {len(rows)} of "
-                         f"{len(segments)} segments, in {len(directions)} direction(s); "
-                         "it needs 4, both ways (is the probe free? larger levels?)")
+        raise CalibrationError(
+            f"friction sweep: the probe slid steadily in {len(rows)} of {len(segments)} "
+            f"segments, in {len(directions)} direction(s); it needs 4, both ways (is the "
+            "probe free? larger levels?)")
     a, b = np.array(rows), np.array(forces)
     (coulomb, damping, bias), *_ = np.linalg.lstsq(a, b, rcond=None)
     residual = b - a @ np.array([coulomb, damping, bias])
