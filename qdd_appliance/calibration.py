@@ -1,7 +1,7 @@
 """Calibrations that run through the motor in real time: on the device, or in-process on
 the virtual plant with a sim config (``qdd calibrate ...``).
 
-The appliance must not be running (``systemctl stop qdd``): the sweep commands the
+The appliance must not be running (``systemctl stop qdd-appliance``): these command the
 motor itself, and two commanders on one motor is a fault.
 """
 
@@ -13,8 +13,16 @@ from typing import Any
 
 from .clock import MonotonicClock
 from .config import AppConfig
+from .forceperamp import StepPlan, fit_force_per_amp, run_steps
+from .forceperamp import check_plan as check_steps
 from .friction import check_plan, fit_friction, run_sweep
-from .plant.characterize import force_per_amp_nominal, friction_report, sweep_plan
+from .plant.characterize import (
+    RIGID_STOP,
+    force_per_amp_nominal,
+    force_per_amp_report,
+    friction_report,
+    sweep_plan,
+)
 from .profiles import FirmwareProfile
 from .simulation import configured_motor
 
@@ -38,8 +46,8 @@ def friction_from_config(cfg: AppConfig, profile: FirmwareProfile, *,
     check_plan(plan, force_per_amp_n=kf, force_limit_n=cfg.safety.force_limit_n)
     free = replace(cfg.sim.params, surface_m=FREE_SURFACE_M)
     with configured_motor(cfg, profile, clock=clock.now, plant_params=free,
-                          still=True) as motor:
-        segments = run_sweep(motor, clock, plan, radius_m=cfg.geometry.pulley_radius_m,
+                          still=True) as on:
+        segments = run_sweep(on.motor, clock, plan, radius_m=cfg.geometry.pulley_radius_m,
                              stop=stop)
     fit = fit_friction(segments, plan, force_per_amp_n=kf)
     out: dict[str, Any] = {"profile": profile.name, "motor_id": cfg.motor.motor_id,
@@ -51,4 +59,31 @@ def friction_from_config(cfg: AppConfig, profile: FirmwareProfile, *,
     return out
 
 
-__all__ = ["STATUS_TIMEOUT_S", "friction_from_config"]
+def force_per_amp_from_config(cfg: AppConfig, profile: FirmwareProfile, *,
+                              stop: Callable[[], bool] = lambda: False) -> dict[str, Any]:
+    """Step the current up with the probe on a rigid stop; the FT300 gives the slope.
+
+    With ``sim.enabled`` a virtual plant runs in this process with a rigid stop
+    0.5 mm ahead of its start position, and its FT300 is the sensor."""
+    clock = MonotonicClock()
+    plan = StepPlan(rate_hz=cfg.control.rate_hz, status_timeout_s=STATUS_TIMEOUT_S)
+    kf = force_per_amp_nominal(cfg, profile)
+    check_steps(plan, force_per_amp_n=kf, force_limit_n=cfg.safety.force_limit_n)
+    p = cfg.sim.params
+    blocked = replace(p, **{**RIGID_STOP, "surface_m": p.start_position_m + 0.0005})
+    with configured_motor(cfg, profile, clock=clock.now, plant_params=blocked, still=True,
+                          sensor=True) as on:
+        steps = run_steps(on.motor, on.sensor, clock, plan,
+                          radius_m=cfg.geometry.pulley_radius_m,
+                          force_limit_n=cfg.safety.force_limit_n, force_per_amp_n=kf,
+                          belt_stiffness_n_per_m=cfg.model.belt_stiffness_n_per_m, stop=stop)
+    out: dict[str, Any] = {"profile": profile.name, "motor_id": cfg.motor.motor_id,
+                           "virtual_plant": cfg.sim.enabled}
+    fit = fit_force_per_amp(steps)
+    out.update({k: round(v, 5) for k, v in force_per_amp_report(cfg, profile, fit).items()})
+    out["steps"] = [{"current_a": a, "force_n": round(f, 3), "samples": n}
+                    for a, f, n in fit.steps]
+    return out
+
+
+__all__ = ["STATUS_TIMEOUT_S", "force_per_amp_from_config", "friction_from_config"]

@@ -12,7 +12,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from contextlib import ExitStack
 from pathlib import Path
 from typing import Any, NoReturn
@@ -450,29 +450,74 @@ def calibrate_friction(config_path: str, sets: tuple[str, ...], probe_free: bool
     level, at a few cm/s; a segment ends 4 mm before a soft travel limit, and a
     speed above 80 % of the interlock's, a late status, a motor error or Ctrl-C
     stops it. Every exit is at zero current. Stop the appliance first (systemctl
-    stop qdd). With a sim config it runs on an in-process virtual plant.
+    stop qdd-appliance). With a sim config it runs on an in-process virtual plant.
     """
     from .calibration import friction_from_config
 
     if not probe_free:
         raise click.UsageError("--probe-free is required: the sweep drives the probe along "
                                "its travel, so nothing may touch it")
-    cfg, profile = _load(config_path, sets)
-    stop = _stop_on_signals()
-    try:
-        result = friction_from_config(cfg, profile, stop=stop.is_set)
-    except QddError as exc:
-        _fail(exc)
-    if as_json:
-        click.echo(json.dumps(result, indent=2))
+    cfg, result = _calibration(friction_from_config, config_path, sets)
+    if _print_result(result, as_json):
         return
-    for k, v in result.items():
-        click.echo(f"{k:<36} {v}")
     ratio = result["friction_damping_n_s_per_m"] / result["friction_damping_nominal_n_s_per_m"]
     click.echo(f"\ndamping is {ratio:.0%} of the model's b_m (N/r)^2; the damping headroom "
                "(control.transient_current_a) assumes 100 %")
     click.echo(f"in the config:\n[model]\ngear_coulomb_n = {result['gear_coulomb_n']:.2f}"
                f"  # qdd calibrate friction, less rail_coulomb_n = {cfg.model.rail_coulomb_n:g}")
+
+
+@calibrate.command("force-per-amp", epilog=EXIT_CODES_HELP)
+@_config_options
+@click.option("--probe-blocked", is_flag=True,
+              help="Confirm that the probe rests on a rigid stop (a block on the bench, "
+                   "never a person) with the FT300 reading it. Required.")
+@click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
+def calibrate_force_per_amp(config_path: str, sets: tuple[str, ...], probe_blocked: bool,
+                            as_json: bool) -> None:
+    """The static force per amp on a rigid stop, and this motor's K_t: the
+    [model] torque_constant_nm_per_a.
+
+    A 0.5 A preload seats the probe, then the current steps up 0.6 to 1.2 A, 3 s
+    each (about 23 s, at most about 12 N), and the FT300's mean force of each step
+    gives the slope. An FT300 reading at the force limit, the probe moving more
+    than 3 mm beyond the belt's stretch, a silent FT300, a late status, a motor
+    error or Ctrl-C stops it; every exit is at zero current. Needs [ft300] enabled;
+    stop the appliance first. With a sim config it runs on an in-process plant.
+    """
+    from .calibration import force_per_amp_from_config
+
+    if not probe_blocked:
+        raise click.UsageError("--probe-blocked is required: the probe must rest on a rigid "
+                               "stop, with the FT300 reading it")
+    _, result = _calibration(force_per_amp_from_config, config_path, sets)
+    if _print_result(result, as_json):
+        return
+    click.echo(f"\nforce per amp is {result['force_per_amp_error_pct']:+.1f} % against the "
+               "model's N K_t / r")
+    click.echo(f"in the config:\n[model]\ntorque_constant_nm_per_a = "
+               f"{result['torque_constant_nm_per_a']:.4f}  # qdd calibrate force-per-amp")
+
+
+def _calibration(run: Callable[..., dict[str, Any]], config_path: str, sets: Sequence[str]
+                 ) -> tuple[AppConfig, dict[str, Any]]:
+    """Load, run with Ctrl-C and SIGTERM as its stop, or exit with the error's code."""
+    cfg, profile = _load(config_path, sets)
+    stop = _stop_on_signals()
+    try:
+        return cfg, run(cfg, profile, stop=stop.is_set)
+    except QddError as exc:
+        _fail(exc)
+
+
+def _print_result(result: dict[str, Any], as_json: bool) -> bool:
+    """JSON, or one line per key; True when it was JSON (nothing more to say)."""
+    if as_json:
+        click.echo(json.dumps(result, indent=2))
+        return True
+    for k, v in result.items():
+        click.echo(f"{k:<36} {v}")
+    return False
 
 
 try:  # the benchmark commands live in their own module

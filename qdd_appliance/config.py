@@ -70,6 +70,11 @@ class ModelConfig:
     friction_velocity_m_s: float = 0.002
     belt_stiffness_n_per_m: float = 2013.8  # paper
     belt_damping_n_s_per_m: float = 2.0  # assumption (not published)
+    torque_constant_nm_per_a: float = 0.0  # this device's K_t (motor side); 0: the profile's
+
+    def kt(self, profile_kt: float) -> float:
+        """The K_t the model believes: this device's measured one, else the profile's."""
+        return self.torque_constant_nm_per_a or profile_kt
 
 
 @dataclass(frozen=True, slots=True)
@@ -377,6 +382,8 @@ def _model(t: LayeredTable) -> ModelConfig:
                                         positive=True),
         belt_damping_n_s_per_m=t.number("belt_damping_n_s_per_m", mo.belt_damping_n_s_per_m,
                                         min=0.0, max=1000.0),
+        torque_constant_nm_per_a=t.number("torque_constant_nm_per_a",
+                                          mo.torque_constant_nm_per_a, min=0.0, max=1.0),
     )
     t.done()
     return model

@@ -36,7 +36,8 @@ import numpy as np
 
 from .clock import Clock
 from .driver import AkMotor
-from .errors import CalibrationError, ConfigError, StatusTimeout
+from .errors import CalibrationError, ConfigError
+from .motorstatus import first_status
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,7 +110,8 @@ def run_sweep(motor: AkMotor, clock: Clock, plan: SweepPlan, *, radius_m: float,
     ticks = max(1, round(plan.segment_s * plan.rate_hz))
     segments: list[Segment] = []
     try:
-        x = _first_position(motor, clock, plan, radius_m)
+        x = first_status(motor, clock, period_s=1.0 / plan.rate_hz,
+                         timeout_s=10 * plan.status_timeout_s).position_rad * radius_m
         for amps in plan.levels_a:
             mid = 0.5 * (plan.travel_min_m + plan.travel_max_m)
             first = 1.0 if x <= mid else -1.0
@@ -120,20 +122,6 @@ def run_sweep(motor: AkMotor, clock: Clock, plan: SweepPlan, *, radius_m: float,
     finally:
         motor.safe_zero()
     return segments
-
-
-def _first_position(motor: AkMotor, clock: Clock, plan: SweepPlan, radius_m: float) -> float:
-    """The probe's position before anything moves: zero current until a status comes."""
-    deadline = clock.now() + 10 * plan.status_timeout_s
-    while clock.now() < deadline:
-        motor.zero()
-        clock.sleep_until(clock.now() + 1.0 / plan.rate_hz)
-        st = motor.poll()
-        if st is not None:
-            motor.check(plan.status_timeout_s)  # raises on a motor error code
-            return st.position_rad * radius_m
-    raise StatusTimeout(f"friction sweep: no status from motor {motor.motor_id} in "
-                        f"{10 * plan.status_timeout_s:g} s of zero-current commands")
 
 
 def _drive(motor: AkMotor, clock: Clock, plan: SweepPlan, seg: Segment, ticks: int,

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 
+from .clock import Clock
 from .config import AppConfig
 from .driver import AkMotor
 from .errors import StatusTimeout
@@ -39,11 +40,27 @@ def read_status(motor: AkMotor, *, listen_s: float = LISTEN_S, attempts: int = A
         f"zero-current commands ({motor.counters.foreign} other frames seen)")
 
 
+def first_status(motor: AkMotor, clock: Clock, *, period_s: float,
+                 timeout_s: float) -> MotorStatus:
+    """Zero current every ``period_s`` (on the injected clock) until a status comes: the
+    start of anything that drives the motor. A motor error code or silence raises."""
+    deadline = clock.now() + timeout_s
+    while clock.now() < deadline:
+        motor.zero()
+        clock.sleep_until(clock.now() + period_s)
+        st = motor.poll()
+        if st is not None:
+            motor.check(timeout_s)  # raises on a motor error code
+            return st
+    raise StatusTimeout(f"no status from motor {motor.motor_id} in {timeout_s:g} s of "
+                        "zero-current commands")
+
+
 def status_from_config(cfg: AppConfig, profile: FirmwareProfile) -> tuple[MotorStatus, bool]:
     """Open the configured bus and read one status. With ``sim.enabled`` a virtual plant
     runs in this process, in real time, for as long as the read takes."""
-    with configured_motor(cfg, profile, clock=time.monotonic) as motor:
-        return read_status(motor)
+    with configured_motor(cfg, profile, clock=time.monotonic) as on:
+        return read_status(on.motor)
 
 
 def _wait(motor: AkMotor, timeout_s: float) -> MotorStatus | None:
@@ -55,4 +72,4 @@ def _wait(motor: AkMotor, timeout_s: float) -> MotorStatus | None:
     return None
 
 
-__all__ = ["read_status", "status_from_config"]
+__all__ = ["first_status", "read_status", "status_from_config"]

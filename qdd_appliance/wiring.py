@@ -17,7 +17,7 @@ def nominal_model(cfg: AppConfig, profile: FirmwareProfile) -> NominalModel:
     m, g, mo = profile.motor, cfg.geometry, cfg.model
     n_over_r = m.gear_ratio / g.pulley_radius_m
     return NominalModel(
-        force_per_amp=m.torque_constant_nm_per_a * n_over_r,
+        force_per_amp=mo.kt(m.torque_constant_nm_per_a) * n_over_r,
         reflected_mass_kg=m.rotor_inertia_kg_m2 * n_over_r ** 2,
         damping_n_s_per_m=mo.motor_damping_nm_s_per_rad * n_over_r ** 2,
         gear_coulomb_n=mo.gear_coulomb_n,

@@ -20,7 +20,7 @@ from qdd_appliance.errors import CalibrationError, ConfigError, MotorFault, Stat
 from qdd_appliance.friction import SweepPlan, check_plan, fit_friction, run_sweep
 from qdd_appliance.plant.params import PlantParams
 
-from .plantbench import Bench, open_bench
+from .plantbench import Bench, bench_factory
 
 ROOT = Path(__file__).resolve().parents[1]
 R = PlantParams().pulley_radius_m
@@ -31,16 +31,8 @@ FREE = {"surface_m": 10.0, "probe_angle_deg": 90.0}
 
 @pytest.fixture
 def make() -> Iterator[Callable[..., Bench]]:
-    opened: list[Bench] = []
-
-    def make(**params: float) -> Bench:
-        b = open_bench(params=PlantParams(**{**FREE, **params}))
-        opened.append(b)
-        return b
-
-    yield make
-    for b in opened:
-        b.close()
+    with bench_factory(seed=1, collect_forces=False) as bench:
+        yield lambda **params: bench(**{**FREE, **params})
 
 
 def _ends_at_zero(b: Bench) -> None:

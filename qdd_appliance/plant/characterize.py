@@ -32,6 +32,8 @@ from ..bus import BusConfig, open_bus
 from ..clock import LockstepClock
 from ..config import AppConfig
 from ..driver import AkMotor
+from ..forceperamp import ForcePerAmpFit, StepPlan, fit_force_per_amp, run_steps
+from ..forceperamp import check_plan as check_steps
 from ..friction import FrictionFit, SweepPlan, check_plan, fit_friction, run_sweep
 from ..profiles import FirmwareProfile
 from .params import PlantParams
@@ -41,6 +43,9 @@ from .sim import VirtualPlant
 PUSH_SPEED_M_S = 0.0005  # "pushed slowly": 0.5 mm/s
 GAUGE_STIFFNESS = 5000.0  # N/m, a bench force gauge
 RATE_HZ = 1000.0
+#: A rigid stop 0.5 mm ahead of the probe (for the force per amp): stiff, linear, dead.
+RIGID_STOP = {"surface_m": 0.030, "tissue_exponent": 1.0, "tissue_stiffness": 2.0e5,
+              "tissue_damping_s_per_m": 0.01}
 
 
 class _Bench:
@@ -80,8 +85,8 @@ class _Bench:
 
 def force_per_amp_nominal(cfg: AppConfig, profile: FirmwareProfile) -> float:
     """N K_t / r: the nominal force per amp at the probe, as the estimator believes it."""
-    return profile.motor.gear_ratio * profile.motor.torque_constant_nm_per_a / (
-        cfg.geometry.pulley_radius_m)
+    kt = cfg.model.kt(profile.motor.torque_constant_nm_per_a)  # wiring.nominal_model's
+    return profile.motor.gear_ratio * kt / cfg.geometry.pulley_radius_m
 
 
 def _bench_params(cfg: AppConfig, **changes: Any) -> PlantParams:
@@ -126,33 +131,34 @@ def backdrive_force(cfg: AppConfig, profile: FirmwareProfile) -> dict[str, float
 
 
 def force_per_amp(cfg: AppConfig, profile: FirmwareProfile) -> dict[str, float]:
-    p = _bench_params(cfg, surface_m=0.030, start_position_m=0.0295, tissue_exponent=1.0,
-                      tissue_stiffness=2.0e5, tissue_damping_s_per_m=0.01)
+    """The probe on a rigid stop, the current stepped up (:mod:`qdd_appliance.forceperamp`,
+    the procedure ``qdd calibrate force-per-amp`` runs on a device), in lockstep."""
+    p = _bench_params(cfg, **RIGID_STOP, start_position_m=0.0295)
     bench = _Bench(profile, cfg.motor.motor_id, p, cfg.sim.seed)
-    # Preload onto the stop, then a monotone up-sweep: on a monotone sweep the gearbox
-    # always sticks the same way, so friction is a constant offset and leaves the slope.
-    levels = [0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2]
-    preload, preload_a, hold = 2.0, 0.5, 3.0  # long holds: the FT300 is noisy (0.56 N)
-
-    def current(t: float) -> float:
-        if t < preload:
-            return preload_a
-        return levels[min(int((t - preload) / hold), len(levels) - 1)]
-
+    plan, kf = StepPlan(rate_hz=RATE_HZ), force_per_amp_nominal(cfg, profile)
+    check_steps(plan, force_per_amp_n=kf, force_limit_n=cfg.safety.force_limit_n)
     try:
-        bench.run(preload + hold * len(levels), current)
+        steps = run_steps(bench.motor, bench.plant.ft300, bench.clock, plan,
+                          radius_m=cfg.geometry.pulley_radius_m,
+                          force_limit_n=cfg.safety.force_limit_n, force_per_amp_n=kf,
+                          belt_stiffness_n_per_m=cfg.model.belt_stiffness_n_per_m)
     finally:
         bench.close()
-    means = []
-    for n, amps in enumerate(levels):
-        t0 = preload + n * hold
-        means.append((amps, float(np.mean(bench.force_between(t0 + hold / 3, t0 + hold)))))
-    arr = np.array(means)
-    slope, intercept = (float(v) for v in np.polyfit(arr[:, 0], arr[:, 1], 1))
+    return force_per_amp_report(cfg, profile, fit_force_per_amp(steps))
+
+
+def force_per_amp_report(cfg: AppConfig, profile: FirmwareProfile,
+                         fit: ForcePerAmpFit) -> dict[str, float]:
+    """The fit against the model's N K_t / r, and the K_t it implies."""
     ideal = force_per_amp_nominal(cfg, profile)
-    return {"force_per_amp_n_per_a": slope, "friction_offset_n": -intercept,
-            "raw_force_per_amp_at_max_n_per_a": float(arr[-1, 1] / arr[-1, 0]),
-            "ideal_n_kt_over_r": ideal, "force_per_amp_error_pct": 100 * (slope / ideal - 1)}
+    amps, force, _ = fit.steps[-1]
+    slope = fit.force_per_amp_n_per_a
+    return {"force_per_amp_n_per_a": slope, "friction_offset_n": -fit.offset_n,
+            "raw_force_per_amp_at_max_n_per_a": force / amps,
+            "ideal_n_kt_over_r": ideal, "force_per_amp_error_pct": 100 * (slope / ideal - 1),
+            "force_per_amp_residual_rms_n": fit.residual_rms_n,
+            "torque_constant_nm_per_a": slope * cfg.geometry.pulley_radius_m
+            / profile.motor.gear_ratio}
 
 
 def belt_mode(cfg: AppConfig, profile: FirmwareProfile) -> dict[str, float]:
