@@ -18,6 +18,12 @@ from .appliance import ForceSource, NoForceSensor
 from .config import AppConfig
 from .ft300 import Ft300, Ft300Error, open_ft300
 
+SENSORLESS_KT_WARNING = (
+    "warning: sensorless with the firmware profile's K_t ([model] torque_constant_nm_per_a "
+    "= 0): the force is only as right as K_t, and a motor 10 % stronger presses 20 % "
+    "harder than the estimate says (docs/benchmarks.md). Measure it once with an FT300: "
+    "qdd calibrate force-per-amp --probe-blocked")
+
 #: How long to wait at start for the first good FT300 frame (it streams at 100 Hz).
 FIRST_FRAME_TIMEOUT_S = 1.0
 
@@ -31,6 +37,8 @@ def device_force_source(stack: ExitStack, cfg: AppConfig, clock: Callable[[], fl
         if cfg.control.feedback != "sensorless":
             say("no FT300 ([ft300] enabled = false): running with sensorless force feedback")
             cfg = replace(cfg, control=replace(cfg.control, feedback="sensorless"))
+        if not cfg.model.torque_constant_nm_per_a:
+            say(SENSORLESS_KT_WARNING)
         return NoForceSensor(), cfg
     sensor = open_ft300(ft.port, clock, axis_sign=ft.axis_sign, stall_after_s=ft.stall_after_s,
                         invalid_after_s=ft.invalid_after_s)
@@ -63,4 +71,4 @@ def _shutdown(sensor: Ft300) -> None:
     sensor.close()
 
 
-__all__ = ["FIRST_FRAME_TIMEOUT_S", "device_force_source", "start_ft300"]
+__all__ = ["FIRST_FRAME_TIMEOUT_S", "SENSORLESS_KT_WARNING", "device_force_source", "start_ft300"]

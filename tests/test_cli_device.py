@@ -10,6 +10,7 @@ import sys
 import threading
 import time
 import uuid
+from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -20,6 +21,7 @@ from qdd_appliance.appliance import Appliance, NoForceSensor
 from qdd_appliance.bus import BusConfig, open_bus
 from qdd_appliance.config import load_config
 from qdd_appliance.errors import BusError
+from qdd_appliance.forcesource import SENSORLESS_KT_WARNING
 from qdd_appliance.ft300 import Ft300
 from qdd_appliance.ft300_emulator import Ft300Emulator
 from qdd_appliance.heartbeat import Heartbeat
@@ -214,7 +216,13 @@ def test_device_run_without_ft300_uses_no_sensor() -> None:
     assert isinstance(capture.app.force_source, NoForceSensor)
     assert capture.app.cfg.control.feedback == "sensorless"
     assert any("sensorless" in n for n in notes)
+    assert SENSORLESS_KT_WARNING in notes  # the profile's K_t: said, not refused
     assert result.last_command == ZERO
+    notes.clear()
+    measured = replace(cfg, model=replace(cfg.model, torque_constant_nm_per_a=0.078))
+    run_session(measured, PROF, RunOptions(duration_s=0.05), threading.Event(),
+                say=notes.append)
+    assert SENSORLESS_KT_WARNING not in notes
 
 
 def test_lockstep_needs_the_virtual_plant() -> None:
