@@ -31,15 +31,8 @@ import click
 from .errors import ConfigError, LinkError, SignatureError
 from .link.bridge import UdpBridge, parse_hostport
 from .link.dialect import qdd as mav2
-from .link.operator import (
-    COMMANDS,
-    NoReply,
-    Operator,
-    ParamSetResult,
-    ParamValue,
-    command_params,
-    load_signing_key,
-)
+from .link.operator import Operator, load_signing_key
+from .link.requests import COMMANDS, NoReply, ParamSetResult, ParamValue, command_params
 from .link.session import LinkConfig, LinkSessionError
 from .link.view import Views
 

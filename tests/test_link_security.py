@@ -20,11 +20,13 @@ import zenoh
 from qdd_appliance.config import load_config
 from qdd_appliance.errors import ConfigError
 from qdd_appliance.link import keys
-from qdd_appliance.link.operator import Operator, close_session, matching
+from qdd_appliance.link.operator import Operator
 from qdd_appliance.link.session import (
     LinkConfig,
     LinkSessionError,
     check_dictionary,
+    close_session,
+    matching,
     open_session,
     zenoh_config,
 )

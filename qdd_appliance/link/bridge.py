@@ -33,8 +33,8 @@ import zenoh
 from ..errors import LinkError
 from . import keys
 from .frames import MavCodec
-from .operator import undeclare
 from .outbox import qos_for_key
+from .session import matching, undeclare
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 14550
@@ -116,10 +116,9 @@ class UdpBridge:
         if pub is None:
             return False
         try:
-            status: object = pub.matching_status  # a MatchingStatus (the stub says bool)
+            return matching(pub)
         except zenoh.ZError:
             return False
-        return bool(getattr(status, "matching", status))
 
     # -- lifetime
 

@@ -37,14 +37,11 @@ import math
 import queue
 import random
 import re
-import struct
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Protocol
 
 import zenoh
 
@@ -54,102 +51,25 @@ from .dialect import qdd as mav2
 from .frames import MavCodec, Message, SigningConfig
 from .monitor import Monitor
 from .outbox import qos_for_key
-from .session import LinkConfig, open_session
+from .requests import (
+    FINAL_RESULTS,
+    CommandResult,
+    NoReply,
+    ParamSetResult,
+    ParamValue,
+    command_params,
+    float32,
+    param_id,
+    pick_texts,
+)
+from .session import LinkConfig, close_session, matching, open_session, undeclare
 
 #: An operator's MAVLink ids: GCS system 255, MAV_COMP_ID_MISSIONPLANNER.
 OPERATOR_SYSTEM_ID = 255
 OPERATOR_COMPONENT_ID = mav2.MAV_COMP_ID_MISSIONPLANNER
 HEARTBEAT_PERIOD_S = 1.0
-PARAM_ID_LEN = 16
 #: After a refusal, wait this long for the STATUSTEXT that says why.
 REASON_GRACE_S = 0.3
-
-#: The commands by their CLI names.
-COMMANDS: dict[str, int] = {
-    "arm": mav2.MAV_CMD_QDD_ARM,
-    "disarm": mav2.MAV_CMD_QDD_DISARM,
-    "set-force": mav2.MAV_CMD_QDD_SET_FORCE,
-    "release": mav2.MAV_CMD_QDD_RELEASE,
-    "retract": mav2.MAV_CMD_QDD_RETRACT,
-    "estop": mav2.MAV_CMD_QDD_ESTOP,
-    "reset": mav2.MAV_CMD_QDD_RESET_FAULT,
-    "set-zero": mav2.MAV_CMD_QDD_SET_ZERO,
-}
-ZERO_TARGETS = {"position": mav2.QDD_ZERO_TARGET_POSITION,
-                "force": mav2.QDD_ZERO_TARGET_FORCE}
-
-#: Every MAV_RESULT but IN_PROGRESS ends a command (ACCEPTED, TEMPORARILY_REJECTED,
-#: DENIED, UNSUPPORTED, FAILED, CANCELLED = 6, COMMAND_LONG_ONLY, COMMAND_INT_ONLY).
-FINAL_RESULTS = frozenset(range(256)) - {mav2.MAV_RESULT_IN_PROGRESS}
-
-
-class _Undeclarable(Protocol):
-    def undeclare(self) -> object: ...
-
-
-class _Closable(Protocol):
-    def close(self) -> object: ...
-
-
-def undeclare(entity: _Undeclarable | None) -> None:
-    """Undeclare a zenoh entity, ignoring zenoh's errors (it may be gone already)."""
-    if entity is not None:
-        with contextlib.suppress(zenoh.ZError):
-            entity.undeclare()
-
-
-def close_session(session: _Closable) -> None:
-    """Close a zenoh session, ignoring zenoh's errors."""
-    with contextlib.suppress(zenoh.ZError):
-        session.close()
-
-
-def matching(publisher: zenoh.Publisher) -> bool:
-    """Whether a subscriber matches ``publisher`` (the stub says bool; it is a MatchingStatus)."""
-    status: object = publisher.matching_status
-    return bool(getattr(status, "matching", status))
-
-
-class NoReply(LinkError):
-    """The appliance did not answer a request in time (after every retry)."""
-
-    code = "no-reply"
-
-
-def enum_name(enum: str, value: int, prefix: str = "") -> str:
-    """The dialect's name for ``value`` of ``enum`` without ``prefix``; the number if unknown."""
-    table = mav2.enums.get(enum)
-    entry = None if table is None else table.get(value)
-    return str(value) if entry is None else entry.name.removeprefix(prefix)
-
-
-def command_params(name: str, value: float | str | None = None) -> tuple[int, list[float]]:
-    """(MAV_CMD, param1..) for a command by its CLI name; LinkError for a bad name or value.
-
-    ``set-force N`` needs a finite N > 0; ``arm [N]`` sets the force first; ``set-zero
-    [position|force]`` defaults to ``position``.
-    """
-    if name not in COMMANDS:
-        raise LinkError(f"unknown command {name!r}: one of {', '.join(COMMANDS)}")
-    if name == "set-zero":
-        target = "position" if value is None else str(value)
-        if target not in ZERO_TARGETS:
-            raise LinkError(f"set-zero takes 'position' or 'force', not {target!r}")
-        return COMMANDS[name], [float(ZERO_TARGETS[target])]
-    if name in ("set-force", "arm"):
-        if value is None and name == "arm":
-            return COMMANDS[name], []
-        try:
-            newtons = float(value) if value is not None else math.nan
-        except ValueError:
-            newtons = math.nan
-        if not (math.isfinite(newtons) and newtons > 0):
-            raise LinkError(f"{name} needs a force in newtons > 0, not {value!r}")
-        return COMMANDS[name], [newtons]
-    if value is not None:
-        raise LinkError(f"{name} takes no value, got {value!r}")
-    return COMMANDS[name], []
-
 
 def load_signing_key(path: str | Path, *, link_id: int = 0) -> SigningConfig:
     """A signing key from a file: 32 raw bytes, or 64 hex digits (whitespace ignored)."""
@@ -165,71 +85,6 @@ def load_signing_key(path: str | Path, *, link_id: int = 0) -> SigningConfig:
         raise SignatureError(f"{path}: a signing key is 32 bytes or 64 hex digits, "
                              f"not {len(raw)} bytes")
     return SigningConfig(raw, link_id=link_id)
-
-
-def float32(value: float) -> float:
-    """``value`` as MAVLink's float fields carry it."""
-    result: float = struct.unpack("<f", struct.pack("<f", value))[0]
-    return result
-
-
-@dataclass(frozen=True, slots=True)
-class CommandResult:
-    """How a command ended: ``result`` is a MAV_RESULT, or None when no final ack came."""
-
-    device: str
-    name: str
-    command: int
-    request_id: int
-    result: int | None
-    reason: int  # COMMAND_ACK.progress: a QDD_CMD_REASON for refusals
-    text: str  # the appliance's STATUSTEXT about it, if any
-    attempts: int
-    rtt_s: float  # first send to final ack (NaN without one)
-    in_progress: bool  # an IN_PROGRESS ack was seen
-
-    @property
-    def accepted(self) -> bool:
-        return self.result == mav2.MAV_RESULT_ACCEPTED
-
-    @property
-    def outcome(self) -> str:
-        """``ACCEPTED``, ``DENIED``, ... or ``NO_ACK``."""
-        if self.result is None:
-            return "NO_ACK"
-        return enum_name("MAV_RESULT", self.result, "MAV_RESULT_")
-
-    def describe(self) -> str:
-        """One line for people."""
-        what = f"{self.name} #{self.request_id} on {self.device}: {self.outcome}"
-        if self.result is None:
-            return f"{what} (no final ack after {self.attempts} attempts)"
-        if not self.accepted and self.reason:
-            what += f" ({enum_name('QDD_CMD_REASON', self.reason, 'QDD_CMD_REASON_')})"
-        return f"{what}: {self.text}" if self.text else what
-
-
-@dataclass(frozen=True, slots=True)
-class ParamValue:
-    """One PARAM_VALUE."""
-
-    name: str
-    value: float
-    type: int  # MAV_PARAM_TYPE
-    index: int
-    count: int
-
-
-@dataclass(frozen=True, slots=True)
-class ParamSetResult:
-    """A PARAM_SET's outcome: the value the appliance holds now, and why if refused."""
-
-    name: str
-    requested: float
-    value: float
-    accepted: bool
-    text: str
-    attempts: int
 
 
 class _DeviceLink:
@@ -444,11 +299,11 @@ class Operator:
                         if ack.result != mav2.MAV_RESULT_ACCEPTED:
                             self._await_text(dl, rid, texts)
                         return CommandResult(dl.device, name, command, rid, ack.result,
-                                             ack.progress, _pick(texts, rid), attempts, rtt,
+                                             ack.progress, pick_texts(texts, rid), attempts, rtt,
                                              in_progress)
                     in_progress = True  # IN_PROGRESS: the final ack follows; wait anew
                     deadline = self._monotonic() + timeout
-        return CommandResult(dl.device, name, command, rid, None, 0, _pick(texts, rid),
+        return CommandResult(dl.device, name, command, rid, None, 0, pick_texts(texts, rid),
                              attempts, math.nan, in_progress)
 
     @staticmethod
@@ -529,7 +384,7 @@ class Operator:
     def param_get(self, device: str, name: str, *, timeout: float = 1.0,
                   retries: int = 3) -> ParamValue:
         """One parameter by name; NoReply if the appliance does not answer (unknown name)."""
-        pid = _param_id(name)
+        pid = param_id(name)
         dl = self._link(device)
         texts: list[str] = []
         with dl.request_lock:
@@ -557,7 +412,7 @@ class Operator:
             self._param_types.get((device, name))
         if ptype is None:
             ptype = self.param_get(device, name, timeout=timeout, retries=retries).type
-        pid = _param_id(name)
+        pid = param_id(name)
         dl = self._link(device)
         texts: list[str] = []
         with dl.request_lock:
@@ -594,20 +449,4 @@ class Operator:
                          if m.get_type() == "STATUSTEXT")
 
 
-def _param_id(name: str) -> bytes:
-    raw = name.encode("ascii", errors="replace")
-    if not raw or len(raw) > PARAM_ID_LEN:
-        raise LinkError(f"parameter name {name!r} must be 1..{PARAM_ID_LEN} ASCII characters")
-    return raw
-
-
-def _pick(texts: list[str], rid: int) -> str:
-    """The STATUSTEXTs about request ``rid`` (they name ``#rid``), else those that name
-    no request at all (a text naming another request is another operator's)."""
-    mine = [t for t in texts if re.search(rf"#{rid}\b", t)]
-    return "; ".join(mine or [t for t in texts if not re.search(r"#\d+", t)])
-
-
-__all__ = ["COMMANDS", "FINAL_RESULTS", "OPERATOR_COMPONENT_ID", "OPERATOR_SYSTEM_ID",
-           "CommandResult", "NoReply", "Operator", "ParamSetResult", "ParamValue",
-           "command_params", "enum_name", "float32", "load_signing_key"]
+__all__ = ["OPERATOR_COMPONENT_ID", "OPERATOR_SYSTEM_ID", "Operator", "load_signing_key"]

@@ -66,11 +66,12 @@ Security (zenoh 1.x; ``configs/link-secure.toml`` shows the ``[link]`` keys, and
 
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Literal, Protocol
 
 import zenoh
 
@@ -284,3 +285,30 @@ def open_session(cfg: LinkConfig) -> zenoh.Session:
         raise LinkSessionError(
             f"cannot open the zenoh session ({cfg.mode}, listen {list(cfg.listen)}, "
             f"connect {list(cfg.connect)}): {e}") from e
+
+
+class _Undeclarable(Protocol):
+    def undeclare(self) -> object: ...
+
+
+class _Closable(Protocol):
+    def close(self) -> object: ...
+
+
+def undeclare(entity: _Undeclarable | None) -> None:
+    """Undeclare a zenoh entity, ignoring zenoh's errors (it may be gone already)."""
+    if entity is not None:
+        with contextlib.suppress(zenoh.ZError):
+            entity.undeclare()
+
+
+def close_session(session: _Closable) -> None:
+    """Close a zenoh session, ignoring zenoh's errors."""
+    with contextlib.suppress(zenoh.ZError):
+        session.close()
+
+
+def matching(publisher: zenoh.Publisher) -> bool:
+    """Whether a subscriber matches ``publisher`` (the stub says bool; it is a MatchingStatus)."""
+    status: object = publisher.matching_status
+    return bool(getattr(status, "matching", status))
