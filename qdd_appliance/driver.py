@@ -33,6 +33,8 @@ class DriverCounters:
     status: int = 0
     malformed: int = 0  # frames on our reply id that did not decode
     foreign: int = 0  # frames for other ids (other motors, command echoes)
+    commands_seen: int = 0  # of those, commands to this motor: another sender (own are not
+    #                         received back), or a bus opened with receive_own_messages
 
 
 class AkMotor:
@@ -106,6 +108,9 @@ class AkMotor:
         """Feed one received frame; returns the status if it was ours."""
         if not self._matches(frame):
             self.counters.foreign += 1
+            if (frame.is_extended == self.profile.ids.extended
+                    and frame.arbitration_id in self._command_ids):
+                self.counters.commands_seen += 1
             return None
         try:
             status = protocol.decode_reply(self.profile, frame)

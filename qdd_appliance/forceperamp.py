@@ -14,6 +14,7 @@ calibrate force-per-amp``): the motor, the force source and the clock are passed
 in. Its guards:
 
 * every exit, normal or not, ends with zero current;
+* it first only listens, and refuses if another sender commands the motor;
 * a step whose stall force (nominal force per amp times current) reaches the
   force limit is refused before anything moves (:func:`check_plan`);
 * an FT300 sample at or above the force limit stops it;
@@ -36,7 +37,7 @@ from .appliance import ForceSource
 from .clock import Clock
 from .driver import AkMotor
 from .errors import CalibrationError, ConfigError
-from .motorstatus import first_status
+from .motorstatus import first_status, refuse_other_commander
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,6 +51,7 @@ class StepPlan:
     max_travel_m: float = 0.003
     ft_timeout_s: float = 0.2
     status_timeout_s: float = 0.05
+    listen_s: float = 0.1  # first, only listen: another commander refuses the steps
 
 
 @dataclass(slots=True)
@@ -105,6 +107,7 @@ def run_steps(motor: AkMotor, sensor: ForceSource, clock: Clock, plan: StepPlan,
     samples: list[tuple[float, float]] = []
     seated: float | None = None
     try:
+        refuse_other_commander(motor, clock, listen_s=plan.listen_s, period_s=dt)
         first_status(motor, clock, period_s=dt, timeout_s=10 * plan.status_timeout_s)
         last_force_t = clock.now()
         for amps, hold, step in schedule:

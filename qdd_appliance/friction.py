@@ -18,6 +18,8 @@ calibrate friction`` with a sim config): the motor and the clock are passed in.
 It is guarded like the appliance, because the motor is strong enough to hurt:
 
 * every exit, normal or not, ends with zero current;
+* it first only listens, and refuses if another sender commands the motor (a
+  running appliance);
 * a segment ends early when the probe comes within ``guard_m`` of a soft travel
   limit in the direction it moves, so it never drives into an end stop;
 * a status older than ``status_timeout_s``, a motor error code, or a speed
@@ -37,7 +39,7 @@ import numpy as np
 from .clock import Clock
 from .driver import AkMotor
 from .errors import CalibrationError, ConfigError
-from .motorstatus import first_status
+from .motorstatus import first_status, refuse_other_commander
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,6 +56,7 @@ class SweepPlan:
     status_timeout_s: float = 0.05
     travel_min_m: float = 0.0
     travel_max_m: float = 0.049
+    listen_s: float = 0.1  # first, only listen: another commander refuses the sweep
     min_sliding_speed_m_s: float = 1e-3  # slower: stuck, or stick-slip (not steady sliding)
     steady_tolerance: float = 0.15  # the two halves' speeds may differ by this share
 
@@ -110,6 +113,7 @@ def run_sweep(motor: AkMotor, clock: Clock, plan: SweepPlan, *, radius_m: float,
     ticks = max(1, round(plan.segment_s * plan.rate_hz))
     segments: list[Segment] = []
     try:
+        refuse_other_commander(motor, clock, listen_s=plan.listen_s, period_s=dt)
         x = first_status(motor, clock, period_s=1.0 / plan.rate_hz,
                          timeout_s=10 * plan.status_timeout_s).position_rad * radius_m
         for amps in plan.levels_a:

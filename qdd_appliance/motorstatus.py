@@ -13,7 +13,7 @@ import time
 from .clock import Clock
 from .config import AppConfig
 from .driver import AkMotor
-from .errors import StatusTimeout
+from .errors import MotorError, StatusTimeout
 from .profiles import FirmwareProfile
 from .protocol import MotorStatus
 from .simulation import configured_motor
@@ -38,6 +38,23 @@ def read_status(motor: AkMotor, *, listen_s: float = LISTEN_S, attempts: int = A
         f"motor {motor.motor_id} (reply id {motor.reply_id:#x}, profile {motor.profile.name}) "
         f"did not answer: nothing in {listen_s:g} s of listening, nor after {attempts} "
         f"zero-current commands ({motor.counters.foreign} other frames seen)")
+
+
+def refuse_other_commander(motor: AkMotor, clock: Clock, *, listen_s: float,
+                           period_s: float) -> None:
+    """Listen (sending nothing) for ``listen_s``; raise if another sender commands this
+    motor, as a running appliance does at its loop rate. Two commanders would fight."""
+    before = motor.counters.commands_seen
+    deadline = clock.now() + listen_s
+    while clock.now() < deadline:
+        motor.poll()
+        clock.sleep_until(clock.now() + period_s)
+    motor.poll()
+    seen = motor.counters.commands_seen - before
+    if seen:
+        raise MotorError(f"another process commands motor {motor.motor_id} ({seen} command "
+                         f"frames in {listen_s:g} s): stop it first (is qdd-appliance "
+                         "running? systemctl stop qdd-appliance)")
 
 
 def first_status(motor: AkMotor, clock: Clock, *, period_s: float,
@@ -72,4 +89,4 @@ def _wait(motor: AkMotor, timeout_s: float) -> MotorStatus | None:
     return None
 
 
-__all__ = ["first_status", "read_status", "status_from_config"]
+__all__ = ["first_status", "read_status", "refuse_other_commander", "status_from_config"]

@@ -13,8 +13,10 @@ from pathlib import Path
 
 import pytest
 
+from qdd_appliance.bus import BusConfig, open_bus
 from qdd_appliance.config import load_config
-from qdd_appliance.errors import CalibrationError, ConfigError
+from qdd_appliance.driver import AkMotor
+from qdd_appliance.errors import CalibrationError, ConfigError, MotorError
 from qdd_appliance.forceperamp import StepPlan, check_plan, fit_force_per_amp, run_steps
 from qdd_appliance.plant.characterize import RIGID_STOP
 from qdd_appliance.plant.params import PlantParams
@@ -159,3 +161,16 @@ def test_qdd_calibrate_force_per_amp_needs_the_confirmation_and_an_ft300() -> No
     assert r.returncode == 2 and "--probe-blocked is required" in r.stderr
     r = _qdd("calibrate", "force-per-amp", "--probe-blocked", "--set", "sim.enabled=false")
     assert r.returncode == 2 and "ft300.enabled: this needs the FT300" in r.stderr
+
+
+def test_another_commander_on_the_bus_refuses_the_steps(make: Callable[..., Bench]) -> None:
+    b = make()
+    other_bus = open_bus(BusConfig("virtual", b.host_bus.channel_id))  # a running appliance
+    try:
+        other = AkMotor(other_bus, b.profile, b.motor.motor_id, clock=b.clock.now)
+        b.clock.add_hook(lambda _t: other.command_current(0.3))
+        with pytest.raises(MotorError, match="another process commands motor 104"):
+            _steps(b)
+        assert b.motor.counters.sent == 1 and b.motor.last_command_current_a == 0.0
+    finally:
+        other_bus.shutdown()

@@ -16,7 +16,15 @@ from pathlib import Path
 
 import pytest
 
-from qdd_appliance.errors import CalibrationError, ConfigError, MotorFault, StatusTimeout
+from qdd_appliance.bus import BusConfig, open_bus
+from qdd_appliance.driver import AkMotor
+from qdd_appliance.errors import (
+    CalibrationError,
+    ConfigError,
+    MotorError,
+    MotorFault,
+    StatusTimeout,
+)
 from qdd_appliance.friction import SweepPlan, check_plan, fit_friction, run_sweep
 from qdd_appliance.plant.params import PlantParams
 
@@ -225,3 +233,16 @@ def test_sigterm_ends_qdd_calibrate_friction_as_a_stop() -> None:
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 1, err
     assert "stopped by a signal; zero current sent" in err
+
+
+def test_another_commander_on_the_bus_refuses_the_sweep(make: Callable[..., Bench]) -> None:
+    b = make(start_position_m=0.015)
+    other_bus = open_bus(BusConfig("virtual", b.host_bus.channel_id))  # a running appliance
+    try:
+        other = AkMotor(other_bus, b.profile, b.motor.motor_id, clock=b.clock.now)
+        b.clock.add_hook(lambda _t: other.command_current(0.3))
+        with pytest.raises(MotorError, match="another process commands motor 104"):
+            run_sweep(b.motor, b.clock, PLAN, radius_m=R)
+        assert b.motor.counters.sent == 1 and b.motor.last_command_current_a == 0.0
+    finally:
+        other_bus.shutdown()
