@@ -37,6 +37,7 @@ from .appliance import ForceSource
 from .clock import Clock
 from .driver import AkMotor
 from .errors import CalibrationError, ConfigError
+from .linefit import line
 from .motorstatus import first_status, refuse_other_commander
 
 
@@ -155,12 +156,16 @@ def run_steps(motor: AkMotor, sensor: ForceSource, clock: Clock, plan: StepPlan,
 
 def fit_force_per_amp(steps: list[Step]) -> ForcePerAmpFit:
     """The slope of the step means against current, by least squares."""
-    rows = [(s.amps, float(np.mean(s.forces)), len(s.forces)) for s in steps if s.forces]
-    if len(rows) < 3:
-        raise CalibrationError(f"force per amp: {len(rows)} steps with FT300 samples, "
-                               "need 3")
+    rows = [(s.amps, float(np.mean(s.forces)), len(s.forces)) for s in steps
+            if s.forces and all(math.isfinite(f) for f in s.forces)]
+    if len({a for a, _, _ in rows}) < 3:
+        raise CalibrationError(f"force per amp: {len(rows)} steps with FT300 samples at "
+                               f"{len({a for a, _, _ in rows})} currents, need 3 currents")
     arr = np.array([(a, f) for a, f, _ in rows])
-    slope, intercept = (float(v) for v in np.polyfit(arr[:, 0], arr[:, 1], 1))
+    fit = line(arr[:, 0].tolist(), arr[:, 1].tolist())
+    if fit is None:  # three distinct finite currents nearly equal
+        raise CalibrationError("force per amp: the steps cannot be fitted")
+    slope, intercept = fit
     residual = arr[:, 1] - (slope * arr[:, 0] + intercept)
     if slope <= 0:
         raise CalibrationError(f"force per amp: the force did not rise with the current "

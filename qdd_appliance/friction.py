@@ -39,6 +39,7 @@ import numpy as np
 from .clock import Clock
 from .driver import AkMotor
 from .errors import CalibrationError, ConfigError
+from .linefit import line
 from .motorstatus import first_status, refuse_other_commander
 
 
@@ -168,17 +169,19 @@ def fit_friction(segments: list[Segment], plan: SweepPlan, *,
     forces: list[float] = []
     speeds: list[float] = []
     for seg in segments:
-        arr = np.array([(t, x) for t, x in seg.samples
-                        if plan.settle_share * plan.segment_s <= t
-                        < plan.end_share * plan.segment_s])
-        if len(arr) < 20:
+        steady = [(t, x) for t, x in seg.samples
+                  if plan.settle_share * plan.segment_s <= t < plan.end_share * plan.segment_s]
+        if len(steady) < 20:
             continue  # cut short before it was steady
-        v = float(np.polyfit(arr[:, 0], arr[:, 1], 1)[0])
+        half = len(steady) // 2
+        fits = [line([t for t, _ in part], [x for _, x in part])
+                for part in (steady, steady[:half], steady[half:])]
+        if any(f is None for f in fits):
+            continue  # samples without a time base to fit a speed to
+        v, v1, v2 = (f[0] for f in fits if f is not None)
         if abs(v) < plan.min_sliding_speed_m_s or math.copysign(1.0, v) != math.copysign(
                 1.0, seg.amps):
             continue  # did not break away (or was pushed): no sliding friction to read
-        half = len(arr) // 2
-        v1, v2 = (float(np.polyfit(a[:, 0], a[:, 1], 1)[0]) for a in (arr[:half], arr[half:]))
         if abs(v1 - v2) > plan.steady_tolerance * abs(v) + plan.min_sliding_speed_m_s / 2:
             continue  # slowing or speeding up: something touched it, or it stuck
         rows.append((math.copysign(1.0, v), v, 1.0))
@@ -191,6 +194,10 @@ def fit_friction(segments: list[Segment], plan: SweepPlan, *,
             f"segments, in {len(directions)} direction(s); it needs 4, both ways (is the "
             "probe free? larger levels?)")
     a, b = np.array(rows), np.array(forces)
+    if np.linalg.matrix_rank(a) < 3:
+        raise CalibrationError("friction sweep: every steady segment ran at the same speed "
+                               "both ways, which cannot tell friction from damping (use "
+                               "more than one level)")
     (coulomb, damping, bias), *_ = np.linalg.lstsq(a, b, rcond=None)
     residual = b - a @ np.array([coulomb, damping, bias])
     return FrictionFit(coulomb_n=float(coulomb), damping_n_s_per_m=float(damping),
