@@ -504,6 +504,9 @@ def _calibration(run: Callable[..., dict[str, Any]], config_path: str, sets: Seq
     """Load, run with Ctrl-C and SIGTERM as its stop, or exit with the error's code."""
     cfg, profile = _load(config_path, sets)
     stop = _stop_on_signals()
+    where = "an in-process virtual plant" if cfg.sim.enabled else (
+        f"{cfg.bus.interface}:{cfg.bus.channel}")
+    _say(f"calibrating motor {cfg.motor.motor_id} on {where}; Ctrl-C stops it at zero current")
     try:
         return cfg, run(cfg, profile, stop=stop.is_set)
     except QddError as exc:

@@ -228,7 +228,9 @@ def test_qdd_calibrate_friction_needs_the_probe_free_confirmation() -> None:
 
 def test_sigterm_ends_qdd_calibrate_friction_as_a_stop() -> None:
     proc = _qdd("calibrate", "friction", "--probe-free")
-    time.sleep(2.0)  # imports, then the sweep under way
+    assert proc.stderr is not None
+    assert "Ctrl-C stops it at zero current" in proc.stderr.readline()  # handlers are in
+    time.sleep(0.5)  # the sweep under way
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 1, err
