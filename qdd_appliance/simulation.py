@@ -14,6 +14,7 @@ from .bus import open_bus
 from .config import AppConfig
 from .driver import AkMotor
 from .errors import ConfigError
+from .forcesource import device_force_source
 from .plant.disturbance import make_disturbance
 from .plant.params import PlantParams
 from .plant.sim import RealtimePlantThread, VirtualPlant
@@ -47,8 +48,6 @@ def configured_motor(cfg: AppConfig, profile: FirmwareProfile, *, clock: Callabl
     ``sensor``: also the force sensor, the plant's FT300 with a sim config, the
     device's (``[ft300]``, streaming, tared if so configured) otherwise; a device
     without one enabled is refused. Without ``sensor``: :class:`NoForceSensor`."""
-    from .forcesource import device_force_source  # it imports the appliance
-
     if sensor and not cfg.sim.enabled and not cfg.ft300.enabled:  # before any bus opens
         raise ConfigError("this needs the FT300: set [ft300] enabled = true and its port",
                           key="ft300.enabled")
