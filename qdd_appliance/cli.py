@@ -462,9 +462,11 @@ def calibrate_friction(config_path: str, sets: tuple[str, ...], probe_free: bool
         return
     ratio = result["friction_damping_n_s_per_m"] / result["friction_damping_nominal_n_s_per_m"]
     click.echo(f"\ndamping is {ratio:.0%} of the model's b_m (N/r)^2; the damping headroom "
-               "(control.transient_current_a) assumes 100 %")
+               "(control.transient_current_a) relies on the model's: set the measured one")
     click.echo(f"in the config:\n[model]\ngear_coulomb_n = {result['gear_coulomb_n']:.2f}"
-               f"  # qdd calibrate friction, less rail_coulomb_n = {cfg.model.rail_coulomb_n:g}")
+               f"  # qdd calibrate friction, less rail_coulomb_n = {cfg.model.rail_coulomb_n:g}"
+               f"\nmotor_damping_nm_s_per_rad = {result['motor_damping_nm_s_per_rad']:.4f}"
+               "  # qdd calibrate friction")
 
 
 @calibrate.command("force-per-amp", epilog=EXIT_CODES_HELP)

@@ -218,6 +218,9 @@ def test_qdd_calibrate_friction_on_the_sim_in_real_time() -> None:
     assert got["friction_bias_n"] == pytest.approx(-p.gravity_n, rel=0.06)
     assert got["friction_damping_n_s_per_m"] == pytest.approx(
         got["friction_damping_nominal_n_s_per_m"], rel=0.06)
+    # the same damping in the model's own units, ready for [model]
+    assert got["motor_damping_nm_s_per_rad"] == pytest.approx(
+        p.motor_damping_nm_s_per_rad, rel=0.06)
 
 
 def test_qdd_calibrate_friction_needs_the_probe_free_confirmation() -> None:

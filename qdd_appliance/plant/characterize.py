@@ -207,16 +207,17 @@ def sweep_plan(cfg: AppConfig, rate_hz: float = RATE_HZ) -> SweepPlan:
 def friction_report(cfg: AppConfig, profile: FirmwareProfile,
                     fit: FrictionFit) -> dict[str, float | int]:
     """The fit in the config's terms: the gearbox's share, and the nominal damping."""
-    r = cfg.geometry.pulley_radius_m
-    nominal_damping = cfg.model.motor_damping_nm_s_per_rad * (
-        profile.motor.gear_ratio / r) ** 2
+    n_over_r = profile.motor.gear_ratio / cfg.geometry.pulley_radius_m
+    nominal_damping = cfg.model.motor_damping_nm_s_per_rad * n_over_r ** 2
     return {"friction_coulomb_n": fit.coulomb_n,
             "friction_damping_n_s_per_m": fit.damping_n_s_per_m,
             "friction_damping_nominal_n_s_per_m": float(nominal_damping),
             "friction_bias_n": fit.bias_n,
             "friction_residual_rms_n": fit.residual_rms_n,
             "friction_segments_used": fit.segments_used,
-            "gear_coulomb_n": fit.coulomb_n - cfg.model.rail_coulomb_n}
+            "gear_coulomb_n": fit.coulomb_n - cfg.model.rail_coulomb_n,
+            # the model puts all viscous damping on the motor shaft: the same, in its units
+            "motor_damping_nm_s_per_rad": fit.damping_n_s_per_m / n_over_r ** 2}
 
 
 def friction_sweep(cfg: AppConfig, profile: FirmwareProfile) -> dict[str, float | int]:
