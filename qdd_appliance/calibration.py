@@ -13,14 +13,15 @@ from typing import Any
 
 from .clock import MonotonicClock
 from .config import AppConfig
-from .forceperamp import StepPlan, fit_force_per_amp, run_steps
 from .forceperamp import check_plan as check_steps
+from .forceperamp import fit_force_per_amp, run_steps
 from .friction import check_plan, fit_friction, run_sweep
 from .plant.characterize import (
     RIGID_STOP,
     force_per_amp_nominal,
     force_per_amp_report,
     friction_report,
+    step_plan,
     sweep_plan,
 )
 from .profiles import FirmwareProfile
@@ -40,7 +41,7 @@ def friction_from_config(cfg: AppConfig, profile: FirmwareProfile, *,
     the probe (its tissue out of reach) and no motion, in the configured pose.
     ``stop`` is asked every tick; true ends the sweep at zero current."""
     clock = MonotonicClock()
-    plan = replace(sweep_plan(cfg, rate_hz=cfg.control.rate_hz),
+    plan = replace(sweep_plan(cfg, profile, rate_hz=cfg.control.rate_hz),
                    status_timeout_s=STATUS_TIMEOUT_S)
     kf = force_per_amp_nominal(cfg, profile)
     check_plan(plan, force_per_amp_n=kf, force_limit_n=cfg.safety.force_limit_n)
@@ -66,7 +67,8 @@ def force_per_amp_from_config(cfg: AppConfig, profile: FirmwareProfile, *,
     With ``sim.enabled`` a virtual plant runs in this process with a rigid stop
     0.5 mm ahead of its start position, and its FT300 is the sensor."""
     clock = MonotonicClock()
-    plan = StepPlan(rate_hz=cfg.control.rate_hz, status_timeout_s=STATUS_TIMEOUT_S)
+    plan = replace(step_plan(cfg, profile, rate_hz=cfg.control.rate_hz),
+                   status_timeout_s=STATUS_TIMEOUT_S)
     kf = force_per_amp_nominal(cfg, profile)
     check_steps(plan, force_per_amp_n=kf, force_limit_n=cfg.safety.force_limit_n)
     p = cfg.sim.params

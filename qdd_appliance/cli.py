@@ -446,8 +446,8 @@ def calibrate_friction(config_path: str, sets: tuple[str, ...], probe_free: bool
                        as_json: bool) -> None:
     """Sliding friction and damping from current and encoder: the [model] gear_coulomb_n.
 
-    Constant currents (0.5 to 1.1 A) drive the free probe out and back, level by
-    level, at a few cm/s; a segment ends 4 mm before a soft travel limit, and a
+    Constant currents (0.5 to 1.1 A on an AK60-6, the same forces on another motor)
+    drive the free probe out and back, level by level, at a few cm/s; a segment ends 4 mm before a soft travel limit, and a
     speed above 80 % of the interlock's, a late status, a motor error or Ctrl-C
     stops it. Every exit is at zero current. Stop the appliance first (systemctl
     stop qdd-appliance). With a sim config it runs on an in-process virtual plant.
@@ -481,7 +481,8 @@ def calibrate_force_per_amp(config_path: str, sets: tuple[str, ...], probe_block
     [model] torque_constant_nm_per_a.
 
     A 0.5 A preload seats the probe, then the current steps up 0.6 to 1.2 A, 3 s
-    each (about 23 s, at most about 12 N), and the FT300's mean force of each step
+    each (on an AK60-6; the same forces on another motor: about 23 s, at most
+    about 12 N), and the FT300's mean force of each step
     gives the slope. An FT300 reading at the force limit, the probe moving more
     than 3 mm beyond the belt's stretch, a silent FT300, a late status, a motor
     error or Ctrl-C stops it; every exit is at zero current. Needs [ft300] enabled;

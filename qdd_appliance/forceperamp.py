@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -53,6 +53,11 @@ class StepPlan:
     ft_timeout_s: float = 0.2
     status_timeout_s: float = 0.05
     listen_s: float = 0.1  # first, only listen: another commander refuses the steps
+
+    def scaled(self, factor: float) -> StepPlan:
+        """The currents times ``factor``: the same forces on a motor with other force per amp."""
+        return replace(self, preload_a=self.preload_a * factor,
+                       levels_a=tuple(a * factor for a in self.levels_a))
 
 
 @dataclass(slots=True)

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -60,6 +60,10 @@ class SweepPlan:
     listen_s: float = 0.1  # first, only listen: another commander refuses the sweep
     min_sliding_speed_m_s: float = 1e-3  # slower: stuck, or stick-slip (not steady sliding)
     steady_tolerance: float = 0.15  # the two halves' speeds may differ by this share
+
+    def scaled(self, factor: float) -> SweepPlan:
+        """The levels times ``factor``: the same forces on a motor with other force per amp."""
+        return replace(self, levels_a=tuple(a * factor for a in self.levels_a))
 
 
 @dataclass(slots=True)

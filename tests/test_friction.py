@@ -251,3 +251,24 @@ def test_another_commander_on_the_bus_refuses_the_sweep(make: Callable[..., Benc
         assert b.motor.counters.sent == 1 and b.motor.last_command_current_a == 0.0
     finally:
         other_bus.shutdown()
+
+
+@pytest.mark.parametrize("profile", ["ak60-6-servo", "ak80-9-servo", "ak80-9-mit-v1"])
+def test_the_plans_press_the_same_forces_on_every_motor(profile: str) -> None:
+    """The levels are sized in force at the probe: an AK80-9 (2.2 times the force per amp)
+    gets smaller currents, not a refusal, and never more force than the AK60-6's."""
+    from qdd_appliance.config import load_config
+    from qdd_appliance.forceperamp import check_plan as check_steps
+    from qdd_appliance.plant.characterize import force_per_amp_nominal, step_plan, sweep_plan
+    from qdd_appliance.profiles import load_profile
+
+    cfg = load_config(Path(__file__).resolve().parents[1] / "configs/sim.toml",
+                      overrides=[f"motor.profile={profile}"])
+    prof = load_profile(profile)
+    kf = force_per_amp_nominal(cfg, prof)
+    sweep, steps = sweep_plan(cfg, prof), step_plan(cfg, prof)
+    check_plan(sweep, force_per_amp_n=kf, force_limit_n=cfg.safety.force_limit_n)
+    check_steps(steps, force_per_amp_n=kf, force_limit_n=cfg.safety.force_limit_n)
+    assert kf * max(sweep.levels_a) == pytest.approx(KF * max(PLAN.levels_a))
+    assert kf * max(steps.levels_a) == pytest.approx(KF * 1.2)
+    assert max(steps.levels_a) <= prof.current_limit_a

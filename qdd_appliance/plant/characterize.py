@@ -43,6 +43,8 @@ from .sim import VirtualPlant
 PUSH_SPEED_M_S = 0.0005  # "pushed slowly": 0.5 mm/s
 GAUGE_STIFFNESS = 5000.0  # N/m, a bench force gauge
 RATE_HZ = 1000.0
+#: N K_t / r of the AK60-6 on the paper's pulley: the plans' currents are sized for it
+AK60_6_FORCE_PER_AMP = 6.0 * 0.078 / 0.04825
 #: A rigid stop 0.5 mm ahead of the probe (for the force per amp): stiff, linear, dead.
 RIGID_STOP = {"surface_m": 0.030, "tissue_exponent": 1.0, "tissue_stiffness": 2.0e5,
               "tissue_damping_s_per_m": 0.01}
@@ -135,7 +137,7 @@ def force_per_amp(cfg: AppConfig, profile: FirmwareProfile) -> dict[str, float]:
     the procedure ``qdd calibrate force-per-amp`` runs on a device), in lockstep."""
     p = _bench_params(cfg, **RIGID_STOP, start_position_m=0.0295)
     bench = _Bench(profile, cfg.motor.motor_id, p, cfg.sim.seed)
-    plan, kf = StepPlan(rate_hz=RATE_HZ), force_per_amp_nominal(cfg, profile)
+    plan, kf = step_plan(cfg, profile), force_per_amp_nominal(cfg, profile)
     check_steps(plan, force_per_amp_n=kf, force_limit_n=cfg.safety.force_limit_n)
     try:
         steps = run_steps(bench.motor, bench.plant.ft300, bench.clock, plan,
@@ -196,12 +198,26 @@ def belt_mode(cfg: AppConfig, profile: FirmwareProfile) -> dict[str, float]:
                 2 * math.pi)}
 
 
-def sweep_plan(cfg: AppConfig, rate_hz: float = RATE_HZ) -> SweepPlan:
-    """The friction sweep's plan for this configuration: its soft travel limits, and
-    a speed bound of 80 % of the velocity interlock's."""
+def level_scale(cfg: AppConfig, profile: FirmwareProfile) -> float:
+    """The plans' currents are the AK60-6's; this factor gives the same forces at the probe
+    on the configured motor (an AK80-9 has 2.2 times the force per amp)."""
+    return AK60_6_FORCE_PER_AMP / force_per_amp_nominal(cfg, profile)
+
+
+def sweep_plan(cfg: AppConfig, profile: FirmwareProfile, rate_hz: float = RATE_HZ
+               ) -> SweepPlan:
+    """The friction sweep's plan for this configuration: the forces of the AK60-6's
+    levels, its soft travel limits, and a speed bound of 80 % of the velocity
+    interlock's."""
     s = cfg.safety
     return SweepPlan(rate_hz=rate_hz, travel_min_m=s.travel_min_m, travel_max_m=s.travel_max_m,
-                     speed_limit_m_s=0.8 * s.velocity_limit_m_s)
+                     speed_limit_m_s=0.8 * s.velocity_limit_m_s).scaled(
+        level_scale(cfg, profile))
+
+
+def step_plan(cfg: AppConfig, profile: FirmwareProfile, rate_hz: float = RATE_HZ) -> StepPlan:
+    """The force-per-amp steps for this configuration: the AK60-6's forces."""
+    return StepPlan(rate_hz=rate_hz).scaled(level_scale(cfg, profile))
 
 
 def friction_report(cfg: AppConfig, profile: FirmwareProfile,
@@ -225,7 +241,7 @@ def friction_sweep(cfg: AppConfig, profile: FirmwareProfile) -> dict[str, float 
     (:mod:`qdd_appliance.friction`), on the bench plant in lockstep."""
     bench = _Bench(profile, cfg.motor.motor_id, _bench_params(cfg, start_position_m=0.015),
                    cfg.sim.seed)
-    plan = sweep_plan(cfg)
+    plan = sweep_plan(cfg, profile)
     kf = force_per_amp_nominal(cfg, profile)
     check_plan(plan, force_per_amp_n=kf, force_limit_n=cfg.safety.force_limit_n)
     try:
