@@ -447,10 +447,11 @@ def calibrate_friction(config_path: str, sets: tuple[str, ...], probe_free: bool
     """Sliding friction and damping from current and encoder: the [model] gear_coulomb_n.
 
     Constant currents (0.5 to 1.1 A on an AK60-6, the same forces on another motor)
-    drive the free probe out and back, level by level, at a few cm/s; a segment ends 4 mm before a soft travel limit, and a
-    speed above 80 % of the interlock's, a late status, a motor error or Ctrl-C
-    stops it. Every exit is at zero current. Stop the appliance first (systemctl
-    stop qdd-appliance). With a sim config it runs on an in-process virtual plant.
+    drive the free probe out and back, level by level, at a few cm/s; a segment
+    ends 4 mm before a soft travel limit, and a speed above 80 % of the
+    interlock's, a late status, a motor error or Ctrl-C stops it. Every exit is at
+    zero current. Stop the appliance first (systemctl stop qdd-appliance). With a
+    sim config it runs on an in-process virtual plant.
     """
     from .calibration import friction_from_config
 

@@ -1,0 +1,79 @@
+"""The calibrations on the device path: configs/pi.toml (no virtual plant in-process) on
+a virtual bus where a plant answers as the motor, in real time; the FT300 is the real
+driver reading an emulator on a pty by its port name."""
+
+from __future__ import annotations
+
+import time
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import pytest
+
+from qdd_appliance.bus import BusConfig, open_bus
+from qdd_appliance.calibration import force_per_amp_from_config, friction_from_config
+from qdd_appliance.config import load_config
+from qdd_appliance.ft300_emulator import Ft300Emulator
+from qdd_appliance.plant.characterize import RIGID_STOP
+from qdd_appliance.plant.params import PlantParams
+from qdd_appliance.plant.sim import RealtimePlantThread, VirtualPlant
+from qdd_appliance.profiles import load_profile
+
+PROF = load_profile("ak60-6-servo")
+
+
+def _device_config(channel: str, *sets: str) -> Any:
+    return load_config("configs/pi.toml", env={}, overrides=[
+        "bus.interface=virtual", f"bus.channel={channel}", *sets])
+
+
+@contextmanager
+def _motor_plant(params: PlantParams) -> Iterator[tuple[str, VirtualPlant]]:
+    """A plant answering as motor 104 on a fresh virtual channel, in real time."""
+    channel = f"test-{uuid.uuid4().hex}"
+    bus = open_bus(BusConfig("virtual", channel))
+    plant = VirtualPlant(bus, PROF, motor_id=104, params=params, seed=1)
+    try:
+        with RealtimePlantThread(plant):
+            yield channel, plant
+    finally:
+        bus.shutdown()
+
+
+def _comes_to_zero(plant: VirtualPlant, timeout_s: float = 1.0) -> None:
+    """The plant thread takes the last frame a moment after it was sent: wait for it."""
+    deadline = time.monotonic() + timeout_s
+    while abs(plant.state.current_a) >= 0.05:
+        assert time.monotonic() < deadline, f"current {plant.state.current_a:+.3f} A"
+        time.sleep(0.005)
+
+
+def test_friction_on_the_device_path() -> None:
+    p = PlantParams(surface_m=10.0)  # free, pointing down
+    with _motor_plant(p) as (channel, plant):
+        got = friction_from_config(_device_config(channel, "ft300.enabled=false"), PROF)
+        _comes_to_zero(plant)  # it left the motor at zero current
+    assert got["virtual_plant"] is False
+    assert got["gear_coulomb_n"] == pytest.approx(p.gearbox_coulomb_n, rel=0.06)
+    assert got["friction_bias_n"] == pytest.approx(-p.gravity_n, rel=0.06)
+
+
+def test_force_per_amp_on_the_device_path_reads_the_ft300_driver() -> None:
+    p = PlantParams(**{**RIGID_STOP, "surface_m": 0.0025})  # 0.5 mm ahead of the start
+    with _motor_plant(p) as (channel, plant):
+        emu = Ft300Emulator(lambda t: plant.state.contact_n, seed=3).start()
+        try:
+            # the emulator is a Python thread: on this 2-core VM it can pause longer than
+            # the device's 80 ms stall bound over a 23 s run, and the driver would
+            # (rightly) stop the calibration; the bounds are the driver's own tests' business
+            cfg = _device_config(channel, f"ft300.port={emu.port}", "ft300.stall_after_s=0.5",
+                                 "ft300.invalid_after_s=1.0")
+            got = force_per_amp_from_config(cfg, PROF)
+        finally:
+            emu.close()
+        _comes_to_zero(plant)
+    assert got["virtual_plant"] is False
+    assert got["force_per_amp_n_per_a"] == pytest.approx(p.force_per_amp, rel=0.03)
+    assert emu.counters.start_commands == 1 and emu.counters.stop_commands == 1
