@@ -30,6 +30,9 @@ from .simulation import configured_motor
 #: Real time is less regular than lockstep: a status may come late by a scheduler hiccup.
 #: At the sweep's speeds (~20 mm/s at 1.1 A on the AK60-6) 0.1 s is 2 mm, inside the guard.
 STATUS_TIMEOUT_S = 0.1
+#: On a rigid stop at a constant current a late status changes nothing the motor does,
+#: so the steps allow a longer hiccup (the firmware's own timeout is 1 s).
+BLOCKED_STATUS_TIMEOUT_S = 0.25
 FREE_SURFACE_M = 10.0  # sim: the tissue moved out of reach, as "the probe is free" asks
 
 
@@ -61,14 +64,18 @@ def friction_from_config(cfg: AppConfig, profile: FirmwareProfile, *,
 
 
 def force_per_amp_from_config(cfg: AppConfig, profile: FirmwareProfile, *,
-                              stop: Callable[[], bool] = lambda: False) -> dict[str, Any]:
+                              stop: Callable[[], bool] = lambda: False,
+                              hold_s: float | None = None) -> dict[str, Any]:
     """Step the current up with the probe on a rigid stop; the FT300 gives the slope.
+    ``hold_s``: each step's hold (default the plan's 3 s; longer for a noisy sensor).
 
     With ``sim.enabled`` a virtual plant runs in this process with a rigid stop
     0.5 mm ahead of its start position, and its FT300 is the sensor."""
     clock = MonotonicClock()
     plan = replace(step_plan(cfg, profile, rate_hz=cfg.control.rate_hz),
-                   status_timeout_s=STATUS_TIMEOUT_S)
+                   status_timeout_s=BLOCKED_STATUS_TIMEOUT_S)
+    if hold_s is not None:
+        plan = replace(plan, hold_s=hold_s)
     kf = force_per_amp_nominal(cfg, profile)
     check_steps(plan, force_per_amp_n=kf, force_limit_n=cfg.safety.force_limit_n)
     p = cfg.sim.params
@@ -88,4 +95,5 @@ def force_per_amp_from_config(cfg: AppConfig, profile: FirmwareProfile, *,
     return out
 
 
-__all__ = ["STATUS_TIMEOUT_S", "force_per_amp_from_config", "friction_from_config"]
+__all__ = ["BLOCKED_STATUS_TIMEOUT_S", "STATUS_TIMEOUT_S", "force_per_amp_from_config",
+           "friction_from_config"]

@@ -7,6 +7,7 @@ between the two. The logic lives in the modules each command calls.
 
 from __future__ import annotations
 
+import functools
 import json
 import signal
 import sys
@@ -475,9 +476,12 @@ def calibrate_friction(config_path: str, sets: tuple[str, ...], probe_free: bool
 @click.option("--probe-blocked", is_flag=True,
               help="Confirm that the probe rests on a rigid stop (a block on the bench, "
                    "never a person) with the FT300 reading it. Required.")
+@click.option("--hold", "hold_s", type=click.FloatRange(1.0, 20.0), default=3.0,
+              show_default=True, help="Seconds at each step (longer: a noisier FT300 "
+                                      "averages out; the last two thirds count).")
 @click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
 def calibrate_force_per_amp(config_path: str, sets: tuple[str, ...], probe_blocked: bool,
-                            as_json: bool) -> None:
+                            hold_s: float, as_json: bool) -> None:
     """The static force per amp on a rigid stop, and this motor's K_t: the
     [model] torque_constant_nm_per_a.
 
@@ -494,7 +498,8 @@ def calibrate_force_per_amp(config_path: str, sets: tuple[str, ...], probe_block
     if not probe_blocked:
         raise click.UsageError("--probe-blocked is required: the probe must rest on a rigid "
                                "stop, with the FT300 reading it")
-    _, result = _calibration(force_per_amp_from_config, config_path, sets)
+    _, result = _calibration(functools.partial(force_per_amp_from_config, hold_s=hold_s),
+                             config_path, sets)
     if _print_result(result, as_json):
         return
     click.echo(f"\nforce per amp is {result['force_per_amp_error_pct']:+.1f} % against the "

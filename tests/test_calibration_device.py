@@ -70,7 +70,7 @@ def test_force_per_amp_on_the_device_path_reads_the_ft300_driver() -> None:
             # (rightly) stop the calibration; the bounds are the driver's own tests' business
             cfg = _device_config(channel, f"ft300.port={emu.port}", "ft300.stall_after_s=0.5",
                                  "ft300.invalid_after_s=1.0")
-            got = force_per_amp_from_config(cfg, PROF)
+            got = force_per_amp_from_config(cfg, PROF, hold_s=1.0)  # 9 s, not 23
         finally:
             emu.close()
         _comes_to_zero(plant)
