@@ -13,6 +13,7 @@ from typing import Any
 
 from .clock import MonotonicClock
 from .config import AppConfig
+from .configured import configured_motor
 from .forceperamp import check_plan as check_steps
 from .forceperamp import fit_force_per_amp, run_steps
 from .friction import check_plan, fit_friction, run_sweep
@@ -25,7 +26,6 @@ from .plant.characterize import (
     sweep_plan,
 )
 from .profiles import FirmwareProfile
-from .simulation import configured_motor
 
 #: Real time is less regular than lockstep: a status may come late by a scheduler hiccup.
 #: At the sweep's speeds (~20 mm/s at 1.1 A on the AK60-6) 0.1 s is 2 mm, inside the guard.

@@ -12,11 +12,11 @@ import time
 
 from .clock import Clock
 from .config import AppConfig
+from .configured import configured_motor
 from .driver import AkMotor
 from .errors import MotorError, StatusTimeout
 from .profiles import FirmwareProfile
 from .protocol import MotorStatus
-from .simulation import configured_motor
 
 LISTEN_S = 0.2
 ATTEMPTS = 3

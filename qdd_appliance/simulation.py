@@ -1,23 +1,13 @@
-"""Building the virtual plant from configuration (sim configs and benchmarks), and the
-configured motor for the one-shot commands: the device's, or one on an in-process plant."""
+"""Building the virtual plant from configuration (sim configs and benchmarks)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
-from contextlib import ExitStack, contextmanager
-from dataclasses import dataclass, replace
-
 import can
 
-from .appliance import ForceSource, NoForceSensor
-from .bus import open_bus
 from .config import AppConfig
-from .driver import AkMotor
-from .errors import ConfigError
-from .forcesource import device_force_source
 from .plant.disturbance import make_disturbance
 from .plant.params import PlantParams
-from .plant.sim import RealtimePlantThread, VirtualPlant
+from .plant.sim import VirtualPlant
 from .profiles import FirmwareProfile
 
 
@@ -27,43 +17,3 @@ def make_plant(cfg: AppConfig, bus: can.BusABC, profile: FirmwareProfile,
     disturbance = make_disturbance(s.motion, csv_path=s.motion_csv, start_s=s.motion_start_s)
     return VirtualPlant(bus, profile, motor_id=cfg.motor.motor_id,
                         params=params or s.params, disturbance=disturbance, seed=s.seed)
-
-
-@dataclass(frozen=True, slots=True)
-class Configured:
-    """The configured motor, and the force sensor when one was asked for."""
-
-    motor: AkMotor
-    sensor: ForceSource
-
-
-@contextmanager
-def configured_motor(cfg: AppConfig, profile: FirmwareProfile, *, clock: Callable[[], float],
-                     plant_params: PlantParams | None = None, still: bool = False,
-                     sensor: bool = False) -> Iterator[Configured]:
-    """The configured motor on the configured bus, closed at exit. With ``sim.enabled``
-    a virtual plant (``plant_params``, default the config's; ``still``: no tissue
-    motion) runs in this process, in real time, for as long as the block lasts.
-
-    ``sensor``: also the force sensor, the plant's FT300 with a sim config, the
-    device's (``[ft300]``, streaming, tared if so configured) otherwise; a device
-    without one enabled is refused. Without ``sensor``: :class:`NoForceSensor`."""
-    if sensor and not cfg.sim.enabled and not cfg.ft300.enabled:  # before any bus opens
-        raise ConfigError("this needs the FT300: set [ft300] enabled = true and its port",
-                          key="ft300.enabled")
-    with ExitStack() as stack:
-        bus = open_bus(cfg.bus)
-        stack.callback(bus.shutdown)
-        motor = AkMotor(bus, profile, cfg.motor.motor_id, clock=clock)
-        force: ForceSource = NoForceSensor()
-        if cfg.sim.enabled:
-            plant_bus = open_bus(cfg.bus)
-            stack.callback(plant_bus.shutdown)
-            sim = replace(cfg, sim=replace(cfg.sim, motion="none")) if still else cfg
-            plant = make_plant(sim, plant_bus, profile, plant_params)
-            stack.enter_context(RealtimePlantThread(plant))
-            if sensor:
-                force = plant.ft300
-        elif sensor:
-            force, _ = device_force_source(stack, cfg, clock)
-        yield Configured(motor, force)
