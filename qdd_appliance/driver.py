@@ -3,7 +3,9 @@
 Commands are built by the pure codec and sent here; status frames are matched on
 the full arbitration id (never a command echo) and decoded; the age of the last
 status is tracked against an injected clock. python-can errors become
-:class:`~qdd_appliance.errors.BusError`.
+:class:`~qdd_appliance.errors.BusError`. :func:`refuse_other_commander` and
+:func:`first_status` start anything that drives the motor outside the appliance
+(the calibrations).
 """
 
 from __future__ import annotations
@@ -16,7 +18,16 @@ import can
 
 from . import protocol
 from .bus import recv_frame, send_frame
-from .errors import BusError, DecodeError, EncodeError, MotorFault, QddError, StatusTimeout
+from .clock import Clock
+from .errors import (
+    BusError,
+    DecodeError,
+    EncodeError,
+    MotorError,
+    MotorFault,
+    QddError,
+    StatusTimeout,
+)
 from .profiles import FirmwareProfile
 from .protocol import CanFrame, MotorStatus
 
@@ -161,4 +172,38 @@ class AkMotor:
         return True
 
 
-__all__ = ["AkMotor", "BusError", "CommandRangeError", "DriverCounters"]
+def refuse_other_commander(motor: AkMotor, clock: Clock, *, listen_s: float,
+                           period_s: float) -> None:
+    """Listen (sending nothing) for ``listen_s``; raise if another sender commands this
+    motor, as a running appliance does at its loop rate. Two commanders would fight."""
+    before = motor.counters.commands_seen
+    deadline = clock.now() + listen_s
+    while clock.now() < deadline:
+        motor.poll()
+        clock.sleep_until(clock.now() + period_s)
+    motor.poll()
+    seen = motor.counters.commands_seen - before
+    if seen:
+        raise MotorError(f"another process commands motor {motor.motor_id} ({seen} command "
+                         f"frames in {listen_s:g} s): stop it first (is qdd-appliance "
+                         "running? systemctl stop qdd-appliance)")
+
+
+def first_status(motor: AkMotor, clock: Clock, *, period_s: float,
+                 timeout_s: float) -> MotorStatus:
+    """Zero current every ``period_s`` (on the injected clock) until a status comes: the
+    start of anything that drives the motor. A motor error code or silence raises."""
+    deadline = clock.now() + timeout_s
+    while clock.now() < deadline:
+        motor.zero()
+        clock.sleep_until(clock.now() + period_s)
+        st = motor.poll()
+        if st is not None:
+            motor.check(timeout_s)  # raises on a motor error code
+            return st
+    raise StatusTimeout(f"no status from motor {motor.motor_id} in {timeout_s:g} s of "
+                        "zero-current commands")
+
+
+__all__ = ["AkMotor", "BusError", "CommandRangeError", "DriverCounters", "first_status",
+           "refuse_other_commander"]

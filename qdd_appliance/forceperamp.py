@@ -30,15 +30,17 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .appliance import ForceSource
 from .clock import Clock
-from .driver import AkMotor
+from .driver import AkMotor, first_status, refuse_other_commander
 from .errors import CalibrationError, ConfigError
 from .linefit import line
-from .motorstatus import first_status, refuse_other_commander
+
+if TYPE_CHECKING:  # the appliance is not needed at run time: a poll() is all it asks
+    from .appliance import ForceSource
 
 
 @dataclass(frozen=True, slots=True)

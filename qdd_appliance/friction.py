@@ -37,10 +37,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .clock import Clock
-from .driver import AkMotor
+from .driver import AkMotor, first_status, refuse_other_commander
 from .errors import CalibrationError, ConfigError
 from .linefit import line
-from .motorstatus import first_status, refuse_other_commander
 
 
 @dataclass(frozen=True, slots=True)
