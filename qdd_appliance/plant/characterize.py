@@ -1,14 +1,16 @@
 """Bench characterisation of the plant, measured through the bus like real hardware.
 
-Three experiments, each in lockstep on a fresh plant in the bench pose (probe
+Four experiments, each in lockstep on a fresh plant in the bench pose (probe
 horizontal, so gravity does not bias the rail), driven over CAN by the real
 driver and read from the status frames and the FT300 model:
 
 * backdrive force: zero current, a force gauge pushes the probe out then pulls it
   back at a slow constant speed; the mean of the two steady gauge readings;
-* static force per amp: probe blocked on a rigid stop, currents stepped up then
-  down; the slope of FT300 force against current (friction shifts the two sweeps
-  in opposite directions and cancels from the slope);
+* static force per amp: probe blocked on a rigid stop, a preload, then currents
+  stepped up; the slope of FT300 force against current (on a monotone sweep the
+  gearbox always sticks the same way, so friction is an offset and leaves the
+  slope: :mod:`qdd_appliance.forceperamp`, which ``qdd calibrate force-per-amp``
+  runs on a device);
 * belt-mode natural frequency: probe free, a stepped-sine current; the peak of the
   FT300's response (it sees the probe's inertial reaction) per amp;
 * sliding friction: probe free, constant currents out and back; the encoder's
@@ -63,21 +65,15 @@ class _Bench:
         self.clock.add_hook(self.plant.advance_to)
         self.motor = AkMotor(self._buses[1], profile, motor_id, clock=self.clock.now)
         self.forces: list[tuple[float, float]] = []
-        self.positions: list[tuple[float, float]] = []  # (t, output angle) of each status
 
     def run(self, seconds: float, current: Callable[[float], float]) -> None:
         dt = 1.0 / RATE_HZ
         for _ in range(round(seconds * RATE_HZ)):
-            st = self.motor.poll()
-            if st is not None:
-                self.positions.append((self.clock.now(), st.position_rad))
+            self.motor.poll()
             self.motor.command_current(current(self.clock.now()))
             self.clock.advance(dt)
             for s in self.plant.ft300.poll():
                 self.forces.append((s.t_measured, s.force_n))
-
-    def force_between(self, t0: float, t1: float) -> np.ndarray:
-        return np.array([f for t, f in self.forces if t0 <= t < t1 and math.isfinite(f)])
 
     def close(self) -> None:
         self.motor.safe_zero()
