@@ -115,13 +115,13 @@ def run_sweep(motor: AkMotor, clock: Clock, plan: SweepPlan, *, radius_m: float,
     current with :class:`CalibrationError`."""
     dt = 1.0 / plan.rate_hz
     ticks = max(1, round(plan.segment_s * plan.rate_hz))
+    mid = 0.5 * (plan.travel_min_m + plan.travel_max_m)
     segments: list[Segment] = []
     try:
         refuse_other_commander(motor, clock, listen_s=plan.listen_s, period_s=dt)
-        x = first_status(motor, clock, period_s=1.0 / plan.rate_hz,
+        x = first_status(motor, clock, period_s=dt,
                          timeout_s=10 * plan.status_timeout_s).position_rad * radius_m
         for amps in plan.levels_a:
-            mid = 0.5 * (plan.travel_min_m + plan.travel_max_m)
             first = 1.0 if x <= mid else -1.0
             for sign in (first, -first):
                 seg = Segment(sign * amps)
@@ -137,8 +137,7 @@ def _drive(motor: AkMotor, clock: Clock, plan: SweepPlan, seg: Segment, ticks: i
     t0 = clock.now()
     direction = math.copysign(1.0, seg.amps)
     for k in range(ticks):
-        if stop():
-            motor.safe_zero()
+        if stop():  # run_sweep's finally sends the zero
             raise CalibrationError("friction sweep stopped by a signal; zero current sent")
         st = motor.poll()
         motor.check(plan.status_timeout_s)  # a stale status or a motor error: raise
@@ -147,7 +146,6 @@ def _drive(motor: AkMotor, clock: Clock, plan: SweepPlan, seg: Segment, ticks: i
             x = st.position_rad * radius_m
             speed = st.velocity_rad_s * radius_m
             if abs(speed) > plan.speed_limit_m_s:
-                motor.safe_zero()
                 raise CalibrationError(
                     f"friction sweep stopped: the probe moved at {speed * 1000:+.0f} mm/s "
                     f"at {seg.amps:+.2f} A, above the sweep's "
