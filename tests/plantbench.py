@@ -90,6 +90,24 @@ class Bench:
     def out_deg(self) -> float:
         return math.degrees(self.true_position_rad)
 
+    def assert_ends_at_zero(self) -> None:
+        """The last command on the bus was zero current, and the motor obeyed it."""
+        assert self.motor.last_command_current_a == 0.0
+        self.run(20)
+        assert abs(self.plant.state.current_a) < 0.05
+
+    @contextmanager
+    def other_commander(self, amps: float = 0.3) -> Iterator[None]:
+        """Another sender on this bus commanding the same motor at every plant step, as
+        a running appliance would."""
+        bus = open_bus(BusConfig("virtual", self.host_bus.channel_id))
+        try:
+            other = AkMotor(bus, self.profile, self.motor.motor_id, clock=self.clock.now)
+            self.clock.add_hook(lambda _t: other.command_current(amps))
+            yield
+        finally:
+            bus.shutdown()
+
     def close(self) -> None:
         self.host_bus.shutdown()
         self.plant_bus.shutdown()

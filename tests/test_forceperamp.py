@@ -13,9 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from qdd_appliance.bus import BusConfig, open_bus
 from qdd_appliance.config import load_config
-from qdd_appliance.driver import AkMotor
 from qdd_appliance.errors import CalibrationError, ConfigError, MotorError
 from qdd_appliance.forceperamp import StepPlan, check_plan, fit_force_per_amp, run_steps
 from qdd_appliance.plant.characterize import RIGID_STOP
@@ -47,12 +45,6 @@ def _steps(b: Bench, plan: StepPlan = PLAN, *, force_limit_n: float = 15.0,
                      belt_stiffness_n_per_m=BELT, stop=stop)
 
 
-def _ends_at_zero(b: Bench) -> None:
-    assert b.motor.last_command_current_a == 0.0
-    b.run(20)
-    assert abs(b.plant.state.current_a) < 0.05
-
-
 @pytest.mark.parametrize("kt_scale", [1.0, 1.1, 0.9])
 def test_the_slope_is_the_plants_force_per_amp(make: Callable[..., Bench],
                                                kt_scale: float) -> None:
@@ -62,7 +54,7 @@ def test_the_slope_is_the_plants_force_per_amp(make: Callable[..., Bench],
     assert fit.force_per_amp_n_per_a == pytest.approx(truth, rel=0.02)
     assert [a for a, _, _ in fit.steps] == list(PLAN.levels_a)
     assert all(n >= 50 for _, _, n in fit.steps)  # ~100 Hz over the steady part
-    _ends_at_zero(b)
+    b.assert_ends_at_zero()
 
 
 def test_the_measured_kt_in_the_config_is_what_the_model_believes(tmp_path: Path) -> None:
@@ -82,7 +74,7 @@ def test_a_probe_that_is_not_on_a_stop_is_refused(make: Callable[..., Bench]) ->
     with pytest.raises(CalibrationError, match="not on a rigid stop"):
         _steps(b)
     assert b.plant.state.x < 0.010 + 0.003 + 0.012 + 0.001  # caught within the guard
-    _ends_at_zero(b)
+    b.assert_ends_at_zero()
 
 
 def test_a_silent_ft300_stops_it(make: Callable[..., Bench]) -> None:
@@ -90,7 +82,7 @@ def test_a_silent_ft300_stops_it(make: Callable[..., Bench]) -> None:
     b.faults.ft_dropout = True
     with pytest.raises(CalibrationError, match="no FT300 sample for"):
         _steps(b)
-    _ends_at_zero(b)
+    b.assert_ends_at_zero()
 
 
 def test_a_force_at_the_limit_stops_it(make: Callable[..., Bench]) -> None:
@@ -106,7 +98,7 @@ def test_a_force_at_the_limit_stops_it(make: Callable[..., Bench]) -> None:
     with pytest.raises(CalibrationError, match="at or above the force limit 12 N"):
         _steps(b, force_limit_n=12.0, stop=watch)
     assert max(pressed) < 12.0 + 1.5  # the FT300's noise and 10 ms latency, no more
-    _ends_at_zero(b)
+    b.assert_ends_at_zero()
 
 
 def test_a_signal_stops_it(make: Callable[..., Bench]) -> None:
@@ -119,7 +111,7 @@ def test_a_signal_stops_it(make: Callable[..., Bench]) -> None:
 
     with pytest.raises(CalibrationError, match="stopped by a signal"):
         _steps(b, stop=stop)
-    _ends_at_zero(b)
+    b.assert_ends_at_zero()
 
 
 def test_a_reversed_ft300_axis_is_named(make: Callable[..., Bench]) -> None:
@@ -165,12 +157,7 @@ def test_qdd_calibrate_force_per_amp_needs_the_confirmation_and_an_ft300() -> No
 
 def test_another_commander_on_the_bus_refuses_the_steps(make: Callable[..., Bench]) -> None:
     b = make()
-    other_bus = open_bus(BusConfig("virtual", b.host_bus.channel_id))  # a running appliance
-    try:
-        other = AkMotor(other_bus, b.profile, b.motor.motor_id, clock=b.clock.now)
-        b.clock.add_hook(lambda _t: other.command_current(0.3))
-        with pytest.raises(MotorError, match="another process commands motor 104"):
-            _steps(b)
-        assert b.motor.counters.sent == 1 and b.motor.last_command_current_a == 0.0
-    finally:
-        other_bus.shutdown()
+    with b.other_commander(), pytest.raises(MotorError,
+                                            match="another process commands motor 104"):
+        _steps(b)
+    assert b.motor.counters.sent == 1 and b.motor.last_command_current_a == 0.0

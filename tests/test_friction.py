@@ -16,8 +16,6 @@ from pathlib import Path
 
 import pytest
 
-from qdd_appliance.bus import BusConfig, open_bus
-from qdd_appliance.driver import AkMotor
 from qdd_appliance.errors import (
     CalibrationError,
     ConfigError,
@@ -43,13 +41,6 @@ def make() -> Iterator[Callable[..., Bench]]:
         yield lambda **params: bench(**{**FREE, **params})
 
 
-def _ends_at_zero(b: Bench) -> None:
-    """The last command on the bus was zero current, and the motor obeyed it."""
-    assert b.motor.last_command_current_a == 0.0
-    b.run(20)
-    assert abs(b.plant.state.current_a) < 0.05
-
-
 def _watch(out: list[float], value: Callable[[], float]) -> Callable[[], bool]:
     """A ``stop`` that never stops: it records ``value()`` every tick."""
     def stop() -> bool:
@@ -73,7 +64,7 @@ def test_the_fit_finds_the_plants_friction_and_damping(make: Callable[..., Bench
     assert fit.damping_n_s_per_m == pytest.approx(nominal, rel=0.03)
     assert abs(fit.bias_n) < 0.1  # horizontal: nothing pulls along the rail
     assert sorted(v > 0 for v in fit.speeds_m_s) == [False] * 4 + [True] * 4
-    _ends_at_zero(b)
+    b.assert_ends_at_zero()
 
 
 def test_gravity_along_the_rail_is_the_bias_not_friction(make: Callable[..., Bench]) -> None:
@@ -99,14 +90,14 @@ def test_segments_end_at_the_travel_guards(make: Callable[..., Bench], start_m: 
     assert (segments[0].amps > 0) == (start_m < 0.02)
     assert plan.travel_min_m - 0.0005 <= min(positions[200:])
     assert max(positions) <= plan.travel_max_m  # never past the soft limit
-    _ends_at_zero(b)
+    b.assert_ends_at_zero()
 
 
 def test_a_runaway_speed_stops_it_at_zero(make: Callable[..., Bench]) -> None:
     b = make(start_position_m=0.015)
     with pytest.raises(CalibrationError, match=r"mm/s.*above the sweep's 5 mm/s"):
         run_sweep(b.motor, b.clock, replace(PLAN, speed_limit_m_s=0.005), radius_m=R)
-    _ends_at_zero(b)
+    b.assert_ends_at_zero()
 
 
 def test_a_silent_motor_is_a_status_timeout_before_anything_moves(
@@ -139,7 +130,7 @@ def test_a_motor_that_goes_quiet_mid_sweep_stops_it(make: Callable[..., Bench]) 
     with pytest.raises(StatusTimeout):
         run_sweep(b.motor, b.clock, PLAN, radius_m=R, stop=_after(500, mute))
     b.faults.silent = False
-    _ends_at_zero(b)
+    b.assert_ends_at_zero()
 
 
 def test_a_motor_error_mid_sweep_stops_it(make: Callable[..., Bench]) -> None:
@@ -151,7 +142,7 @@ def test_a_motor_error_mid_sweep_stops_it(make: Callable[..., Bench]) -> None:
     with pytest.raises(MotorFault):
         run_sweep(b.motor, b.clock, PLAN, radius_m=R, stop=_after(1200, overheat))
     b.faults.clear()
-    _ends_at_zero(b)
+    b.assert_ends_at_zero()
 
 
 def test_a_signal_stops_it_at_zero(make: Callable[..., Bench]) -> None:
@@ -164,7 +155,7 @@ def test_a_signal_stops_it_at_zero(make: Callable[..., Bench]) -> None:
 
     with pytest.raises(CalibrationError, match="stopped by a signal"):
         run_sweep(b.motor, b.clock, PLAN, radius_m=R, stop=stop)
-    _ends_at_zero(b)
+    b.assert_ends_at_zero()
 
 
 def test_a_blocked_probe_is_refused_and_never_pressed_past_the_stall_force(
@@ -179,7 +170,7 @@ def test_a_blocked_probe_is_refused_and_never_pressed_past_the_stall_force(
                      PLAN, force_per_amp_n=KF)
     assert max(pressed) > 3.0  # it did press
     assert max(pressed) <= KF * max(PLAN.levels_a) < 15.0  # never past the stall force
-    _ends_at_zero(b)
+    b.assert_ends_at_zero()
 
 
 def test_a_surface_met_mid_sweep_is_left_out_of_the_fit(make: Callable[..., Bench]) -> None:
@@ -242,15 +233,10 @@ def test_sigterm_ends_qdd_calibrate_friction_as_a_stop() -> None:
 
 def test_another_commander_on_the_bus_refuses_the_sweep(make: Callable[..., Bench]) -> None:
     b = make(start_position_m=0.015)
-    other_bus = open_bus(BusConfig("virtual", b.host_bus.channel_id))  # a running appliance
-    try:
-        other = AkMotor(other_bus, b.profile, b.motor.motor_id, clock=b.clock.now)
-        b.clock.add_hook(lambda _t: other.command_current(0.3))
-        with pytest.raises(MotorError, match="another process commands motor 104"):
-            run_sweep(b.motor, b.clock, PLAN, radius_m=R)
-        assert b.motor.counters.sent == 1 and b.motor.last_command_current_a == 0.0
-    finally:
-        other_bus.shutdown()
+    with b.other_commander(), pytest.raises(MotorError,
+                                            match="another process commands motor 104"):
+        run_sweep(b.motor, b.clock, PLAN, radius_m=R)
+    assert b.motor.counters.sent == 1 and b.motor.last_command_current_a == 0.0
 
 
 @pytest.mark.parametrize("profile", ["ak60-6-servo", "ak80-9-servo", "ak80-9-mit-v1"])
