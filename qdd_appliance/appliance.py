@@ -26,8 +26,8 @@ import queue
 import threading
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, fields, replace
-from typing import Any, Protocol
+from dataclasses import fields, replace
+from typing import Any, NamedTuple, Protocol
 
 from .clock import Clock
 from .config import GAIN_BOUNDS, AppConfig
@@ -39,6 +39,7 @@ from .driver import AkMotor
 from .errors import BusError, EncodeError, QddError
 from .estimation.kalman import Estimate, ForceEstimator
 from .estimation.model import NominalModel
+from .estimation.twin import SensorlessTwin
 from .loop import DeadlineScheduler, LoopStats
 from .plant.ft300 import ForceSample
 from .protocol import make_set_origin
@@ -86,8 +87,9 @@ class NoForceSensor:
 Reply = Callable[[Verdict], None]
 
 
-@dataclass(frozen=True, slots=True)
-class Snapshot:
+class Snapshot(NamedTuple):
+    """What the loop shows after each tick (a named tuple: cheap to build every tick)."""
+
     t: float
     phase: str  # the state's name
     force_n: float  # estimated contact force
@@ -122,13 +124,13 @@ class Appliance:
         # fused: a sensorless twin of the estimator, so the FT300 can be doubted (being
         # sensorless, it keeps the force's slow random walk at every speed: see
         # ForceEstimator._regime)
-        self._shadow = (build_estimator(replace(cfg, control=replace(
-            cfg.control, feedback="sensorless")), self.model, motor.profile)
-            if cfg.control.feedback == "fused" else None)
+        self._shadow_every = max(1, round(cfg.control.rate_hz / SHADOW_RATE_HZ))
+        est = self.estimator
+        self._shadow = (SensorlessTwin(self.model, est.belt, est.tuning)
+                        if cfg.control.feedback == "fused" else None)
         self._shadow_force = math.nan
         self._shadow_q = self._shadow_t = 0.0  # current x time, and time, since its step
         self._shadow_n = 0
-        self._shadow_every = max(1, round(cfg.control.rate_hz / SHADOW_RATE_HZ))
         self.machine = SafetyMachine()
         self.fused = cfg.control.feedback == "fused" or cfg.control.controller == "paper"
         self.interlocks = Interlocks(
@@ -421,21 +423,21 @@ class Appliance:
                 break
         return x
 
-    def _step_shadow(self, shadow: ForceEstimator, dt: float, fresh_encoder: bool) -> None:
-        """The sensorless twin, decimated: it only has to notice a lying FT300 within
-        tens of ms, so it steps at SHADOW_RATE_HZ with the mean current of the
-        interval (the filter's discretisation is exact for any step), at half
-        the cost of running it every tick (every 4th tick caught the dead FT300 of the
-        fault matrix after 132 ms instead of 88)."""
+    def _step_shadow(self, shadow: SensorlessTwin, dt: float, fresh_encoder: bool) -> None:
+        """The sensorless twin (estimation/twin.py), decimated: it only has to notice a
+        lying FT300 within tens of ms, so it steps at SHADOW_RATE_HZ with the mean
+        current of the interval (every 4th tick caught the dead FT300 of the fault
+        matrix after 132 ms instead of 88), its prediction on one tick and its
+        correction on the next."""
+        if shadow.pending:  # the second half of the step the last tick began
+            self._shadow_force = shadow.correct(self._sent[1], dt)
         self._shadow_q += self._sent[1] * dt
         self._shadow_t += dt
         self._shadow_n += 1
         if self._shadow_n < self._shadow_every or not fresh_encoder:
             return
         span = self._shadow_t
-        shadow.advance(self._shadow_q / span, span)
-        shadow.update_encoder(self._x, self._v, span)
-        self._shadow_force = shadow.estimate(self._sent[0], dt).force_n
+        shadow.predict(self._shadow_q / span, span, self._x, self._v)
         self._shadow_q = self._shadow_t = 0.0
         self._shadow_n = 0
 

@@ -83,7 +83,7 @@ def test_missing_status_and_ft_do_not_diverge() -> None:
     b.plant.faults.ft_dropout = True  # and no force samples
     _press(b, est, 0.6, 1.0)
     assert est.healthy()
-    assert est.kf.P[4, 4] < 1e4  # grows, bounded by the random-walk rate
+    assert est.P[4, 4] < 1e4  # grows, bounded by the random-walk rate
     b.plant.faults.clear()
     out = np.array(_press(b, est, 0.6, 3.0))
     tail = out[-500:]
@@ -130,9 +130,9 @@ def test_discretisation_is_stable_at_both_loop_rates(dt: float) -> None:
     est.reset(0.0, 0.02)
     for _ in range(2000):
         est.advance(1.0, dt)  # 1 A into free air: speed settles, nothing blows up
-        est.update_encoder(float(est.kf.x[0, 0]), float(est.kf.x[1, 0]), dt)
+        est.update_encoder(float(est.x[0, 0]), float(est.x[1, 0]), dt)
     assert est.healthy()
-    assert np.all(np.abs(est.kf.x) < 1e3)
+    assert np.all(np.abs(est.x) < 1e3)
 
 
 def test_fast_sliding_needs_the_encoder_to_move() -> None:

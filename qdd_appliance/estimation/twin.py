@@ -1,0 +1,77 @@
+"""The sensorless twin: a second estimate of the contact force, for plausibility.
+
+Fused, the appliance doubts the FT300 with a sensorless estimate of the contact force
+(current and encoder only; ``Interlocks._ft_plausible``). That twin only has to notice
+a lying sensor within tens of milliseconds, so it steps at a decimated rate, and its
+step is split in two halves that run on consecutive control ticks, so that no tick
+pays for a whole filter step on top of the main estimator's:
+
+- :meth:`SensorlessTwin.predict`: the prediction over the span since its last step,
+  with the mean current of the span (the discretisation is exact for any step);
+- :meth:`SensorlessTwin.correct`: the correction with the encoder reading taken at the
+  predict tick, and the contact force projected to that tick's time.
+
+The force it reports is one control period older than a whole step would give.
+A steady-state (fixed-gain) twin was tried and refused: the gearbox sticks and slides at
+every breathing turnaround, and the filter's gain passes through a transient of about
+50 steps each time that a fixed gain per regime does not have (the twin then read
+10 N where the FT300 read 4.9 N, and tripped a healthy run).
+"""
+
+from __future__ import annotations
+
+import math
+
+from .discrete import BeltModel, EstimatorTuning
+from .kalman import ForceEstimator
+from .model import NominalModel
+
+
+class SensorlessTwin:
+    """See the module. :attr:`force_n` is the latest estimate (nan until there is one)."""
+
+    def __init__(self, model: NominalModel, belt: BeltModel, tuning: EstimatorTuning) -> None:
+        self.filter = ForceEstimator(
+            model, belt_stiffness_n_per_m=belt.belt_stiffness_n_per_m,
+            belt_damping_n_s_per_m=belt.belt_damping_n_s_per_m,
+            rail_viscous_n_s_per_m=belt.rail_viscous_n_s_per_m,
+            current_tau_s=belt.current_tau_s, speed_filter_tau_s=belt.speed_filter_tau_s,
+            tuning=tuning, fused=False)
+        self.force_n = math.nan
+        self._pending: tuple[float, float] | None = None  # the encoder at the predict tick
+
+    @property
+    def pending(self) -> bool:
+        """A prediction waits for its correction (the next tick's half)."""
+        return self._pending is not None
+
+    def prepare(self, period_s: float) -> int:
+        return self.filter.prepare(period_s)
+
+    def restart(self, t: float) -> None:
+        self.filter.restart(t)
+        self.force_n = math.nan
+        self._pending = None
+
+    def predict(self, mean_current_a: float, span_s: float, position_m: float,
+                velocity_m_s: float) -> None:
+        """The first half: predict over ``span_s``; keep the encoder for :meth:`correct`."""
+        f = self.filter
+        if not f.initialised:
+            f.update_encoder(position_m, velocity_m_s)  # initialises it here
+            return
+        f.advance(mean_current_a, span_s)
+        self._pending = (position_m, velocity_m_s)
+
+    def correct(self, current_a: float, ahead_s: float) -> float:
+        """The second half: correct with the kept encoder reading; the force ``ahead_s``
+        later with ``current_a`` in force."""
+        if self._pending is not None:
+            x, v = self._pending
+            self._pending = None
+            self.filter.correct_encoder(x, v)
+            self.force_n = self.filter.force_ahead(current_a, ahead_s)
+        return self.force_n
+
+
+__all__ = ["SensorlessTwin"]
