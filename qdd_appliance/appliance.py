@@ -27,6 +27,7 @@ import threading
 from collections import deque
 from collections.abc import Callable
 from dataclasses import fields, replace
+from time import perf_counter
 from typing import Any, NamedTuple, Protocol
 
 from .clock import Clock
@@ -44,6 +45,7 @@ from .loop import DeadlineScheduler, LoopStats
 from .plant.ft300 import ForceSample
 from .protocol import make_set_origin
 from .queues import drain
+from .ratechoice import RateChoice, choose_rate, time_control_path
 from .safety.faults import Fault, Trip
 from .safety.interlocks import Interlocks
 from .safety.limits import BOUNDS as SAFETY_BOUNDS
@@ -68,6 +70,8 @@ TRACK_TICKS = 64  # the probe's recent places, to find where it was at an FT300 
 MAX_DT_S = 0.1  # beyond this the loop is not running: the status timeout trips first
 
 PARAM_PREFIX = "param:"
+#: the sections of a tick, timed in :attr:`Appliance.marks` (qdd bench loop reports them)
+TICK_SECTIONS = ("estimator", "interlocks", "controller", "driver", "observers")
 #: Upper bounds for gains set at run time (a typo must not become a violent loop).
 GAIN_MAX = {f"control.{k}": v for k, v in GAIN_BOUNDS.items()}
 COMMANDS = ("arm", "disarm", "set_force", "release", "retract", "estop", "reset", "set_zero")
@@ -98,15 +102,16 @@ class Snapshot(NamedTuple):
     position_mm: float
     current_a: float
     temperature_c: float
-    rate_hz: float
+    rate_hz: float  # achieved
     missed: int
     faults: int = 0
+    rate_target_hz: float = 0.0  # the rate the boot chose
 
     def line(self) -> str:
         return (f"{self.phase:<10} F={self.force_n:6.2f} N (ft {self.measured_force_n:6.2f}, "
                 f"set {self.setpoint_n:5.2f})  x={self.position_mm:6.2f} mm  "
                 f"I={self.current_a:+6.3f} A  T={self.temperature_c:5.1f} C  "
-                f"loop={self.rate_hz:7.1f} Hz  missed={self.missed}")
+                f"loop={self.rate_hz:6.1f}/{self.rate_target_hz:g} Hz  missed={self.missed}")
 
 
 class Appliance:
@@ -181,6 +186,9 @@ class Appliance:
         self._dither = Dither(c.sensorless_dither_a if not self.fused else 0.0,
                               c.sensorless_dither_hz)
         self._params = self._param_table()
+        self.rate_choice: RateChoice | None = None  # set at boot
+        #: perf_counter marks of the last tick's sections (TICK_SECTIONS), for profiling
+        self.marks = [0.0] * (len(TICK_SECTIONS) + 1)
 
     # --- reading ------------------------------------------------------------------
 
@@ -294,7 +302,7 @@ class Appliance:
         if name == "reset":
             verdict = m.reset(now, self._still_wrong(now))
             if verdict.accepted:
-                self.interlocks.reset(now)
+                self.interlocks.reset(now, self._missed)
                 if not self.estimator.healthy():
                     self._restart_estimators(now)
             return verdict
@@ -332,7 +340,8 @@ class Appliance:
             self.motor.send(make_set_origin(self.motor.profile, self.motor.motor_id))
         except QddError as exc:
             return Verdict.no(f"set zero failed: {exc}")
-        self.interlocks.reset(self.clock.now())  # the encoder jumps to zero: not a glitch
+        # the encoder jumps to zero: not a glitch
+        self.interlocks.reset(self.clock.now(), self._missed)
         self._restart_estimators(self.clock.now())
         return Verdict.ok()
 
@@ -442,10 +451,13 @@ class Appliance:
         self._shadow_n = 0
 
     def tick(self, now: float, dt: float) -> float:
-        """One control period; returns the current to command."""
+        """One control period; returns the current to command. Marks the end of the
+        estimator, interlock and controller sections in :attr:`marks`."""
+        marks = self.marks
         self._drain(now)
         est = self._sense(now, dt)
         self.estimate = est
+        marks[1] = perf_counter()
         m = self.machine
         m.context(est.force_n, est.position_m * 1000.0)
         trip = self._assess(now, est)
@@ -454,6 +466,14 @@ class Appliance:
         self._watch_link(now)
         if now <= self._auto_arm_until and m.state is State.STANDBY:
             self._auto_arm(now)
+        marks[2] = perf_counter()
+        amps = self._command(now, dt, est)
+        marks[3] = perf_counter()
+        return amps
+
+    def _command(self, now: float, dt: float, est: Estimate) -> float:
+        """What the state decides, within the derating interlocks' limits."""
+        m = self.machine
         amps = self._decide(now, dt, est)
         if not math.isfinite(amps):
             self._trip(Trip(Fault.SOFTWARE, f"controller returned {amps!r}"), now)
@@ -602,11 +622,18 @@ class Appliance:
     # --- the loop -----------------------------------------------------------------
 
     def boot(self) -> None:
-        """BOOT: the self-test, then STANDBY (or FAULT naming what failed)."""
-        period = 1.0 / self.cfg.control.rate_hz
+        """BOOT: the self-test and the choice of rate (ratechoice.py), then STANDBY (or
+        FAULT naming what failed)."""
+        choice = self._choose_rate()  # first: the self-test's status must be fresh after it
+        period = 1.0 / (choice.rate_hz or self.cfg.control.rate_hz)
         problem = self_test(self.motor, self.clock, self.cfg.safety, period_s=period)
+        if problem is None and choice.rate_hz is None:
+            problem = choice.reason
         now = self.clock.now()
-        self.machine.booted(now, problem)
+        self.rate_choice = choice
+        if choice.rate_hz is not None:
+            self._apply_rate(choice.rate_hz)
+        self.machine.booted(now, problem, detail=f"rate {choice.reason}")
         self.interlocks.reset(now)
         st = self.motor.last_status
         if st is not None:
@@ -615,6 +642,24 @@ class Appliance:
         self._restart_estimators(now)  # the first status initialises them
         if self.cfg.control.auto_arm and self.machine.state is State.STANDBY:
             self._auto_arm_until = now + AUTO_ARM_WAIT_S
+
+    def _choose_rate(self) -> RateChoice:
+        """The highest configured rate this host's control path holds (in lockstep: the
+        highest, untimed)."""
+        if self.clock.simulated:
+            return choose_rate(self.cfg, None)
+        return choose_rate(self.cfg, time_control_path(self.cfg, self.motor.profile,
+                                                       self.model))
+
+    def _apply_rate(self, rate_hz: float) -> None:
+        """Run at ``rate_hz``: the twin's decimation, the interlocks' burst, the filter's
+        matrices (computed now, not in the loop)."""
+        self.cfg = replace(self.cfg, control=replace(self.cfg.control, rate_hz=rate_hz))
+        self._shadow_every = max(1, round(rate_hz / SHADOW_RATE_HZ))
+        self.interlocks.set_rate(rate_hz)
+        self.estimator.prepare(1.0 / rate_hz)
+        if self._shadow is not None:
+            self._shadow.prepare(1.0 / rate_hz)
 
     def run(self, stop: threading.Event, *, duration_s: float | None = None,
             on_tick: Callable[[float], None] | None = None) -> str:
@@ -649,8 +694,10 @@ class Appliance:
         period = sched.period
         prev = self.clock.now()
         m = self.machine
+        marks = self.marks
         while True:
             now = sched.wait()
+            marks[0] = perf_counter()
             self._missed = sched.stats.missed
             if self._fade_from_a is None and (stop.is_set() or now >= t_end):
                 why = "stopped by operator" if stop.is_set() else "duration reached"
@@ -662,9 +709,11 @@ class Appliance:
             prev = now
             amps = self.tick(now, dt)
             self._send(now, amps)
+            marks[4] = perf_counter()
             self._snap(now, amps, sched)
             if on_tick is not None:
                 on_tick(now)
+            marks[5] = perf_counter()
             if self._fade_from_a is not None and m.state is not State.RELEASING:
                 return  # the fade is over (or a trip ended it)
             if (self._fade_from_a is not None and m.pending is None
@@ -717,6 +766,7 @@ class Appliance:
             temperature_c=st.temperature_c if st else math.nan,
             rate_hz=sched.stats.rate_hz, missed=sched.stats.missed,
             faults=int(self.machine.faults | self.interlocks.warnings),
+            rate_target_hz=self.cfg.control.rate_hz,
         )
 
 

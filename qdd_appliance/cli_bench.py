@@ -8,6 +8,7 @@ import sys
 import click
 
 from .config import AppConfig
+from .exitcodes import EXIT_TRIPPED
 from .profiles import FirmwareProfile
 
 
@@ -73,11 +74,11 @@ def bench_force(config_path: str, as_json: bool, plot_dir: str | None, motion: s
                    "bus, or a thread of this process on python-can's virtual bus.")
 @click.option("--pin/--no-pin", default=True, show_default=True,
               help="With --plant process: the loop on the last CPU, the plant on the others.")
-@click.option("--plant-rt", is_flag=True,
+@click.option("--plant-rt/--no-plant-rt", default=None,
               help="With --plant process: SCHED_FIFO for the plant too, below the loop "
-                   "(a plant that is never starved, like a motor).")
+                   "(a plant that is never starved, like a motor). Default: with --rt.")
 def bench_loop(config_path: str, sets: tuple[str, ...], as_json: bool, seconds: float,
-               rt: bool, plant_mode: str, pin: bool, plant_rt: bool) -> None:
+               rt: bool, plant_mode: str, pin: bool, plant_rt: bool | None) -> None:
     """The real-time loop at its configured rate against the virtual plant.
 
     Ctrl-C ends the run early (fade-out, zero current) and still reports."""
@@ -87,6 +88,8 @@ def bench_loop(config_path: str, sets: tuple[str, ...], as_json: bool, seconds: 
 
     if plant_mode == "thread" and plant_rt:
         raise click.UsageError("--plant-rt needs --plant process")
+    if plant_rt is None:  # a starved plant process stalls like no motor does
+        plant_rt = rt and plant_mode == "process"
     cfg, profile = load(config_path, sets)
     sys.setswitchinterval(0.0005)  # let the loop thread win the GIL within half a period
     result = run_loop_bench(cfg, profile, seconds=seconds, realtime=rt,
@@ -99,6 +102,8 @@ def bench_loop(config_path: str, sets: tuple[str, ...], as_json: bool, seconds: 
     else:
         for k, v in result.items():
             click.echo(f"{k:<26} {v}")
+    if result["faults"]:
+        sys.exit(EXIT_TRIPPED)  # the loop faulted: the run is not a measurement of health
 
 
 @bench.command("faults")

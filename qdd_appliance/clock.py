@@ -13,6 +13,9 @@ from typing import Protocol
 
 
 class Clock(Protocol):
+    #: True when time is simulated (lockstep): no deadline depends on the host's speed
+    simulated: bool
+
     def now(self) -> float: ...
 
     def sleep_until(self, deadline: float) -> None: ...
@@ -20,6 +23,8 @@ class Clock(Protocol):
 
 class MonotonicClock:
     """Real time (``time.monotonic``)."""
+
+    simulated = False
 
     def now(self) -> float:
         return time.monotonic()
@@ -32,6 +37,8 @@ class MonotonicClock:
 
 class LockstepClock:
     """Simulated time: ``sleep_until`` jumps to the deadline and runs the hooks."""
+
+    simulated = True
 
     def __init__(self, start: float = 0.0) -> None:
         self._t = start

@@ -81,7 +81,9 @@ class ModelConfig:
 class ControlConfig:
     controller: str = "model"
     feedback: str = "fused"
-    rate_hz: float = 1000.0
+    rate_hz: float = 1000.0  # the rate to run at, if this host's control path fits it
+    #: the slower rates the boot may choose instead, highest first (appliance/rate.py)
+    fallback_rates_hz: tuple[float, ...] = (500.0, 250.0)
     force_n: float = 5.0
     kp: float | None = None  # None: the paper's gain schedule for force_n
     ki: float | None = None
@@ -338,6 +340,7 @@ def _control(t: LayeredTable) -> ControlConfig:
         controller=t.string("controller", c.controller, choices=CONTROLLERS),
         feedback=t.string("feedback", c.feedback, choices=FEEDBACKS),
         rate_hz=t.number("rate_hz", c.rate_hz, min=10.0, max=2000.0),
+        fallback_rates_hz=_rates(t, "fallback_rates_hz", c.fallback_rates_hz),
         force_n=t.number("force_n", c.force_n, min=0.0),
         kp=_optional(t, "kp"), ki=_optional(t, "ki"), kd=_optional(t, "kd"),
         approach_speed_m_s=t.number("approach_speed_m_s", c.approach_speed_m_s,
@@ -475,6 +478,26 @@ def _validated(cls: type[_D], values: dict[str, Any], t: LayeredTable, before: i
             t.report(exc.key.removeprefix("link.") or "enabled",
                      exc.message.removeprefix(f"{exc.key}: "))
         return cls()
+
+
+def _rates(t: LayeredTable, name: str, default: tuple[float, ...]) -> tuple[float, ...]:
+    """A list of loop rates (Hz), each 10 .. 2000; from an override, comma-separated."""
+    raw = t._get(name, list(default))
+    if isinstance(raw, str):
+        try:
+            raw = [float(part) for part in raw.split(",") if part.strip()]
+        except ValueError:
+            t.report(name, f"must be a list of rates in Hz, got {raw!r}")
+            return default
+    if not isinstance(raw, list) or not all(
+            isinstance(x, int | float) and not isinstance(x, bool) for x in raw):
+        t.report(name, f"must be a list of rates in Hz, got {raw!r}")
+        return default
+    bad = [x for x in raw if not 10.0 <= x <= 2000.0]
+    if bad:
+        t.report(name, f"rates must be within 10 .. 2000 Hz, got {bad}")
+        return default
+    return tuple(sorted((float(x) for x in raw), reverse=True))
 
 
 def _strings(t: LayeredTable, name: str) -> tuple[str, ...]:

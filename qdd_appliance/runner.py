@@ -20,6 +20,7 @@ observers and the status display; in lockstep everything runs on the calling thr
 
 from __future__ import annotations
 
+import os
 import queue
 import threading
 import time
@@ -36,18 +37,22 @@ from .bus import open_bus
 from .clock import Clock, LockstepClock, MonotonicClock
 from .config import AppConfig
 from .driver import AkMotor
-from .errors import BusError, ConfigError, QddError
+from .errors import ConfigError, QddError
 from .exitcodes import EXIT_OK, EXIT_TRIPPED, exit_code
 from .forcesource import device_force_source
-from .plant.sim import RealtimePlantThread
+from .plant.process import PlantProcess
 from .profiles import FirmwareProfile
 from .protocol import CanFrame
 from .queues import drain
+from .rtsched import ensure_realtime, on_cpus, split_cpus
 from .safety.states import Event, State
 from .simulation import make_plant
+from .tapbus import TappedBus
 
 SERVICE_EVERY_S = 0.2  # the main thread's period for observers and the status display
 TAP_SETTLE_S = 0.05  # let frames in flight reach the tap (socketcan echoes on transmit)
+TAP_EVERY_TICKS = 1000  # lockstep: hand the tapped frames to the taps this often
+SERVICE_CHECK_TICKS = 50  # lockstep: how often the loop looks at the wall clock
 
 
 class Observer(Protocol):
@@ -113,11 +118,14 @@ def run_session(cfg: AppConfig, profile: FirmwareProfile, opts: RunOptions,
         try:
             check_run_config(cfg, opts)
             clock: Clock = LockstepClock() if opts.lockstep else MonotonicClock()
-            host_bus = open_on(stack, cfg)
+            host_bus, force, cfg = _motor_side(stack, cfg, profile, clock, say)
+            tap = None
             if taps:
-                attach_taps(stack, cfg, taps)
+                tap = TappedBus(host_bus, clock.now)
+                host_bus = tap
+                stack.callback(tap.drain, taps)  # the last frames, before the taps stop
+                observers = [*observers, _TapDrain(tap, taps)]
             motor = AkMotor(host_bus, profile, cfg.motor.motor_id, clock=clock.now)
-            force, cfg = _force_source(stack, cfg, profile, clock, say)
             app = Appliance(cfg, motor, force, clock)
             result.app = app
             if cfg.link.enabled:  # an operator can reset a FAULT: the run stays up for it
@@ -125,7 +133,7 @@ def run_session(cfg: AppConfig, profile: FirmwareProfile, opts: RunOptions,
                 observers = [*observers, _open_link(stack, cfg, say)]
             for obs in observers:
                 obs.attach(app)
-            result.reason = _drive(app, stop, opts, observers, show)
+            result.reason = _drive(app, stop, opts, observers, show, say)
             result.phase = app.phase
             result.code = EXIT_TRIPPED if app.state is State.FAULT else EXIT_OK
         except QddError as exc:
@@ -166,39 +174,6 @@ def open_on(stack: ExitStack, cfg: AppConfig) -> can.BusABC:
     return bus
 
 
-def attach_taps(stack: ExitStack, cfg: AppConfig, listeners: Sequence[can.Listener]) -> None:
-    """Feed every frame on the channel to ``listeners``; drain them at close."""
-    bus = open_on(stack, cfg)
-    fanout = _Fanout(listeners)
-    notifier = can.Notifier(bus, [fanout], timeout=0.05)
-
-    def close() -> None:
-        time.sleep(TAP_SETTLE_S)
-        notifier.stop()  # stops the fan-out only: the listeners still take the drain
-        try:  # what the notifier had not taken yet: the last frames of the run
-            while (msg := bus.recv(0.0)) is not None:
-                fanout.on_message_received(msg)
-        except (can.CanError, OSError) as exc:
-            raise BusError(f"reading the last frames for the log failed: {exc}") from exc
-
-    stack.callback(close)
-
-
-class _Fanout(can.Listener):
-    """Hands each message to every listener; ``stop`` leaves them running (the session
-    stops them itself, once, after the final drain)."""
-
-    def __init__(self, listeners: Sequence[can.Listener]) -> None:
-        self._listeners = list(listeners)
-
-    def on_message_received(self, msg: can.Message) -> None:
-        for listener in self._listeners:
-            listener.on_message_received(msg)
-
-    def stop(self) -> None:
-        """Not the listeners' stop: see the class docstring."""
-
-
 def _stop_listeners(listeners: Sequence[can.Listener]) -> None:
     for listener in listeners:
         listener.stop()
@@ -213,29 +188,68 @@ def make_logger(path: Path) -> can.Listener:
     return logger
 
 
-def _force_source(stack: ExitStack, cfg: AppConfig, profile: FirmwareProfile, clock: Clock,
-                  say: Callable[[str], None]) -> tuple[ForceSource, AppConfig]:
+def _motor_side(stack: ExitStack, cfg: AppConfig, profile: FirmwareProfile, clock: Clock,
+                say: Callable[[str], None]) -> tuple[can.BusABC, ForceSource, AppConfig]:
+    """The bus the motor is driven on and the force source: the device's, or the virtual
+    plant's (in lockstep on a virtual bus; in real time in its own process, as the motor
+    is its own device on the Pi, so the plant's physics never holds the loop's GIL)."""
     if not cfg.sim.enabled:
-        return device_force_source(stack, cfg, clock.now, say=say)
-    plant = make_plant(cfg, open_on(stack, cfg), profile)
+        bus = open_on(stack, cfg)
+        force, cfg = device_force_source(stack, cfg, clock.now, say=say)
+        return bus, force, cfg
     if isinstance(clock, LockstepClock):
+        bus = open_on(stack, cfg)
+        plant = make_plant(cfg, open_on(stack, cfg), profile)
         clock.add_hook(plant.advance_to)
-    else:
-        stack.enter_context(RealtimePlantThread(plant))
-    return plant.ft300, cfg
+        return bus, plant.ft300, cfg
+    process = stack.enter_context(PlantProcess(cfg, profile))
+    split = split_cpus()
+    if split is not None and process.pid is not None:
+        os.sched_setaffinity(process.pid, split[1])  # off the control loop's CPU
+    return process.bus, process.force, cfg
+
+
+class _TapDrain:
+    """An observer that hands the tapped frames to the taps: on the main thread in real
+    time, every TAP_EVERY_TICKS ticks in lockstep (where the loop is the main thread)."""
+
+    def __init__(self, tap: TappedBus, taps: Sequence[can.Listener]) -> None:
+        self._tap, self._taps = tap, taps
+        self._ticks = 0
+        self._lockstep = False
+
+    def attach(self, app: Appliance) -> None:
+        self._lockstep = app.clock.simulated
+
+    def on_tick(self, now: float) -> None:
+        if self._lockstep:
+            self._ticks += 1
+            if self._ticks >= TAP_EVERY_TICKS:
+                self._ticks = 0
+                self._tap.drain(self._taps)
+
+    def flush(self) -> None:
+        self._tap.drain(self._taps)
 
 
 def _drive(app: Appliance, stop: threading.Event, opts: RunOptions,
-           observers: Sequence[Observer], show: Callable[[Snapshot], None] | None) -> str:
+           observers: Sequence[Observer], show: Callable[[Snapshot], None] | None,
+           say: Callable[[str], None]) -> str:
     on_tick = _combined([o.on_tick for o in observers])
     if opts.lockstep:
-        return app.run(stop, duration_s=opts.duration_s, on_tick=on_tick)
+        return app.run(stop, duration_s=opts.duration_s,
+                       on_tick=_combined([f for f in (on_tick, _Service(app, observers, show))
+                                          if f is not None]))
     result: list[str] = []
     errors: list[BaseException] = []
+    split = split_cpus()
 
     def target() -> None:
         try:
-            result.append(app.run(stop, duration_s=opts.duration_s, on_tick=on_tick))
+            with on_cpus(split[0] if split else None):
+                say(f"control loop: {ensure_realtime()}"
+                    + (f" on CPU {min(split[0])}" if split else ""))
+                result.append(app.run(stop, duration_s=opts.duration_s, on_tick=on_tick))
         except BaseException as exc:  # reported on the main thread
             errors.append(exc)
 
@@ -263,6 +277,30 @@ def _drive(app: Appliance, stop: threading.Event, opts: RunOptions,
     return result[0] if result else ""
 
 
+class _Service:
+    """Lockstep: the main thread's service (observers' flush, the status line) from the
+    loop itself, every SERVICE_EVERY_S of wall time (checked every SERVICE_CHECK_TICKS)."""
+
+    def __init__(self, app: Appliance, observers: Sequence[Observer],
+                 show: Callable[[Snapshot], None] | None) -> None:
+        self._app, self._observers, self._show = app, observers, show
+        self._ticks = 0
+        self._next = time.monotonic() + SERVICE_EVERY_S
+
+    def __call__(self, now: float) -> None:
+        self._ticks += 1
+        if self._ticks < SERVICE_CHECK_TICKS:
+            return
+        self._ticks = 0
+        if time.monotonic() < self._next:
+            return
+        self._next = time.monotonic() + SERVICE_EVERY_S
+        for obs in self._observers:
+            obs.flush()
+        if self._show is not None and self._app.snapshot is not None:
+            self._show(self._app.snapshot)
+
+
 def _combined(calls: list[Callable[[float], None]]) -> Callable[[float], None] | None:
     if not calls:
         return None
@@ -276,5 +314,5 @@ def _combined(calls: list[Callable[[float], None]]) -> Callable[[float], None] |
     return on_tick
 
 
-__all__ = ["EventLog", "Observer", "RunOptions", "RunResult", "attach_taps", "check_run_config",
+__all__ = ["EventLog", "Observer", "RunOptions", "RunResult", "check_run_config",
            "make_logger", "open_on", "run_session"]

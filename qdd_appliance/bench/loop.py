@@ -31,7 +31,7 @@ from typing import Any, Literal
 import can
 import numpy as np
 
-from ..appliance import Appliance, ForceSource
+from ..appliance import TICK_SECTIONS, Appliance, ForceSource
 from ..bus import open_bus
 from ..clock import MonotonicClock
 from ..config import AppConfig
@@ -39,6 +39,7 @@ from ..driver import AkMotor
 from ..plant.process import PlantProcess
 from ..plant.sim import RealtimePlantThread
 from ..profiles import FirmwareProfile
+from ..ratechoice import bare_loop_ns
 from ..safety.states import State
 from ..simulation import make_plant
 
@@ -47,6 +48,9 @@ from ..simulation import make_plant
 EXTENDED_FRAME_BITS = 160
 STANDARD_FRAME_BITS = 135
 RT_PRIORITY = 20  # the control loop with --rt
+#: the control path's p99 target, in iterations of a bare ``s += i*i`` loop measured in the
+#: same run (150 us on a typical x86 core at 100 ns per iteration)
+COMPUTE_BUDGET_ITERATIONS = 1500
 PLANT_RT_PRIORITY = 10  # the plant process with --plant-rt: below the loop
 
 PlantMode = Literal["process", "thread"]
@@ -97,18 +101,33 @@ def _on_cpus(cpus: set[int] | None) -> Iterator[None]:
 
 
 class _Ticks:
-    """Each tick's start and compute time (tick start to command sent)."""
+    """Each tick's start, its compute time (tick start to command sent) and its sections
+    (the appliance's :attr:`~.Appliance.marks`; the observers' from the previous tick,
+    whose end is marked after this callback has run)."""
 
     def __init__(self, n: int) -> None:
         self.starts = np.zeros(n)
         self.compute = np.zeros(n)
+        self.sections = np.zeros((n, len(TICK_SECTIONS)))
         self.count = 0
+        self.marks: list[float] | None = None
+        self._last_sent = 0.0
 
     def __call__(self, t: float) -> None:
         k = self.count
         if k < len(self.starts):
+            m = self.marks
             self.starts[k] = t
-            self.compute[k] = time.monotonic() - t
+            if m is not None:
+                row = self.sections[k]
+                row[0], row[1], row[2], row[3] = (m[1] - m[0], m[2] - m[1], m[3] - m[2],
+                                                  m[4] - m[3])
+                if k:  # the last tick's observers: its end is marked after this call
+                    self.sections[k - 1, 4] = m[5] - self._last_sent
+                self._last_sent = m[4]
+                self.compute[k] = m[4] - m[0]
+            else:
+                self.compute[k] = time.monotonic() - t
             self.count = k + 1
 
 
@@ -131,6 +150,7 @@ def _run_appliance(cfg: AppConfig, profile: FirmwareProfile, bus: can.BusABC,
     clock = MonotonicClock()
     motor = AkMotor(bus, profile, cfg.motor.motor_id, clock=clock.now)
     app = Appliance(cfg, motor, force, clock)
+    ticks.marks = app.marks
     on_tick: Callable[[float], None] = ticks
     link = None
     if cfg.link.enabled:
@@ -221,21 +241,44 @@ def run_loop_bench(cfg: AppConfig, profile: FirmwareProfile, *, seconds: float =
         raise ValueError(f"plant must be one of {PLANT_MODES}, got {plant!r}")
     opts = LoopOptions(seconds, realtime, plant, pin, plant_realtime, stop)
     ticks = _Ticks(int(seconds * cfg.control.rate_hz) + 10)
+    bare_before = bare_loop_ns()
     run = (_in_process if plant == "process" else _in_thread)(cfg, profile, opts, ticks)
-    return _summary(cfg, profile, run, ticks, plant)
+    return _summary(cfg, profile, run, ticks, plant, min(bare_before, bare_loop_ns()))
+
+
+def _sections(ticks: _Ticks, bare_ns: float) -> dict[str, Any]:
+    """p50 and p99 of each tick section (us), and in bare-loop iterations."""
+    k = ticks.count
+    out: dict[str, Any] = {}
+    for i, name in enumerate(TICK_SECTIONS):
+        col = ticks.sections[:max(1, k - 1), i] * 1e6
+        p50, p99 = float(np.median(col)), float(np.percentile(col, 99))
+        out[name] = {"p50_us": round(p50, 1), "p99_us": round(p99, 1),
+                     "p99_iterations": round(p99 * 1e3 / bare_ns)}
+    return out
 
 
 def _summary(cfg: AppConfig, profile: FirmwareProfile, run: _Run, ticks: _Ticks,
-             plant: PlantMode) -> dict[str, Any]:
+             plant: PlantMode, bare_ns: float) -> dict[str, Any]:
     k, wall, stats = ticks.count, run.wall_s, run.app.last_loop_stats
+    rate = run.app.cfg.control.rate_hz  # the rate the boot chose
     period = np.diff(ticks.starts[:k]) * 1e3
-    jitter = np.abs(period - 1e3 / cfg.control.rate_hz) if k > 1 else np.zeros(1)
+    jitter = np.abs(period - 1e3 / rate) if k > 1 else np.zeros(1)
     compute = ticks.compute[:k] * 1e3 if k else np.zeros(1)
+    p99_us = float(np.percentile(compute, 99)) * 1e3
+    choice = run.app.rate_choice
     bits = EXTENDED_FRAME_BITS if profile.ids.extended else STANDARD_FRAME_BITS
     events = run.app.machine.events
     return {
         "plant": plant,
-        "rate_hz_target": cfg.control.rate_hz,
+        "rate_hz_configured": [cfg.control.rate_hz, *cfg.control.fallback_rates_hz],
+        "rate_hz_target": rate,
+        "rate_choice": choice.reason if choice else None,
+        "bare_loop_ns_per_iteration": round(bare_ns, 1),
+        "compute_p99_iterations": round(p99_us * 1e3 / bare_ns),
+        "compute_budget_iterations": COMPUTE_BUDGET_ITERATIONS,
+        "compute_within_budget": p99_us * 1e3 / bare_ns <= COMPUTE_BUDGET_ITERATIONS,
+        "sections": _sections(ticks, bare_ns),
         "seconds": round(wall, 3),
         "ticks": int(k),
         "achieved_rate_hz": round(k / wall, 2),

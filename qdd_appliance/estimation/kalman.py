@@ -111,6 +111,7 @@ class ForceEstimator:
                               rail_viscous_n_s_per_m, current_tau_s, speed_filter_tau_s)
         self.k_belt, self.c_belt = belt_stiffness_n_per_m, belt_damping_n_s_per_m
         self._fused = fused
+        self._gravity_n = model.gravity_n
         self.discrete = Discretiser(model, self.belt, t, fused=fused)
         self._iv = VF if speed_filter_tau_s > 0 else V  # the status speed's state
         self._r_pos, self._r_vel = t.position_noise_m ** 2, t.velocity_noise_m_s ** 2
@@ -118,6 +119,8 @@ class ForceEstimator:
         h = np.zeros(N_STATES)  # the FT300 reads the belt side: Fb
         h[E], h[V], h[VP] = self.k_belt, self.c_belt, -self.c_belt
         self._h = h
+        self._h_col = h.reshape(-1, 1).copy()
+        self._ph1 = np.zeros((N_STATES, 1))
         # [x; u] in one buffer, so one product with [f | bd] predicts the state
         self._z = np.zeros((N_STATES + 3, 1))
         self.x = self._z[:N_STATES]
@@ -204,7 +207,7 @@ class ForceEstimator:
         m, u = self.model, self._u
         u[0, 0] = current_a
         u[1, 0] = m.gear_friction(v)
-        u[2, 0] = m.gravity_n - m.rail_friction(vp)
+        u[2, 0] = self._gravity_n - m.rail_friction(vp)
 
     # --- the filter's linear algebra (the reference overrides these three) -------------
 
@@ -238,15 +241,17 @@ class ForceEstimator:
         p -= self._tp
 
     def _correct_ft(self, y: float) -> None:
-        """A scalar update with an FT300 innovation ``y`` (the lagged one), Joseph form."""
-        p, h = self.P, self._h
-        ph = np.dot(p, h)
-        s_now = float(np.dot(h, ph)) + self._r_ft
+        """A scalar update with an FT300 innovation ``y`` (the lagged one): k = P h / s,
+        x += k y, P -= k (P h)^T (the optimal gain's form, symmetric by construction)."""
+        ph = self._ph1
+        np.dot(self.P, self._h_col, out=ph)
+        s_now = float(np.dot(self._h, ph[:, 0])) + self._r_ft
         k = self._k1
-        k[:, 0] = ph / s_now
-        self.x += k * y
-        i_kh = np.eye(N_STATES) - k * h
-        self.P[:] = i_kh @ p @ i_kh.T + (k @ k.T) * self._r_ft
+        np.multiply(ph, 1.0 / s_now, out=k)
+        np.multiply(k, y, out=self._tx)
+        self.x += self._tx
+        np.dot(k, ph.T, out=self._tp)
+        self.P -= self._tp
 
     # --- the filter -----------------------------------------------------------------
 
@@ -259,7 +264,6 @@ class ForceEstimator:
         self._set_input(current_a, v, vp)
         self._predict(self.discrete.step(dt, self._regime(v)))
         self.t += dt
-        self._record()
 
     def update_encoder(self, position_m: float, velocity_m_s: float, dt: float = 0.0) -> None:
         self.motion.update(velocity_m_s, dt)
@@ -343,6 +347,11 @@ class ForceEstimator:
         return fb, var
 
     def _record(self) -> None:
+        """The sensor prediction now, for the FT300's lagged innovation: once per instant
+        (after the encoder's correction, or at the estimate if none came), and only when
+        fused (nothing else reads it)."""
+        if not self._fused:
+            return
         entry = (self.t, *self._sensor_prediction())
         hist = self._history
         if hist and hist[-1][0] == self.t:
@@ -354,6 +363,9 @@ class ForceEstimator:
 
     def estimate(self, current_a: float, dt: float) -> Estimate:
         """The state one period ahead of the filter (now), with ``current_a`` in force."""
+        hist = self._history
+        if self.initialised and (not hist or hist[-1][0] != self.t):
+            self._record()  # no encoder reading this tick: the prediction stands
         if self.initialised and dt > 0:
             xf = self._xf
             s = self.discrete.step(dt, self._regime(xf.item(V)))

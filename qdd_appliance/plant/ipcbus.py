@@ -6,7 +6,8 @@ nodes on it. What one end sends, the other receives, in order, one datagram per
 frame (:data:`FRAME`, 22 bytes); a node does not receive its own frames. The pair has
 no address and no port, so no traffic can leave the host.
 
-- ``recv(timeout)`` waits at most ``timeout`` (``select``; 0 never blocks, None waits).
+- ``recv(timeout)`` waits at most ``timeout`` (``select``; 0 never blocks and makes
+  no ``select``, None waits).
 - ``send(msg, timeout)`` waits at most ``timeout`` for room in the socket's buffer
   (about :data:`SEND_BUFFER_BYTES`: thousands of frames), then raises.
 - Each frame is stamped ``time.time()`` when it is sent, like python-can's ``virtual``.
@@ -71,13 +72,16 @@ def decode(record: bytes, channel: str | None = None) -> can.Message:
                                     f"({FRAME.size} bytes)")
     timestamp, arbitration_id, flags, dlc, data = FRAME.unpack(record)
     remote = bool(flags & FLAG_REMOTE)
-    try:
-        return can.Message(timestamp=timestamp, arbitration_id=arbitration_id,
-                           is_extended_id=bool(flags & FLAG_EXTENDED), is_remote_frame=remote,
-                           is_error_frame=bool(flags & FLAG_ERROR), dlc=dlc,
-                           data=None if remote else data[:dlc], channel=channel, check=True)
-    except ValueError as exc:
-        raise can.CanOperationError(f"malformed frame: {exc}") from exc
+    extended = bool(flags & FLAG_EXTENDED)
+    # python-can's own check (check=True) costs as much as the rest of a receive: the
+    # record's fields are checked here instead (the data can be no longer than 8 bytes)
+    if dlc > 8 or not 0 <= arbitration_id <= (MAX_EXTENDED_ID if extended
+                                              else MAX_STANDARD_ID):
+        raise can.CanOperationError(f"malformed frame: id 0x{arbitration_id:X}, dlc {dlc}")
+    return can.Message(timestamp=timestamp, arbitration_id=arbitration_id,
+                       is_extended_id=extended, is_remote_frame=remote,
+                       is_error_frame=bool(flags & FLAG_ERROR), dlc=dlc,
+                       data=None if remote else data[:dlc], channel=channel)
 
 
 class IpcBus(can.BusABC):
@@ -119,9 +123,18 @@ class IpcBus(can.BusABC):
             self.frames_sent += 1
             return
 
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """As python-can's, with a direct path for ``timeout`` 0 and no filters (the
+        control loop's drain, every tick), which skips the generic loop's clock reads."""
+        if timeout == 0.0 and not self._filters:
+            return self._recv_internal(0.0)[0]
+        return super().recv(timeout)
+
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         self._check_open()
-        if not self._select(write=False, timeout=timeout):
+        # timeout 0 (the control loop's poll, every tick): the non-blocking recv alone
+        # answers, one system call instead of two
+        if timeout != 0.0 and not self._select(write=False, timeout=timeout):
             return None, False
         try:
             record = self._sock.recv(FRAME.size + 1)  # one byte more shows an oversize record

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 
-@dataclass(frozen=True, slots=True)
-class CanFrame:
+class CanFrame(NamedTuple):
+    """One frame (a named tuple: the control loop builds two every tick)."""
+
     arbitration_id: int
     data: bytes
     is_extended: bool

@@ -80,7 +80,8 @@ class Interlocks:
         self.damping_n_s_per_m = damping_n_s_per_m
         self.push_cap_a = math.inf  # the stopping bound's governor (see the module)
         self.moving_mass_kg = moving_mass_kg
-        self.rate_hz = rate_hz
+        self.rate_hz = rate_hz  # the configured (highest) rate: the periods' unit
+        self.run_rate_hz = rate_hz  # the rate the loop runs at (set_rate)
         self.fused = fused
         self.configure(cfg)
         self._error_name = error_name or {}
@@ -93,9 +94,20 @@ class Interlocks:
         self.cfg = cfg
         self.stop_impedance = math.sqrt(cfg.tissue_stiffness_max_n_per_m * self.moving_mass_kg)
         self.status_timeout_s = cfg.status_timeout_s(self.rate_hz)
+        self.deadline_burst = max(1, int(cfg.deadline_burst * self.run_rate_hz / self.rate_hz))
 
-    def reset(self, now: float = 0.0) -> None:
-        """Forget every debounce (at start and after a fault reset)."""
+    def set_rate(self, rate_hz: float) -> None:
+        """The loop runs at ``rate_hz`` (at most the configured rate). Safety does not
+        relax at a slower rate: the status timeout stays the same in seconds (its periods
+        are the configured rate's), and the deadline burst the same in lost time (fewer
+        missed periods of the slower loop, at least one)."""
+        self.run_rate_hz = rate_hz
+        self.configure(self.cfg)
+
+    def reset(self, now: float = 0.0, missed: int = 0) -> None:
+        """Forget every debounce (at start and after a fault reset). ``missed`` is the
+        scheduler's count of missed deadlines so far: it is cumulative, and only misses
+        after the reset may count toward a new burst."""
         self._rate_high = _Held()
         self._too_fast = _Held()
         self._disagreeing = _Held()
@@ -109,7 +121,7 @@ class Interlocks:
         self._model_lp = math.nan  # low-passed sensorless force estimate
         self._ft_lp = math.nan
         self._lp_t = math.nan
-        self._missed_base = 0
+        self._missed_base = missed
         self.bus_errors = 0
         self.derate = 1.0
         self.warnings = Fault.NONE
@@ -304,9 +316,9 @@ class Interlocks:
             q.popleft()
         if q:
             burst = sum(n for _, n in q)
-            if burst > self.cfg.deadline_burst:
+            if burst > self.deadline_burst:
                 return Trip(Fault.DEADLINES, f"{burst} deadlines missed within 1 s "
-                            f"(limit {self.cfg.deadline_burst})", burst)
+                            f"(limit {self.deadline_burst} at {self.run_rate_hz:g} Hz)", burst)
         return None
 
     # --- output -------------------------------------------------------------------

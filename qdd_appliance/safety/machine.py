@@ -116,12 +116,14 @@ class SafetyMachine:
         trip, self.pending = self.pending, None
         return self._go(State.FAULT, t, f"{trip.cause}: ramped down", trip.value)
 
-    def booted(self, t: float, problem: str | None) -> Event:
+    def booted(self, t: float, problem: str | None, detail: str = "") -> Event:
+        """Out of BOOT: STANDBY, or FAULT naming ``problem``; ``detail`` (the rate chosen
+        for this host) joins the event's cause."""
         if self.state is not State.BOOT:
             raise RuntimeError(f"booted() in {self.state.name}")
         if problem is not None:
             return self.trip(Trip(Fault.SELFTEST, f"self-test failed: {problem}"), t)
-        return self._go(State.STANDBY, t, "self-test passed")
+        return self._go(State.STANDBY, t, "self-test passed" + (f"; {detail}" if detail else ""))
 
     def contact(self, t: float, force_n: float) -> Event:
         if self.state is not State.ARMED:

@@ -1,0 +1,54 @@
+"""A bus that keeps a copy of every frame it carries, for logs and dumps.
+
+:class:`TappedBus` wraps the bus the motor is driven on. Each frame sent or received is
+put, stamped with the run's clock (simulated time in lockstep) and marked Tx or Rx, on a
+queue; :meth:`TappedBus.drain` hands them to python-can listeners (a ``can.Logger``, a
+frame printer) on whichever thread calls it, never the control loop's. So a CAN log lines
+up with the recording's ``state.csv``, the appliance's own commands are logged as Tx,
+and the same works on any bus (the plant's inter-process bus included), where a second
+bus on the same channel would see nothing.
+"""
+
+from __future__ import annotations
+
+import copy
+import queue
+from collections.abc import Callable, Sequence
+
+import can
+
+
+class TappedBus(can.BusABC):
+    def __init__(self, inner: can.BusABC, clock: Callable[[], float]) -> None:
+        self.inner = inner
+        self._clock = clock
+        self._frames: queue.SimpleQueue[tuple[can.Message, bool, float]] = queue.SimpleQueue()
+        self.channel_info = f"tap on {inner.channel_info}"
+        super().__init__(channel="tap")
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.inner.send(msg, timeout)
+        self._frames.put((msg, False, self._clock()))
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        msg = self.inner.recv(timeout)
+        if msg is not None:
+            self._frames.put((msg, True, self._clock()))
+        return msg, True
+
+    def drain(self, listeners: Sequence[can.Listener]) -> int:
+        """Hand every frame so far to ``listeners``; how many there were."""
+        n = 0
+        while True:
+            try:
+                msg, rx, t = self._frames.get_nowait()
+            except queue.Empty:
+                return n
+            logged = copy.copy(msg)
+            logged.is_rx, logged.timestamp = rx, t
+            for listener in listeners:
+                listener.on_message_received(logged)
+            n += 1
+
+
+__all__ = ["TappedBus"]
