@@ -14,6 +14,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 LOOP_PRIORITY = 20  # the control loop's SCHED_FIFO priority when it asks for itself
+PLANT_PRIORITY = 10  # the virtual plant's process: below the loop
 
 
 def realtime_priority(priority: int, pid: int = 0) -> bool:
@@ -61,4 +62,5 @@ def on_cpus(cpus: set[int] | None) -> Iterator[None]:
         os.sched_setaffinity(0, before)
 
 
-__all__ = ["LOOP_PRIORITY", "ensure_realtime", "on_cpus", "realtime_priority", "split_cpus"]
+__all__ = ["LOOP_PRIORITY", "PLANT_PRIORITY", "ensure_realtime", "on_cpus", "realtime_priority",
+           "split_cpus"]

@@ -44,7 +44,7 @@ from .plant.process import PlantProcess
 from .profiles import FirmwareProfile
 from .protocol import CanFrame
 from .queues import drain
-from .rtsched import ensure_realtime, on_cpus, split_cpus
+from .rtsched import PLANT_PRIORITY, ensure_realtime, on_cpus, realtime_priority, split_cpus
 from .safety.states import Event, State
 from .simulation import make_plant
 from .tapbus import TappedBus
@@ -204,8 +204,11 @@ def _motor_side(stack: ExitStack, cfg: AppConfig, profile: FirmwareProfile, cloc
         return bus, plant.ft300, cfg
     process = stack.enter_context(PlantProcess(cfg, profile))
     split = split_cpus()
-    if split is not None and process.pid is not None:
-        os.sched_setaffinity(process.pid, split[1])  # off the control loop's CPU
+    if process.pid is not None:
+        if split is not None:
+            os.sched_setaffinity(process.pid, split[1])  # off the control loop's CPU
+        # below the loop where permitted: a motor is never starved, a plant process can be
+        realtime_priority(PLANT_PRIORITY, process.pid)
     return process.bus, process.force, cfg
 
 

@@ -23,8 +23,7 @@ import os
 import threading
 import time
 import uuid
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
@@ -40,6 +39,7 @@ from ..plant.process import PlantProcess
 from ..plant.sim import RealtimePlantThread
 from ..profiles import FirmwareProfile
 from ..ratechoice import bare_loop_ns
+from ..rtsched import LOOP_PRIORITY, PLANT_PRIORITY, on_cpus, realtime_priority, split_cpus
 from ..safety.states import State
 from ..simulation import make_plant
 
@@ -47,11 +47,9 @@ from ..simulation import make_plant
 #: (CAN 2.0B: 67 + 64 data bits, one stuff bit per 4 of the 98 stuffable).
 EXTENDED_FRAME_BITS = 160
 STANDARD_FRAME_BITS = 135
-RT_PRIORITY = 20  # the control loop with --rt
 #: the control path's p99 target, in iterations of a bare ``s += i*i`` loop measured in the
 #: same run (150 us on a typical x86 core at 100 ns per iteration)
 COMPUTE_BUDGET_ITERATIONS = 1500
-PLANT_RT_PRIORITY = 10  # the plant process with --plant-rt: below the loop
 
 PlantMode = Literal["process", "thread"]
 PLANT_MODES: tuple[PlantMode, ...] = ("process", "thread")
@@ -65,39 +63,6 @@ class LoopOptions:
     pin: bool = True  # process: the loop on the last CPU, the plant on the others
     plant_realtime: bool = False  # process: SCHED_FIFO (below the loop) for the plant
     stop: threading.Event | None = None  # set it to end the run early (Ctrl-C)
-
-
-def _realtime_priority(priority: int, pid: int = 0) -> bool:
-    """SCHED_FIFO for the calling thread (or ``pid``) where the OS allows it (systemd
-    grants it on the Pi)."""
-    try:
-        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(priority))
-    except (OSError, AttributeError):
-        return False
-    return True
-
-
-def _split_cpus() -> tuple[set[int], set[int]] | None:
-    """(the control loop's CPU, the plant's CPUs), or None on one CPU."""
-    try:
-        cpus = sorted(os.sched_getaffinity(0))
-    except (OSError, AttributeError):
-        return None
-    return ({cpus[-1]}, set(cpus[:-1])) if len(cpus) > 1 else None
-
-
-@contextmanager
-def _on_cpus(cpus: set[int] | None) -> Iterator[None]:
-    """The calling thread on ``cpus`` for the block (None: unchanged)."""
-    if cpus is None:
-        yield
-        return
-    before = os.sched_getaffinity(0)
-    os.sched_setaffinity(0, cpus)
-    try:
-        yield
-    finally:
-        os.sched_setaffinity(0, before)
 
 
 class _Ticks:
@@ -157,7 +122,7 @@ def _run_appliance(cfg: AppConfig, profile: FirmwareProfile, bus: can.BusABC,
         from ..link.service import LinkService  # zenoh only when asked for
 
         link = LinkService(cfg.link.session, cfg.link.service)
-        with _on_cpus(side_cpus):
+        with on_cpus(side_cpus):
             link.attach(app)
         service = link
 
@@ -168,8 +133,8 @@ def _run_appliance(cfg: AppConfig, profile: FirmwareProfile, bus: can.BusABC,
     scheduler = "default scheduler"
     # only the control loop asks for SCHED_FIFO, as on the Pi (where the plant is the
     # real motor); the plant, started before, keeps the default scheduler
-    if opts.realtime and _realtime_priority(RT_PRIORITY):
-        scheduler = f"SCHED_FIFO {RT_PRIORITY} (control loop only)"
+    if opts.realtime and realtime_priority(LOOP_PRIORITY):
+        scheduler = f"SCHED_FIFO {LOOP_PRIORITY} (control loop only)"
     t0 = time.monotonic()
     try:
         reason = app.run(opts.stop or threading.Event(), duration_s=opts.seconds,
@@ -203,16 +168,16 @@ def _in_thread(cfg: AppConfig, profile: FirmwareProfile, opts: LoopOptions,
 
 def _in_process(cfg: AppConfig, profile: FirmwareProfile, opts: LoopOptions,
                 ticks: _Ticks) -> _Run:
-    split = _split_cpus() if opts.pin else None
+    split = split_cpus() if opts.pin else None
     plant_sched = "default scheduler"
     with PlantProcess(cfg, profile) as plant:  # started first: the child stays non-RT
         pid = plant.pid
         assert pid is not None
         if split is not None:
             os.sched_setaffinity(pid, split[1])
-        if opts.plant_realtime and _realtime_priority(PLANT_RT_PRIORITY, pid):
-            plant_sched = f"SCHED_FIFO {PLANT_RT_PRIORITY}"
-        with _on_cpus(split[0] if split else None):
+        if opts.plant_realtime and realtime_priority(PLANT_PRIORITY, pid):
+            plant_sched = f"SCHED_FIFO {PLANT_PRIORITY}"
+        with on_cpus(split[0] if split else None):
             run = _run_appliance(cfg, profile, plant.bus, plant.force, opts, ticks,
                                  side_cpus=split[1] if split else None)
         run.frames = plant.bus.frames_sent + plant.bus.frames_received
