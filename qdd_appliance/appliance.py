@@ -24,6 +24,7 @@ import gc
 import math
 import queue
 import threading
+from array import array
 from collections import deque
 from collections.abc import Callable
 from dataclasses import fields, replace
@@ -70,6 +71,7 @@ TRACK_TICKS = 64  # the probe's recent places, to find where it was at an FT300 
 MAX_DT_S = 0.1  # beyond this the loop is not running: the status timeout trips first
 
 PARAM_PREFIX = "param:"
+COMPUTE_RING = 1024  # ticks of compute time kept for the link's loop statistics
 #: the sections of a tick, timed in :attr:`Appliance.marks` (qdd bench loop reports them)
 TICK_SECTIONS = ("estimator", "interlocks", "controller", "driver", "observers")
 #: Upper bounds for gains set at run time (a typo must not become a violent loop).
@@ -189,6 +191,10 @@ class Appliance:
         self.rate_choice: RateChoice | None = None  # set at boot
         #: perf_counter marks of the last tick's sections (TICK_SECTIONS), for profiling
         self.marks = [0.0] * (len(TICK_SECTIONS) + 1)
+        #: the compute time (s) of the last COMPUTE_RING ticks, tick start to command sent,
+        #: written by the loop (one store a tick), read as percentiles by the link's thread
+        self.compute_ring = array("d", [math.nan]) * COMPUTE_RING
+        self._ring_i = 0
 
     # --- reading ------------------------------------------------------------------
 
@@ -710,6 +716,8 @@ class Appliance:
             amps = self.tick(now, dt)
             self._send(now, amps)
             marks[4] = perf_counter()
+            self.compute_ring[self._ring_i] = marks[4] - marks[0]
+            self._ring_i = (self._ring_i + 1) % COMPUTE_RING
             self._snap(now, amps, sched)
             if on_tick is not None:
                 on_tick(now)

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import json
+import queue
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
+from typing import IO
 
 import can
 import pytest
@@ -16,6 +19,7 @@ from qdd_appliance import protocol
 from qdd_appliance.plant.params import PlantParams
 from qdd_appliance.profiles import load_profile
 from qdd_appliance.protocol import CanFrame
+from qdd_appliance.queues import drain
 
 from .realtime import RELAXED
 
@@ -63,19 +67,48 @@ def test_run_lockstep_makes_contact_and_ends_at_zero(tmp_path: Path) -> None:
     assert max(positions_mm) > 25.0
 
 
+def _wait_for_line(stream: IO[str], text: str, timeout_s: float
+                   ) -> tuple[list[str], threading.Thread, queue.SimpleQueue[str]]:
+    """Lines of ``stream`` (read on a thread) up to and including one containing ``text``,
+    the reader and its queue (for the rest); fails after ``timeout_s``."""
+    lines: queue.SimpleQueue[str] = queue.SimpleQueue()
+    reader = threading.Thread(target=lambda: [lines.put(line) for line in stream], daemon=True)
+    reader.start()
+    seen: list[str] = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            line = lines.get(timeout=max(0.0, deadline - time.monotonic()))
+        except queue.Empty:
+            break
+        seen.append(line)
+        if text in line:
+            return seen, reader, lines
+    pytest.fail(f"no line with {text!r} within {timeout_s:g} s: {''.join(seen)!r}")
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_stops_real_time_run_at_zero_current(tmp_path: Path, sig: int) -> None:
+    """The process is the point (a real signal to a real process). At 250 Hz a slow,
+    loaded machine holds the loop; the signal goes once the probe is in contact."""
     log = tmp_path / "rt.asc"
-    # this test is about the signal path, not timing: a loaded machine must not trip it
-    proc = subprocess.Popen([*QDD, "run", "--can-log", str(log), "-q",
-                             *RELAXED,
+    proc = subprocess.Popen([*QDD, "run", "--can-log", str(log), "-q", *RELAXED,
+                             "--set", "control.rate_hz=250", "--set", "control.fallback_rates_hz=",
                              "--set", "safety.force_limit_n=19.9"], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)  # let it approach and press (no timing is asserted)
+    assert proc.stderr is not None
+    try:
+        seen, reader, rest = _wait_for_line(proc.stderr, "-> IN_CONTACT", 90.0)
+    except BaseException:
+        proc.kill()
+        raise
     proc.send_signal(sig)
-    _, err = proc.communicate(timeout=30)
+    proc.wait(timeout=30)
+    reader.join(timeout=10)  # the pipe closed with the process
+    err = "".join(seen + list(drain(rest)))
     assert proc.returncode == 0, repr(err)
     assert "stopped by operator" in err
+    assert "rate 250 Hz" in err  # the boot says which rate it chose
     cmds = _host_commands(log)
     assert cmds, "nothing was recorded"
     assert cmds[-1] == CanFrame(0x168, b"\x00\x00\x00\x00", True)

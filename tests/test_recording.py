@@ -126,8 +126,9 @@ def test_record_in_blf(tmp_path: Path) -> None:
 
 def test_real_time_record_is_written_by_the_main_thread(tmp_path: Path) -> None:
     out = tmp_path / "rt"
-    # about the recording, not timing: a loaded machine must not trip the run
-    r = _qdd("record", "--duration", "1", "-q", *RELAXED, str(out))
+    # about the recording, not timing: at 250 Hz a slow, loaded machine holds the loop
+    r = _qdd("record", "--duration", "1", "-q", *RELAXED, "--set", "control.rate_hz=250",
+             "--set", "control.fallback_rates_hz=", str(out))
     assert r.returncode == 0, r.stderr
     meta = json.loads((out / "meta.json").read_text())
     assert meta["clock"] == "monotonic" and meta["rows_dropped"] == 0

@@ -131,6 +131,7 @@ class ForceEstimator:
         self._tx = np.zeros((N_STATES, 1))
         self._tp = np.zeros((N_STATES, N_STATES))
         self._ph = np.zeros((N_STATES, 2))
+        self._enc_idx = np.array([PP, self._iv])  # the states the encoder measures
         self._k = np.zeros((N_STATES, 2))
         self._si = np.zeros((2, 2))
         self._y = np.zeros((2, 1))
@@ -213,10 +214,10 @@ class ForceEstimator:
 
     def _predict(self, s: Step) -> None:
         """x = f x + bd u; P = f P f^T + q (u already set)."""
-        np.dot(s.g, self._z, out=self._tx)
-        np.copyto(self.x, self._tx)
-        np.dot(s.f, self.P, out=self._tp)
-        np.dot(self._tp, s.ft, out=self.P)
+        s.g.dot(self._z, out=self._tx)
+        self.x[:] = self._tx
+        s.f.dot(self.P, out=self._tp)
+        self._tp.dot(s.ft, out=self.P)
         self.P += s.q
 
     def _correct_encoder(self, position_m: float, velocity_m_s: float) -> None:
@@ -229,28 +230,27 @@ class ForceEstimator:
         si = self._si
         si[0, 0], si[0, 1], si[1, 0], si[1, 1] = s11 / det, -pv / det, -pv / det, s00 / det
         ph = self._ph
-        ph[:, 0] = p[:, PP]
-        ph[:, 1] = p[:, iv]
-        np.dot(ph, si, out=self._k)
+        p.take(self._enc_idx, axis=1, out=ph)
+        ph.dot(si, out=self._k)
         y = self._y
         y[0, 0] = position_m - x.item(PP)
         y[1, 0] = velocity_m_s - x.item(iv)
-        np.dot(self._k, y, out=self._tx)
+        self._k.dot(y, out=self._tx)
         self.x += self._tx
-        np.dot(self._k, ph.T, out=self._tp)
+        self._k.dot(ph.T, out=self._tp)
         p -= self._tp
 
     def _correct_ft(self, y: float) -> None:
         """A scalar update with an FT300 innovation ``y`` (the lagged one): k = P h / s,
         x += k y, P -= k (P h)^T (the optimal gain's form, symmetric by construction)."""
         ph = self._ph1
-        np.dot(self.P, self._h_col, out=ph)
+        self.P.dot(self._h_col, out=ph)
         s_now = float(np.dot(self._h, ph[:, 0])) + self._r_ft
         k = self._k1
         np.multiply(ph, 1.0 / s_now, out=k)
         np.multiply(k, y, out=self._tx)
         self.x += self._tx
-        np.dot(k, ph.T, out=self._tp)
+        k.dot(ph.T, out=self._tp)
         self.P -= self._tp
 
     # --- the filter -----------------------------------------------------------------
@@ -370,9 +370,9 @@ class ForceEstimator:
             xf = self._xf
             s = self.discrete.step(dt, self._regime(xf.item(V)))
             self._set_input(current_a, xf.item(V), xf.item(VP))
-            np.dot(s.g6, self._z, out=self._x6)
-            np.dot(s.rows3, self.P, out=self._m3)
-            np.dot(self._m3, s.rows3.T, out=self._v3)
+            s.g6.dot(self._z, out=self._x6)
+            s.rows3.dot(self.P, out=self._m3)
+            self._m3.dot(s.rows3.T, out=self._v3)
             var = self._v3
             pos_var = var.item(0, 0) + var.item(1, 1) - 2.0 * var.item(0, 1)
             force_var = var.item(2, 2) + s.q.item(FC, FC)
