@@ -371,7 +371,7 @@ def bridge_udp(hostport: str, device: str, duration: float | None, **kw: Any) ->
     # present (token) but silent: the ground station's own heartbeats go through the bridge
     op = _open(opts, passive=False, name=f"bridge-{device}")
     try:
-        with UdpBridge(op.session, device, host, port) as br, _stop_on_signals() as stop:
+        with UdpBridge(op.session, device, host, port, operator=op.name) as br, _stop_on_signals() as stop:
             click.echo(f"bridging {device} <-> udp {br.peer_address[0]}:{br.peer_address[1]} "
                        f"(from {br.local_address[0]}:{br.local_address[1]})", err=True)
             stop.wait(duration)

@@ -137,8 +137,8 @@ class Operator:
     def put(self, msg: Msg, codec: MavCodec | None = None) -> None:
         # packed and put under one lock: were the heartbeat thread to put a frame
         # signed later than ours before ours, the service would refuse ours as a replay
-        with self._lock:
-            self.pub.put((codec or self.codec).pack(msg))
+        with self._lock:  # the attachment names us: it ties our heartbeats to our token
+            self.pub.put((codec or self.codec).pack(msg), attachment=self.name.encode())
 
     def send(self, command: int, params: Sequence[float] = (), *, rid: int,
              expires_in: float | None = 10.0, confirmation: int = 0,

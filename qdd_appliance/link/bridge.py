@@ -11,7 +11,9 @@ UDP 14550). :class:`UdpBridge` relays:
   (:class:`~qdd_appliance.link.frames.MavCodec`: CRC and framing; signatures
   are left for the appliance to check) and forwarded verbatim to
   ``qdd/<dev>/cmd``, for COMMAND_LONG, the PARAM_* requests and HEARTBEAT
-  only; every other message is dropped and counted by name.
+  only; every other message is dropped and counted by name. Each carries the
+  bridge's operator name as its zenoh attachment (``operator``), so the ground
+  station's heartbeats back the bridge's presence token.
 
 The socket is a *connected* UDP socket: the kernel picks the local address on
 the route to ``HOST`` (127.0.0.1 for a loopback ground station), sends only to
@@ -84,9 +86,13 @@ class UdpBridge:
     """Relays one device between zenoh and ``host:port``; :meth:`start`, :meth:`stop`."""
 
     def __init__(self, session: zenoh.Session, device: str, host: str = DEFAULT_HOST,
-                 port: int = DEFAULT_PORT) -> None:
+                 port: int = DEFAULT_PORT, *, operator: str = "") -> None:
         self.keys = keys.device_keys(device)
         self.device = device
+        #: the presence name the forwarded frames carry (zenoh attachment): the ground
+        #: station's heartbeats then back this bridge's liveliness token
+        self._attachment = keys.validate_chunk(operator, key="link.operator").encode() \
+            if operator else None
         self._session = session
         self._lock = threading.Lock()
         self._stats = BridgeStats()
@@ -219,7 +225,7 @@ class UdpBridge:
         if pub is None:
             return False
         try:
-            pub.put(frame)
+            pub.put(frame, attachment=self._attachment)
         except zenoh.ZError:
             return False
         return True

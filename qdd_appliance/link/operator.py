@@ -150,6 +150,9 @@ class Operator:
         self._period = heartbeat_period_s
         self._request_ids = request_ids or (lambda: random.randint(1, (1 << 24) - 1))
         self._ids = (system_id, component_id)
+        #: every frame names us (zenoh attachment): the appliance counts an operator
+        #: present only while its token exists and its own heartbeats arrive
+        self._attachment = name.encode()
         self._signing = signing
         self._links: dict[str, _DeviceLink] = {}
         self._links_lock = threading.Lock()
@@ -243,7 +246,7 @@ class Operator:
         with dl.tx_lock:
             frame = dl.tx.pack(msg)
             try:
-                dl.publisher.put(frame)
+                dl.publisher.put(frame, attachment=self._attachment)
             except zenoh.ZError as exc:
                 raise LinkError(f"cannot send {msg.get_type()} to {dl.device}: {exc}") from exc
 

@@ -13,11 +13,15 @@ What runs where:
   machine listener appends each event to a bounded queue (full: dropped, counted);
   command and parameter replies (the loop's verdicts) are put on a queue. Nothing
   there packs, publishes or waits;
-- zenoh's threads: the ``cmd`` and presence callbacks put the raw payload or the
-  presence change on a bounded inbox (full: dropped, counted) and return;
+- zenoh's threads: the ``cmd`` callback drops a payload longer than
+  ``MAX_CMD_PAYLOAD`` (2 KiB) before reading it (counted ``oversized``), and puts
+  the others, with the operator name in the sample's attachment and the arrival
+  time, on a bounded inbox (full: dropped, counted); the presence callback puts the
+  change on a bounded queue of its own; both return at once;
 - the service thread (``qdd-link-service``, woken by the inbox or every 10 ms):
-  parses frames (:class:`~.frames.MavCodec`: a configured signing key is enforced,
-  refusals are counted in :attr:`MavCodec.counters`), runs commands through the
+  parses at most ``SERVE_BATCH`` payloads per cycle (:class:`~.frames.MavCodec`: a
+  configured signing key is enforced, refusals are counted in
+  :attr:`MavCodec.counters`), runs commands through the
   :class:`~.commands.CommandGate` and parameters through the
   :class:`~.params.ParamTable`, submits them to the appliance, turns the verdicts into
   COMMAND_ACK / PARAM_VALUE / STATUSTEXT on ``qdd/<device>/ack``, publishes events
@@ -27,20 +31,25 @@ What runs where:
   through the outbox, whose own thread calls zenoh. Telemetry is offered only while
   the outbox is below three quarters full, so events and acks find room; what is
   skipped or refused is counted (:meth:`LinkService.stats`);
+- the link watch thread (``qdd-link-watch``, every 10 ms): presence changes and the
+  operators' heartbeat times, and nothing else, so no inbound traffic, however
+  large or slow to parse, delays the link-loss decision;
 - the main thread: :meth:`LinkService.flush` raises the service thread's error, if
   it failed (the link is then marked lost, so the link-loss policy runs).
 
-Operators and link loss: an operator is *present* while its liveliness token
-``qdd/operator/<name>/presence`` exists, and *heard* when a HEARTBEAT from another
-system arrived on ``cmd`` within ``operator_timeout_s`` (``normal`` profile) or
-``operator_timeout_high_latency_s`` (``high-latency``); a token appearing counts as
-heard, so a new operator has one timeout to start beating. The link is ok while at
-least one operator is present and one was heard. Until an operator has appeared
-for the first time the link counts as ok (a bench demo without operators is not
-released), unless ``require_operator`` is set: then it is lost from the start. On
-every change :attr:`Appliance.link_ok` is set (False: the safety module's link-loss
-policy runs while energised) and a STATUSTEXT goes out on ``events``. Closing the
-service is losing the link.
+Operators and link loss: an operator ``<name>`` is *present* while its liveliness
+token ``qdd/operator/<name>/presence`` exists **and** a valid HEARTBEAT (signed, when a
+signing key is configured: the codec refuses the others) that names it in its zenoh
+attachment has arrived since the token appeared; a token alone is not an operator.
+It is *heard* while its last such heartbeat is younger than ``operator_timeout_s``
+(``normal`` profile) or ``operator_timeout_high_latency_s`` (``high-latency``),
+measured from the frame's arrival in zenoh's callback, not from when it was parsed.
+The link is ok while at least one present operator is heard. Until an operator has
+been present for the first time the link counts as ok (a bench demo without
+operators is not released), unless ``require_operator`` is set: then it is lost
+from the start. On every change :attr:`Appliance.link_ok` is set (False: the safety
+module's link-loss policy runs while energised) and a STATUSTEXT goes out on
+``events``. Closing the service, or a failure of its threads, is losing the link.
 """
 
 from __future__ import annotations
@@ -66,7 +75,7 @@ from . import telemetry
 from .commands import Ack, CommandGate, GateCounters, Step
 from .dialect import qdd as mav2
 from .frames import LinkCounters, MavCodec, Message, heartbeat, statustext_chunks
-from .keys import device_keys, operators_presence
+from .keys import device_keys, operators_presence, validate_chunk
 from .outbox import Outbox, OutboxStats, qos_for_key
 from .params import (
     ParamEntry,
@@ -83,6 +92,15 @@ if TYPE_CHECKING:
     from ..appliance import Appliance
 
 SERVICE_PERIOD_S = 0.01  # the service thread runs at least this often
+WATCH_PERIOD_S = 0.01  # the link watch looks at presence and heartbeats this often
+#: Payloads on ``cmd`` longer than this are dropped in zenoh's callback, unread: one
+#: MAVLink 2 frame is at most 280 bytes, and the operators put one frame per sample.
+MAX_CMD_PAYLOAD = 2048
+#: Payloads parsed per service cycle; then telemetry, acks and events go out again.
+SERVE_BATCH = 32
+#: An operator name in a sample's attachment is one key chunk of at most this many bytes.
+MAX_OPERATOR_NAME = 64
+PRESENCE_CAPACITY = 4096
 TELEMETRY_FILL = 0.75  # telemetry is offered only while the outbox is below this fill
 INBOX_CAPACITY = 1024
 CLOSE_DRAIN_S = 0.5  # close() lets the outbox publish what is queued for this long
@@ -123,6 +141,9 @@ class LinkServiceStats:
     telemetry_skipped: int  # telemetry frames not offered (outbox nearly full)
     unsent: dict[str, int]  # events / ack frames the outbox refused, by kind
     inbox_dropped: int  # received payloads dropped (inbox full)
+    oversized: int  # payloads on cmd longer than MAX_CMD_PAYLOAD, dropped unread
+    tokens: int  # operator liveliness tokens present, backed by heartbeats or not
+    presence_dropped: int  # presence changes dropped (their queue full)
     ignored: int  # received messages of other types, or from ourselves
     bad_requests: int  # received messages that could not be handled (each reported)
     params_saved: int
@@ -163,24 +184,34 @@ class LinkService:
         self._next_sample = -math.inf
         self._events: deque[Event] = deque()
         self._replies: queue.SimpleQueue[_CmdReply | _ParamReply] = queue.SimpleQueue()
-        # handed over by zenoh's threads
-        self._inbox: queue.Queue[tuple[str, bytes | str, bool]] = queue.Queue(INBOX_CAPACITY)
+        # handed over by zenoh's threads: frames (payload, operator named in the
+        # attachment, arrival time) and presence changes (token key, appeared)
+        self._inbox: queue.Queue[tuple[bytes, str, float]] = queue.Queue(INBOX_CAPACITY)
+        self._presence_q: queue.Queue[tuple[str, bool]] = queue.Queue(PRESENCE_CAPACITY)
         # the service thread
         self._thread: threading.Thread | None = None
+        self._watch_thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._wake = threading.Event()
+        self._watch_wake = threading.Event()
         self._error: BaseException | None = None
         self._reported = False
-        self._operators: set[str] = set()
-        self._heard = -math.inf
+        # operators: tokens (the watch thread's), heartbeats by name (the service
+        # thread's, at arrival time), under one lock
+        self._op_lock = threading.Lock()
+        self._tokens: set[str] = set()
+        self._heard_by: dict[str, float] = {}
+        self._operators: tuple[str, ...] = ()
         self._ever = False
+        self._tx_lock = threading.Lock()  # the codec's seq and signing, the chunk ids
         self.link_ok = not cfg.require_operator
         self._interval = telemetry.Interval()
         self._last_sample: telemetry.Sample | None = None
         self._chunk_id = 0
         self._counts = {"samples_dropped": 0, "events_dropped": 0, "telemetry_skipped": 0,
                         "inbox_dropped": 0, "ignored": 0, "bad_requests": 0, "link_losses": 0,
-                        "params_saved": 0, "param_save_errors": 0}
+                        "params_saved": 0, "param_save_errors": 0, "oversized": 0,
+                        "presence_dropped": 0, "anonymous_heartbeats": 0}
         self._unsent: dict[str, int] = {}
 
     # -- lifecycle (main thread) -----------------------------------------------------------
@@ -230,6 +261,9 @@ class LinkService:
         app.machine.listeners.append(self._on_event)
         self._thread = threading.Thread(target=self._run, name="qdd-link-service",
                                         daemon=True)
+        self._watch_thread = threading.Thread(target=self._watch, name="qdd-link-watch",
+                                              daemon=True)
+        self._watch_thread.start()
         self._thread.start()
 
     def close(self) -> None:
@@ -240,8 +274,10 @@ class LinkService:
         self._closed = True
         self._stop.set()
         self._wake.set()
-        if self._thread is not None:
-            self._thread.join(JOIN_S)
+        self._watch_wake.set()
+        for thread in (self._thread, self._watch_thread):
+            if thread is not None:
+                thread.join(JOIN_S)
         if self._app is not None:
             self._app.link_ok = False
         if self._outbox is not None:
@@ -275,10 +311,12 @@ class LinkService:
     def stats(self) -> LinkServiceStats:
         c = self._counts
         return LinkServiceStats(
-            link_ok=self.link_ok, operators=tuple(sorted(self._operators)),
+            link_ok=self.link_ok, operators=self._operators,
             link_losses=c["link_losses"], samples_dropped=c["samples_dropped"],
             events_dropped=c["events_dropped"], telemetry_skipped=c["telemetry_skipped"],
             unsent=dict(self._unsent), inbox_dropped=c["inbox_dropped"],
+            oversized=c["oversized"], tokens=len(self._tokens),
+            presence_dropped=c["presence_dropped"],
             ignored=c["ignored"], bad_requests=c["bad_requests"],
             params_saved=c["params_saved"],
             param_save_errors=c["param_save_errors"], codec=replace(self.codec.counters),
@@ -314,7 +352,12 @@ class LinkService:
 
     # -- zenoh's threads: enqueue, never wait ------------------------------------------------
 
-    def _enqueue(self, item: tuple[str, bytes | str, bool]) -> None:
+    def _on_cmd(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload
+        if len(payload) > MAX_CMD_PAYLOAD:  # before any copy or scan
+            self._counts["oversized"] += 1
+            return
+        item = (payload.to_bytes(), _operator_named(sample.attachment), self._mono())
         try:
             self._inbox.put_nowait(item)
         except queue.Full:
@@ -322,11 +365,14 @@ class LinkService:
             return
         self._wake.set()
 
-    def _on_cmd(self, sample: zenoh.Sample) -> None:
-        self._enqueue(("frame", sample.payload.to_bytes(), False))
-
     def _on_presence(self, sample: zenoh.Sample) -> None:
-        self._enqueue(("presence", str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
+        try:
+            self._presence_q.put_nowait((str(sample.key_expr),
+                                         sample.kind == zenoh.SampleKind.PUT))
+        except queue.Full:
+            self._counts["presence_dropped"] += 1
+            return
+        self._watch_wake.set()
 
     # -- the service thread ------------------------------------------------------------------
 
@@ -350,19 +396,23 @@ class LinkService:
             for ack in self.gate.abandon():
                 self._send_ack(ack)
         except BaseException as exc:  # reported by flush(); the link is then lost
+            self._fail(exc)
+
+    def _fail(self, exc: BaseException) -> None:
+        if self._error is None:
             self._error = exc
-            self.link_ok = False
-            if self._app is not None:
-                self._app.link_ok = False
+        self.link_ok = False
+        if self._app is not None:
+            self._app.link_ok = False
 
     def _cycle(self, now: float) -> None:
-        self._serve_inbox(now)
+        if self._serve_inbox(now):
+            self._wake.set()  # more is waiting: come back after this cycle's output
         self._serve_replies()
         self._publish_events()
         self._publish_samples()
         for ack in self.gate.overdue(self._wall(), self.cfg.command_timeout_s):
             self._send_ack(ack)
-        self._watch_link(now)
 
     # publishing
 
@@ -373,17 +423,20 @@ class LinkService:
                 self._outbox.stats().pending >= TELEMETRY_FILL * self._outbox.capacity):
             self._counts["telemetry_skipped"] += 1
             return
-        try:
-            frame = self.codec.pack(msg)
-        except FrameError:
-            self._unsent["unpackable"] = self._unsent.get("unpackable", 0) + 1
-            return
-        if not self._outbox.offer(key, frame) and kind != "telemetry":
-            self._unsent[kind] = self._unsent.get(kind, 0) + 1
+        with self._tx_lock:  # the watch thread offers too
+            try:
+                frame = self.codec.pack(msg)
+            except FrameError:
+                self._unsent["unpackable"] = self._unsent.get("unpackable", 0) + 1
+                return
+            if not self._outbox.offer(key, frame) and kind != "telemetry":
+                self._unsent[kind] = self._unsent.get(kind, 0) + 1
 
     def _statustext(self, key: str, severity: int, text: str, kind: str) -> None:
-        self._chunk_id = self._chunk_id % 0xFFFF + 1
-        for msg in statustext_chunks(severity, text, chunk_id=self._chunk_id):
+        with self._tx_lock:
+            self._chunk_id = self._chunk_id % 0xFFFF + 1
+            chunk_id = self._chunk_id
+        for msg in statustext_chunks(severity, text, chunk_id=chunk_id):
             self._offer(key, msg, kind)
 
     def _publish_events(self) -> None:
@@ -431,27 +484,27 @@ class LinkService:
 
     # receiving
 
-    def _serve_inbox(self, now: float) -> None:
-        for what, data, appeared in drain(self._inbox):
-            if what == "presence":
-                assert isinstance(data, str)
-                self._presence(data, appeared, now)
-            else:
-                assert isinstance(data, bytes)
-                for msg in self.codec.parse(data):
-                    try:
-                        self._dispatch(msg, now)
-                    except (QddError, ValueError, TypeError, OverflowError) as exc:
-                        self._counts["bad_requests"] += 1  # a trust boundary: carry on
-                        self._say(f"link: {msg.get_type()} not handled: {exc}")
+    def _serve_inbox(self, now: float) -> bool:
+        """Parse and handle up to SERVE_BATCH payloads; True if more are waiting."""
+        for _ in range(SERVE_BATCH):
+            try:
+                data, who, arrived = self._inbox.get_nowait()
+            except queue.Empty:
+                return False
+            for msg in self.codec.parse(data):
+                try:
+                    self._dispatch(msg, who, arrived)
+                except (QddError, ValueError, TypeError, OverflowError) as exc:
+                    self._counts["bad_requests"] += 1  # a trust boundary: carry on
+                    self._say(f"link: {msg.get_type()} not handled: {exc}")
+        return not self._inbox.empty()
 
-    def _dispatch(self, msg: Message, now: float) -> None:
+    def _dispatch(self, msg: Message, who: str, arrived: float) -> None:
         cfg = self.cfg
         if (msg.get_srcSystem(), msg.get_srcComponent()) == (cfg.system_id, cfg.component_id):
             self._counts["ignored"] += 1
         elif isinstance(msg, mav2.MAVLink_heartbeat_message):
-            self._heard = now
-            self._ever = True
+            self._heartbeat(who, arrived)
         elif isinstance(msg, mav2.MAVLink_command_long_message):
             self._command(msg)
         elif isinstance(msg, _PARAM_REQUESTS) and addressed_to(msg, cfg.system_id,
@@ -460,13 +513,16 @@ class LinkService:
         else:
             self._counts["ignored"] += 1
 
-    def _presence(self, key: str, appeared: bool, now: float) -> None:
-        if appeared:
-            self._operators.add(key)
-            self._heard = max(self._heard, now)  # one timeout to start beating
-            self._ever = True
-        else:
-            self._operators.discard(key)
+    def _heartbeat(self, who: str, arrived: float) -> None:
+        """A valid heartbeat (the codec refused unsigned ones when signing is on) from the
+        operator ``who`` names; one that names nobody backs no token."""
+        if not who:
+            self._counts["anonymous_heartbeats"] += 1
+            return
+        with self._op_lock:
+            if len(self._heard_by) < PRESENCE_CAPACITY or who in self._heard_by:
+                self._heard_by[who] = max(self._heard_by.get(who, -math.inf), arrived)
+        self._watch_wake.set()
 
     # commands
 
@@ -567,13 +623,41 @@ class LinkService:
 
     # operators
 
-    def _watch_link(self, now: float) -> None:
-        if not self._ever:
+    def _watch(self) -> None:
+        """The link watch thread: presence changes and heartbeat ages, nothing else, so
+        no amount of inbound traffic can delay the link-loss decision."""
+        try:
+            while not self._stop.is_set():
+                self._watch_once(self._mono())
+                self._watch_wake.wait(WATCH_PERIOD_S)
+                self._watch_wake.clear()
+        except BaseException as exc:  # reported by flush(); the link is then lost
+            self._fail(exc)
+
+    def _watch_once(self, now: float) -> None:
+        for key, appeared in drain(self._presence_q):
+            name = _token_name(key)
+            with self._op_lock:
+                if appeared:
+                    self._tokens.add(key)
+                else:
+                    self._tokens.discard(key)
+                    self._heard_by.pop(name, None)  # back again: it must beat anew
+        with self._op_lock:
+            heard = {key: self._heard_by[_token_name(key)] for key in self._tokens
+                     if _token_name(key) in self._heard_by}
+        self._operators = tuple(sorted(heard))
+        if heard:
+            self._ever = True
+        last = max(heard.values(), default=-math.inf)
+        if self._error is not None:
+            ok, why = False, f"the link service failed: {self._error!r}"
+        elif not self._ever:
             ok, why = not self.cfg.require_operator, "no operator has connected yet"
-        elif not self._operators:
+        elif not heard:
             ok, why = False, "no operator present"
-        elif now - self._heard > self._timeout_s:
-            ok, why = False, f"no operator heartbeat for {now - self._heard:.1f} s"
+        elif now - last > self._timeout_s:
+            ok, why = False, f"no operator heartbeat for {now - last:.1f} s"
         else:
             ok, why = True, ""
         if ok == self.link_ok:
@@ -587,7 +671,24 @@ class LinkService:
             self._counts["link_losses"] += 1
             text, severity = f"operator link lost: {why}", mav2.MAV_SEVERITY_WARNING
         self._say(f"link: {text}")
-        self._statustext(self.keys.events, severity, text, "events")
+        if self._outbox is not None:
+            self._statustext(self.keys.events, severity, text, "events")
+
+
+def _token_name(key: str) -> str:
+    """The operator name in ``qdd/operator/<name>/presence``."""
+    parts = key.split("/")
+    return parts[2] if len(parts) == 4 else key
+
+
+def _operator_named(attachment: zenoh.ZBytes | None) -> str:
+    """The operator a sample's attachment names ("" for none, or not a valid name)."""
+    if attachment is None or len(attachment) > MAX_OPERATOR_NAME:
+        return ""
+    try:
+        return validate_chunk(attachment.to_bytes().decode("ascii"), key="attachment")
+    except (UnicodeDecodeError, QddError):
+        return ""
 
 
 __all__ = ["LinkService", "LinkServiceConfig", "LinkServiceStats"]
