@@ -58,6 +58,7 @@ class LinkOptions:
     profile: str
     signing_key: str | None
     name: str | None
+    system_id: int = 1
 
     def link_config(self) -> LinkConfig:
         return LinkConfig(enabled=True, mode=self.mode,  # type: ignore[arg-type]
@@ -75,8 +76,13 @@ def _link_options(f: Any) -> Any:
     f = click.option("--name", "operator_name",
                      help="Operator name, for the presence token qdd/operator/NAME/presence "
                           "(default: per command).")(f)
+    f = click.option("--system-id", type=click.IntRange(1, 255), default=1, show_default=True,
+                     help="The appliance's MAVLink system id (its link.system_id); with "
+                          "--signing-key it is part of the device's own signing key.")(f)
     f = click.option("--signing-key", type=click.Path(dir_okay=False),
-                     help="MAVLink 2 signing key file (32 bytes or 64 hex digits).")(f)
+                     help="MAVLink 2 signing key file (32 bytes or 64 hex digits): the "
+                          "shared secret; each device signs with a key of its own derived "
+                          "from it, its name and its system id.")(f)
     f = click.option("--profile", type=click.Choice(["normal", "high-latency"]),
                      default="normal", show_default=True, help="zenoh timeouts and lease.")(f)
     f = click.option("--mode", type=click.Choice(["peer", "client"]), default="peer",
@@ -88,7 +94,7 @@ def _link_options(f: Any) -> Any:
 
 def _options(kw: dict[str, Any]) -> LinkOptions:
     return LinkOptions(tuple(kw.pop("connect")), kw.pop("mode"), kw.pop("profile"),
-                       kw.pop("signing_key"), kw.pop("operator_name"))
+                       kw.pop("signing_key"), kw.pop("operator_name"), kw.pop("system_id"))
 
 
 def _open(opts: LinkOptions, *, passive: bool, name: str = "") -> Operator:
@@ -101,7 +107,7 @@ def _open(opts: LinkOptions, *, passive: bool, name: str = "") -> Operator:
         signing = None if opts.signing_key is None else \
             load_signing_key(opts.signing_key, link_id=random.randint(1, 255))
         return Operator(opts.link_config(), name=opts.name or name or f"qdd-{os.getpid()}",
-                        signing=signing, passive=passive)
+                        signing=signing, passive=passive, device_system_id=opts.system_id)
     except LinkSessionError as exc:
         _fail(str(exc), EXIT_LINK)
     except (ConfigError, SignatureError) as exc:
@@ -371,7 +377,8 @@ def bridge_udp(hostport: str, device: str, duration: float | None, **kw: Any) ->
     # present (token) but silent: the ground station's own heartbeats go through the bridge
     op = _open(opts, passive=False, name=f"bridge-{device}")
     try:
-        with UdpBridge(op.session, device, host, port, operator=op.name) as br, _stop_on_signals() as stop:
+        with UdpBridge(op.session, device, host, port, operator=op.name) as br, \
+                _stop_on_signals() as stop:
             click.echo(f"bridging {device} <-> udp {br.peer_address[0]}:{br.peer_address[1]} "
                        f"(from {br.local_address[0]}:{br.local_address[1]})", err=True)
             stop.wait(duration)

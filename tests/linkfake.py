@@ -75,6 +75,8 @@ class FakeAppliance:
         self.drop_acks = 0
         self.drop_list_indices: set[int] = set()
         self.mute = False
+        if signing is not None:  # the device's own key, as the real appliance's
+            signing = signing.for_device(device, SYSID)
         self._signing = signing
         self._tx = MavCodec(SYSID, COMPID, signing=signing,
                             clock=time.time if signing else None)

@@ -29,7 +29,7 @@ from qdd_appliance.appliance import Appliance
 from qdd_appliance.errors import ConfigError
 from qdd_appliance.link import keys
 from qdd_appliance.link.dialect import qdd
-from qdd_appliance.link.frames import MavCodec, SigningConfig, command_long
+from qdd_appliance.link.frames import MavCodec, SigningConfig, command_long, device_key
 from qdd_appliance.link.service import LinkService, LinkServiceConfig
 from qdd_appliance.link.session import LinkConfig, open_session
 from qdd_appliance.safety.states import State
@@ -64,10 +64,13 @@ class Text:
 class Operator:
     """A far end in its own zenoh session: presence, heartbeats, commands, a decoder."""
 
-    def __init__(self, endpoint: str, device: str, *, name: str = "tester") -> None:
+    def __init__(self, endpoint: str, device: str, *, name: str = "tester",
+                 signed: bool = True) -> None:
+        self.signed = signed  # the appliance signs what it sends: check its signatures
         self.keys = keys.device_keys(device)
         self.session = open_session(LinkConfig(connect=(endpoint,)))
-        self.codec = MavCodec(255, 190, signing=SigningConfig(KEY, link_id=1),
+        self.key = device_key(KEY, device, US[0])  # the device's own signing key
+        self.codec = MavCodec(255, 190, signing=SigningConfig(self.key, link_id=1),
                               clock=time.time)
         self._lock = threading.Lock()
         self._cond = threading.Condition()
@@ -108,7 +111,8 @@ class Operator:
             parser = self._parsers.get(key)
             if parser is None:
                 parser = self._parsers[key] = qdd.MAVLink(None)
-                parser.signing.secret_key = KEY  # pymavlink checks our signatures
+                if self.signed:
+                    parser.signing.secret_key = self.key  # pymavlink checks signatures
                 parser.robust_parsing = True
             for m in parser.parse_buffer(sample.payload.to_bytes()) or []:
                 if m.get_type() != "BAD_DATA":
@@ -226,8 +230,8 @@ RigFactory = Callable[..., Rig]
 def make_rig(tmp_path: Path) -> Iterator[RigFactory]:
     made: list[Rig] = []
 
-    def make(operator: bool = True, **changes: Any) -> Rig:
-        device = f"t{uuid.uuid4().hex[:12]}"
+    def make(operator: bool = True, device: str | None = None, **changes: Any) -> Rig:
+        device = device or f"t{uuid.uuid4().hex[:12]}"
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         params_path = tmp_path / f"{device}.toml"
         cfg = LinkServiceConfig(**{
@@ -237,7 +241,8 @@ def make_rig(tmp_path: Path) -> Iterator[RigFactory]:
         service = LinkService(LinkConfig(device=device, listen=(endpoint,)), cfg)
         service.attach(app)
         running = run_paced(app, buses, service.on_tick)
-        op = Operator(endpoint, device) if operator else None
+        op = Operator(endpoint, device, signed=cfg.signing_key is not None) \
+            if operator else None
         rig = Rig(app, service, running, op, params_path)
         made.append(rig)
         if op is not None:  # both directions are up, and the service sees the operator

@@ -45,7 +45,10 @@ copy would be refused as expired anyway), so within ``memory`` entries exactly-o
 holds for every command with an expiry; beyond that the oldest answers are
 forgotten and counted (``forgotten_early``). Expiry-less emergency stops are kept
 ``retain_s``. At most ``memory`` commands may wait for the loop at once; more are
-TEMPORARILY_REJECTED (``QDD_CMD_REASON_BUSY``).
+TEMPORARILY_REJECTED (``QDD_CMD_REASON_BUSY``). The memory survives a restart:
+:meth:`CommandGate.remembered` and :meth:`CommandGate.restore` (the link service keeps
+it in its replay state file); a command that was still running is restored as FAILED
+("outcome unknown"), so a copy of it is never executed a second time.
 
 Results: ACCEPTED; DENIED with a ``QDD_CMD_REASON`` in ``progress`` (the loop's
 refusals are classified by command: ``set_force`` RANGE, ``reset`` FAULT when the
@@ -257,6 +260,8 @@ class CommandGate:
         self._answers: OrderedDict[CommandKey, _Answer] = OrderedDict()
         self._pending: dict[int, _Pending] = {}
         self._token = 0
+        #: counts changes of the remembered answers (the replay state saves on a change)
+        self.changes = 0
 
     @property
     def pending(self) -> int:
@@ -366,6 +371,7 @@ class CommandGate:
                       ack.target_component, f"late: {ack.text}" if ack.text else "late")
         if p.key is not None:
             self._answers[p.key] = _Answer(ack, p.keep_until)
+            self.changes += 1
         self.last = (ack.command, ack.request_id, ack.result)
         return ack
 
@@ -382,6 +388,7 @@ class CommandGate:
                                 f"not executed within {timeout_s:g} s: is the loop running?")
                 if p.key is not None:
                     self._answers[p.key] = _Answer(ack, p.keep_until)
+                    self.changes += 1
                 out.append(ack)
         return out
 
@@ -394,6 +401,28 @@ class CommandGate:
         return out
 
     # -- memory ------------------------------------------------------------------------
+
+    def remembered(self, now: float) -> list[tuple[CommandKey, float, Ack | None]]:
+        """Every remembered command: (key, keep until (Unix s), its ACK or None while it
+        runs), oldest first; what :meth:`restore` takes back after a restart."""
+        self._prune(now)
+        return [(k, a.keep_until, a.ack) for k, a in self._answers.items()]
+
+    def restore(self, entries: list[tuple[CommandKey, float, Ack | None]],
+                now: float) -> None:
+        """Remember ``entries`` (from :meth:`remembered` before a restart); one that was
+        still running is answered FAILED from now on: it may have run, so it never
+        runs again."""
+        for key, keep_until, ack in entries:
+            if keep_until < now or key in self._answers:
+                continue
+            if ack is None:
+                template = Ack(key[3], mav2.MAV_RESULT_FAILED, mav2.QDD_CMD_REASON_NONE,
+                               key[2], key[0], key[1])
+                ack = self._ack(template, mav2.MAV_RESULT_FAILED, mav2.QDD_CMD_REASON_NONE,
+                                "outcome unknown: the appliance restarted before answering")
+            self._answers[key] = _Answer(ack, keep_until)
+        self._prune(now)
 
     def _ack(self, template: Ack, result: int, reason: int, why: str) -> Ack:
         verb = {mav2.MAV_RESULT_ACCEPTED: "accepted", mav2.MAV_RESULT_DENIED: "refused",
@@ -410,6 +439,7 @@ class CommandGate:
             return
         self._answers[key] = answer
         self._answers.move_to_end(key)
+        self.changes += 1
         self._prune(now)
 
     def _prune(self, now: float) -> None:

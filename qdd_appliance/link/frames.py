@@ -10,7 +10,12 @@ clock of its own.
   the link id and a timestamp from the injected wall clock (10 us units since
   2015-01-01 UTC); incoming frames must be signed with the same key, not be
   older than ``max_age_s`` against that clock, and carry a timestamp newer than
-  the last accepted one of their ``(sysid, compid, link id)`` stream.
+  the last accepted one of their ``(sysid, compid, link id)`` stream. The key on
+  the wire is the device's own (:func:`device_key`: the shared secret, the device
+  name and the appliance's system id), so a frame signed for one device is a bad
+  signature at any other; the stream table can be saved and restored
+  (:meth:`MavCodec.streams`, :meth:`MavCodec.restore_streams`) so that a restart
+  does not forget it.
 - Builders for HEARTBEAT, STATUSTEXT (split into chunks when long),
   COMMAND_ACK, COMMAND_LONG with our request id and expiry, QDD_EVENT and the
   saturating QDD_HIGH_LATENCY.
@@ -91,6 +96,19 @@ def boot_us(t_s: float) -> int:
 
 # -- signing and counters -------------------------------------------------------------------
 
+_DEVICE_KEY_LABEL = b"qdd-appliance link device key v1\x00"
+
+
+def device_key(secret: bytes, device: str, system_id: int) -> bytes:
+    """The signing key of one device: SHA-256 over a label, the shared ``secret``, the
+    device name (``link.device``) and the appliance's MAVLink system id. Operators
+    derive it from the same three; a frame signed for ``bed-2`` fails at ``qdd``."""
+    if not 1 <= system_id <= 255:
+        raise SignatureError(f"system id {system_id} is not in 1..255")
+    return hashlib.sha256(_DEVICE_KEY_LABEL + secret + device.encode("utf-8") + b"\x00"
+                          + bytes((system_id,))).digest()
+
+
 @dataclass(frozen=True, slots=True)
 class SigningConfig:
     """A MAVLink 2 signing key, the link id we sign with, and the age limit for frames."""
@@ -111,6 +129,11 @@ class SigningConfig:
     def __repr__(self) -> str:  # never print the key
         return f"SigningConfig(secret_key=<32 bytes>, link_id={self.link_id}, " \
                f"max_age_s={self.max_age_s})"
+
+    def for_device(self, device: str, system_id: int) -> SigningConfig:
+        """The same settings with the device's own key (:func:`device_key`)."""
+        return SigningConfig(device_key(self.secret_key, device, system_id),
+                             link_id=self.link_id, max_age_s=self.max_age_s)
 
 
 @dataclass(slots=True)
@@ -164,6 +187,9 @@ class MavCodec:
         self._signing = signing
         self._clock = clock
         self._stream_ts: dict[tuple[int, int, int], int] = {}
+        self._floor = -1  # signed frames at or before this timestamp are refused
+        #: counts accepted signed frames: the stream table changed when it moved
+        self.stream_changes = 0
         self._last_seq: dict[tuple[int, int], int] = {}
         if signing is not None:
             self.mav.signing.secret_key = signing.secret_key
@@ -173,6 +199,25 @@ class MavCodec:
     @property
     def signing(self) -> SigningConfig | None:
         return self._signing
+
+    def streams(self) -> dict[tuple[int, int, int], int]:
+        """The last accepted timestamp of every signed stream not yet past ``max_age_s``
+        (older ones are refused as too old anyway)."""
+        if self._signing is None or self._clock is None:
+            return {}
+        oldest = signing_timestamp(self._clock()) - int(
+            self._signing.max_age_s * SIGNING_TICKS_PER_S)
+        return {k: ts for k, ts in self._stream_ts.items() if ts >= oldest}
+
+    def restore_streams(self, streams: dict[tuple[int, int, int], int]) -> None:
+        """Take back a saved stream table (each stream keeps the newer timestamp)."""
+        for k, ts in streams.items():
+            self._stream_ts[k] = max(ts, self._stream_ts.get(k, -1))
+
+    def refuse_signed_before(self, unix_s: float) -> None:
+        """Refuse, as replays, frames signed at or before ``unix_s`` on every stream
+        (after a restart whose saved stream table was lost)."""
+        self._floor = max(self._floor, signing_timestamp(unix_s))
 
     def pack(self, msg: Message) -> bytes:
         """The frame for ``msg``; advances this sender's ``seq`` (pymavlink's ``pack`` does not)."""
@@ -272,9 +317,10 @@ class MavCodec:
             return "too_old"
         stream = (sysid, compid, link_id)
         last = self._stream_ts.get(stream)
-        if last is not None and ts <= last:
+        if (last is not None and ts <= last) or ts <= self._floor:
             return "replayed"
         self._stream_ts[stream] = ts
+        self.stream_changes += 1
         # pymavlink re-checks in decode() against its own stream table, which only
         # ever sees frames accepted here; keep its "new stream" reference at our clock.
         self.mav.signing.timestamp = max(self.mav.signing.timestamp, now)
@@ -499,7 +545,8 @@ def high_latency(t_s: float, *, state: int, fault_flags: int, force_setpoint: fl
 __all__ = [
     "DEFAULT_MAX_AGE_S", "EXPIRY_SPLIT_S", "EXPIRY_STEP_S", "SIGNING_EPOCH_UNIX",
     "LinkCounters", "MavCodec", "Message", "SigningConfig", "boot_ms", "boot_us",
-    "command_ack", "command_long", "decode_expiry", "decode_request_id", "encode_expiry",
+    "command_ack", "command_long", "decode_expiry", "decode_request_id", "device_key",
+    "encode_expiry",
     "event", "heartbeat", "high_latency", "signing_timestamp", "statustext",
     "statustext_chunks", "text_of",
 ]

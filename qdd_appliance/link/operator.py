@@ -24,9 +24,12 @@ Requests, one at a time per device (a lock), each answered on ``qdd/<dev>/ack``:
   the PARAM_VALUE echo (a refusal echoes the old value) and the STATUSTEXT.
 
 Commands, parameter requests and heartbeats are signed when a
-:class:`SigningConfig` is given; two processes that share MAVLink ids must sign
-with different link ids, or the appliance takes one's frames for replays of the
-other's. Time is injected: ``clock`` (Unix s: expiry, signing), ``monotonic`` (waits).
+:class:`SigningConfig` is given, with each device's own key
+(:meth:`SigningConfig.for_device`: the shared secret, the device name and the
+appliance's system id ``device_system_id``, 1 unless its ``link.system_id`` says
+otherwise); two processes that share MAVLink ids must sign with different link ids,
+or the appliance takes one's frames for replays of the other's. Time is injected:
+``clock`` (Unix s: expiry, signing), ``monotonic`` (waits).
 :meth:`Operator.monitor` returns a :class:`~qdd_appliance.link.monitor.Monitor`.
 """
 
@@ -141,7 +144,8 @@ class Operator:
                  clock: Callable[[], float] = time.time,
                  monotonic: Callable[[], float] = time.monotonic,
                  heartbeat_period_s: float = HEARTBEAT_PERIOD_S,
-                 request_ids: Callable[[], int] | None = None) -> None:
+                 request_ids: Callable[[], int] | None = None,
+                 device_system_id: int = 1) -> None:
         keys.validate_chunk(name, key="link.operator")
         self.name = name
         self.passive = passive
@@ -154,6 +158,7 @@ class Operator:
         #: present only while its token exists and its own heartbeats arrive
         self._attachment = name.encode()
         self._signing = signing
+        self._device_system_id = device_system_id
         self._links: dict[str, _DeviceLink] = {}
         self._links_lock = threading.Lock()
         self._stop = threading.Event()
@@ -202,8 +207,10 @@ class Operator:
             dl = self._links.get(device)
             if dl is None:
                 try:
-                    tx = MavCodec(*self._ids, signing=self._signing,
-                                  clock=self._clock if self._signing is not None else None)
+                    signing = None if self._signing is None else \
+                        self._signing.for_device(device, self._device_system_id)
+                    tx = MavCodec(*self._ids, signing=signing,
+                                  clock=self._clock if signing is not None else None)
                     dl = self._links[device] = _DeviceLink(self.session, device, tx)
                 except zenoh.ZError as exc:
                     raise LinkError(f"cannot declare the keys of {device!r}: {exc}") from exc

@@ -32,9 +32,7 @@ from __future__ import annotations
 
 import contextlib
 import math
-import os
 import struct
-import tempfile
 import tomllib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, fields
@@ -43,6 +41,7 @@ from pathlib import Path
 from ..errors import LinkError
 from ..safety.limits import BOUNDS as SAFETY_BOUNDS
 from ..safety.limits import SafetyConfig
+from .atomicfile import temporaries, write_atomically
 from .dialect import qdd as mav2
 
 PARAM_ID_LEN = 16
@@ -273,47 +272,13 @@ class ParamStore:
         return "\n".join(lines) + "\n"
 
     def _temporaries(self) -> list[Path]:
-        try:
-            return sorted(self.path.parent.glob(f".{self.path.name}.*.tmp"))
-        except OSError:
-            return []
+        return temporaries(self.path)
 
     def _write(self, values: Mapping[str, float]) -> None:
-        directory = self.path.parent
-        for stale in self._temporaries():
-            with contextlib.suppress(OSError):
-                stale.unlink()
-        tmp = ""
         try:
-            directory.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp",
-                                       dir=directory)
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                f.write(self.render(values))
-                f.flush()
-                os.fchmod(f.fileno(), 0o644)
-                os.fsync(f.fileno())
-            os.replace(tmp, self.path)
-            tmp = ""
-            _fsync_dir(directory)
+            write_atomically(self.path, self.render(values))
         except OSError as exc:
             raise ParamStoreError(f"cannot save parameters to {self.path}: {exc}") from exc
-        finally:
-            if tmp:
-                with contextlib.suppress(OSError):
-                    os.unlink(tmp)
-
-
-def _fsync_dir(directory: Path) -> None:
-    """Make the rename durable (POSIX); a no-op where directories cannot be opened."""
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:  # pragma: no cover - e.g. Windows
-        return
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 __all__ = ["INTEGER_KEYS", "PARAM_IDS", "PARAM_ID_LEN", "PARAM_TYPE", "ParamEntry",

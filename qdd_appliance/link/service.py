@@ -85,6 +85,7 @@ from .params import (
     ParamTable,
     addressed_to,
 )
+from .replay import ReplayStateError, ReplayStore
 from .service_config import LinkServiceConfig
 from .session import LinkConfig, open_session
 
@@ -101,6 +102,9 @@ SERVE_BATCH = 32
 #: An operator name in a sample's attachment is one key chunk of at most this many bytes.
 MAX_OPERATOR_NAME = 64
 PRESENCE_CAPACITY = 4096
+#: Signing timestamps alone (heartbeats) are saved at most this often; a change of the
+#: command memory is saved at once, and a new command before it is executed.
+REPLAY_SAVE_PERIOD_S = 1.0
 TELEMETRY_FILL = 0.75  # telemetry is offered only while the outbox is below this fill
 INBOX_CAPACITY = 1024
 CLOSE_DRAIN_S = 0.5  # close() lets the outbox publish what is queued for this long
@@ -148,6 +152,8 @@ class LinkServiceStats:
     bad_requests: int  # received messages that could not be handled (each reported)
     params_saved: int
     param_save_errors: int
+    replay_saves: int  # replay state files written
+    replay_save_errors: int
     codec: LinkCounters
     gate: GateCounters
     outbox: OutboxStats | None
@@ -170,6 +176,10 @@ class LinkService:
         self.gate = CommandGate(cfg.system_id, cfg.component_id, memory=cfg.command_memory,
                                 max_ahead_s=cfg.max_command_ahead_s)
         self.store = ParamStore(cfg.params_path) if cfg.params_path else None
+        replay_path = cfg.replay_path()
+        self.replay = ReplayStore(replay_path) if replay_path else None
+        self._replay_marks = (0, 0)  # (gate.changes, codec.stream_changes) last saved
+        self._replay_saved = -math.inf
         self.codec = MavCodec(cfg.system_id, cfg.component_id)  # replaced in start()
         self.table: ParamTable | None = None
         self._app: Appliance | None = None
@@ -211,7 +221,8 @@ class LinkService:
         self._counts = {"samples_dropped": 0, "events_dropped": 0, "telemetry_skipped": 0,
                         "inbox_dropped": 0, "ignored": 0, "bad_requests": 0, "link_losses": 0,
                         "params_saved": 0, "param_save_errors": 0, "oversized": 0,
-                        "presence_dropped": 0, "anonymous_heartbeats": 0}
+                        "presence_dropped": 0, "anonymous_heartbeats": 0,
+                        "replay_saves": 0, "replay_save_errors": 0}
         self._unsent: dict[str, int] = {}
 
     # -- lifecycle (main thread) -----------------------------------------------------------
@@ -223,8 +234,12 @@ class LinkService:
             raise LinkError("the link service is closed; make a new one")
         if self._started:
             return
+        signing = self.cfg.signing()
+        if signing is not None:  # this device's own key: frames for another fail here
+            signing = signing.for_device(self.link.device, self.cfg.system_id)
         self.codec = MavCodec(self.cfg.system_id, self.cfg.component_id,
-                              signing=self.cfg.signing(), clock=self._wall)
+                              signing=signing, clock=self._wall)
+        self._restore_replay(signing is not None)
         if self.store is not None:
             self.store.load()
             for problem in self.store.problems:
@@ -319,7 +334,8 @@ class LinkService:
             presence_dropped=c["presence_dropped"],
             ignored=c["ignored"], bad_requests=c["bad_requests"],
             params_saved=c["params_saved"],
-            param_save_errors=c["param_save_errors"], codec=replace(self.codec.counters),
+            param_save_errors=c["param_save_errors"], replay_saves=c["replay_saves"],
+            replay_save_errors=c["replay_save_errors"], codec=replace(self.codec.counters),
             gate=replace(self.gate.counters, refused=dict(self.gate.counters.refused)),
             outbox=self._outbox.stats() if self._outbox is not None else None,
             error=repr(self._error) if self._error is not None else "")
@@ -395,6 +411,7 @@ class LinkService:
             self._cycle(self._mono())
             for ack in self.gate.abandon():
                 self._send_ack(ack)
+            self._keep_replay(self._mono(), urgent=True)
         except BaseException as exc:  # reported by flush(); the link is then lost
             self._fail(exc)
 
@@ -413,6 +430,7 @@ class LinkService:
         self._publish_samples()
         for ack in self.gate.overdue(self._wall(), self.cfg.command_timeout_s):
             self._send_ack(ack)
+        self._keep_replay(now)
 
     # publishing
 
@@ -533,6 +551,7 @@ class LinkService:
         if decision.ack is not None:
             self._send_ack(decision.ack)
         elif decision.step is not None:
+            self._keep_replay(self._mono(), urgent=True)  # remembered before it runs
             self._submit(decision.token, decision.step)
 
     def _submit(self, token: int, step: Step) -> None:
@@ -557,6 +576,7 @@ class LinkService:
                 if isinstance(nxt, Step):
                     self._submit(reply.token, nxt)
                 elif nxt is not None:
+                    self._keep_replay(self._mono(), urgent=True)  # saved, then answered
                     self._send_ack(nxt)
             else:
                 self._param_answer(reply)
@@ -620,6 +640,46 @@ class LinkService:
             self._say(f"link: {exc}")
         else:
             self._counts["params_saved"] += 1
+
+    # replay state
+
+    def _restore_replay(self, signed: bool) -> None:
+        if self.replay is None:
+            if signed:
+                self._say("link: the replay state is not kept (no link.replay_state_path "
+                          "or link.params_path): a restart forgets signing timestamps and "
+                          "answered commands")
+            return
+        loaded = self.replay.load()
+        for problem in self.replay.problems:
+            self._say(f"link: replay state: {problem}")
+        if self.replay.lost:  # nothing signed before now can be told from a replay
+            self.codec.refuse_signed_before(self._wall())
+        self.codec.restore_streams(loaded.streams)
+        self.gate.restore(loaded.remembered, self._wall())
+        self._replay_marks = (self.gate.changes, self.codec.stream_changes)
+
+    def _keep_replay(self, now: float, *, urgent: bool = False) -> None:
+        """Save the replay state if it changed: at once for the command memory (or
+        ``urgent``), at most every REPLAY_SAVE_PERIOD_S for signing timestamps alone."""
+        if self.replay is None:
+            return
+        marks = (self.gate.changes, self.codec.stream_changes)
+        if marks == self._replay_marks:
+            return
+        if (not urgent and marks[0] == self._replay_marks[0]
+                and now - self._replay_saved < REPLAY_SAVE_PERIOD_S):
+            return
+        self._replay_saved = now
+        wall = self._wall()
+        try:
+            self.replay.save(self.codec.streams(), self.gate.remembered(wall), saved_at=wall)
+        except ReplayStateError as exc:
+            self._counts["replay_save_errors"] += 1
+            self._say(f"link: {exc}")
+            return
+        self._counts["replay_saves"] += 1
+        self._replay_marks = marks
 
     # operators
 

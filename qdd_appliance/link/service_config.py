@@ -42,6 +42,9 @@ class LinkServiceConfig:
     signing_link_id: int = 0
     signing_max_age_s: float = DEFAULT_MAX_AGE_S
     params_path: str | None = None  # the persisted parameter store (TOML); None: none
+    #: signing timestamps and answered request ids, kept across restarts (JSON); None:
+    #: beside params_path (``<stem>.replay.json``), or not kept without one
+    replay_state_path: str | None = None
 
     def __post_init__(self) -> None:
         for name in ("system_id", "component_id"):
@@ -67,7 +70,7 @@ class LinkServiceConfig:
         if self.signing_key is not None and not (
                 isinstance(self.signing_key, str) and _HEX_KEY.fullmatch(self.signing_key)):
             raise ConfigError("must be 64 hex digits (a 32-byte key)", key="link.signing_key")
-        for name in ("signing_key_file", "params_path"):
+        for name in ("signing_key_file", "params_path", "replay_state_path"):
             value = getattr(self, name)
             if value is not None and (not isinstance(value, str) or not value.strip()):
                 raise ConfigError(f"must be a path, got {value!r}", key=f"link.{name}")
@@ -77,6 +80,15 @@ class LinkServiceConfig:
         if profile == "high-latency":
             return self.operator_timeout_high_latency_s
         return self.operator_timeout_s
+
+    def replay_path(self) -> str | None:
+        """Where the replay state is kept (:mod:`.replay`); None: nowhere."""
+        if self.replay_state_path:
+            return self.replay_state_path
+        if not self.params_path:
+            return None
+        p = Path(self.params_path)
+        return str(p.with_name(f"{p.stem}.replay.json"))
 
     def signing(self) -> SigningConfig | None:
         """The signing configuration, reading the key file if one is named; None when
@@ -98,7 +110,7 @@ class LinkServiceConfig:
         return (f"LinkServiceConfig(system_id={self.system_id}, component_id="
                 f"{self.component_id}, probe_rate_hz={self.probe_rate_hz}, signing_key="
                 f"{shown}, signing_key_file={self.signing_key_file!r}, params_path="
-                f"{self.params_path!r}, ...)")
+                f"{self.params_path!r}, replay_state_path={self.replay_state_path!r}, ...)")
 
 
 def _read_key(path: str) -> bytes:
