@@ -554,3 +554,16 @@ def test_counters_rejected_sums_the_reasons() -> None:
                      unsigned=4)
     assert c.rejected() == 7
 
+
+
+def test_the_text_joiner_reassembles_chunks_in_any_order() -> None:
+    text = "é" + "reason " * 40  # 281 bytes: six chunks, one character split-safe
+    chunks = frames.statustext_chunks(4, text, chunk_id=9, max_chunks=256)
+    codec = frames.MavCodec(1, 25)
+    tx = frames.MavCodec(1, 25)
+    msgs = [m for c in chunks for m in codec.parse(tx.pack(c))]
+    joiner = frames.TextJoiner()
+    order = [msgs[1], msgs[0], *msgs[2:]]
+    got = [joiner.add(m) for m in order]
+    assert got[:-1] == [None] * (len(order) - 1) and got[-1] == text
+    assert joiner.add(codec.parse(tx.pack(frames.statustext(6, "short")))[0]) == "short"

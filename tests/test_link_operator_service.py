@@ -7,6 +7,7 @@ whole module; the test that arms runs last.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -99,6 +100,27 @@ def test_a_refused_command_and_a_repeated_request_id(rig: Rig) -> None:
         again = dup.send_command(rig.device, "set-force", 7.0, timeout=2.0)  # same id
     assert first.accepted and again.accepted and again.request_id == 4242
     assert rig.app.setpoint_n == 6.0  # the repeat was answered, not executed
+
+
+def _verdict_reason(app: Appliance, command: str, value: float) -> str:
+    """The appliance's own reason for refusing ``command`` (asked in-process)."""
+    got: list[str] = []
+    done = threading.Event()
+    app.submit(command, value, reply=lambda v: (got.append(v.reason), done.set()))
+    assert done.wait(WAIT_S)
+    return got[0]
+
+
+def test_a_long_refusal_reason_arrives_whole(rig: Rig, tmp_path: Path) -> None:
+    reason = _verdict_reason(rig.app, "set_force", 500.0)
+    assert len(reason) > 50  # more than one STATUSTEXT
+    res = rig.op.send_command(rig.device, "set-force", 500, timeout=2.0)
+    assert res.text == f"SET_FORCE #{res.request_id} refused: {reason}"
+    key = tmp_path / "link.key"
+    key.write_text(KEY.hex())
+    code, _, err = _cli(rig, "cmd", rig.device, "set-force", "500", "--signing-key",
+                        str(key), "--timeout", "2")
+    assert code == EXIT_REFUSED and f"refused: {reason}\n" in err
 
 
 def test_unsigned_commands_get_no_answer(rig: Rig) -> None:

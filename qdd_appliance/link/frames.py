@@ -430,6 +430,37 @@ def statustext_chunks(severity: int, text: str, *, chunk_id: int,
             for k, p in enumerate(pieces)]
 
 
+class TextJoiner:
+    """Whole texts from received STATUSTEXTs (the receiving side of
+    :func:`statustext_chunks`). ``id`` 0 is a text of its own; chunks that share a
+    non-zero ``id`` from one sender are joined in ``chunk_seq`` order, and the text is
+    complete with the chunk shorter than 50 bytes (its padding holds the null). At
+    most ``keep`` unfinished texts are held; the oldest is dropped first."""
+
+    def __init__(self, keep: int = 16) -> None:
+        self.keep = keep
+        self._parts: dict[tuple[int, int, int], dict[int, bytes]] = {}
+
+    def add(self, msg: mav2.MAVLink_statustext_message) -> str | None:
+        """The whole text ``msg`` completes, or None while more chunks are due."""
+        raw = getattr(msg, "_text_raw", None)
+        if not isinstance(raw, bytes | bytearray):
+            raw = str(msg.text).encode("utf-8")
+        piece = bytes(raw).split(b"\x00", 1)[0]
+        chunk_id = int(getattr(msg, "id", 0) or 0)
+        if chunk_id == 0:
+            return piece.decode("utf-8", errors="replace")
+        key = (msg.get_srcSystem(), msg.get_srcComponent(), chunk_id)
+        parts = self._parts.pop(key, {})
+        parts[int(getattr(msg, "chunk_seq", 0) or 0)] = piece
+        if len(piece) >= STATUSTEXT_LEN:  # more to come
+            self._parts[key] = parts
+            while len(self._parts) > self.keep:
+                del self._parts[next(iter(self._parts))]
+            return None
+        return b"".join(parts[k] for k in sorted(parts)).decode("utf-8", errors="replace")
+
+
 def command_ack(command: int, result: int, *, target_system: int, target_component: int,
                 progress: int = 0, result_param2: int = 0) -> mav2.MAVLink_command_ack_message:
     """COMMAND_ACK: ``result`` is a MAV_RESULT; ``progress`` a percentage when IN_PROGRESS,
@@ -544,7 +575,8 @@ def high_latency(t_s: float, *, state: int, fault_flags: int, force_setpoint: fl
 
 __all__ = [
     "DEFAULT_MAX_AGE_S", "EXPIRY_SPLIT_S", "EXPIRY_STEP_S", "SIGNING_EPOCH_UNIX",
-    "LinkCounters", "MavCodec", "Message", "SigningConfig", "boot_ms", "boot_us",
+    "LinkCounters", "MavCodec", "Message", "SigningConfig", "TextJoiner", "boot_ms",
+    "boot_us",
     "command_ack", "command_long", "decode_expiry", "decode_request_id", "device_key",
     "encode_expiry",
     "event", "heartbeat", "high_latency", "signing_timestamp", "statustext",

@@ -101,6 +101,7 @@ class _DeviceLink:
         self.tx_lock = threading.Lock()
         self.inbox: queue.Queue[bytes] = queue.Queue(4096)
         self.codec = MavCodec(OPERATOR_SYSTEM_ID, OPERATOR_COMPONENT_ID)  # parse only
+        self.joiner = frames.TextJoiner()  # long STATUSTEXTs come in chunks
         self.request_lock = threading.Lock()
         self.target = (0, 0)  # broadcast until the appliance's ids are seen
         self.publisher = session.declare_publisher(
@@ -128,6 +129,16 @@ class _DeviceLink:
         for m in msgs:
             self.target = (m.get_srcSystem(), m.get_srcComponent())
         return msgs
+
+    def text(self, m: Message, texts: list[str]) -> bool:
+        """Collect ``m`` into ``texts`` if it is (the last chunk of) a STATUSTEXT; True
+        when a whole text was added."""
+        if not isinstance(m, mav2.MAVLink_statustext_message):
+            return False
+        whole = self.joiner.add(m)
+        if whole is not None:
+            texts.append(whole)
+        return whole is not None
 
     def close(self) -> None:
         undeclare(self.subscriber)
@@ -301,7 +312,7 @@ class Operator:
             deadline = self._monotonic() + timeout
             while (rest := deadline - self._monotonic()) > 0:
                 for m in dl.next(rest):
-                    ack = self._ack_of(m, command, rid, texts)
+                    ack = self._ack_of(dl, m, command, rid, texts)
                     if ack is None:
                         continue
                     if ack.result in FINAL_RESULTS:
@@ -317,14 +328,11 @@ class Operator:
                              attempts, math.nan, in_progress)
 
     @staticmethod
-    def _ack_of(m: Message, command: int, rid: int,
+    def _ack_of(dl: _DeviceLink, m: Message, command: int, rid: int,
                 texts: list[str]) -> mav2.MAVLink_command_ack_message | None:
-        if isinstance(m, mav2.MAVLink_statustext_message):
-            texts.append(frames.text_of(m))
-        elif (isinstance(m, mav2.MAVLink_command_ack_message) and m.command == command
-              and m.result_param2 == rid):
-            return m
-        return None
+        if dl.text(m, texts) or not isinstance(m, mav2.MAVLink_command_ack_message):
+            return None
+        return m if m.command == command and m.result_param2 == rid else None
 
     def _await_text(self, dl: _DeviceLink, rid: int, texts: list[str]) -> None:
         deadline = self._monotonic() + REASON_GRACE_S
@@ -333,8 +341,7 @@ class Operator:
             if rest <= 0:
                 return
             for m in dl.next(rest):
-                if m.get_type() == "STATUSTEXT":
-                    texts.append(frames.text_of(m))
+                dl.text(m, texts)
 
     # -- parameters
 
@@ -445,9 +452,9 @@ class Operator:
         deadline = self._monotonic() + timeout
         while (rest := deadline - self._monotonic()) > 0:
             for m in dl.next(rest):
-                if isinstance(m, mav2.MAVLink_statustext_message):
-                    texts.append(frames.text_of(m))
-                elif isinstance(m, mav2.MAVLink_param_value_message) and \
+                if dl.text(m, texts):
+                    continue
+                if isinstance(m, mav2.MAVLink_param_value_message) and \
                         str(m.param_id) == name:
                     return self._param_of(dl.device, m)
         return None
@@ -455,8 +462,8 @@ class Operator:
     def _await_any_text(self, dl: _DeviceLink, texts: list[str]) -> None:
         deadline = self._monotonic() + REASON_GRACE_S
         while not texts and (rest := deadline - self._monotonic()) > 0:
-            texts.extend(frames.text_of(m) for m in dl.next(rest)
-                         if m.get_type() == "STATUSTEXT")
+            for m in dl.next(rest):
+                dl.text(m, texts)
 
 
 __all__ = ["OPERATOR_COMPONENT_ID", "OPERATOR_SYSTEM_ID", "Operator", "load_signing_key"]

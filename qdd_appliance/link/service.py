@@ -102,6 +102,8 @@ SERVE_BATCH = 32
 #: An operator name in a sample's attachment is one key chunk of at most this many bytes.
 MAX_OPERATOR_NAME = 64
 PRESENCE_CAPACITY = 4096
+#: A long text goes out whole, in up to this many STATUSTEXT chunks (MAVLink's limit).
+MAX_TEXT_CHUNKS = 256
 #: Signing timestamps alone (heartbeats) are saved at most this often; a change of the
 #: command memory is saved at once, and a new command before it is executed.
 REPLAY_SAVE_PERIOD_S = 1.0
@@ -454,7 +456,8 @@ class LinkService:
         with self._tx_lock:
             self._chunk_id = self._chunk_id % 0xFFFF + 1
             chunk_id = self._chunk_id
-        for msg in statustext_chunks(severity, text, chunk_id=chunk_id):
+        for msg in statustext_chunks(severity, text, chunk_id=chunk_id,
+                                     max_chunks=MAX_TEXT_CHUNKS):
             self._offer(key, msg, kind)
 
     def _publish_events(self) -> None:
