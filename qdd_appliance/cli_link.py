@@ -32,7 +32,14 @@ from .errors import ConfigError, LinkError, SignatureError
 from .link.bridge import UdpBridge, parse_hostport
 from .link.dialect import qdd as mav2
 from .link.operator import Operator, load_signing_key
-from .link.requests import COMMANDS, NoReply, ParamSetResult, ParamValue, command_params
+from .link.requests import (
+    COMMANDS,
+    NoReply,
+    ParamSetResult,
+    ParamValue,
+    UnknownParam,
+    command_params,
+)
 from .link.session import LinkConfig, LinkSessionError
 from .link.view import Views
 
@@ -41,13 +48,15 @@ DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 EXIT_OK = 0
 EXIT_USAGE = 2  # a bad option, endpoint, device name or signing key
 EXIT_LINK = 3  # the zenoh session cannot be opened
-EXIT_REFUSED = 4  # DENIED, TEMPORARILY_REJECTED, CANCELLED; a parameter set refused
+EXIT_REFUSED = 4  # DENIED, TEMPORARILY_REJECTED, CANCELLED; a parameter set refused, or
+#                   a parameter the appliance says it does not have
 EXIT_FAILED = 5  # FAILED or UNSUPPORTED
 EXIT_NO_ANSWER = 6  # no final ack after every retry; a device or parameter never answered
 
 EXIT_CODES_HELP = ("Exit codes: 0 accepted (or ok), 2 usage or configuration error, 3 the "
                    "zenoh session cannot be opened, 4 refused (DENIED, TEMPORARILY_REJECTED; "
-                   "a parameter set refused), 5 FAILED or UNSUPPORTED, 6 no answer (no final "
+                   "a parameter set refused, an unknown parameter), 5 FAILED or UNSUPPORTED, "
+                   "6 no answer (no final "
                    "ack after every retry, or the device never answered).")
 
 
@@ -307,7 +316,8 @@ def cmd(device: str, action: str, value: str | None, expiry: float, retries: int
 def param(device: str, action: str, name: str | None, value: float | None, timeout: float,
           retries: int, as_json: bool, **kw: Any) -> None:
     """The appliance's parameters (MAVLink parameter protocol): ``list``, ``get NAME``,
-    ``set NAME VALUE`` (exit 4 with the appliance's reason if it refuses)."""
+    ``set NAME VALUE`` (exit 4 with the appliance's reason if it refuses, or if it has
+    no parameter NAME)."""
     wants = {"list": (False, False), "get": (True, False), "set": (True, True)}[action]
     if (name is not None, value is not None) != wants:
         usage = {"list": "list", "get": "get NAME", "set": "set NAME VALUE"}[action]
@@ -324,6 +334,8 @@ def param(device: str, action: str, name: str | None, value: float | None, timeo
             assert name is not None and value is not None
             _print_set(op.param_set(device, name, value, timeout=timeout, retries=retries),
                        as_json)
+    except UnknownParam as exc:
+        _fail(str(exc), EXIT_REFUSED)
     except NoReply as exc:
         _fail(str(exc), EXIT_NO_ANSWER)
     except (ConfigError, LinkError) as exc:

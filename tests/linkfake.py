@@ -236,8 +236,9 @@ class FakeAppliance:
             if name in self.params:
                 self.offer(self.keys.ack, self._value(name))
             else:
-                self.offer(self.keys.ack, frames.statustext(
-                    mav2.MAV_SEVERITY_WARNING, f"no parameter {name}"))
+                self.offer(self.keys.ack, frames.statustext(  # the appliance's words
+                    mav2.MAV_SEVERITY_WARNING,
+                    f"unknown parameter {name!r} (index {msg.param_index})"))
         elif isinstance(msg, mav2.MAVLink_param_set_message):
             name = str(msg.param_id)
             p = self.params.get(name)

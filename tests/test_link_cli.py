@@ -165,12 +165,12 @@ def test_param_list_get_set(lb: Loopback, ward: tuple[FakeAppliance, FakeApplian
     assert ward[1].params["CTL_KI"].value == 2.5
 
 
-def test_param_refused_exits_4_and_unknown_exits_6(lb: Loopback, ward: object) -> None:
+def test_param_refused_or_unknown_exits_4(lb: Loopback, ward: object) -> None:
     res = run(lb, "param", "bed-2", "set", "SAF_FORCE_LIM", "50")
     assert res.exit_code == EXIT_REFUSED
     assert "SAF_FORCE_LIM = 50 refused, still 12" in res.stderr and "[1, 20]" in res.stderr
     res = run(lb, "param", "bed-2", "get", "NOPE", "--timeout", "0.2", "--retries", "1")
-    assert res.exit_code == EXIT_NO_ANSWER and "no parameter NOPE" in res.stderr
+    assert res.exit_code == EXIT_REFUSED and "unknown parameter 'NOPE'" in res.stderr
 
 
 def test_exit_codes_are_distinct() -> None:

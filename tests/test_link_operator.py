@@ -19,7 +19,7 @@ from qdd_appliance.link.dialect import qdd as mav2
 from qdd_appliance.link.frames import SigningConfig
 from qdd_appliance.link.monitor import Received
 from qdd_appliance.link.operator import Operator, load_signing_key
-from qdd_appliance.link.requests import NoReply, command_params, float32
+from qdd_appliance.link.requests import UnknownParam, command_params, float32
 from qdd_appliance.link.view import Views
 
 from .linkfake import WAIT_S, FakeAppliance, Loopback, fake_appliance, loopback, wait_until
@@ -294,9 +294,9 @@ def test_param_get_and_set_and_a_refused_set(app: FakeAppliance, op: Operator) -
     assert app.params["SAF_FORCE_LIM"].value == 12.0
 
 
-def test_an_unknown_param_is_no_reply_with_the_reason(app: FakeAppliance,
-                                                      op: Operator) -> None:
-    with pytest.raises(NoReply, match="no parameter NOPE"):
+def test_an_unknown_param_is_refused_with_the_reason(app: FakeAppliance,
+                                                     op: Operator) -> None:
+    with pytest.raises(UnknownParam, match="unknown parameter 'NOPE'"):
         op.param_get(app.device, "NOPE", timeout=0.2, retries=1)
     with pytest.raises(LinkError, match=r"1\.\.16"):
         op.param_get(app.device, "A_NAME_LONGER_THAN_16", timeout=0.1)

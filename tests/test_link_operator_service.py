@@ -123,6 +123,16 @@ def test_a_long_refusal_reason_arrives_whole(rig: Rig, tmp_path: Path) -> None:
     assert code == EXIT_REFUSED and f"refused: {reason}\n" in err
 
 
+def test_an_unknown_parameter_exits_4_with_the_reason(rig: Rig, tmp_path: Path) -> None:
+    key = tmp_path / "link.key"
+    key.write_text(KEY.hex())
+    for action in (["get", "SAF_NOPE"], ["set", "SAF_NOPE", "1"]):
+        code, _, err = _cli(rig, "param", rig.device, *action, "--signing-key", str(key),
+                            "--timeout", "2")
+        assert code == EXIT_REFUSED, err
+        assert "unknown parameter 'SAF_NOPE'" in err
+
+
 def test_unsigned_commands_get_no_answer(rig: Rig) -> None:
     before = rig.service.stats().codec.unsigned
     with Operator(LinkConfig(connect=(rig.endpoint,)), name="nokey", passive=True) as op:

@@ -60,10 +60,12 @@ from .requests import (
     NoReply,
     ParamSetResult,
     ParamValue,
+    UnknownParam,
     command_params,
     float32,
     param_id,
     pick_texts,
+    unknown_param_text,
 )
 from .session import LinkConfig, close_session, matching, open_session, undeclare
 
@@ -400,7 +402,8 @@ class Operator:
 
     def param_get(self, device: str, name: str, *, timeout: float = 1.0,
                   retries: int = 3) -> ParamValue:
-        """One parameter by name; NoReply if the appliance does not answer (unknown name)."""
+        """One parameter by name; UnknownParam if the appliance says it has none by that
+        name, NoReply if it does not answer."""
         pid = param_id(name)
         dl = self._link(device)
         texts: list[str] = []
@@ -412,6 +415,7 @@ class Operator:
                 got = self._await_value(dl, name, timeout, texts)
                 if got is not None:
                     return got
+                self._raise_unknown(device, name, texts)
         why = f": {texts[-1]}" if texts else ""
         raise NoReply(f"{device}: no PARAM_VALUE for {name}{why}")
 
@@ -439,6 +443,7 @@ class Operator:
                                                               ptype))
                 got = self._await_value(dl, name, timeout, texts)
                 if got is None:
+                    self._raise_unknown(device, name, texts)
                     continue
                 accepted = got.value == float32(value)
                 if not accepted:
@@ -447,12 +452,22 @@ class Operator:
                                       "; ".join(texts), attempt + 1)
         raise NoReply(f"{device}: no PARAM_VALUE echo for {name} after {retries + 1} sets")
 
+    @staticmethod
+    def _raise_unknown(device: str, name: str, texts: list[str]) -> None:
+        why = unknown_param_text(texts, name)
+        if why is not None:
+            raise UnknownParam(f"{device}: {why}")
+
     def _await_value(self, dl: _DeviceLink, name: str, timeout: float,
                      texts: list[str]) -> ParamValue | None:
+        """The PARAM_VALUE for ``name``; None after ``timeout``, or as soon as the
+        appliance says it has no such parameter."""
         deadline = self._monotonic() + timeout
         while (rest := deadline - self._monotonic()) > 0:
             for m in dl.next(rest):
                 if dl.text(m, texts):
+                    if unknown_param_text(texts, name) is not None:
+                        return None
                     continue
                 if isinstance(m, mav2.MAVLink_param_value_message) and \
                         str(m.param_id) == name:

@@ -38,6 +38,18 @@ class NoReply(LinkError):
     code = "no-reply"
 
 
+class UnknownParam(LinkError):
+    """The appliance answered that it has no parameter of that name: a refusal."""
+
+    code = "unknown-param"
+
+
+def unknown_param_text(texts: list[str], name: str) -> str | None:
+    """The appliance's STATUSTEXT saying it has no parameter ``name``, if one came."""
+    needle = f"unknown parameter {name!r}"
+    return next((t for t in texts if needle in t), None)
+
+
 def enum_name(enum: str, value: int, prefix: str = "") -> str:
     """The dialect's name for ``value`` of ``enum`` without ``prefix``; the number if unknown."""
     table = mav2.enums.get(enum)
@@ -154,5 +166,5 @@ def pick_texts(texts: list[str], rid: int) -> str:
 
 
 __all__ = ["COMMANDS", "FINAL_RESULTS", "PARAM_ID_LEN", "ZERO_TARGETS", "CommandResult",
-           "NoReply", "ParamSetResult", "ParamValue", "command_params", "enum_name",
-           "float32", "param_id", "pick_texts"]
+           "NoReply", "ParamSetResult", "ParamValue", "UnknownParam", "command_params",
+           "enum_name", "float32", "param_id", "pick_texts", "unknown_param_text"]
