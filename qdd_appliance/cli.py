@@ -280,18 +280,28 @@ def status(config_path: str, sets: tuple[str, ...], as_json: bool) -> None:
         sys.exit(1)
 
 
-@main.command("safe-stop", epilog=EXIT_CODES_HELP)
+@main.command("safe-stop", epilog=f"{EXIT_CODES_HELP} 7 (safe-stop): the zero frames went "
+              "out, but no status from the motor confirmed zero current.")
 @_config_options
 @click.option("--frames", type=click.IntRange(1, 100), default=3, show_default=True,
               help="Zero-current frames to send, 10 ms apart.")
-def safe_stop_cmd(config_path: str, sets: tuple[str, ...], frames: int) -> None:
+@click.option("--confirm", "confirm_s", type=click.FloatRange(0.01, 10.0), default=0.5,
+              show_default=True,
+              help="Seconds to wait for the motor's status at zero current after them.")
+def safe_stop_cmd(config_path: str, sets: tuple[str, ...], frames: int,
+                  confirm_s: float) -> None:
     """Command zero current from a separate process (systemd's ExecStopPost).
 
     Only [bus] and [motor] must be valid: a problem elsewhere in the config is
-    reported and does not stop the motor from being stopped. Exit 0 when frames
-    were sent, 3 when the bus cannot be used.
+    reported and does not stop the motor from being stopped. Exit 0 when the motor's
+    status confirmed zero current after the frames, 7 when the frames went out but no
+    status confirmed it (no answer, or current still flowing), 3 when the bus cannot be
+    used. With a sim config a virtual plant runs in this process, as for ``qdd status``.
     """
-    from .safestop import INTERVAL_S, safe_stop
+    from contextlib import nullcontext
+
+    from .exitcodes import EXIT_NOT_CONFIRMED
+    from .safestop import INTERVAL_S, safe_stop_confirmed
 
     try:
         cfg, problems = collect_config(config_path, overrides=sets)
@@ -304,12 +314,24 @@ def safe_stop_cmd(config_path: str, sets: tuple[str, ...], frames: int) -> None:
         sys.exit(EXIT_CONFIG)
     try:
         profile = load_profile(cfg.motor.profile)
-        sent = safe_stop(cfg.bus, profile, cfg.motor.motor_id, frames=frames,
-                         interval_s=INTERVAL_S)
+        if cfg.sim.enabled:  # the plant exists only in a process: this one
+            from .configured import configured_motor
+            plant: Any = configured_motor(cfg, profile, clock=time.monotonic)
+        else:  # the device: nothing heavy on the path systemd runs after a crash
+            plant = nullcontext()
+        with plant:
+            res = safe_stop_confirmed(cfg.bus, profile, cfg.motor.motor_id, frames=frames,
+                                      interval_s=INTERVAL_S, confirm_s=confirm_s)
     except QddError as exc:
         _fail(exc)
-    click.echo(f"safe-stop: {sent}/{frames} zero-current frames sent to motor "
-               f"{cfg.motor.motor_id} on {cfg.bus.interface}:{cfg.bus.channel}")
+    click.echo(f"safe-stop: {res.sent}/{frames} zero-current frames sent to motor "
+               f"{cfg.motor.motor_id} on {cfg.bus.interface}:{cfg.bus.channel}"
+               + (f" (and {res.queries} more, asking for its status)" if res.queries else ""))
+    if not res.confirmed:
+        click.echo(f"error: zero current not confirmed: {res.why}", err=True)
+        sys.exit(EXIT_NOT_CONFIRMED)
+    assert res.status is not None
+    click.echo(f"safe-stop: confirmed: the motor reports {res.status.current_a:+.2f} A")
 
 
 @main.group("can")

@@ -108,7 +108,7 @@ def test_verify_harness_reports_a_broken_unit(root: Path) -> None:
     """The harness is not vacuous: an unknown key and a missing binary are reported."""
     text = (UNITS / "qdd-appliance.service").read_text()
     text = text.replace("WatchdogSec=2", "WatchdogSec=2\nWatchDogSecs=2")
-    text = text.replace("/opt/qdd-appliance/.venv/bin/qdd safe-stop", "/opt/nowhere/qdd safe-stop")
+    text = text.replace("/opt/qdd-appliance/.venv/bin/qdd run", "/opt/nowhere/qdd run")
     broken = root / "etc/systemd/system/qdd-broken.service"
     broken.write_text(text)
     try:
