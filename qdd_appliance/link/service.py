@@ -108,7 +108,7 @@ MAX_TEXT_CHUNKS = 256
 #: command memory is saved at once, and a new command before it is executed.
 REPLAY_SAVE_PERIOD_S = 1.0
 TELEMETRY_FILL = 0.75  # telemetry is offered only while the outbox is below this fill
-INBOX_CAPACITY = 1024
+INBOX_CAPACITY = 256  # payloads waiting to be parsed: at 2 KiB each, well under a second
 CLOSE_DRAIN_S = 0.5  # close() lets the outbox publish what is queued for this long
 JOIN_S = 5.0
 _PARAM_REQUESTS = (mav2.MAVLink_param_request_list_message,
