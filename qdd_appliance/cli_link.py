@@ -32,7 +32,14 @@ from .errors import ConfigError, LinkError, SignatureError
 from .link.bridge import UdpBridge, parse_hostport
 from .link.dialect import qdd as mav2
 from .link.operator import Operator, load_signing_key
-from .link.requests import COMMANDS, NoReply, ParamSetResult, ParamValue, command_params
+from .link.requests import (
+    COMMANDS,
+    NoReply,
+    ParamSetResult,
+    ParamValue,
+    UnknownParam,
+    command_params,
+)
 from .link.session import LinkConfig, LinkSessionError
 from .link.view import Views
 
@@ -41,13 +48,15 @@ DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 EXIT_OK = 0
 EXIT_USAGE = 2  # a bad option, endpoint, device name or signing key
 EXIT_LINK = 3  # the zenoh session cannot be opened
-EXIT_REFUSED = 4  # DENIED, TEMPORARILY_REJECTED, CANCELLED; a parameter set refused
+EXIT_REFUSED = 4  # DENIED, TEMPORARILY_REJECTED, CANCELLED; a parameter set refused, or
+#                   a parameter the appliance says it does not have
 EXIT_FAILED = 5  # FAILED or UNSUPPORTED
 EXIT_NO_ANSWER = 6  # no final ack after every retry; a device or parameter never answered
 
 EXIT_CODES_HELP = ("Exit codes: 0 accepted (or ok), 2 usage or configuration error, 3 the "
                    "zenoh session cannot be opened, 4 refused (DENIED, TEMPORARILY_REJECTED; "
-                   "a parameter set refused), 5 FAILED or UNSUPPORTED, 6 no answer (no final "
+                   "a parameter set refused, an unknown parameter), 5 FAILED or UNSUPPORTED, "
+                   "6 no answer (no final "
                    "ack after every retry, or the device never answered).")
 
 
@@ -58,6 +67,7 @@ class LinkOptions:
     profile: str
     signing_key: str | None
     name: str | None
+    system_id: int = 1
 
     def link_config(self) -> LinkConfig:
         return LinkConfig(enabled=True, mode=self.mode,  # type: ignore[arg-type]
@@ -75,8 +85,13 @@ def _link_options(f: Any) -> Any:
     f = click.option("--name", "operator_name",
                      help="Operator name, for the presence token qdd/operator/NAME/presence "
                           "(default: per command).")(f)
+    f = click.option("--system-id", type=click.IntRange(1, 255), default=1, show_default=True,
+                     help="The appliance's MAVLink system id (its link.system_id); with "
+                          "--signing-key it is part of the device's own signing key.")(f)
     f = click.option("--signing-key", type=click.Path(dir_okay=False),
-                     help="MAVLink 2 signing key file (32 bytes or 64 hex digits).")(f)
+                     help="MAVLink 2 signing key file (32 bytes or 64 hex digits): the "
+                          "shared secret; each device signs with a key of its own derived "
+                          "from it, its name and its system id.")(f)
     f = click.option("--profile", type=click.Choice(["normal", "high-latency"]),
                      default="normal", show_default=True, help="zenoh timeouts and lease.")(f)
     f = click.option("--mode", type=click.Choice(["peer", "client"]), default="peer",
@@ -88,7 +103,7 @@ def _link_options(f: Any) -> Any:
 
 def _options(kw: dict[str, Any]) -> LinkOptions:
     return LinkOptions(tuple(kw.pop("connect")), kw.pop("mode"), kw.pop("profile"),
-                       kw.pop("signing_key"), kw.pop("operator_name"))
+                       kw.pop("signing_key"), kw.pop("operator_name"), kw.pop("system_id"))
 
 
 def _open(opts: LinkOptions, *, passive: bool, name: str = "") -> Operator:
@@ -101,7 +116,7 @@ def _open(opts: LinkOptions, *, passive: bool, name: str = "") -> Operator:
         signing = None if opts.signing_key is None else \
             load_signing_key(opts.signing_key, link_id=random.randint(1, 255))
         return Operator(opts.link_config(), name=opts.name or name or f"qdd-{os.getpid()}",
-                        signing=signing, passive=passive)
+                        signing=signing, passive=passive, device_system_id=opts.system_id)
     except LinkSessionError as exc:
         _fail(str(exc), EXIT_LINK)
     except (ConfigError, SignatureError) as exc:
@@ -301,7 +316,8 @@ def cmd(device: str, action: str, value: str | None, expiry: float, retries: int
 def param(device: str, action: str, name: str | None, value: float | None, timeout: float,
           retries: int, as_json: bool, **kw: Any) -> None:
     """The appliance's parameters (MAVLink parameter protocol): ``list``, ``get NAME``,
-    ``set NAME VALUE`` (exit 4 with the appliance's reason if it refuses)."""
+    ``set NAME VALUE`` (exit 4 with the appliance's reason if it refuses, or if it has
+    no parameter NAME)."""
     wants = {"list": (False, False), "get": (True, False), "set": (True, True)}[action]
     if (name is not None, value is not None) != wants:
         usage = {"list": "list", "get": "get NAME", "set": "set NAME VALUE"}[action]
@@ -318,6 +334,8 @@ def param(device: str, action: str, name: str | None, value: float | None, timeo
             assert name is not None and value is not None
             _print_set(op.param_set(device, name, value, timeout=timeout, retries=retries),
                        as_json)
+    except UnknownParam as exc:
+        _fail(str(exc), EXIT_REFUSED)
     except NoReply as exc:
         _fail(str(exc), EXIT_NO_ANSWER)
     except (ConfigError, LinkError) as exc:
@@ -371,7 +389,8 @@ def bridge_udp(hostport: str, device: str, duration: float | None, **kw: Any) ->
     # present (token) but silent: the ground station's own heartbeats go through the bridge
     op = _open(opts, passive=False, name=f"bridge-{device}")
     try:
-        with UdpBridge(op.session, device, host, port) as br, _stop_on_signals() as stop:
+        with UdpBridge(op.session, device, host, port, operator=op.name) as br, \
+                _stop_on_signals() as stop:
             click.echo(f"bridging {device} <-> udp {br.peer_address[0]}:{br.peer_address[1]} "
                        f"(from {br.local_address[0]}:{br.local_address[1]})", err=True)
             stop.wait(duration)

@@ -24,9 +24,12 @@ Requests, one at a time per device (a lock), each answered on ``qdd/<dev>/ack``:
   the PARAM_VALUE echo (a refusal echoes the old value) and the STATUSTEXT.
 
 Commands, parameter requests and heartbeats are signed when a
-:class:`SigningConfig` is given; two processes that share MAVLink ids must sign
-with different link ids, or the appliance takes one's frames for replays of the
-other's. Time is injected: ``clock`` (Unix s: expiry, signing), ``monotonic`` (waits).
+:class:`SigningConfig` is given, with each device's own key
+(:meth:`SigningConfig.for_device`: the shared secret, the device name and the
+appliance's system id ``device_system_id``, 1 unless its ``link.system_id`` says
+otherwise); two processes that share MAVLink ids must sign with different link ids,
+or the appliance takes one's frames for replays of the other's. Time is injected:
+``clock`` (Unix s: expiry, signing), ``monotonic`` (waits).
 :meth:`Operator.monitor` returns a :class:`~qdd_appliance.link.monitor.Monitor`.
 """
 
@@ -57,10 +60,12 @@ from .requests import (
     NoReply,
     ParamSetResult,
     ParamValue,
+    UnknownParam,
     command_params,
     float32,
     param_id,
     pick_texts,
+    unknown_param_text,
 )
 from .session import LinkConfig, close_session, matching, open_session, undeclare
 
@@ -98,6 +103,7 @@ class _DeviceLink:
         self.tx_lock = threading.Lock()
         self.inbox: queue.Queue[bytes] = queue.Queue(4096)
         self.codec = MavCodec(OPERATOR_SYSTEM_ID, OPERATOR_COMPONENT_ID)  # parse only
+        self.joiner = frames.TextJoiner()  # long STATUSTEXTs come in chunks
         self.request_lock = threading.Lock()
         self.target = (0, 0)  # broadcast until the appliance's ids are seen
         self.publisher = session.declare_publisher(
@@ -126,6 +132,16 @@ class _DeviceLink:
             self.target = (m.get_srcSystem(), m.get_srcComponent())
         return msgs
 
+    def text(self, m: Message, texts: list[str]) -> bool:
+        """Collect ``m`` into ``texts`` if it is (the last chunk of) a STATUSTEXT; True
+        when a whole text was added."""
+        if not isinstance(m, mav2.MAVLink_statustext_message):
+            return False
+        whole = self.joiner.add(m)
+        if whole is not None:
+            texts.append(whole)
+        return whole is not None
+
     def close(self) -> None:
         undeclare(self.subscriber)
         undeclare(self.publisher)
@@ -141,7 +157,8 @@ class Operator:
                  clock: Callable[[], float] = time.time,
                  monotonic: Callable[[], float] = time.monotonic,
                  heartbeat_period_s: float = HEARTBEAT_PERIOD_S,
-                 request_ids: Callable[[], int] | None = None) -> None:
+                 request_ids: Callable[[], int] | None = None,
+                 device_system_id: int = 1) -> None:
         keys.validate_chunk(name, key="link.operator")
         self.name = name
         self.passive = passive
@@ -150,7 +167,11 @@ class Operator:
         self._period = heartbeat_period_s
         self._request_ids = request_ids or (lambda: random.randint(1, (1 << 24) - 1))
         self._ids = (system_id, component_id)
+        #: every frame names us (zenoh attachment): the appliance counts an operator
+        #: present only while its token exists and its own heartbeats arrive
+        self._attachment = name.encode()
         self._signing = signing
+        self._device_system_id = device_system_id
         self._links: dict[str, _DeviceLink] = {}
         self._links_lock = threading.Lock()
         self._stop = threading.Event()
@@ -199,8 +220,10 @@ class Operator:
             dl = self._links.get(device)
             if dl is None:
                 try:
-                    tx = MavCodec(*self._ids, signing=self._signing,
-                                  clock=self._clock if self._signing is not None else None)
+                    signing = None if self._signing is None else \
+                        self._signing.for_device(device, self._device_system_id)
+                    tx = MavCodec(*self._ids, signing=signing,
+                                  clock=self._clock if signing is not None else None)
                     dl = self._links[device] = _DeviceLink(self.session, device, tx)
                 except zenoh.ZError as exc:
                     raise LinkError(f"cannot declare the keys of {device!r}: {exc}") from exc
@@ -243,7 +266,7 @@ class Operator:
         with dl.tx_lock:
             frame = dl.tx.pack(msg)
             try:
-                dl.publisher.put(frame)
+                dl.publisher.put(frame, attachment=self._attachment)
             except zenoh.ZError as exc:
                 raise LinkError(f"cannot send {msg.get_type()} to {dl.device}: {exc}") from exc
 
@@ -291,7 +314,7 @@ class Operator:
             deadline = self._monotonic() + timeout
             while (rest := deadline - self._monotonic()) > 0:
                 for m in dl.next(rest):
-                    ack = self._ack_of(m, command, rid, texts)
+                    ack = self._ack_of(dl, m, command, rid, texts)
                     if ack is None:
                         continue
                     if ack.result in FINAL_RESULTS:
@@ -307,14 +330,11 @@ class Operator:
                              attempts, math.nan, in_progress)
 
     @staticmethod
-    def _ack_of(m: Message, command: int, rid: int,
+    def _ack_of(dl: _DeviceLink, m: Message, command: int, rid: int,
                 texts: list[str]) -> mav2.MAVLink_command_ack_message | None:
-        if isinstance(m, mav2.MAVLink_statustext_message):
-            texts.append(frames.text_of(m))
-        elif (isinstance(m, mav2.MAVLink_command_ack_message) and m.command == command
-              and m.result_param2 == rid):
-            return m
-        return None
+        if dl.text(m, texts) or not isinstance(m, mav2.MAVLink_command_ack_message):
+            return None
+        return m if m.command == command and m.result_param2 == rid else None
 
     def _await_text(self, dl: _DeviceLink, rid: int, texts: list[str]) -> None:
         deadline = self._monotonic() + REASON_GRACE_S
@@ -323,8 +343,7 @@ class Operator:
             if rest <= 0:
                 return
             for m in dl.next(rest):
-                if m.get_type() == "STATUSTEXT":
-                    texts.append(frames.text_of(m))
+                dl.text(m, texts)
 
     # -- parameters
 
@@ -383,7 +402,8 @@ class Operator:
 
     def param_get(self, device: str, name: str, *, timeout: float = 1.0,
                   retries: int = 3) -> ParamValue:
-        """One parameter by name; NoReply if the appliance does not answer (unknown name)."""
+        """One parameter by name; UnknownParam if the appliance says it has none by that
+        name, NoReply if it does not answer."""
         pid = param_id(name)
         dl = self._link(device)
         texts: list[str] = []
@@ -395,6 +415,7 @@ class Operator:
                 got = self._await_value(dl, name, timeout, texts)
                 if got is not None:
                     return got
+                self._raise_unknown(device, name, texts)
         why = f": {texts[-1]}" if texts else ""
         raise NoReply(f"{device}: no PARAM_VALUE for {name}{why}")
 
@@ -422,6 +443,7 @@ class Operator:
                                                               ptype))
                 got = self._await_value(dl, name, timeout, texts)
                 if got is None:
+                    self._raise_unknown(device, name, texts)
                     continue
                 accepted = got.value == float32(value)
                 if not accepted:
@@ -430,14 +452,24 @@ class Operator:
                                       "; ".join(texts), attempt + 1)
         raise NoReply(f"{device}: no PARAM_VALUE echo for {name} after {retries + 1} sets")
 
+    @staticmethod
+    def _raise_unknown(device: str, name: str, texts: list[str]) -> None:
+        why = unknown_param_text(texts, name)
+        if why is not None:
+            raise UnknownParam(f"{device}: {why}")
+
     def _await_value(self, dl: _DeviceLink, name: str, timeout: float,
                      texts: list[str]) -> ParamValue | None:
+        """The PARAM_VALUE for ``name``; None after ``timeout``, or as soon as the
+        appliance says it has no such parameter."""
         deadline = self._monotonic() + timeout
         while (rest := deadline - self._monotonic()) > 0:
             for m in dl.next(rest):
-                if isinstance(m, mav2.MAVLink_statustext_message):
-                    texts.append(frames.text_of(m))
-                elif isinstance(m, mav2.MAVLink_param_value_message) and \
+                if dl.text(m, texts):
+                    if unknown_param_text(texts, name) is not None:
+                        return None
+                    continue
+                if isinstance(m, mav2.MAVLink_param_value_message) and \
                         str(m.param_id) == name:
                     return self._param_of(dl.device, m)
         return None
@@ -445,8 +477,8 @@ class Operator:
     def _await_any_text(self, dl: _DeviceLink, texts: list[str]) -> None:
         deadline = self._monotonic() + REASON_GRACE_S
         while not texts and (rest := deadline - self._monotonic()) > 0:
-            texts.extend(frames.text_of(m) for m in dl.next(rest)
-                         if m.get_type() == "STATUSTEXT")
+            for m in dl.next(rest):
+                dl.text(m, texts)
 
 
 __all__ = ["OPERATOR_COMPONENT_ID", "OPERATOR_SYSTEM_ID", "Operator", "load_signing_key"]
