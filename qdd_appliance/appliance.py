@@ -409,9 +409,10 @@ class Appliance:
                 self._x, self._v = x, status.velocity_rad_s * self._r
                 self.estimator.update_encoder(self._x, self._v, dt)
                 fresh_encoder = True
+        samples = self.force_source.poll()
         if self._shadow is not None:
-            self._step_shadow(self._shadow, dt, fresh_encoder)
-        for s in self.force_source.poll():
+            self._step_shadow(self._shadow, dt, fresh_encoder, busy=bool(samples))
+        for s in samples:
             self.estimator.update_force(s.force_n, s.t_measured)
             if math.isfinite(s.force_n):
                 self._last_ft_time = now
@@ -438,21 +439,26 @@ class Appliance:
                 break
         return x
 
-    def _step_shadow(self, shadow: SensorlessTwin, dt: float, fresh_encoder: bool) -> None:
+    def _step_shadow(self, shadow: SensorlessTwin, dt: float, fresh_encoder: bool,
+                     busy: bool) -> None:
         """The sensorless twin (estimation/twin.py), decimated: it only has to notice a
         lying FT300 within tens of ms, so it steps at SHADOW_RATE_HZ with the mean
         current of the interval (every 4th tick caught the dead FT300 of the fault
         matrix after 132 ms instead of 88), its prediction on one tick and its
-        correction on the next."""
-        if shadow.pending:  # the second half of the step the last tick began
-            self._shadow_force = shadow.correct(self._sent[1], dt)
+        correction on the next; a tick that fuses an FT300 sample (``busy``) does neither,
+        so the costliest ticks do not add the twin's half to the filter's update."""
         self._shadow_q += self._sent[1] * dt
         self._shadow_t += dt
         self._shadow_n += 1
+        if busy:
+            return
+        if shadow.pending:  # the second half of the step the last tick began
+            self._shadow_force = shadow.correct(dt)
+            return
         if self._shadow_n < self._shadow_every or not fresh_encoder:
             return
         span = self._shadow_t
-        shadow.predict(self._shadow_q / span, span, self._x, self._v)
+        shadow.predict(self._shadow_q / span, span, self._x, self._v, self._sent[0])
         self._shadow_q = self._shadow_t = 0.0
         self._shadow_n = 0
 

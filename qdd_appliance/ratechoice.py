@@ -193,9 +193,9 @@ class _Rig:
         e = est.estimate(self.amps, self.dt)
         if self.twin is not None:
             if self.twin.pending:
-                self.twin.correct(self.amps, self.dt)
+                self.twin.correct(self.dt)
             elif k % self.every == 0:
-                self.twin.predict(self.amps, self.every * self.dt, x, v)
+                self.twin.predict(self.amps, self.every * self.dt, x, v, self.amps)
         self.locks.assess(t, State.IN_CONTACT, status=st, status_age_s=0.0, new_status=True,
                           force_n=e.force_n, force_rate_n_s=0.0,
                           residual_n=e.friction_residual_n, ft_pair_min_n=5.0,

@@ -75,8 +75,7 @@ PROJECTED = (P, E, FC, V, VP, FR)
 class Step:
     """One step's matrices: x' = f x + bd u, P' = f P f^T + q. For the control path the
     same in the shapes it multiplies by: ``g`` = [f | bd] (times [x; u]), ``ft`` = f^T
-    (contiguous), ``g6`` = the PROJECTED rows of ``g``, ``rows3`` = f's rows for the
-    probe position, belt stretch and contact force (the variances an estimate needs)."""
+    (contiguous), ``g6`` = the PROJECTED rows of ``g``."""
 
     f: np.ndarray
     bd: np.ndarray
@@ -84,7 +83,6 @@ class Step:
     g: np.ndarray
     ft: np.ndarray
     g6: np.ndarray
-    rows3: np.ndarray
 
 
 @dataclass(frozen=True, slots=True)
@@ -176,9 +174,8 @@ class Discretiser:
         q[VP, VP] = (0.05 ** 2) * dt  # unmodelled probe-side forces (m/s per sqrt(s))
         g = np.ascontiguousarray(np.hstack([f, bd]))
         step = Step(f, bd, q, g, np.ascontiguousarray(f.T),
-                    np.ascontiguousarray(g[list(PROJECTED), :]),
-                    np.ascontiguousarray(f[[P, E, FC], :]))
-        for arr in (step.f, step.bd, step.q, step.g, step.ft, step.g6, step.rows3):
+                    np.ascontiguousarray(g[list(PROJECTED), :]))
+        for arr in (step.f, step.bd, step.q, step.g, step.ft, step.g6):
             arr.flags.writeable = False
         return step
 

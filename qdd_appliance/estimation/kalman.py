@@ -137,8 +137,6 @@ class ForceEstimator:
         self._y = np.zeros((2, 1))
         self._k1 = np.zeros((N_STATES, 1))
         self._x6 = np.zeros((len(PROJECTED), 1))
-        self._m3 = np.zeros((3, N_STATES))
-        self._v3 = np.zeros((3, 3))
         self._history: deque[tuple[float, float, float]] = deque(maxlen=HISTORY)
         self.t = 0.0
         self.initialised = False
@@ -366,22 +364,21 @@ class ForceEstimator:
         hist = self._history
         if self.initialised and (not hist or hist[-1][0] != self.t):
             self._record()  # no encoder reading this tick: the prediction stands
+        xf = self._xf
         if self.initialised and dt > 0:
-            xf = self._xf
             s = self.discrete.step(dt, self._regime(xf.item(V)))
             self._set_input(current_a, xf.item(V), xf.item(VP))
             s.g6.dot(self._z, out=self._x6)
-            s.rows3.dot(self.P, out=self._m3)
-            self._m3.dot(s.rows3.T, out=self._v3)
-            var = self._v3
-            pos_var = var.item(0, 0) + var.item(1, 1) - 2.0 * var.item(0, 1)
-            force_var = var.item(2, 2) + s.q.item(FC, FC)
             pos, stretch, fc, v, vp, fr = self._x6.reshape(-1).tolist()
+            q_fc = s.q.item(FC, FC)
         else:
-            p, xf = self.P, self._xf
-            pos_var = p.item(PP, PP) + p.item(E, E) - 2.0 * p.item(PP, E)
-            force_var = p.item(FC, FC)
             pos, stretch, fc, v, vp, fr = (xf.item(i) for i in PROJECTED)
+            q_fc = 0.0
+        # the variances for telemetry: the filter's, one period behind, with the force's
+        # random walk over the period (projecting P through f costs more than it tells)
+        p = self.P
+        pos_var = p.item(PP, PP) + p.item(E, E) - 2.0 * p.item(PP, E)
+        force_var = p.item(FC, FC) + q_fc
         surface_v = self.motion.velocity
         t = self.tuning
         if t.surface_model and dt > 0:

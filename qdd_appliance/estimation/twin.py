@@ -38,7 +38,8 @@ class SensorlessTwin:
             current_tau_s=belt.current_tau_s, speed_filter_tau_s=belt.speed_filter_tau_s,
             tuning=tuning, fused=False)
         self.force_n = math.nan
-        self._pending: tuple[float, float] | None = None  # the encoder at the predict tick
+        #: the encoder reading and the current in force at the predict tick
+        self._pending: tuple[float, float, float] | None = None
 
     @property
     def pending(self) -> bool:
@@ -54,20 +55,21 @@ class SensorlessTwin:
         self._pending = None
 
     def predict(self, mean_current_a: float, span_s: float, position_m: float,
-                velocity_m_s: float) -> None:
-        """The first half: predict over ``span_s``; keep the encoder for :meth:`correct`."""
+                velocity_m_s: float, current_a: float) -> None:
+        """The first half: predict over ``span_s``; keep the encoder reading and the
+        current in force now (``current_a``) for :meth:`correct`."""
         f = self.filter
         if not f.initialised:
             f.update_encoder(position_m, velocity_m_s)  # initialises it here
             return
         f.advance(mean_current_a, span_s)
-        self._pending = (position_m, velocity_m_s)
+        self._pending = (position_m, velocity_m_s, current_a)
 
-    def correct(self, current_a: float, ahead_s: float) -> float:
+    def correct(self, ahead_s: float) -> float:
         """The second half: correct with the kept encoder reading; the force ``ahead_s``
-        later with ``current_a`` in force."""
+        later with the kept current in force."""
         if self._pending is not None:
-            x, v = self._pending
+            x, v, current_a = self._pending
             self._pending = None
             self.filter.correct_encoder(x, v)
             self.force_n = self.filter.force_ahead(current_a, ahead_s)
