@@ -73,7 +73,7 @@ MAX_DT_S = 0.1  # beyond this the loop is not running: the status timeout trips 
 PARAM_PREFIX = "param:"
 COMPUTE_RING = 1024  # ticks of compute time kept for the link's loop statistics
 #: the sections of a tick, timed in :attr:`Appliance.marks` (qdd bench loop reports them)
-TICK_SECTIONS = ("estimator", "interlocks", "controller", "driver", "observers")
+TICK_SECTIONS = ("estimator", "interlocks", "controller", "driver", "deferred", "observers")
 #: Upper bounds for gains set at run time (a typo must not become a violent loop).
 GAIN_MAX = {f"control.{k}": v for k, v in GAIN_BOUNDS.items()}
 COMMANDS = ("arm", "disarm", "set_force", "release", "retract", "estop", "reset", "set_zero")
@@ -189,10 +189,11 @@ class Appliance:
                               c.sensorless_dither_hz)
         self._params = self._param_table()
         self.rate_choice: RateChoice | None = None  # set at boot
+        self._twin_in: tuple[float, bool, bool, float, float] | None = None
         #: perf_counter marks of the last tick's sections (TICK_SECTIONS), for profiling
         self.marks = [0.0] * (len(TICK_SECTIONS) + 1)
-        #: the compute time (s) of the last COMPUTE_RING ticks, tick start to command sent,
-        #: written by the loop (one store a tick), read as percentiles by the link's thread
+        #: the compute time (s) of the last COMPUTE_RING ticks (tick start to the end of the
+        #: deferred work), one store a tick, read as percentiles by the link's thread
         self.compute_ring = array("d", [math.nan]) * COMPUTE_RING
         self._ring_i = 0
 
@@ -410,8 +411,8 @@ class Appliance:
                 self.estimator.update_encoder(self._x, self._v, dt)
                 fresh_encoder = True
         samples = self.force_source.poll()
-        if self._shadow is not None:
-            self._step_shadow(self._shadow, dt, fresh_encoder, busy=bool(samples))
+        # the twin steps after the command (_after_send), on what this tick read
+        self._twin_in = (dt, fresh_encoder, bool(samples), self._sent[1], self._sent[0])
         for s in samples:
             self.estimator.update_force(s.force_n, s.t_measured)
             if math.isfinite(s.force_n):
@@ -439,15 +440,26 @@ class Appliance:
                 break
         return x
 
+    def _after_send(self) -> None:
+        """After the command is on the bus, what the next ticks need but this one does not
+        wait for: the filter's covariance and deferred FT300 samples (ForceEstimator.finish)
+        and the sensorless twin's half step."""
+        self.estimator.finish()
+        if self._shadow is not None and self._twin_in is not None:
+            self._step_shadow(self._shadow, *self._twin_in)
+            self._twin_in = None
+
     def _step_shadow(self, shadow: SensorlessTwin, dt: float, fresh_encoder: bool,
-                     busy: bool) -> None:
+                     busy: bool, i_interval: float, i_now: float) -> None:
         """The sensorless twin (estimation/twin.py), decimated: it only has to notice a
         lying FT300 within tens of ms, so it steps at SHADOW_RATE_HZ with the mean
         current of the interval (every 4th tick caught the dead FT300 of the fault
         matrix after 132 ms instead of 88), its prediction on one tick and its
         correction on the next; a tick that fuses an FT300 sample (``busy``) does neither,
-        so the costliest ticks do not add the twin's half to the filter's update."""
-        self._shadow_q += self._sent[1] * dt
+        so the costliest ticks do not add the twin's half to the filter's update.
+        ``i_interval`` is the current in force over the interval the encoder reading
+        describes, ``i_now`` the one in force since."""
+        self._shadow_q += i_interval * dt
         self._shadow_t += dt
         self._shadow_n += 1
         if busy:
@@ -458,7 +470,7 @@ class Appliance:
         if self._shadow_n < self._shadow_every or not fresh_encoder:
             return
         span = self._shadow_t
-        shadow.predict(self._shadow_q / span, span, self._x, self._v, self._sent[0])
+        shadow.predict(self._shadow_q / span, span, self._x, self._v, i_now)
         self._shadow_q = self._shadow_t = 0.0
         self._shadow_n = 0
 
@@ -670,6 +682,7 @@ class Appliance:
         self._shadow_every = max(1, round(rate_hz / SHADOW_RATE_HZ))
         self.interlocks.set_rate(rate_hz)
         self.estimator.prepare(1.0 / rate_hz)
+        self.estimator.split_phase(1.0 / rate_hz)
         if self._shadow is not None:
             self._shadow.prepare(1.0 / rate_hz)
 
@@ -722,12 +735,14 @@ class Appliance:
             amps = self.tick(now, dt)
             self._send(now, amps)
             marks[4] = perf_counter()
-            self.compute_ring[self._ring_i] = marks[4] - marks[0]
+            self._after_send()
+            marks[5] = perf_counter()
+            self.compute_ring[self._ring_i] = marks[5] - marks[0]
             self._ring_i = (self._ring_i + 1) % COMPUTE_RING
             self._snap(now, amps, sched)
             if on_tick is not None:
                 on_tick(now)
-            marks[5] = perf_counter()
+            marks[6] = perf_counter()
             if self._fade_from_a is not None and m.state is not State.RELEASING:
                 return  # the fade is over (or a trip ended it)
             if (self._fade_from_a is not None and m.pending is None

@@ -3,8 +3,9 @@
 The appliance is built for a Raspberry Pi 4, whose core runs CPython about three times
 slower than a desktop's, and a machine's speed can drift by several times from hour to
 hour under load. So before it arms, the boot times the control path (the estimator,
-the sensorless twin, the interlocks, the controller, the current limit and the codec,
-built fresh from the same configuration, on synthetic in-contact data) on this host,
+the sensorless twin, the interlocks, the controller, the current limit, the codec and the
+work deferred after the command, built fresh from the same configuration, on synthetic
+in-contact data) on this host,
 and picks the highest configured rate (``control.rate_hz``, then
 ``control.fallback_rates_hz``) whose compute p99 fits in half the period, so that the
 scheduler, the bus and the other threads keep the other half. If none fits, the
@@ -158,6 +159,7 @@ class _Rig:
         self.profile, self.cfg, self.dt = profile, cfg, 1.0 / c.rate_hz
         self.est = build_estimator(cfg, model, profile)
         self.est.prepare(self.dt)
+        self.est.split_phase(self.dt)
         self.twin = (SensorlessTwin(model, self.est.belt, self.est.tuning)
                      if c.feedback == "fused" else None)
         self.every = max(1, round(c.rate_hz / SHADOW_RATE_HZ))
@@ -191,11 +193,6 @@ class _Rig:
         if k % 10 == 0:
             est.update_force(5.0 + 0.05 * math.sin(k), t - 0.01)
         e = est.estimate(self.amps, self.dt)
-        if self.twin is not None:
-            if self.twin.pending:
-                self.twin.correct(self.dt)
-            elif k % self.every == 0:
-                self.twin.predict(self.amps, self.every * self.dt, x, v, self.amps)
         self.locks.assess(t, State.IN_CONTACT, status=st, status_age_s=0.0, new_status=True,
                           force_n=e.force_n, force_rate_n_s=0.0,
                           residual_n=e.friction_residual_n, ft_pair_min_n=5.0,
@@ -211,6 +208,12 @@ class _Rig:
                                         velocity_m_s=e.velocity_m_s, peak_a=10.0,
                                         motor_velocity_m_s=v, encoder_speed_m_s=v)
         protocol.make_current_command(self.profile, self.mid, max(-6.0, min(6.0, amps)))
+        est.finish()  # the deferred half: the appliance does it after the command is sent
+        if self.twin is not None and k % 10:
+            if self.twin.pending:
+                self.twin.correct(self.dt)
+            elif k % self.every == 0:
+                self.twin.predict(self.amps, self.every * self.dt, x, v, self.amps)
 
 
 __all__ = ["PathTiming", "RateChoice", "bare_loop_ns", "choose_rate", "rates",

@@ -63,6 +63,43 @@ def test_the_numpy_filter_and_filterpy_give_the_same_estimates(fused: bool) -> N
     assert np.allclose(fast.P, ref.P, rtol=1e-9, atol=1e-15)
 
 
+def test_the_split_phase_is_the_inline_filter_one_tick_later() -> None:
+    """The loop's split phase (the covariance and the FT300 samples after the command,
+    estimation/kalman.py) against the same filter updated in line: once ``finish`` has
+    run, state and covariance are the inline filter's, stalls included; only the FT300
+    samples reach the estimate one tick later."""
+    bench = make_bench(params=PlantParams(start_position_m=0.019))
+    split, inline = _pair(True)[0], _pair(True)[0]
+    split.split_phase(0.001)
+    sent = [0.0, 0.0]
+    worst_x = worst_p = 0.0
+    fused = 0
+    try:
+        for k in range(3000):
+            dt = 0.003 if k % 700 == 699 else 0.001  # a stall now and then
+            amps = 0.6 + 0.3 * math.sin(k * 0.003) + 0.5 * math.sin(k * 0.05)
+            st = bench.motor.poll()
+            samples = bench.plant.ft300.poll()
+            for e in (split, inline):
+                e.advance(sent[1], dt)
+                if st is not None:
+                    e.update_encoder(st.position_rad * R, st.velocity_rad_s * R, dt)
+                for s in samples:
+                    fused += e.update_force(s.force_n, s.t_measured)
+                e.estimate(sent[0], dt)
+            bench.motor.command_current(amps)
+            split.finish()
+            worst_x = max(worst_x, float(np.abs(split.x - inline.x).max()))
+            worst_p = max(worst_p, float(np.abs(split.P - inline.P).max()))
+            sent = [amps, sent[0]]
+            bench.clock.advance(dt)
+    finally:
+        bench.close()
+    assert fused > 400  # FT300 samples were fused (both filters count)
+    assert split.healthy()
+    assert worst_x < 1e-9 and worst_p < 1e-9
+
+
 def test_the_control_path_does_not_load_filterpy() -> None:
     """filterpy (and with it scipy.stats) is imported only by the reference."""
     code = ("import sys, qdd_appliance.appliance, qdd_appliance.estimation.kalman; "

@@ -66,17 +66,19 @@ class LoopOptions:
 
 
 class _Ticks:
-    """Each tick's start, its compute time (tick start to command sent) and its sections
-    (the appliance's :attr:`~.Appliance.marks`; the observers' from the previous tick,
-    whose end is marked after this callback has run)."""
+    """Each tick's start, its critical path (tick start to command sent), its compute
+    time (to the end of the deferred work) and its sections (the appliance's
+    :attr:`~.Appliance.marks`; the observers' from the previous tick, whose end is marked
+    after this callback has run)."""
 
     def __init__(self, n: int) -> None:
         self.starts = np.zeros(n)
         self.compute = np.zeros(n)
+        self.critical = np.zeros(n)
         self.sections = np.zeros((n, len(TICK_SECTIONS)))
         self.count = 0
         self.marks: list[float] | None = None
-        self._last_sent = 0.0
+        self._last_done = 0.0
 
     def __call__(self, t: float) -> None:
         k = self.count
@@ -85,12 +87,13 @@ class _Ticks:
             self.starts[k] = t
             if m is not None:
                 row = self.sections[k]
-                row[0], row[1], row[2], row[3] = (m[1] - m[0], m[2] - m[1], m[3] - m[2],
-                                                  m[4] - m[3])
+                row[0], row[1], row[2], row[3], row[4] = (
+                    m[1] - m[0], m[2] - m[1], m[3] - m[2], m[4] - m[3], m[5] - m[4])
                 if k:  # the last tick's observers: its end is marked after this call
-                    self.sections[k - 1, 4] = m[5] - self._last_sent
-                self._last_sent = m[4]
-                self.compute[k] = m[4] - m[0]
+                    self.sections[k - 1, 5] = m[6] - self._last_done
+                self._last_done = m[5]
+                self.critical[k] = m[4] - m[0]
+                self.compute[k] = m[5] - m[0]
             else:
                 self.compute[k] = time.monotonic() - t
             self.count = k + 1
@@ -230,7 +233,9 @@ def _summary(cfg: AppConfig, profile: FirmwareProfile, run: _Run, ticks: _Ticks,
     period = np.diff(ticks.starts[:k]) * 1e3
     jitter = np.abs(period - 1e3 / rate) if k > 1 else np.zeros(1)
     compute = ticks.compute[:k] * 1e3 if k else np.zeros(1)
+    critical = ticks.critical[:k] * 1e3 if k else np.zeros(1)
     p99_us = float(np.percentile(compute, 99)) * 1e3
+    crit_p99_us = float(np.percentile(critical, 99)) * 1e3
     choice = run.app.rate_choice
     bits = EXTENDED_FRAME_BITS if profile.ids.extended else STANDARD_FRAME_BITS
     events = run.app.machine.events
@@ -241,6 +246,9 @@ def _summary(cfg: AppConfig, profile: FirmwareProfile, run: _Run, ticks: _Ticks,
         "rate_choice": choice.reason if choice else None,
         "bare_loop_ns_per_iteration": round(bare_ns, 1),
         "compute_p99_iterations": round(p99_us * 1e3 / bare_ns),
+        "critical_ms_median": round(float(np.median(critical)), 4),
+        "critical_ms_p99": round(crit_p99_us / 1e3, 4),
+        "critical_p99_iterations": round(crit_p99_us * 1e3 / bare_ns),
         "compute_budget_iterations": COMPUTE_BUDGET_ITERATIONS,
         "compute_within_budget": p99_us * 1e3 / bare_ns <= COMPUTE_BUDGET_ITERATIONS,
         "sections": _sections(ticks, bare_ns),

@@ -42,6 +42,16 @@ on every call, at about four times the cost), the encoder's 2x2 innovation
 covariance is inverted in scalars, and the estimate projects only the variances it
 reports. :mod:`.reference` runs the same filter through filterpy's
 ``KalmanFilter``; a test holds the two to the same estimates.
+
+Split phase (:meth:`ForceEstimator.split_phase`, the appliance's loop): the covariance does
+not depend on the measurements, only on the regime and the step, so after the tick's
+command is sent :meth:`ForceEstimator.finish` corrects the covariance with this tick's
+encoder reading, fuses the FT300 samples the tick deferred, and already propagates the
+covariance and computes the encoder's gain for the next tick (at the nominal period, in
+the regime the state now gives, which is the one the next advance will use). The next
+tick's critical path, from its start to its command, then only moves the state: four
+small products instead of fifteen. A tick whose step is off the nominal period by more
+than a quarter (a stall) propagates the covariance itself, as without the split.
 """
 
 from __future__ import annotations
@@ -127,7 +137,6 @@ class ForceEstimator:
         self._u = self._z[N_STATES:]
         self.P = np.eye(N_STATES)
         self._xf = self.x.reshape(-1)  # flat views, for scalar reads
-        self._diag = self.P.reshape(-1)[::N_STATES + 1]
         self._tx = np.zeros((N_STATES, 1))
         self._tp = np.zeros((N_STATES, N_STATES))
         self._ph = np.zeros((N_STATES, 2))
@@ -137,6 +146,12 @@ class ForceEstimator:
         self._y = np.zeros((2, 1))
         self._k1 = np.zeros((N_STATES, 1))
         self._x6 = np.zeros((len(PROJECTED), 1))
+        self._pp = np.eye(N_STATES)  # split phase: the next tick's predicted covariance
+        self._period_key: int | None = None  # split phase: the nominal step, quantised
+        self._ahead: int | None = None  # the regime _pp and the gain were prepared for
+        self._prepped = False  # this tick's covariance came from _pp, the gain is ready
+        self._pending_p = False  # the state is corrected; the covariance waits for finish()
+        self._deferred: list[tuple[float, float]] = []  # FT300 samples for finish()
         self._history: deque[tuple[float, float, float]] = deque(maxlen=HISTORY)
         self.t = 0.0
         self.initialised = False
@@ -167,6 +182,8 @@ class ForceEstimator:
     def restart(self, t: float) -> None:
         """Forget everything; the next encoder reading initialises the filter at ``t``."""
         self.t, self.initialised = t, False
+        self._ahead, self._prepped, self._pending_p = None, False, False
+        self._deferred.clear()
         self._history.clear()
         self._positions.clear()
         self._fc_prev, self._fc_rate = math.nan, 0.0
@@ -181,6 +198,7 @@ class ForceEstimator:
         self.P[:] = np.diag([1e-8, 1e-6, (1.0 / self.k_belt) ** 2, 1e-4, 1.0, 4.0, 0.01, 1e-6])
         self.t = t
         self.initialised = True
+        self._ahead, self._prepped, self._pending_p = None, False, False
         self._history.clear()
         self._positions.clear()
 
@@ -221,22 +239,10 @@ class ForceEstimator:
     def _correct_encoder(self, position_m: float, velocity_m_s: float) -> None:
         """The Kalman update with the encoder's position and speed (a 2x2 innovation,
         inverted in scalars); P symmetric by construction, K P H^T being so."""
-        x, p, iv = self._xf, self.P, self._iv
-        pp, pv, vv = p.item(PP, PP), p.item(PP, iv), p.item(iv, iv)
-        s00, s11 = pp + self._r_pos, vv + self._r_vel
-        det = s00 * s11 - pv * pv
-        si = self._si
-        si[0, 0], si[0, 1], si[1, 0], si[1, 1] = s11 / det, -pv / det, -pv / det, s00 / det
-        ph = self._ph
-        p.take(self._enc_idx, axis=1, out=ph)
-        ph.dot(si, out=self._k)
-        y = self._y
-        y[0, 0] = position_m - x.item(PP)
-        y[1, 0] = velocity_m_s - x.item(iv)
-        self._k.dot(y, out=self._tx)
-        self.x += self._tx
-        self._k.dot(ph.T, out=self._tp)
-        p -= self._tp
+        self._encoder_gain(self.P)
+        self._correct_state(position_m, velocity_m_s)
+        self._k.dot(self._ph.T, out=self._tp)
+        self.P -= self._tp
 
     def _correct_ft(self, y: float) -> None:
         """A scalar update with an FT300 innovation ``y`` (the lagged one): k = P h / s,
@@ -251,16 +257,76 @@ class ForceEstimator:
         k.dot(ph.T, out=self._tp)
         self.P -= self._tp
 
+    def _encoder_gain(self, p: np.ndarray) -> None:
+        """The encoder's gain K (into _k) and P H^T (into _ph) for covariance ``p``."""
+        iv = self._iv
+        pp, pv, vv = p.item(PP, PP), p.item(PP, iv), p.item(iv, iv)
+        s00, s11 = pp + self._r_pos, vv + self._r_vel
+        det = s00 * s11 - pv * pv
+        si = self._si
+        si[0, 0], si[0, 1], si[1, 0], si[1, 1] = s11 / det, -pv / det, -pv / det, s00 / det
+        p.take(self._enc_idx, axis=1, out=self._ph)
+        self._ph.dot(si, out=self._k)
+
+    def _correct_state(self, position_m: float, velocity_m_s: float) -> None:
+        """x += K (z - H x) with the gain already in _k."""
+        x, y = self._xf, self._y
+        y[0, 0] = position_m - x.item(PP)
+        y[1, 0] = velocity_m_s - x.item(self._iv)
+        self._k.dot(y, out=self._tx)
+        self.x += self._tx
+
+    # --- split phase ------------------------------------------------------------------
+
+    def split_phase(self, period_s: float) -> None:
+        """Use the split phase (module doc) for a loop of ``period_s``."""
+        self._period_key = round(period_s / DT_QUANTUM_S)
+        self._ahead = None
+
+    def finish(self) -> None:
+        """After the tick's command: the covariance's correction, the deferred FT300
+        samples, and the next tick's covariance and gain (split phase only)."""
+        if self._period_key is None or not self.initialised:
+            return
+        if self._pending_p:
+            self._pending_p = False
+            self._k.dot(self._ph.T, out=self._tp)
+            self.P -= self._tp
+            self._record()  # the same instant, with the corrected covariance
+        while self._deferred:
+            force_n, t_measured = self._deferred.pop(0)
+            self._fuse_force(force_n, t_measured)
+        regime = self._regime(self._xf.item(V))
+        st = self.discrete.step(self._period_key * DT_QUANTUM_S, regime)
+        st.f.dot(self.P, out=self._tp)
+        self._tp.dot(st.ft, out=self._pp)
+        self._pp += st.q
+        self._encoder_gain(self._pp)
+        self._ahead = regime
+
     # --- the filter -----------------------------------------------------------------
 
     def advance(self, current_a: float, dt: float) -> None:
         """Propagate the filter by ``dt`` with the current in force over that interval."""
+        self._prepped = False
         if not self.initialised or dt <= 0:
+            self._ahead = None
             return
         x = self._xf
         v, vp = x.item(V), x.item(VP)
         self._set_input(current_a, v, vp)
-        self._predict(self.discrete.step(dt, self._regime(v)))
+        regime = self._regime(v)
+        s = self.discrete.step(dt, regime)
+        key = self._period_key
+        if (self._ahead == regime and key is not None
+                and abs(round(dt / DT_QUANTUM_S) - key) * 4 <= key):
+            s.g.dot(self._z, out=self._tx)  # the state only: _pp is the covariance
+            self.x[:] = self._tx
+            self.P, self._pp = self._pp, self.P
+            self._prepped = True
+        else:
+            self._predict(s)
+        self._ahead = None
         self.t += dt
 
     def update_encoder(self, position_m: float, velocity_m_s: float, dt: float = 0.0) -> None:
@@ -270,7 +336,11 @@ class ForceEstimator:
             return
         if not (math.isfinite(position_m) and math.isfinite(velocity_m_s)):
             return
-        self._correct_encoder(position_m, velocity_m_s)
+        if self._prepped:  # split phase: the gain is ready; finish() corrects P
+            self._correct_state(position_m, velocity_m_s)
+            self._prepped, self._pending_p = False, True
+        else:
+            self._correct_encoder(position_m, velocity_m_s)
         self._positions.append((self.t, position_m))
         self._record()
 
@@ -301,13 +371,21 @@ class ForceEstimator:
         return (x1 - x0) / (t1 - t0) if t1 - t0 >= PROGRESS_SPAN_S / 2 else 0.0
 
     def update_force(self, force_n: float, t_measured: float) -> bool:
-        """Fuse one FT300 sample taken at ``t_measured``. False if refused."""
+        """Fuse one FT300 sample taken at ``t_measured`` (in the split phase: the latest
+        sample is known at once, and fused by :meth:`finish`). False if refused."""
         if not math.isfinite(force_n):
             self.ft_rejected += 1
             return False
         self.measured_force_n, self.measured_force_t = force_n, t_measured
         if not (self._fused and self.initialised):
             return False
+        if self._period_key is not None:
+            self._deferred.append((force_n, t_measured))
+            return True
+        return self._fuse_force(force_n, t_measured)
+
+    def _fuse_force(self, force_n: float, t_measured: float) -> bool:
+        """The FT300 sample's lagged innovation, gated (see the module)."""
         m = self.model
         z = force_n - m.gravity_n + m.rail_friction(self._xf.item(VP))
         fb_then, var_then = self._belt_force_at(t_measured)
@@ -404,7 +482,7 @@ class ForceEstimator:
         """False if the filter has diverged (non-finite or exploding covariance): a sum
         is finite only if every term is, and a non-finite covariance reaches the diagonal
         within one step (f is dense)."""
-        return (math.isfinite(sum(self._xf.tolist()) + sum(self._diag.tolist()))
+        return (math.isfinite(sum(self._xf.tolist()) + sum(self.P.diagonal().tolist()))
                 and self.P.item(FC, FC) < DIVERGED_VAR_N2)
 
 
