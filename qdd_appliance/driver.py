@@ -65,6 +65,8 @@ class AkMotor:
         self._clock = clock
         self.reply_id = profile.ids.reply_id(motor_id)
         self._command_ids = self._own_command_ids()
+        self._extended = profile.ids.extended
+        self._payload_id = profile.ids.reply_payload_motor_id
         self.last_status: MotorStatus | None = None
         self.last_status_time: float | None = None
         self.last_command: CanFrame | None = None
@@ -106,12 +108,11 @@ class AkMotor:
     # --- receiving --------------------------------------------------------------------
 
     def _matches(self, frame: CanFrame) -> bool:
-        ids = self.profile.ids
-        if frame.is_extended != ids.extended or frame.arbitration_id != self.reply_id:
+        if frame.is_extended != self._extended or frame.arbitration_id != self.reply_id:
             return False
         if frame.arbitration_id in self._command_ids:
             return False  # an echo of a command can never be a status
-        if ids.reply_payload_motor_id:
+        if self._payload_id:
             return bool(frame.data) and frame.data[0] == self.motor_id
         return True
 

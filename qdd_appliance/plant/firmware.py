@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import random
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from .. import protocol
 from ..errors import ProtocolError
@@ -253,4 +253,4 @@ class FirmwareEmulator:
 
 def quantised(profile: FirmwareProfile, status: MotorStatus) -> MotorStatus:
     """What a host decodes from ``status`` after the frame's quantisation."""
-    return replace(protocol.decode_reply(profile, protocol.encode_reply(profile, status)))
+    return protocol.decode_reply(profile, protocol.encode_reply(profile, status))

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 
-@dataclass(frozen=True, slots=True)
-class MotorStatus:
-    """One status reply. Position and velocity are at the output shaft."""
+class MotorStatus(NamedTuple):
+    """One status reply. Position and velocity are at the output shaft. (A named tuple:
+    the loop decodes one every tick.)"""
 
     motor_id: int
     position_rad: float
