@@ -46,7 +46,7 @@ from .loop import DeadlineScheduler, LoopStats
 from .plant.ft300 import ForceSample
 from .protocol import make_set_origin
 from .queues import drain
-from .ratechoice import RateChoice, choose_rate, time_control_path
+from .ratechoice import PathTimer, RateChoice, choose_rate, time_control_path
 from .safety.faults import Fault, Trip
 from .safety.interlocks import Interlocks
 from .safety.limits import BOUNDS as SAFETY_BOUNDS
@@ -120,7 +120,8 @@ class Appliance:
     def __init__(self, cfg: AppConfig, motor: AkMotor, force: ForceSource, clock: Clock, *,
                  controller: ForceController | None = None,
                  estimator: ForceEstimator | None = None,
-                 model: NominalModel | None = None) -> None:
+                 model: NominalModel | None = None,
+                 path_timer: PathTimer | None = None) -> None:
         self.cfg = cfg
         self.motor = motor
         self.force_source = force
@@ -189,6 +190,8 @@ class Appliance:
                               c.sensorless_dither_hz)
         self._params = self._param_table()
         self.rate_choice: RateChoice | None = None  # set at boot
+        #: times the control path for the rate choice (None: ratechoice's, real time only)
+        self.path_timer = path_timer
         self._twin_in: tuple[float, bool, bool, float, float] | None = None
         #: perf_counter marks of the last tick's sections (TICK_SECTIONS), for profiling
         self.marks = [0.0] * (len(TICK_SECTIONS) + 1)
@@ -670,6 +673,9 @@ class Appliance:
     def _choose_rate(self) -> RateChoice:
         """The highest configured rate this host's control path holds (in lockstep: the
         highest, untimed)."""
+        if self.path_timer is not None:
+            return choose_rate(self.cfg, self.path_timer(self.cfg, self.motor.profile,
+                                                         self.model))
         if self.clock.simulated:
             return choose_rate(self.cfg, None)
         return choose_rate(self.cfg, time_control_path(self.cfg, self.motor.profile,

@@ -21,6 +21,7 @@ from __future__ import annotations
 import gc
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 from . import protocol
@@ -58,6 +59,10 @@ class PathTiming:
     def p99_iterations(self) -> float:
         """The p99 in bare-loop iterations: comparable across hosts and hours."""
         return self.p99_s * 1e9 / self.bare_loop_ns
+
+
+#: how the boot times the control path (injectable: a test plays a slow host)
+PathTimer = Callable[[AppConfig, FirmwareProfile, NominalModel], PathTiming]
 
 
 @dataclass(frozen=True, slots=True)
@@ -216,5 +221,5 @@ class _Rig:
                 self.twin.predict(self.amps, self.every * self.dt, x, v, self.amps)
 
 
-__all__ = ["PathTiming", "RateChoice", "bare_loop_ns", "choose_rate", "rates",
+__all__ = ["PathTimer", "PathTiming", "RateChoice", "bare_loop_ns", "choose_rate", "rates",
            "time_control_path"]

@@ -494,7 +494,8 @@ class LinkService:
             "telemetry")
         t = (self._last_sample.snapshot.t if self._last_sample else self._t0) - self._t0
         self._offer(self.keys.telemetry("QDD_LOOP_STATS"),
-                    telemetry.loop_stats(t, app.last_loop_stats, telemetry_drops=drops),
+                    telemetry.loop_stats(t, app.last_loop_stats, telemetry_drops=drops,
+                                       compute_s=app.compute_ring),
                     "telemetry")
 
     def _publish_high_latency(self) -> None:

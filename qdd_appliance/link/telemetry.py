@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from ..appliance import Snapshot
@@ -63,16 +64,21 @@ def probe_state(t_s: float, s: Sample) -> mav2.MAVLink_qdd_probe_state_message:
         missed_deadlines=min(max(snap.missed, 0), 0xFFFFFFFF))
 
 
-def loop_stats(t_s: float, stats: LoopStats | None, *, telemetry_drops: int
-               ) -> mav2.MAVLink_qdd_loop_stats_message:
-    """QDD_LOOP_STATS; what the loop does not measure (percentiles, CAN load) is NaN."""
+def loop_stats(t_s: float, stats: LoopStats | None, *, telemetry_drops: int,
+               compute_s: Sequence[float] = ()) -> mav2.MAVLink_qdd_loop_stats_message:
+    """QDD_LOOP_STATS; the compute median and p99 of the recent ticks' ``compute_s``
+    (the appliance's ring, read on this thread, never the loop's); what the loop does
+    not measure (jitter percentiles, CAN load) is NaN."""
     nan = math.nan
     rate = stats.rate_hz if stats else nan
     missed = stats.missed if stats else 0
     late_us = stats.max_late_s * 1e6 if stats else nan
+    done = sorted(c for c in compute_s if math.isfinite(c))
+    median_us = done[len(done) // 2] * 1e6 if done else nan
+    p99_us = done[max(0, math.ceil(0.99 * len(done)) - 1)] * 1e6 if done else nan
     return mav2.MAVLink_qdd_loop_stats_message(
-        boot_ms(t_s), rate, min(missed, 0xFFFFFFFF), nan, nan, late_us, nan, nan, nan, nan,
-        min(telemetry_drops, 0xFFFFFFFF))
+        boot_ms(t_s), rate, min(missed, 0xFFFFFFFF), nan, nan, late_us, median_us, p99_us,
+        nan, nan, min(telemetry_drops, 0xFFFFFFFF))
 
 
 def sys_status(*, healthy: bool, drop_rate: float, errors_comm: int, refused: int,
