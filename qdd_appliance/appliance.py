@@ -228,6 +228,8 @@ class Appliance:
         return dict(self._params)
 
     def _drain(self, now: float) -> None:
+        if self._commands.empty():  # nearly every tick: no exception raised and caught
+            return
         for name, value, reply in drain(self._commands):
             if name.startswith(PARAM_PREFIX):
                 verdict = self._set_param(name[len(PARAM_PREFIX):], value)
@@ -738,11 +740,7 @@ class Appliance:
             # the time that really passed (a stall must not be filtered as 1 ms)
             dt = min(max(now - prev, 0.5 * period), MAX_DT_S)
             prev = now
-            amps = self.tick(now, dt)
-            self._send(now, amps)
-            marks[4] = perf_counter()
-            self._after_send()
-            marks[5] = perf_counter()
+            amps = self.cycle(now, dt)
             self.compute_ring[self._ring_i] = marks[5] - marks[0]
             self._ring_i = (self._ring_i + 1) % COMPUTE_RING
             self._snap(now, amps, sched)
@@ -760,6 +758,18 @@ class Appliance:
                 return
             if sched.stats.ticks % GC_EVERY_TICKS == 0:
                 gc.collect(0)
+
+    def cycle(self, now: float, dt: float) -> float:
+        """One period without the scheduler: the tick, its command on the bus, then the
+        deferred work (:meth:`_after_send`); returns the current sent. The loop runs this;
+        so does anything that drives the appliance tick by tick (the fault matrix)."""
+        marks = self.marks
+        amps = self.tick(now, dt)
+        self._send(now, amps)
+        marks[4] = perf_counter()
+        self._after_send()
+        marks[5] = perf_counter()
+        return amps
 
     def _begin_fade(self, now: float, why: str) -> bool:
         """Start the stop fade-out; False when nothing is energised (stop at once)."""

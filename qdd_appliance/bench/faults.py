@@ -374,10 +374,10 @@ def _kill_row(rig: Rig, row: Row, bus_cfg: BusConfig, profile: FirmwareProfile) 
     t = clock.now()
     while clock.now() < CONTACT_WAIT_S and app.state is not State.IN_CONTACT:
         clock.sleep_until(t := t + period)
-        app._send(t, app.tick(t, period))
+        app.cycle(t, period)
     for _ in range(int(0.5 / period)):  # hold for half a second
         clock.sleep_until(t := t + period)
-        app._send(t, app.tick(t, period))
+        app.cycle(t, period)
     why: list[str] = []
     held = plant.state.current_a
     if app.state is not State.IN_CONTACT or abs(held) < 0.05:
