@@ -675,13 +675,12 @@ class Appliance:
     def _choose_rate(self) -> RateChoice:
         """The highest configured rate this host's control path holds (in lockstep: the
         highest, untimed)."""
-        if self.path_timer is not None:
-            return choose_rate(self.cfg, self.path_timer(self.cfg, self.motor.profile,
-                                                         self.model))
-        if self.clock.simulated:
+        timer = self.path_timer
+        if timer is None and self.clock.simulated:
             return choose_rate(self.cfg, None)
-        return choose_rate(self.cfg, time_control_path(self.cfg, self.motor.profile,
-                                                       self.model))
+        time_path = timer or time_control_path
+        cfg, profile, model = self.cfg, self.motor.profile, self.model
+        return choose_rate(cfg, lambda period_s: time_path(cfg, profile, model, period_s))
 
     def _apply_rate(self, rate_hz: float) -> None:
         """Run at ``rate_hz``: the twin's decimation, the interlocks' burst, the filter's

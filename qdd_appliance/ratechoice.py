@@ -5,7 +5,7 @@ slower than a desktop's, and a machine's speed can drift by several times from h
 hour under load. So before it arms, the boot times the control path (the estimator,
 the sensorless twin, the interlocks, the controller, the current limit, the codec and the
 work deferred after the command, built fresh from the same configuration, on synthetic
-in-contact data) on this host,
+in-contact data, one tick per period in real time, as the loop runs it) on this host,
 and picks the highest configured rate (``control.rate_hz``, then
 ``control.fallback_rates_hz``) whose compute p99 fits in half the period, so that the
 scheduler, the bus and the other threads keep the other half. If none fits, the
@@ -25,10 +25,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 from . import protocol
+from .bus import send_frame
 from .config import AppConfig
 from .control.dither import MIN_SAMPLES_PER_PERIOD
+from .driver import AkMotor
 from .estimation.model import NominalModel
 from .estimation.twin import SensorlessTwin
+from .plant.ipcbus import IpcBus, socket_pair
 from .profiles import FirmwareProfile
 from .protocol import MotorStatus
 from .safety.interlocks import Interlocks
@@ -36,8 +39,8 @@ from .safety.states import State
 from .wiring import build_controller, build_estimator
 
 BUDGET_SHARE = 0.5  # the control path's p99 may take this share of the period
-WARMUP_TICKS = 100
-TIMED_TICKS = 500
+WARMUP_TICKS = 50
+TIMED_TICKS = 300
 BATCHES = 5  # the p99 is the median of the batches' p99s: one preemption by another
 #   process during the measurement (a property of the moment, not of the path) does not
 #   decide the rate; the deadline interlock watches the real ticks
@@ -61,8 +64,8 @@ class PathTiming:
         return self.p99_s * 1e9 / self.bare_loop_ns
 
 
-#: how the boot times the control path (injectable: a test plays a slow host)
-PathTimer = Callable[[AppConfig, FirmwareProfile, NominalModel], PathTiming]
+#: how the boot times the control path at a period (injectable: a test plays a slow host)
+PathTimer = Callable[[AppConfig, FirmwareProfile, NominalModel, float], PathTiming]
 
 
 @dataclass(frozen=True, slots=True)
@@ -101,47 +104,60 @@ def rates(cfg: AppConfig) -> list[tuple[float, str | None]]:
     return out
 
 
-def choose_rate(cfg: AppConfig, timing: PathTiming | None) -> RateChoice:
-    """The highest usable rate whose half period holds ``timing``'s p99 (None: lockstep,
-    the highest rate)."""
-    usable = [(r, why) for r, why in rates(cfg)]
-    if timing is None:
+def choose_rate(cfg: AppConfig, measure: Callable[[float], PathTiming] | None
+                ) -> RateChoice:
+    """The highest usable rate whose half period holds the control path's p99 as
+    ``measure(period_s)`` times it at that rate (None: lockstep, the highest rate)."""
+    usable = rates(cfg)
+    if measure is None:
         top = usable[0][0]
         return RateChoice(top, f"{top:g} Hz: simulated time (lockstep), no deadline to meet")
-    p99_us = timing.p99_s * 1e6
-    ref = f"bare loop {timing.bare_loop_ns:.0f} ns/iteration"
     skipped: list[str] = []
+    timing: PathTiming | None = None
     for r, why in usable:
-        budget_us = BUDGET_SHARE * 1e6 / r
         if why is not None:
             skipped.append(f"{r:g} Hz ({why})")
             continue
+        timing = measure(1.0 / r)
+        p99_us = timing.p99_s * 1e6
+        budget_us = BUDGET_SHARE * 1e6 / r
+        ref = f"bare loop {timing.bare_loop_ns:.0f} ns/iteration"
         if p99_us <= budget_us:
-            note = f"; {', '.join(skipped)} not" if skipped else ""
+            note = f"; not {', '.join(skipped)}" if skipped else ""
             return RateChoice(r, f"{r:g} Hz: control path p99 {p99_us:.0f} us fits half the "
                               f"period ({budget_us:.0f} us; {ref}){note}", timing)
-        skipped.append(f"{r:g} Hz (needs p99 <= {budget_us:.0f} us)")
-    return RateChoice(None, f"no configured rate fits this host: control path p99 "
-                      f"{p99_us:.0f} us ({ref}); tried {', '.join(skipped)}", timing)
+        skipped.append(f"{r:g} Hz (p99 {p99_us:.0f} us > {budget_us:.0f} us)")
+    return RateChoice(None, f"no configured rate fits this host: tried "
+                      f"{', '.join(skipped)}", timing)
 
 
-def time_control_path(cfg: AppConfig, profile: FirmwareProfile, model: NominalModel, *,
-                      ticks: int = TIMED_TICKS, warmup: int = WARMUP_TICKS) -> PathTiming:
+def time_control_path(cfg: AppConfig, profile: FirmwareProfile, model: NominalModel,
+                      period_s: float, *, ticks: int = TIMED_TICKS,
+                      warmup: int = WARMUP_TICKS) -> PathTiming:
     """Time the control path ``ticks`` times on synthetic in-contact data (after
-    ``warmup``), with the garbage collector off as in the loop."""
-    rig = _Rig(cfg, profile, model)
+    ``warmup``), one tick every ``period_s`` of real time, as the loop runs it: a tick
+    that wakes from sleep costs two to three times one run back to back (caches and the
+    CPU have gone cold), so back-to-back timing would choose too high a rate. The
+    garbage collector is off, as in the loop."""
+    rig = _Rig(cfg, profile, model, period_s)
     was_enabled = gc.isenabled()
     gc.disable()
+    times = []
+    pc = time.perf_counter
     try:
-        for k in range(warmup):
-            rig.tick(k)
-        times = []
-        pc = time.perf_counter
-        for k in range(warmup, warmup + ticks):
+        deadline = pc()
+        for k in range(warmup + ticks):
+            rig.before(k)
+            deadline += period_s
+            wait = deadline - pc()
+            if wait > 0:
+                time.sleep(wait)
             t0 = pc()
             rig.tick(k)
-            times.append(pc() - t0)
+            if k >= warmup:
+                times.append(pc() - t0)
     finally:
+        rig.close()
         if was_enabled:
             gc.enable()
     size = max(1, len(times) // BATCHES)
@@ -157,17 +173,20 @@ def _percentile(ordered: list[float], q: float) -> float:
 
 class _Rig:
     """The control path's pieces, fresh from the configuration, fed a probe that holds
-    5 N on tissue moving 5 mm: the per-tick work of IN_CONTACT."""
+    5 N on tissue moving 5 mm: the per-tick work of IN_CONTACT. The driver is real, on an
+    inter-process bus (a socket pair) whose other end answers each tick with a status
+    before the tick starts, as a motor's reply is waiting when the loop wakes."""
 
-    def __init__(self, cfg: AppConfig, profile: FirmwareProfile, model: NominalModel) -> None:
+    def __init__(self, cfg: AppConfig, profile: FirmwareProfile, model: NominalModel,
+                 period_s: float) -> None:
         c = cfg.control
-        self.profile, self.cfg, self.dt = profile, cfg, 1.0 / c.rate_hz
+        self.profile, self.cfg, self.dt = profile, cfg, period_s
         self.est = build_estimator(cfg, model, profile)
         self.est.prepare(self.dt)
         self.est.split_phase(self.dt)
         self.twin = (SensorlessTwin(model, self.est.belt, self.est.tuning)
                      if c.feedback == "fused" else None)
-        self.every = max(1, round(c.rate_hz / SHADOW_RATE_HZ))
+        self.every = max(1, round(1.0 / (period_s * SHADOW_RATE_HZ)))
         self.locks = Interlocks(cfg.safety, rate_hz=c.rate_hz, fused=c.feedback == "fused",
                                 moving_mass_kg=model.probe_mass_kg + model.reflected_mass_kg,
                                 force_per_amp=model.force_per_amp,
@@ -181,6 +200,19 @@ class _Rig:
         self.frames = [protocol.encode_reply(profile, MotorStatus(
             self.mid, self._x(k) / self.r, self._v(k) / self.r, self.amps, 30.0, 0))
             for k in range(FRAMES)]
+        host, peer = socket_pair()
+        self.host, self.peer = IpcBus(host, channel="rate-rig"), IpcBus(peer, channel="rig")
+        self.motor = AkMotor(self.host, profile, self.mid, clock=time.monotonic)
+
+    def before(self, k: int) -> None:
+        """Untimed: the motor's side (the last command taken, this tick's status sent)."""
+        while self.peer.recv(0.0) is not None:
+            pass
+        send_frame(self.peer, self.frames[k % FRAMES])
+
+    def close(self) -> None:
+        self.host.shutdown()
+        self.peer.shutdown()
 
     def _x(self, k: int) -> float:
         return 0.03 + 0.0025 * math.sin(2 * math.pi * k / FRAMES)
@@ -191,10 +223,11 @@ class _Rig:
     def tick(self, k: int) -> None:
         t = k * self.dt
         x, v = self._x(k), self._v(k)
-        st = protocol.decode_reply(self.profile, self.frames[k % FRAMES])
+        st = self.motor.poll()
         est = self.est
         est.advance(self.amps, self.dt)
-        est.update_encoder(st.position_rad * self.r, st.velocity_rad_s * self.r, self.dt)
+        if st is not None:  # it is waiting (sent before the tick), unless the OS lost it
+            est.update_encoder(st.position_rad * self.r, st.velocity_rad_s * self.r, self.dt)
         if k % 10 == 0:
             est.update_force(5.0 + 0.05 * math.sin(k), t - 0.01)
         e = est.estimate(self.amps, self.dt)
@@ -212,7 +245,7 @@ class _Rig:
         amps = self.locks.limit_current(amps, 6.0, position_m=e.position_m,
                                         velocity_m_s=e.velocity_m_s, peak_a=10.0,
                                         motor_velocity_m_s=v, encoder_speed_m_s=v)
-        protocol.make_current_command(self.profile, self.mid, max(-6.0, min(6.0, amps)))
+        self.motor.command_current(max(-6.0, min(6.0, amps)))
         est.finish()  # the deferred half: the appliance does it after the command is sent
         if self.twin is not None and k % 10:
             if self.twin.pending:

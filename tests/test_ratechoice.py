@@ -33,7 +33,7 @@ def _timing(p99_us: float) -> PathTiming:
                                               (1500.0, 250.0), (2500.0, None)])
 def test_the_highest_rate_whose_half_period_holds_the_p99(p99_us: float,
                                                           rate: float | None) -> None:
-    choice = choose_rate(CFG, _timing(p99_us))
+    choice = choose_rate(CFG, lambda _period: _timing(p99_us))
     assert choice.rate_hz == rate
     assert f"{p99_us:.0f} us" in choice.reason  # it says why
     if rate is None:
@@ -49,7 +49,18 @@ def test_a_fallback_the_sensorless_dither_cannot_use_is_skipped() -> None:
     cfg = replace(CFG, control=replace(CFG.control, feedback="sensorless"))
     usable = dict(rates(cfg))
     assert usable[500.0] is None and "dither" in (usable[250.0] or "")
-    assert choose_rate(cfg, _timing(1500.0)).rate_hz is None  # 250 Hz would have fitted
+    assert choose_rate(cfg, lambda _p: _timing(1500.0)).rate_hz is None  # 250 Hz would fit
+
+
+def test_each_rate_is_timed_at_its_own_period() -> None:
+    asked: list[float] = []
+
+    def measure(period_s: float) -> PathTiming:
+        asked.append(period_s)
+        return _timing(1500.0 if period_s < 0.002 else 600.0)  # colder, slower ticks
+
+    assert choose_rate(CFG, measure).rate_hz == 500.0
+    assert asked == [0.001, 0.002]
 
 
 def test_the_speed_reference_is_a_plausible_loop() -> None:
@@ -83,7 +94,8 @@ def _appliance(timer_p99_us: float) -> tuple[AppConfig, Appliance, LockstepClock
     clock.add_hook(plant.advance_to)
     motor = AkMotor(open_bus(cfg.bus), prof, cfg.motor.motor_id, clock=clock.now)
 
-    def slow_host(_cfg: AppConfig, _prof: FirmwareProfile, _model: object) -> PathTiming:
+    def slow_host(_cfg: AppConfig, _prof: FirmwareProfile, _model: object,
+                  _period_s: float) -> PathTiming:
         return _timing(timer_p99_us)
 
     app = Appliance(cfg, motor, plant.ft300, clock, path_timer=slow_host)
