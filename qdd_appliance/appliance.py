@@ -704,8 +704,8 @@ class Appliance:
         gc.freeze()
         gc.disable()
         try:
+            self.boot()  # the duration counts from here: timing the host takes a moment
             t_end = self.clock.now() + duration_s if duration_s is not None else math.inf
-            self.boot()
             self._loop(stop, t_end, on_tick)
         except BaseException as exc:
             if self.machine.state is not State.FAULT:

@@ -122,6 +122,7 @@ def run_session(cfg: AppConfig, profile: FirmwareProfile, opts: RunOptions,
             tap = None
             if taps:
                 tap = TappedBus(host_bus, clock.now)
+                stack.callback(tap.shutdown)  # the tap only: the inner bus has its own
                 host_bus = tap
                 stack.callback(tap.drain, taps)  # the last frames, before the taps stop
                 observers = [*observers, _TapDrain(tap, taps)]

@@ -36,6 +36,10 @@ class TappedBus(can.BusABC):
             self._frames.put((msg, True, self._clock()))
         return msg, True
 
+    def shutdown(self) -> None:
+        """This tap only; the bus it wraps belongs to whoever opened it."""
+        super().shutdown()
+
     def drain(self, listeners: Sequence[can.Listener]) -> int:
         """Hand every frame so far to ``listeners``; how many there were."""
         n = 0

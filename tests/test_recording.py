@@ -44,7 +44,7 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     out = tmp_path_factory.mktemp("rec") / "run1"
     r = _qdd("record", "--lockstep", "--duration", "2", "-q", str(out))
     assert r.returncode == 0, r.stderr
-    assert "recorded 2101 rows (0 dropped)" in r.stderr  # 2 s, then the 0.1 s fade-out
+    assert "recorded 2102 rows (0 dropped)" in r.stderr  # 2 s after boot, then the fade
     yield out
 
 
@@ -65,10 +65,10 @@ def test_state_csv_has_the_documented_header_and_a_row_per_tick(recording: Path)
         rows = list(csv.DictReader(fh))
     with (recording / "state.csv").open() as fh:
         assert fh.readline().strip() == ",".join(COLUMNS)
-    assert len(rows) == 2101  # 2 s at 1 kHz, then the stop's 0.1 s fade-out
+    assert len(rows) == 2102  # 2 s at 1 kHz after the boot, then the 0.1 s fade-out
     t = [float(r["t_s"]) for r in rows]
     assert t[0] == 0.0 and all(b > a for a, b in itertools.pairwise(t))
-    assert t[-1] == pytest.approx(2.1, abs=1e-6)
+    assert t[-1] == pytest.approx(2.101, abs=1e-6)  # the first tick is 1 ms after the boot
     assert [r["phase"] for r in rows][:2] == ["STANDBY", "STANDBY"]  # auto-arm waits
     assert {r["phase"] for r in rows} == {"STANDBY", "ARMED", "RELEASING"}
     assert all(float(r["setpoint_n"]) == 5.0 for r in rows)
@@ -76,12 +76,12 @@ def test_state_csv_has_the_documented_header_and_a_row_per_tick(recording: Path)
     assert rows[0]["force_ft_n"] == ""  # no FT300 sample in the first millisecond
     assert any(r["force_ft_n"] != "" for r in rows)
     cols = read_state(recording)
-    assert len(cols["t_s"]) == 2101 and not math.isnan(cols["temperature_c"][-1])
+    assert len(cols["t_s"]) == 2102 and not math.isnan(cols["temperature_c"][-1])
 
 
 def test_meta_and_config_copy(recording: Path) -> None:
     meta = json.loads((recording / "meta.json").read_text())
-    assert meta["rows"] == 2101 and meta["rows_dropped"] == 0
+    assert meta["rows"] == 2102 and meta["rows_dropped"] == 0
     assert meta["exit_code"] == 0 and meta["exit_reason"] == "duration reached"
     assert meta["can_log"] == "can.asc" and meta["profile"] == "ak60-6-servo"
     assert (recording / "config.toml").read_text() == (ROOT / "configs/sim.toml").read_text()
