@@ -25,6 +25,7 @@ from .link.service_config import LinkServiceConfig
 from .link.session import LinkConfig
 from .plant.disturbance import MOTIONS
 from .plant.params import PlantParams, parse_plant_params
+from .plant.tissue import TISSUES, with_tissue
 from .profiles import load_profile
 from .safety.limits import FORCE_LIMIT_CEILING_N, SafetyConfig, parse_safety
 from .tomlread import Table, load_toml
@@ -54,6 +55,7 @@ class SimConfig:
     motion: str = "breathing"
     motion_start_s: float = 0.0
     motion_csv: str = ""
+    tissue: str = "porcine"  # the tissue preset under [sim.plant]'s overrides
 
 
 CONTROLLERS = ("paper", "pid", "model")
@@ -315,21 +317,23 @@ def _sim(t: LayeredTable) -> SimConfig:
     motion = t.string("motion", d.motion, choices=MOTIONS)
     motion_start = t.number("motion_start_s", d.motion_start_s, min=0.0)
     motion_csv = t.string("motion_csv", d.motion_csv)
-    params = _plant_params(t.table("plant", optional=True))
+    tissue = t.string("tissue", d.tissue, choices=tuple(TISSUES))
+    base = with_tissue(PlantParams(), tissue if tissue in TISSUES else d.tissue)
+    params = _plant_params(t.table("plant", optional=True), base)
     t.done()
     if motion == "csv" and not motion_csv and not t.problems.any_of("sim.motion"):
         t.report("motion_csv", "motion = 'csv' needs motion_csv")
-    return SimConfig(enabled, seed, params, motion, motion_start, motion_csv)
+    return SimConfig(enabled, seed, params, motion, motion_start, motion_csv, tissue)
 
 
-def _plant_params(t: LayeredTable) -> PlantParams:
+def _plant_params(t: LayeredTable, base: PlantParams) -> PlantParams:
     before = len(t.problems)
     try:
-        return parse_plant_params(t)
+        return parse_plant_params(t, base)
     except ConfigError as exc:  # a cross-check; moot if one of its values was already wrong
         if len(t.problems) == before:
             t.problems.add(exc)
-        return PlantParams()
+        return base
 
 
 def _control(t: LayeredTable) -> ControlConfig:

@@ -253,7 +253,10 @@ def test_ft300_is_delivered_only_after_its_latency(make_bench: MakeBench) -> Non
 
 
 def test_ft300_measures_contact(make_bench: MakeBench) -> None:
-    b = make_bench(surface_m=0.005, tissue_stiffness=1e6)
+    # a stiff power-law stop (no relaxing tissue, an ideal platform), so that the contact
+    # is steady and the FT300's internal low-pass has settled on it
+    b = make_bench(surface_m=0.005, tissue_stiffness=1e6, tissue_stiffening_per_m=0.0,
+                   tissue_relax_fraction=0.0, platform_lead_m=0.0)
     sigma = b.plant.params.ft_noise_n
     truth: dict[int, float] = {}
     for _ in range(800):

@@ -31,6 +31,10 @@ from qdd_appliance.plant.physics import Physics, PlantState
 
 FREE_AIR = {"surface_m": 10.0}  # the tissue is far beyond the travel: never touched
 HORIZONTAL = {"probe_angle_deg": 90.0}  # gravity does not act along the rail
+#: the bare Hunt-Crossley law (k d^n): no relaxing branch, the surface an ideal position
+#: source; the QLV tissue and the platform have their own tests (test_plant_effects.py)
+BARE_TISSUE = {"tissue_stiffening_per_m": 0.0, "tissue_relax_fraction": 0.0,
+               "platform_lead_m": 0.0}
 
 
 def _physics(disturbance: Disturbance | None = None, /, **overrides: float) -> Physics:
@@ -120,7 +124,10 @@ def test_without_friction_a_downward_probe_falls() -> None:
 
 
 def test_without_friction_a_horizontal_probe_stays() -> None:
-    ph = _physics(**FREE_AIR, gearbox_coulomb_n=0.0, rail_coulomb_n=0.0, **HORIZONTAL)
+    # no cogging either: a frictionless rotor would roll to a cogging detent
+    # (tests/test_plant_effects.py); this test is about gravity and friction only
+    ph = _physics(**FREE_AIR, gearbox_coulomb_n=0.0, rail_coulomb_n=0.0, cogging_torque_nm=0.0,
+                  **HORIZONTAL)
     assert ph.p.gravity_n == pytest.approx(0.0, abs=1e-12)
     x0 = ph.state.x
     ph.advance(0.5, lambda s: 0.0)
@@ -141,7 +148,7 @@ def test_upward_probe_falls_back_without_friction() -> None:
 
 def test_blocked_probe_belt_slips_above_its_limit() -> None:
     # tissue 1 mm beyond the probe, very stiff: the probe is blocked almost at once
-    p = PlantParams(surface_m=0.003, tissue_stiffness=1e8)
+    p = PlantParams(surface_m=0.003, tissue_stiffness=1e8, **BARE_TISSUE)
     current = 4.0
     assert current * p.force_per_amp > 2 * p.belt_slip_force_n  # ideal force ~39 N
     ph = Physics(p)
@@ -161,7 +168,7 @@ def test_blocked_probe_belt_slips_above_its_limit() -> None:
 
 
 def test_no_slip_below_the_limit() -> None:
-    p = PlantParams(surface_m=0.003, tissue_stiffness=1e8)
+    p = PlantParams(surface_m=0.003, tissue_stiffness=1e8, **BARE_TISSUE)
     ph = Physics(p)
     slip0 = ph.state.slip_m
     ph.advance(0.5, lambda s: 0.8)  # ~7.8 N ideal
@@ -170,19 +177,21 @@ def test_no_slip_below_the_limit() -> None:
 
 @pytest.mark.parametrize("current", [0.5, 1.0])
 def test_quasi_static_contact_force(current: float) -> None:
-    p = PlantParams(surface_m=0.005, tissue_stiffness=1e6)
+    p = PlantParams(surface_m=0.005, tissue_stiffness=1e6, **BARE_TISSUE)
     ph = Physics(p)
     rec = Recorder(current)
     ph.advance(1.5, rec)
     ideal = current * p.force_per_amp + p.gravity_n
-    coulomb = p.gearbox_coulomb_n + p.rail_coulomb_n
-    breakaway = p.stiction_ratio * coulomb
     f = ph.state.contact_n
+    # the gear's friction grows with the force it transmits (planetary mesh loss)
+    coulomb = p.gearbox_coulomb_n + p.rail_coulomb_n + p.gear_load_friction * (f - p.gravity_n)
+    breakaway = p.stiction_ratio * coulomb
     assert p.force_per_amp == pytest.approx(
         p.gear_ratio * p.torque_constant_nm_per_a / p.pulley_radius_m)
     # pushed in, friction opposes the motion: ideal minus friction, inside the band
     assert ideal - breakaway - 0.3 <= f <= ideal - coulomb + 0.3
-    assert ph.state.slip_m == pytest.approx(p.gravity_n / p.belt_stiffness_n_per_m)
+    # the belt drive's small-load stiffness is now k_b in series with the PLA frame
+    assert ph.state.slip_m == pytest.approx(p.gravity_n / ph.belt_stiffness_n_per_m)
     # settled: the last 0.1 s changes it by little
     ph.advance(0.1, lambda s: current)
     assert abs(ph.state.contact_n - f) < 0.1
@@ -191,7 +200,7 @@ def test_quasi_static_contact_force(current: float) -> None:
 def test_contact_force_grows_with_current() -> None:
     forces = []
     for current in (0.6, 0.9, 1.2):
-        ph = _physics(surface_m=0.005, tissue_stiffness=1e6)
+        ph = _physics(surface_m=0.005, tissue_stiffness=1e6, **BARE_TISSUE)
         ph.advance(1.0, _const(current))
         forces.append(ph.state.contact_n)
     slopes = [(b - a) / 0.3 for a, b in itertools.pairwise(forces)]
@@ -201,7 +210,7 @@ def test_contact_force_grows_with_current() -> None:
 
 
 def test_hunt_crossley_zero_when_not_touching() -> None:
-    ph = _physics(surface_m=0.02)
+    ph = _physics(surface_m=0.02, **BARE_TISSUE)
     for x in (-0.01, 0.0, 0.01, 0.0199999, 0.02):
         for v in (-1.0, 0.0, 1.0):
             f, surface = ph.contact_force(x, v, 0.0)
@@ -223,7 +232,7 @@ def test_hunt_crossley_zero_when_not_touching() -> None:
 )
 def test_hunt_crossley_never_negative(x: float, v: float, t: float, breathing: bool) -> None:
     dist: Disturbance = Breathing() if breathing else NoMotion()
-    ph = _physics(dist)
+    ph = _physics(dist, **BARE_TISSUE)
     f, surface = ph.contact_force(x, v, t)
     assert math.isfinite(f)
     assert f >= 0.0
@@ -321,7 +330,7 @@ def test_sudden_movement_shape() -> None:
 
 def test_disturbance_moves_the_surface_in_the_physics() -> None:
     dist = Sudden(start_s=0.1)
-    ph = _physics(dist, surface_m=0.03)
+    ph = _physics(dist, surface_m=0.03, platform_lead_m=0.0)  # ideal source: exact surface
     ph.advance(0.35, lambda s: 0.0)  # t = 0.35 = peak
     assert ph.state.surface_m == pytest.approx(0.03 - 0.02, abs=1e-4)
     ph.advance(0.3, lambda s: 0.0)
@@ -331,7 +340,7 @@ def test_disturbance_moves_the_surface_in_the_physics() -> None:
 def test_moving_tissue_pushes_a_resting_probe() -> None:
     # the probe rests against the tissue; the surface then rises toward it by 20 mm
     ph = _physics(Sudden(start_s=0.2), surface_m=0.032, start_position_m=0.030,
-                  tissue_stiffness=1e6)
+                  tissue_stiffness=1e6, **BARE_TISSUE)
     ph.advance(0.2, lambda s: 0.3)
     x0 = ph.state.x
     rec = Recorder(0.3)

@@ -25,6 +25,7 @@ from ..plant.disturbance import Breathing, Disturbance, NoMotion, Sudden
 from ..plant.ft300 import ForceSample
 from ..plant.params import PlantParams
 from ..plant.sim import VirtualPlant
+from ..plant.tissue import Tissue
 from ..profiles import FirmwareProfile
 from ..wiring import build_controller, build_estimator, nominal_model
 
@@ -119,6 +120,19 @@ class _Recorded:
         return samples
 
 
+def placed(params: PlantParams, target_n: float) -> PlantParams:
+    """The arm places the end-effector so that the probe, holding ``target_n`` on relaxed
+    tissue, sits at mid-travel: breathing (+/- 9.9 mm) then fits inside the 52 mm rail at
+    every target, as it did on the paper's rig (its 15 N row holds the mean)."""
+    tissue = Tissue(params)
+    lo, hi = 0.0, params.travel_m
+    relaxed = 1.0 - params.tissue_relax_fraction
+    for _ in range(60):  # bisect the relaxed indentation that carries the target
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if relaxed * tissue.elastic(mid) < target_n else (lo, mid)
+    return replace(params, surface_m=max(0.004, params.travel_m / 2 - lo))
+
+
 def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case) -> TrialResult:
     cfg = paper_config(cfg, case)
     bus_cfg = BusConfig("virtual", f"bench-{uuid.uuid4().hex}")
@@ -126,7 +140,8 @@ def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case) -> TrialResu
     try:
         clock = LockstepClock()
         plant = VirtualPlant(plant_bus, profile, motor_id=cfg.motor.motor_id,
-                             params=case.params, disturbance=_disturbance(case.scenario),
+                             params=placed(case.params, case.target_n),
+                             disturbance=_disturbance(case.scenario),
                              seed=case.seed)
         clock.add_hook(plant.advance_to)
         motor = AkMotor(host_bus, profile, cfg.motor.motor_id, clock=clock.now)

@@ -49,7 +49,8 @@ RATE_HZ = 1000.0
 AK60_6_FORCE_PER_AMP = 6.0 * 0.078 / 0.04825
 #: A rigid stop 0.5 mm ahead of the probe (for the force per amp): stiff, linear, dead.
 RIGID_STOP = {"surface_m": 0.030, "tissue_exponent": 1.0, "tissue_stiffness": 2.0e5,
-              "tissue_damping_s_per_m": 0.01}
+              "tissue_damping_s_per_m": 0.01, "tissue_stiffening_per_m": 0.0,
+              "tissue_relax_fraction": 0.0, "platform_lead_m": 0.0}  # a block on the bench
 
 
 class _Bench:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import bisect
 import csv
+import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -128,3 +129,52 @@ def make_disturbance(kind: str, *, csv_path: str = "", start_s: float = 0.0,
         return CsvMotion(Path(csv_path))
     raise ConfigError(f"unknown motion {kind!r} (known: {', '.join(MOTIONS)})",
                       key="disturbance.kind")
+
+
+#: the scan's six waypoints (u, v) on the back, m: a zigzag over an adult kidney's area
+SCAN_WAYPOINTS: tuple[tuple[float, float], ...] = (
+    (-0.05, -0.03), (0.05, -0.03), (-0.05, 0.0), (0.05, 0.0), (-0.05, 0.03), (0.05, 0.03))
+
+
+def back_height(u: float, v: float) -> float:
+    """The printed back's height along the probe axis (m, toward the probe): curved across
+    (R 0.25 m) and along (R 0.6 m) the back, with a rib-like ridge and a hollow (+/- 2 mm)."""
+    h = -(u * u / (2 * 0.25) + v * v / (2 * 0.6))
+    h += 0.002 * math.exp(-((u - 0.02) ** 2 + (v + 0.01) ** 2) / (2 * 0.015 ** 2))
+    h -= 0.0015 * math.exp(-((u + 0.03) ** 2 + (v - 0.02) ** 2) / (2 * 0.02 ** 2))
+    return h
+
+
+@dataclass(frozen=True, slots=True)
+class BackScan:
+    """The trajectory scan: breathing plus the back's relief under the moving probe.
+
+    The arm moves the probe along the straight chord between waypoints (offset by the
+    probe length along the normals, as the paper's path does) at ``speed_m_s``, with no
+    force feedback; along the probe axis the tissue then comes toward the probe by the
+    surface's height above that chord. The tilt between normals is left out (cos < 0.3 %
+    for the few degrees here)."""
+
+    speed_m_s: float = 0.01
+    start_s: float = 0.0
+    breathing: Breathing = Breathing()
+
+    @property
+    def duration_s(self) -> float:
+        return sum(math.dist(a, b) for a, b in itertools.pairwise(SCAN_WAYPOINTS)
+                   ) / self.speed_m_s
+
+    def relief(self, t: float) -> float:
+        s = max(0.0, t - self.start_s) * self.speed_m_s
+        for a, b in itertools.pairwise(SCAN_WAYPOINTS):
+            seg = math.dist(a, b)
+            if s <= seg:
+                w = s / seg
+                u, v = a[0] + w * (b[0] - a[0]), a[1] + w * (b[1] - a[1])
+                chord = (1 - w) * back_height(*a) + w * back_height(*b)
+                return back_height(u, v) - chord
+            s -= seg
+        return 0.0
+
+    def __call__(self, t: float) -> float:
+        return self.breathing(t) + self.relief(t)

@@ -1,7 +1,11 @@
-"""A Robotiq FT 300-like force sensor on the probe axis: 100 Hz, noisy, quantised, late.
+"""A Robotiq FT 300-like force sensor on the probe axis: 100 Hz, filtered, noisy,
+quantised, late.
 
 It measures the contact force plus the probe carriage's inertial reaction (the
-sensor sits between arm and end-effector), after a gravity tare.
+sensor sits between arm and end-effector), after a gravity tare. The sensor's
+internal low-pass (first order, ``ft_filter_hz``) runs on every plant substep
+(:meth:`Ft300Model.observe`); each 100 Hz sample reads the filter, adds the
+datasheet-level noise and the N/100 quantum, and is delivered ``ft_latency_s`` later.
 """
 
 from __future__ import annotations
@@ -34,19 +38,35 @@ class Ft300Model:
         #: added to the timestamps the host sees: plant time -> the host's clock
         #: (set by the real-time runner; 0 in lockstep, where they are the same clock)
         self.time_offset = 0.0
+        self._fc = params.ft_filter_hz
+        self._h = 0.0
+        self._alpha = 1.0
+        self.filtered_n: float | None = None  # the internal filter's state (None: unused)
+
+    def observe(self, h: float, force_n: float) -> None:
+        """Feed the internal low-pass one substep of the force across the sensor."""
+        if self.filtered_n is None:
+            self.filtered_n = force_n
+            return
+        if h != self._h:
+            self._h = h
+            self._alpha = 1.0 - math.exp(-2.0 * math.pi * self._fc * h) if self._fc > 0 else 1.0
+        self.filtered_n += (force_n - self.filtered_n) * self._alpha
 
     def sample_due(self, t: float) -> bool:
         return t >= self._next
 
     def take(self, t: float, contact_n: float, inertial_n: float) -> None:
-        """Take one sample at plant time ``t``."""
+        """Take one sample at plant time ``t``: the internal filter's output if it has been
+        fed (:meth:`observe`), else ``contact_n + inertial_n`` as it is now."""
         self._next += self._period
         if self._next <= t:  # fell behind (large step): resynchronise
             self._next = t + self._period
         f = self._faults
         if f.ft_dropout:
             return
-        value = f.ft_gain * (contact_n + inertial_n) + self._rng.gauss(0.0, self._p.ft_noise_n)
+        seen = contact_n + inertial_n if self.filtered_n is None else self.filtered_n
+        value = f.ft_gain * seen + self._rng.gauss(0.0, self._p.ft_noise_n)
         q = self._p.ft_quantum_n
         value = round(value / q) * q
         if f.ft_spike_samples > 0:

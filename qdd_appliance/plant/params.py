@@ -22,6 +22,8 @@ class PlantParams:
     belt_stiffness_n_per_m: float = 2013.8
     belt_damping_n_s_per_m: float = 3.0  # assumption: zeta ~ 0.1 for the belt mode
     belt_slip_force_n: float = 15.0  # paper: belt slips above about 15 N
+    tensioner_preload_n: float = 6.5  # each span's pretension: the slack span unloads at 2x
+    frame_stiffness_n_per_m: float = 40000.0  # PLA frame + pulley mounts, in series with k_b
     # --- probe carriage ---------------------------------------------------------------
     probe_mass_kg: float = 0.30  # not in the paper: assumption, calibrated later
     probe_angle_deg: float = 0.0  # probe axis from vertical; 0 = pointing down
@@ -34,8 +36,14 @@ class PlantParams:
     rail_coulomb_n: float = 0.3
     stiction_ratio: float = 1.2  # breakaway / Coulomb
     stribeck_velocity_m_s: float = 0.002
+    gear_load_friction: float = 0.02  # planetary mesh loss (98 %): friction per N transmitted
     motor_damping_nm_s_per_rad: float = 0.03  # paper's b_m = J_m / tau_mech (motor shaft)
     rail_viscous_n_s_per_m: float = 2.0
+    # --- AK60-6 cogging and torque ripple (motor shaft) -----------------------------
+    cogging_torque_nm: float = 0.002  # amplitude; ~0.4 % of the 0.5 Nm rated motor torque
+    cogging_periods_per_rev: float = 168.0  # LCM(24 slots, 28 magnets)
+    torque_ripple_fraction: float = 0.01  # of K_t * i, at 6x the electrical frequency
+    ripple_periods_per_rev: float = 84.0  # 6 x 14 pole pairs
     # --- motor electrical / thermal -------------------------------------------------
     current_time_constant_s: float = 2.0e-4  # FOC current loop, ~800 Hz bandwidth
     phase_resistance_ohm: float = 0.11849
@@ -50,11 +58,24 @@ class PlantParams:
     tissue_stiffness: float = 5000.0  # N / m^n
     tissue_exponent: float = 1.5
     tissue_damping_s_per_m: float = 1.0  # Hunt-Crossley lambda
+    # a generic elastic tissue by default; the paper's two (porcine, phantom) are presets in
+    # tissue.py, chosen by [sim] tissue and by `qdd bench force --tissue`
+    tissue_stiffening_per_m: float = 0.0  # > 0: Fung's exponential law instead of k d^n
+    tissue_initial_stiffness_n_per_m: float = 0.0  # the exponential law's stiffness at d = 0
+    tissue_relax_fraction: float = 0.0  # QLV: the share of stiffness that relaxes
+    tissue_relax_time_s: float = 1.5
+    # --- tissue platform: AK80-9 on a lead screw, its own position loop -------------
+    platform_lead_m: float = 0.008  # screw lead per revolution; 0 = an ideal position source
+    platform_screw_efficiency: float = 0.4  # trapezoidal screw, self-locking below 0.5
+    platform_stage_mass_kg: float = 2.0  # stage + printed back surface + tissue
+    platform_drag_nm: float = 0.02  # nut preload and seal drag at the screw
+    platform_mount_stiffness_n_per_m: float = 50000.0  # stage, surface and fixture, in series
     # --- sensing --------------------------------------------------------------------
     current_noise_a: float = 0.02
     ft_rate_hz: float = 100.0
-    ft_noise_n: float = 0.56  # fitted to the paper table (see docs): sensor + arm vibration
-    ft_latency_s: float = 0.010
+    ft_noise_n: float = 0.08  # Robotiq FT 300 datasheet: about 0.1 N in Fz
+    ft_latency_s: float = 0.0085  # the 16-byte frame at 19200 baud (8.3 ms); filter apart
+    ft_filter_hz: float = 50.0  # internal anti-alias low-pass (first order) for 100 Hz out
     ft_quantum_n: float = 0.01
     # --- emulated firmware and timing ---------------------------------------------
     command_latency_s: float = 1.0e-4

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 from .disturbance import Disturbance, NoMotion
 from .params import PlantParams
+from .platform import Platform
+from .tissue import Tissue
 
 
 @dataclass(slots=True)
@@ -34,6 +36,7 @@ class PlantState:
     endstop_n: float = 0.0
     accel: float = 0.0  # probe acceleration, for the force sensor's inertial term
     surface_m: float = 0.0  # where the tissue surface is now
+    platform_error_m: float = 0.0  # the platform's reference minus its lift
 
     @property
     def output_angle(self) -> float:
@@ -50,12 +53,15 @@ class Physics:
         self.external: Callable[[PlantState], float] | None = None
         n, r = params.gear_ratio, params.pulley_radius_m
         x0 = params.start_position_m
+        self._precompute()
+        d0 = self.disturbance(0.0)
+        self.tissue = Tissue(params)
+        #: the tissue platform (None: an ideal position source, ``platform_lead_m`` = 0)
+        self.platform = Platform(params, d0) if params.platform_lead_m > 0.0 else None
         # start at rest in static equilibrium: the belt already carries the probe's weight
         self.state = PlantState(theta=x0 * n / r, x=x0, winding_c=params.ambient_c,
-                                board_c=params.ambient_c, surface_m=params.surface_m,
-                                slip_m=params.gravity_n / params.belt_stiffness_n_per_m,
-                                belt_n=-params.gravity_n)
-        self._precompute()
+                                board_c=params.ambient_c, surface_m=params.surface_m - d0,
+                                slip_m=params.gravity_n / self._k1, belt_n=-params.gravity_n)
 
     def _precompute(self) -> None:
         p = self.p
@@ -65,20 +71,51 @@ class Physics:
         self._b_gear = p.motor_damping_nm_s_per_rad
         self._alpha = 1.0 - math.exp(-p.substep_s / p.current_time_constant_s)
         self._fg = p.gravity_n
+        # the belt drive: both spans in parallel (k_b, the paper's figure) in series with
+        # the PLA frame, until the slack span unloads at twice the tensioner's preload;
+        # then one span (k_b / 2) carries it, up to the tooth-jump (slip) force
+        kf = p.frame_stiffness_n_per_m
+        self._k1 = _series(p.belt_stiffness_n_per_m, kf)
+        self._k2 = _series(p.belt_stiffness_n_per_m / 2.0, kf)
+        self._knee_n = min(2.0 * p.tensioner_preload_n, p.belt_slip_force_n)
+        self._knee_m = self._knee_n / self._k1
+        self._slip_m = self._knee_m + (p.belt_slip_force_n - self._knee_n) / self._k2
+        # the motor's electromagnetic torque constant: the paper's K_t is a calibrated
+        # force per amp at the pulley under load, so it already has the gear's load loss in it
+        self._kt_em = p.torque_constant_nm_per_a * (1.0 + p.gear_load_friction)
+        self._mu_load = p.gear_load_friction * self._k  # motor-side friction per N of belt
+        self._cog = p.cogging_torque_nm
+        self._cog_n = p.cogging_periods_per_rev  # per motor-shaft revolution (theta)
+        self._rip = p.torque_ripple_fraction
+        self._rip_n = p.ripple_periods_per_rev
 
     def contact_force(self, x: float, v: float, t: float) -> tuple[float, float]:
-        """Hunt-Crossley reaction of the tissue, and where its surface is."""
+        """The tissue's reaction at probe position ``x`` and speed ``v`` now (without
+        advancing its relaxation), and where its surface is."""
+        surface, sdot = self._surface(t)
+        return self.tissue.peek(x - surface, v - sdot), surface
+
+    def _surface(self, t: float) -> tuple[float, float]:
+        """Where the tissue surface is and how fast it moves along +x."""
         p = self.p
-        surface = p.surface_m - self.disturbance(t)
-        depth = x - surface
-        if depth <= 0.0:
-            return 0.0, surface
-        # surface velocity by a small central difference (disturbances are smooth or CSV)
+        plat = self.platform
+        if plat is not None:
+            return p.surface_m - plat.surface_lift_m, -plat.surface_speed_m_s
+        # an ideal source: surface velocity by a small central difference
         h = 1e-4
         sdot = -(self.disturbance(t + h) - self.disturbance(t - h)) / (2 * h)
-        dn = depth ** p.tissue_exponent
-        f = p.tissue_stiffness * dn * (1.0 + p.tissue_damping_s_per_m * (v - sdot))
-        return (f if f > 0.0 else 0.0), surface
+        return p.surface_m - self.disturbance(t), sdot
+
+    @property
+    def belt_stiffness_n_per_m(self) -> float:
+        """The belt drive's small-load stiffness: the belt's k_b in series with the frame."""
+        return self._k1
+
+    def belt_force(self, stretch: float) -> float:
+        """The belt drive's spring force at this stretch, below the slip force."""
+        if -self._knee_m <= stretch <= self._knee_m:
+            return self._k1 * stretch
+        return math.copysign(self._knee_n + self._k2 * (abs(stretch) - self._knee_m), stretch)
 
     def advance(self, duration: float, current_ref: Callable[[PlantState], float]) -> None:
         """Integrate ``duration`` seconds in whole substeps (remainder carried in time)."""
@@ -94,18 +131,23 @@ class Physics:
         # current loop
         s.current_a += (i_ref - s.current_a) * self._alpha
         i = s.current_a
-        # belt
+        # belt (frame in series, tensioner knee); beyond the slip force the teeth jump
         stretch = k * s.theta - s.x - s.slip_m
         stretch_rate = k * s.omega - s.v
-        f_spring = p.belt_stiffness_n_per_m * stretch
-        limit = p.belt_slip_force_n
-        if f_spring > limit or f_spring < -limit:
-            excess = stretch - math.copysign(limit / p.belt_stiffness_n_per_m, stretch)
-            s.slip_m += excess  # the belt jumps: the encoder no longer maps to the probe
-            f_spring = math.copysign(limit, f_spring)
+        if stretch > self._slip_m or stretch < -self._slip_m:
+            s.slip_m += stretch - math.copysign(self._slip_m, stretch)
+            f_spring = math.copysign(p.belt_slip_force_n, stretch)
+        else:
+            f_spring = self.belt_force(stretch)
         f_belt = f_spring + p.belt_damping_n_s_per_m * stretch_rate
-        # contact, end stops
-        f_contact, s.surface_m = self.contact_force(s.x, s.v, s.t)
+        # the platform moves the tissue; the tissue answers the probe
+        plat = self.platform
+        if plat is not None:
+            plat.step(h, self.disturbance(s.t), s.contact_n)
+            s.platform_error_m = self.disturbance(s.t) - plat.lift_m
+        surface, sdot = self._surface(s.t)
+        f_contact = self.tissue.step(h, s.x - surface, s.v - sdot)
+        s.surface_m = surface
         f_stop = 0.0
         if s.x < 0.0:
             f_stop = -p.endstop_stiffness_n_per_m * s.x - (
@@ -113,10 +155,17 @@ class Physics:
         elif s.x > p.travel_m:
             f_stop = -p.endstop_stiffness_n_per_m * (s.x - p.travel_m) - (
                 p.endstop_damping_n_s_per_m * max(s.v, 0.0))
-        # motor shaft
-        tau = p.torque_constant_nm_per_a * i - k * f_belt - self._b_gear * s.omega
+        # motor shaft: electromagnetic torque with ripple, cogging, gear friction with load
+        th = s.theta
+        tau_em = self._kt_em * i
+        if self._rip:
+            tau_em *= 1.0 + self._rip * math.sin(self._rip_n * th)
+        tau = tau_em - k * f_belt - self._b_gear * s.omega
+        if self._cog:
+            tau -= self._cog * math.sin(self._cog_n * th)
         omega = s.omega + h * tau / p.rotor_inertia_kg_m2
-        omega = _friction(omega, s.omega, h / p.rotor_inertia_kg_m2, self._tau_c_gear,
+        omega = _friction(omega, s.omega, h / p.rotor_inertia_kg_m2,
+                          self._tau_c_gear + self._mu_load * abs(f_spring),
                           p.stiction_ratio, p.stribeck_velocity_m_s / k)
         # probe
         f = f_belt - f_contact + self._fg + f_stop - p.rail_viscous_n_s_per_m * s.v
@@ -139,6 +188,11 @@ class Physics:
         s.board_c += h * (p_b - (s.board_c - p.ambient_c) / p.board_thermal_resistance_k_per_w
                           ) / p.board_thermal_capacity_j_per_k
         s.t += h
+
+
+def _series(a: float, b: float) -> float:
+    """Two springs in series (N/m); 0 for ``b`` means rigid."""
+    return a if b <= 0.0 else a * b / (a + b)
 
 
 def _friction(v_new: float, v_old: float, h_over_m: float, coulomb: float,

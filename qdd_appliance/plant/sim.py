@@ -87,12 +87,14 @@ class VirtualPlant:
         phys = self.physics
         h = self.params.substep_s
         heat = self.faults.board_heat_c_per_s * h
+        m_probe = self.params.probe_mass_kg
         while phys.state.t + h <= t + 1e-12:
             phys.advance(h, self._current_ref)
             s = phys.state
             s.board_c += heat
+            self.ft300.observe(h, s.contact_n + m_probe * s.accel)
             if self.ft300.sample_due(s.t):
-                self.ft300.take(s.t, s.contact_n, self.params.probe_mass_kg * s.accel)
+                self.ft300.take(s.t, s.contact_n, m_probe * s.accel)
             if self.profile.status.mode == "periodic" and s.t >= self._next_periodic:
                 self._next_periodic += self._period
                 self._queue_reply()
