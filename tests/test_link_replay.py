@@ -10,9 +10,11 @@ replay state file itself: what a crash mid-command leaves, and a corrupt file.
 from __future__ import annotations
 
 import json
+import math
 import queue
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -157,3 +159,23 @@ def test_the_replay_state_path_defaults_beside_the_parameters() -> None:
         "/var/lib/q/params.replay.json"
     assert LinkServiceConfig(params_path="/a/p.toml",
                              replay_state_path="/b/r.json").replay_path() == "/b/r.json"
+
+
+def test_a_command_is_in_the_replay_state_before_the_appliance_runs_it(
+        rigs: RigFactory, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Exactly once across a crash: the request id is on disk when the loop gets it."""
+    rig = rigs()
+    store = rig.service.replay
+    assert store is not None
+    on_disk: list[list[int]] = []
+    submit = rig.app.submit
+
+    def spy(command: str, value: float = math.nan, **kw: Any) -> Any:
+        on_disk.extend(e["key"] for e in json.loads(store.path.read_text())["answers"])
+        return submit(command, value, **kw)
+
+    monkeypatch.setattr(rig.app, "submit", spy)
+    mark = rig.operator.send(qdd.MAV_CMD_QDD_SET_FORCE, (6.0,), rid=91)
+    assert rig.operator.ack(qdd.MAV_CMD_QDD_SET_FORCE, 91, start=mark).result == \
+        qdd.MAV_RESULT_ACCEPTED
+    assert [255, 190, 91, qdd.MAV_CMD_QDD_SET_FORCE] in on_disk
