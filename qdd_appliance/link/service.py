@@ -75,7 +75,7 @@ from . import telemetry
 from .commands import Ack, CommandGate, GateCounters, Step
 from .dialect import qdd as mav2
 from .frames import LinkCounters, MavCodec, Message, heartbeat, statustext_chunks
-from .keys import device_keys, operators_presence, validate_chunk
+from .keys import device_keys, operator_presence, operators_presence, validate_chunk
 from .outbox import Outbox, OutboxStats, qos_for_key
 from .params import (
     ParamEntry,
@@ -709,6 +709,11 @@ class LinkService:
         with self._op_lock:
             heard = {key: self._heard_by[_token_name(key)] for key in self._tokens
                      if _token_name(key) in self._heard_by}
+            if len(self._heard_by) > len(heard) + 64:  # names heard that hold no token
+                for name in [n for n, t in self._heard_by.items()
+                             if now - t > self._timeout_s
+                             and operator_presence(n) not in self._tokens]:
+                    del self._heard_by[name]
         self._operators = tuple(sorted(heard))
         if heard:
             self._ever = True
