@@ -17,3 +17,11 @@ def test_bench_link_measures_telemetry_and_round_trips() -> None:
     assert "LinkService" in cmd["target"]
     text = table({"telemetry": [tel], "command": cmd})
     assert "telemetry    200 Hz" in text and "command round trip" in text
+
+
+def test_bench_link_round_trips_under_a_flood() -> None:
+    cfg = load_config("configs/sim.toml", env={})
+    cmd = command_round_trip(cfg, load_profile(cfg.motor.profile), 3, flood=True)
+    assert cmd["results"] == {"ACCEPTED": 3} and cmd["oversized_dropped"] >= 1
+    assert "flooded" in cmd["target"]
+    assert "oversized payloads dropped" in table({"telemetry": [], "command_flooded": cmd})

@@ -20,6 +20,9 @@ read one monotonic clock.
   virtual plant, so each round trip includes the wait for the next control tick
   (the loop executes commands) and the service thread's 10 ms cycle at worst. The
   loop's missed deadlines during that run are reported too.
+- The same round trip under a flood (issue 15): meanwhile another session puts a
+  1 MB payload of back-to-back heartbeats on the device's ``cmd`` key every 50 ms,
+  which the service drops unread (``oversized``, reported).
 
 Wall-clock numbers: a benchmark, never a test.
 """
@@ -45,7 +48,7 @@ from ..link import frames, keys
 from ..link.dialect import qdd as mav2
 from ..link.operator import Operator
 from ..link.outbox import Outbox
-from ..link.session import LinkConfig, open_session
+from ..link.session import LinkConfig, open_session, undeclare
 from ..plant.sim import RealtimePlantThread
 from ..profiles import FirmwareProfile
 from ..simulation import make_plant
@@ -137,9 +140,35 @@ def _publish(outbox: Outbox, codec: frames.MavCodec, key: str, rate_hz: float,
         sent.append(now)
 
 
-def command_round_trip(cfg: AppConfig, profile: FirmwareProfile, commands: int
-                       ) -> dict[str, Any]:
-    """``commands`` set-force round trips against LinkService + Appliance in real time."""
+FLOOD_BYTES = 1 << 20
+FLOOD_PERIOD_S = 0.05
+
+
+def _flood(ep: str, stop: threading.Event, started: threading.Event) -> threading.Thread:
+    """An attacker's session: 1 MB of heartbeats on the cmd key every 50 ms until ``stop``
+    (``started`` once the first went out)."""
+    hb = frames.MavCodec(254, 1).pack(mav2.MAVLink_heartbeat_message(
+        mav2.MAV_TYPE_GCS, mav2.MAV_AUTOPILOT_INVALID, 0, 0, mav2.MAV_STATE_ACTIVE, 3))
+    payload = hb * (FLOOD_BYTES // len(hb))
+
+    def run() -> None:
+        with open_session(LinkConfig(connect=(ep,))) as s:
+            pub = s.declare_publisher(keys.device_keys(DEVICE).cmd)
+            while not stop.is_set():
+                pub.put(payload)
+                started.set()
+                stop.wait(FLOOD_PERIOD_S)
+            undeclare(pub)
+
+    t = threading.Thread(target=run, name="bench-link-flood", daemon=True)
+    t.start()
+    return t
+
+
+def command_round_trip(cfg: AppConfig, profile: FirmwareProfile, commands: int, *,
+                       flood: bool = False) -> dict[str, Any]:
+    """``commands`` set-force round trips against LinkService + Appliance in real time;
+    with ``flood``, while another session floods the cmd key with 1 MB payloads."""
     from ..link.service import LinkService, LinkServiceConfig  # the appliance side
 
     cfg = replace(cfg, bus=replace(cfg.bus, channel=f"linkbench-{uuid.uuid4().hex}"),
@@ -150,6 +179,8 @@ def command_round_trip(cfg: AppConfig, profile: FirmwareProfile, commands: int
     rtts: list[float] = []
     results: dict[str, int] = {}
     attempts = 0
+    oversized = 0
+    flooding = threading.Event()
     try:
         clock = MonotonicClock()
         plant = make_plant(cfg, plant_bus, profile)
@@ -165,6 +196,14 @@ def command_round_trip(cfg: AppConfig, profile: FirmwareProfile, commands: int
             with Operator(LinkConfig(connect=(ep,)), name="bench-operator") as op:
                 op.attach(DEVICE)
                 op.send_command(DEVICE, "set-force", 5.0, timeout=2.0)  # routes up
+                flooder = None
+                if flood:
+                    started = threading.Event()
+                    flooder = _flood(ep, flooding, started)
+                    started.wait(WARMUP_S)
+                    deadline = time.monotonic() + WARMUP_S
+                    while service.stats().oversized == 0 and time.monotonic() < deadline:
+                        time.sleep(0.01)  # until the flood reaches the service
                 for i in range(commands):
                     res = op.send_command(DEVICE, "set-force", 5.0 + 0.5 * (i % 2),
                                           timeout=1.0, retries=3)
@@ -172,26 +211,33 @@ def command_round_trip(cfg: AppConfig, profile: FirmwareProfile, commands: int
                     attempts += res.attempts
                     if res.accepted:
                         rtts.append(res.rtt_s)
+                flooding.set()
+                if flooder is not None:
+                    flooder.join(5.0)
             stop.set()
             loop.join(5.0)
+        oversized = service.stats().oversized
         service.close()
         stats = app.last_loop_stats
     finally:
+        flooding.set()
         stop.set()
         host_bus.shutdown()
         plant_bus.shutdown()
     missed = None if stats is None else round(
         100.0 * stats.missed / max(1, stats.ticks + stats.missed), 4)
-    return {"target": "LinkService + Appliance, real-time loop on the virtual plant",
+    return {"target": "LinkService + Appliance, real-time loop on the virtual plant"
+                      + (", cmd key flooded with 1 MB payloads" if flood else ""),
             "commands": commands, "results": results, "attempts": attempts,
-            "rtt_ms": _ms(rtts), "loop_missed_pct": missed}
+            "rtt_ms": _ms(rtts), "loop_missed_pct": missed, "oversized_dropped": oversized}
 
 
 def run_link_bench(cfg: AppConfig, profile: FirmwareProfile, *,
                    rates: tuple[float, ...] = (100.0, 1000.0), seconds: float = 5.0,
                    commands: int = 200) -> dict[str, Any]:
     return {"telemetry": [telemetry_latency(r, seconds) for r in rates],
-            "command": command_round_trip(cfg, profile, commands)}
+            "command": command_round_trip(cfg, profile, commands),
+            "command_flooded": command_round_trip(cfg, profile, commands, flood=True)}
 
 
 def table(result: dict[str, Any]) -> str:
@@ -204,10 +250,14 @@ def table(result: dict[str, Any]) -> str:
         lines.append(f"telemetry {t['rate_hz']:>6g} Hz: {t['received']}/{t['sent']} received, "
                      f"{t['dropped']} dropped ({t['outbox_dropped']} by the outbox); "
                      f"latency {ms(t['latency_ms'])}")
-    c = result["command"]
-    lines.append(f"command round trip ({c['target']}): {c['commands']} commands, "
-                 f"{c['results']}, {c['attempts']} sends; {ms(c['rtt_ms'])}; "
-                 f"loop missed {c['loop_missed_pct']} %")
+    for name in ("command", "command_flooded"):
+        c = result.get(name)
+        if c is None:
+            continue
+        lines.append(f"command round trip ({c['target']}): {c['commands']} commands, "
+                     f"{c['results']}, {c['attempts']} sends; {ms(c['rtt_ms'])}; "
+                     f"loop missed {c['loop_missed_pct']} %; "
+                     f"{c['oversized_dropped']} oversized payloads dropped")
     return "\n".join(lines)
 
 
