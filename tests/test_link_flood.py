@@ -99,10 +99,10 @@ def test_link_loss_is_detected_while_the_parser_is_stuck(rigs: RigFactory,
     entered, release = threading.Event(), threading.Event()
     parse = rig.service.codec.parse
 
-    def stuck(data: bytes) -> list[Any]:
+    def stuck(data: bytes, **kw: Any) -> list[Any]:
         entered.set()
         release.wait(WAIT_S * 3)
-        return parse(data)
+        return parse(data, **kw)
 
     monkeypatch.setattr(rig.service.codec, "parse", stuck)
     try:

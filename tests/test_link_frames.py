@@ -567,3 +567,12 @@ def test_the_text_joiner_reassembles_chunks_in_any_order() -> None:
     got = [joiner.add(m) for m in order]
     assert got[:-1] == [None] * (len(order) - 1) and got[-1] == text
     assert joiner.add(codec.parse(tx.pack(frames.statustext(6, "short")))[0]) == "short"
+
+
+def test_parse_gives_up_on_a_payload_of_bad_candidates() -> None:
+    tx, rx = frames.MavCodec(255, 190), frames.MavCodec(1, 25)
+    hb = tx.pack(frames.heartbeat(qdd.QDD_STATE_STANDBY, armed=False,
+                                  system_status=qdd.MAV_STATE_STANDBY))
+    assert rx.parse(b"\xfd" * 2048 + hb, give_up_after=16) == []  # not scanned to the end
+    assert (rx.counters.bad_flags, rx.counters.garbage_bytes) == (1, 2047 + len(hb))
+    assert len(rx.parse(b"\xfd" * 5 + hb, give_up_after=16)) == 1  # a little garbage: found

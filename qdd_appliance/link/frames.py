@@ -231,15 +231,18 @@ class MavCodec:
         self.counters.sent += 1
         return frame
 
-    def parse(self, data: bytes) -> list[Message]:
+    def parse(self, data: bytes, *, give_up_after: int | None = None) -> list[Message]:
         """The messages in ``data`` (one datagram: a partial frame at its end is dropped).
 
-        Never raises: dropped frames are counted in :attr:`counters`.
+        Never raises: dropped frames are counted in :attr:`counters`. ``give_up_after``:
+        after that many bad candidate frames the rest of ``data`` is counted as garbage
+        unread (a payload of 0xFD bytes would otherwise be a candidate at every byte).
         """
         out: list[Message] = []
         buf = bytes(data)
         i, n = 0, len(buf)
         recovering = False  # searching for a frame after a bad candidate
+        bad = 0
         while i < n:
             start = buf.find(_MAGIC_V2, i)
             if start < 0:
@@ -261,6 +264,10 @@ class MavCodec:
                 setattr(self.counters, reason, getattr(self.counters, reason) + 1)
                 recovering = True
             i += 1
+            bad += 1
+            if give_up_after is not None and bad >= give_up_after:
+                self.counters.garbage_bytes += n - i
+                break
         return out
 
     # -- parsing internals

@@ -97,6 +97,8 @@ WATCH_PERIOD_S = 0.01  # the link watch looks at presence and heartbeats this of
 #: Payloads on ``cmd`` longer than this are dropped in zenoh's callback, unread: one
 #: MAVLink 2 frame is at most 280 bytes, and the operators put one frame per sample.
 MAX_CMD_PAYLOAD = 2048
+#: A payload with this many bad candidate frames is garbage: the rest is not scanned.
+MAX_BAD_CANDIDATES = 16
 #: Payloads parsed per service cycle; then telemetry, acks and events go out again.
 SERVE_BATCH = 32
 #: An operator name in a sample's attachment is one key chunk of at most this many bytes.
@@ -512,7 +514,7 @@ class LinkService:
                 data, who, arrived = self._inbox.get_nowait()
             except queue.Empty:
                 return False
-            for msg in self.codec.parse(data):
+            for msg in self.codec.parse(data, give_up_after=MAX_BAD_CANDIDATES):
                 try:
                     self._dispatch(msg, who, arrived)
                 except (QddError, ValueError, TypeError, OverflowError) as exc:
