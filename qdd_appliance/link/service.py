@@ -75,7 +75,7 @@ from . import telemetry
 from .commands import Ack, CommandGate, GateCounters, Step
 from .dialect import qdd as mav2
 from .frames import LinkCounters, MavCodec, Message, heartbeat, statustext_chunks
-from .keys import device_keys, operators_presence, validate_chunk
+from .keys import device_keys, operator_presence, operators_presence, validate_chunk
 from .outbox import Outbox, OutboxStats, qos_for_key
 from .params import (
     ParamEntry,
@@ -97,6 +97,8 @@ WATCH_PERIOD_S = 0.01  # the link watch looks at presence and heartbeats this of
 #: Payloads on ``cmd`` longer than this are dropped in zenoh's callback, unread: one
 #: MAVLink 2 frame is at most 280 bytes, and the operators put one frame per sample.
 MAX_CMD_PAYLOAD = 2048
+#: A payload with this many bad candidate frames is garbage: the rest is not scanned.
+MAX_BAD_CANDIDATES = 16
 #: Payloads parsed per service cycle; then telemetry, acks and events go out again.
 SERVE_BATCH = 32
 #: An operator name in a sample's attachment is one key chunk of at most this many bytes.
@@ -513,7 +515,7 @@ class LinkService:
                 data, who, arrived = self._inbox.get_nowait()
             except queue.Empty:
                 return False
-            for msg in self.codec.parse(data):
+            for msg in self.codec.parse(data, give_up_after=MAX_BAD_CANDIDATES):
                 try:
                     self._dispatch(msg, who, arrived)
                 except (QddError, ValueError, TypeError, OverflowError) as exc:
@@ -710,6 +712,11 @@ class LinkService:
         with self._op_lock:
             heard = {key: self._heard_by[_token_name(key)] for key in self._tokens
                      if _token_name(key) in self._heard_by}
+            if len(self._heard_by) > len(heard) + 64:  # names heard that hold no token
+                for name in [n for n, t in self._heard_by.items()
+                             if now - t > self._timeout_s
+                             and operator_presence(n) not in self._tokens]:
+                    del self._heard_by[name]
         self._operators = tuple(sorted(heard))
         if heard:
             self._ever = True
