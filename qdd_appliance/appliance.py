@@ -69,6 +69,8 @@ SHADOW_RATE_HZ = 500.0  # the sensorless twin steps at about this rate (every 2n
 #   1 kHz; every tick at the paper's 142.8 Hz, where 14 ms steps made it part from the FT300)
 TRACK_TICKS = 64  # the probe's recent places, to find where it was at an FT300 sample
 MAX_DT_S = 0.1  # beyond this the loop is not running: the status timeout trips first
+SET_ZERO_BAND_M = 0.003  # set zero only this close to the home end of the travel...
+SET_ZERO_SPEED_M_S = 0.001  # ...and at rest
 
 PARAM_PREFIX = "param:"
 COMPUTE_RING = 1024  # ticks of compute time kept for the link's loop statistics
@@ -348,6 +350,9 @@ class Appliance:
             return Verdict.no(f"set zero needs STANDBY, appliance is {self.machine.state.name}")
         if self.motor.profile.family != "servo":
             return Verdict.no(f"set zero is not supported by profile {self.motor.profile.name}")
+        problem = self._set_zero_refusal()
+        if problem:
+            return Verdict.no(problem)
         try:
             self.motor.send(make_set_origin(self.motor.profile, self.motor.motor_id))
         except QddError as exc:
@@ -356,6 +361,21 @@ class Appliance:
         self.interlocks.reset(self.clock.now(), self._missed)
         self._restart_estimators(self.clock.now())
         return Verdict.ok()
+
+    def _set_zero_refusal(self) -> str:
+        """Why the encoder's origin may not move here: only at rest at the home end, on a
+        fresh status (at 23.7 mm the origin shifted, and the next arm tripped on travel)."""
+        s = self.cfg.safety
+        if self.motor.last_status is None or self.motor.status_age() > \
+                self.interlocks.status_timeout_s:
+            return "set zero needs a fresh motor status"
+        if abs(self._x - s.travel_min_m) > SET_ZERO_BAND_M:
+            return (f"set zero needs the probe at its home end (within "
+                    f"{SET_ZERO_BAND_M * 1000:g} mm of {s.travel_min_m * 1000:g} mm); it is at "
+                    f"{self._x * 1000:.1f} mm")
+        if abs(self._v) > SET_ZERO_SPEED_M_S:
+            return f"set zero needs the probe at rest (moving at {self._v * 1000:.1f} mm/s)"
+        return ""
 
     def _restart_estimators(self, now: float) -> None:
         self.estimator.restart(now)

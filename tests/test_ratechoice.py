@@ -142,3 +142,34 @@ def test_loop_stats_carry_the_recent_compute_percentiles() -> None:
     assert msg.compute_p99 == pytest.approx(300.0)
     empty = telemetry.loop_stats(1.0, None, telemetry_drops=0)
     assert math.isnan(empty.compute_median)
+
+
+def test_set_zero_is_refused_away_from_the_home_end() -> None:
+    """The red team's finding: set-zero in STANDBY with the probe at 23.7 mm moved the
+    origin, and the next arm tripped on travel. Now it is refused, and nothing is sent."""
+    from qdd_appliance.plant.params import PlantParams
+    from qdd_appliance.safety.machine import Verdict
+
+    cfg = replace(CFG, bus=replace(CFG.bus, channel=f"zero-{uuid.uuid4().hex}"),
+                  control=replace(CFG.control, auto_arm=False))
+    prof = load_profile(cfg.motor.profile)
+    clock = LockstepClock()
+    plant = make_plant(cfg, open_bus(cfg.bus), prof, PlantParams(start_position_m=0.0237))
+    clock.add_hook(plant.advance_to)
+    motor = AkMotor(open_bus(cfg.bus), prof, cfg.motor.motor_id, clock=clock.now)
+    app = Appliance(cfg, motor, plant.ft300, clock)
+    verdicts: list[Verdict] = []
+    sent: list[object] = []
+    stop = threading.Event()
+
+    def on_tick(t: float) -> None:
+        if t > 0.2 and not verdicts:
+            app.submit("set_zero", reply=verdicts.append)
+        sent.append(motor.last_command)
+        if verdicts and t > 0.3:
+            stop.set()
+
+    app.run(stop, duration_s=2.0, on_tick=on_tick)
+    assert verdicts and not verdicts[0].accepted
+    assert "home end" in verdicts[0].reason and "23.7 mm" in verdicts[0].reason
+    assert all(f is None or f.arbitration_id >> 8 != 5 for f in sent)  # no SET_ORIGIN
