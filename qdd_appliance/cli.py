@@ -16,21 +16,24 @@ import time
 from collections.abc import Callable, Sequence
 from contextlib import ExitStack
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import can
 import click
 
 from . import __version__
-from .appliance import Snapshot
 from .candump import DumpPrinter, dump_bus
 from .config import AppConfig, collect_config, with_persisted
 from .errors import ConfigError, QddError
 from .exitcodes import EXIT_CONFIG, exit_code
-from .heartbeat import Heartbeat
 from .layered import Override
 from .profiles import FirmwareProfile, available_profiles, load_profile
-from .runner import EventLog, RunOptions, RunResult, make_logger, open_on, run_session
+
+if TYPE_CHECKING:  # the appliance (numpy, scipy) loads only for the commands that run it:
+    # `qdd safe-stop`, systemd's ExecStopPost after a crash, must put out its zero fast
+    from .appliance import Snapshot
+    from .heartbeat import Heartbeat
+    from .runner import RunResult
 
 DEFAULT_CONFIG = "configs/sim.toml"
 EXIT_CODES_HELP = ("Exit codes: 0 ok, 1 FAULT (an interlock, a failed self-test, an "
@@ -100,6 +103,7 @@ def _report_end(result: RunResult) -> None:
 
 
 def _heartbeat() -> Heartbeat:
+    from .heartbeat import Heartbeat
     from .sdnotify import Notifier, NotifyError
 
     try:
@@ -144,6 +148,8 @@ def run(config_path: str, sets: tuple[str, ...], force_n: float | None,
     motor has answered, WATCHDOG=1 while the loop is healthy, STATUS= lines, and
     STOPPING=1 at exit.
     """
+    from .runner import EventLog, RunOptions, make_logger, run_session
+
     cfg, profile = _load(config_path, sets, _force_override(force_n))
     heartbeat = _heartbeat()
     try:
@@ -183,6 +189,7 @@ def record(config_path: str, sets: tuple[str, ...], force_n: float | None,
         prepare_dir,
         write_meta,
     )
+    from .runner import RunOptions, make_logger, run_session
 
     cfg, profile = _load(config_path, sets, _force_override(force_n))
     out = Path(out_dir)
@@ -356,6 +363,8 @@ def can_dump(config_path: str, sets: tuple[str, ...], duration: float | None,
     capture a sim run for later, use `qdd run --can-log FILE` (or `qdd record`)
     and `qdd can dump --file FILE`.
     """
+    from .runner import RunOptions, open_on, run_session
+
     cfg, profile = _load(config_path, sets)
     stop = _stop_on_signals()
     printer = DumpPrinter(profile, click.echo, limit=count, on_limit=stop.set)

@@ -16,7 +16,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 from .model import NominalModel
 
@@ -157,6 +156,8 @@ class Discretiser:
         return a, bb
 
     def _compute(self, dt: float, regime: int) -> Step:
+        from scipy.linalg import expm  # here: importing scipy costs 0.2 s, only a loop needs it
+
         a, bb = self.continuous(regime)
         n = N_STATES
         aug = np.zeros((n + N_INPUTS, n + N_INPUTS))
