@@ -8,7 +8,13 @@ import sys
 import click
 
 from .config import AppConfig
+from .plant.tissue import TISSUES
 from .profiles import FirmwareProfile
+
+#: the force bench's scenarios (bench.force.SCENARIOS: kept here so that --help loads no
+#: bench; tests/test_bench.py checks that the two agree)
+SCENARIO_NAMES = ("breathing", "sudden", "static", "scan")
+TISSUE_CHOICES = tuple(TISSUES)
 
 
 def _load(config_path: str) -> tuple[AppConfig, FirmwareProfile]:
@@ -28,26 +34,42 @@ def bench() -> None:
 @click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
 @click.option("--plot", "plot_dir", type=click.Path(file_okay=False),
               help="Write PNG force-tracking plots here.")
-@click.option("--motion", type=click.Choice(["breathing", "sudden", "none"]),
-              help="Run one scenario only (default: breathing and sudden).")
+@click.option("--scenario", type=click.Choice([*SCENARIO_NAMES, "all"]),
+              help="Run one scenario, or all (default: breathing and sudden).")
+@click.option("--tissue", type=click.Choice([*TISSUE_CHOICES, "all"]), default="porcine",
+              show_default=True, help="The tissue on the platform.")
+@click.option("--motion", type=click.Choice(["breathing", "sudden", "none"]), hidden=True,
+              help="Old spelling of --scenario (none = static).")
 @click.option("--trials", type=click.IntRange(1, 20), default=3, show_default=True)
 @click.option("--perturb", is_flag=True,
               help="Rerun the default controller on plants that differ from nominal.")
-def bench_force(config_path: str, as_json: bool, plot_dir: str | None, motion: str | None,
-                trials: int, perturb: bool) -> None:
-    """The paper's protocol in lockstep: paper PID @142.8 Hz vs the appliance @1 kHz."""
+def bench_force(config_path: str, as_json: bool, plot_dir: str | None, scenario: str | None,
+                tissue: str, motion: str | None, trials: int, perturb: bool) -> None:
+    """The paper's protocol in lockstep: the paper's PID @142.8 Hz, the arm-only baselines,
+    and the appliance's default, fused and sensorless."""
     from .bench.force import count_trials, plot, run_bench, table
     from .bench.trial import TrialResult
 
+    if scenario is None and motion is not None:
+        scenario = "static" if motion == "none" else motion
     cfg, profile = _load(config_path)
-    motions = [motion] if motion else (["breathing"] if perturb else ["breathing", "sudden"])
-    total = sum(count_trials(cfg, motion=m, trials=trials, perturb=perturb) for m in motions)
+    if scenario == "all":
+        scenarios = list(SCENARIO_NAMES)
+    elif scenario:
+        scenarios = [scenario]
+    else:
+        scenarios = ["breathing"] if perturb else ["breathing", "sudden"]
+    tissues = list(TISSUE_CHOICES) if tissue == "all" else [tissue]
+    runs = [(s, t) for t in tissues for s in scenarios]
+    total = sum(count_trials(cfg, scenario=s, trials=trials, perturb=perturb, tissue=t)
+                for s, t in runs)
     rows = []
     kept: list[TrialResult] = []
     with click.progressbar(length=total, label="trials", file=sys.stderr) as bar:
-        for m in motions:
-            rows += run_bench(cfg, profile, motion=m, trials=trials, perturb=perturb,
-                              progress=bar.update, keep=kept if plot_dir else None)
+        for s, t in runs:
+            rows += run_bench(cfg, profile, scenario=s, tissue=t, trials=trials,
+                              perturb=perturb, progress=bar.update,
+                              keep=kept if plot_dir else None)
     if plot_dir:
         for path in plot(kept, plot_dir):
             click.echo(f"wrote {path}", err=True)

@@ -18,24 +18,40 @@ FIELDS = ("scenario", "target_n", "controller", "mean_n", "rmse_n", "pct_over_15
 
 def test_bench_force_json_static(tmp_path: Path) -> None:
     r = subprocess.run([sys.executable, "-m", "qdd_appliance", "bench", "force", "--json",
-                        "--trials", "1", "--motion", "none", "--plot", str(tmp_path)],
-                       cwd=ROOT, capture_output=True, text=True, timeout=600)
+                        "--trials", "1", "--scenario", "static", "--plot", str(tmp_path)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     cases = out["cases"]
-    assert {c["controller"] for c in cases} == {"paper", "model", "model-sensorless"}
+    assert {c["controller"] for c in cases} == {"paper", "arm-pid", "model", "model-sensorless"}
+    assert {c["role"] for c in cases} == {"paper", "arm-pid", "default", "sensorless"}
     assert {c["target_n"] for c in cases} == {2.5, 5.0, 10.0, 15.0}
     for c in cases:
         assert all(k in c for k in FIELDS)
         assert c["scenario"] == "static"
+        assert c["tissue"] == "porcine" and c["speed_m_s"] == 0.0
         assert c["exits"] == ["duration reached"]
-        # every controller holds a static target (true contact force); without the FT300,
-        # gearbox stiction leaves a bias the FT300-fed controllers do not have
-        tolerance = 1.0 if c["controller"].endswith("sensorless") else 0.3
+        # every controller holds a static target on average (true contact force); the
+        # sensorless one has no FT300 to take out the bias its friction model leaves
+        tolerance = 1.0 if c["role"] == "sensorless" else 0.3
         assert abs(c["mean_n"] - c["target_n"]) < tolerance
         assert c["max_n"] < 20.0
+        if c["role"] == "arm-pid" and c["target_n"] <= 10.0:
+            # the arm holds the rigid tool still: what the FT300 shows is its own noise,
+            # at the datasheet's level
+            assert c["max_n"] - c["min_n"] < 0.5
+            assert c["measured"]["std_n"] <= 0.1
     pngs = list(tmp_path.glob("*.png"))
     assert pngs and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+
+
+def test_bench_force_names_agree() -> None:
+    from qdd_appliance.bench.force import SCENARIOS
+    from qdd_appliance.cli_bench import SCENARIO_NAMES, TISSUE_CHOICES
+    from qdd_appliance.plant.tissue import TISSUES
+
+    assert SCENARIO_NAMES == SCENARIOS
+    assert TISSUE_CHOICES == tuple(TISSUES) == ("porcine", "phantom")
 
 
 def test_bench_loop_reports_every_figure() -> None:

@@ -75,7 +75,7 @@ def test_the_belt_softens_when_the_slack_span_unloads() -> None:
     ph = Physics(PlantParams())
     p = ph.p
     k1 = ph.belt_stiffness_n_per_m
-    assert k1 < p.belt_stiffness_n_per_m  # the PLA frame in series
+    assert k1 == p.belt_stiffness_n_per_m  # both spans: the paper's low-strain figure
     knee = 2 * p.tensioner_preload_n / k1
     below = (ph.belt_force(0.9 * knee) - ph.belt_force(0.5 * knee)) / (0.4 * knee)
     above = (ph.belt_force(1.4 * knee) - ph.belt_force(1.1 * knee)) / (0.3 * knee)
@@ -181,3 +181,43 @@ def test_arm_pid_holds_a_static_contact() -> None:
     rig = ArmRig(PlantParams(), NoMotion(), target_n=5.0, seed=1)
     r = rig.run(6.0, (4.0, 6.0))
     assert float(np.mean(r.true_force)) == pytest.approx(5.0, abs=0.3)
+
+
+def test_the_ft300_flange_carries_the_body_on_its_pla_frame() -> None:
+    # probe free in air: at rest the flange reads nothing (gravity tared); a current step
+    # accelerates the carriage and the flange feels the reaction at once, ringing on the
+    # frame's mode, long before any contact
+    p = PlantParams(surface_m=10.0, probe_angle_deg=90.0, platform_lead_m=0.0,
+                    start_position_m=0.026)
+    ph = Physics(p)
+    ph.advance(0.2, lambda s: 0.0)
+    assert abs(ph.state.sensor_n) < 1e-6
+    seen = []
+    for _ in range(500):  # 50 ms
+        ph.advance(1e-4, lambda s: 2.0)
+        seen.append(ph.state.sensor_n)
+    assert max(seen) > 0.5 and ph.state.contact_n == 0.0
+    f_mode = math.sqrt(p.frame_stiffness_n_per_m / p.body_mass_kg) / (2 * math.pi)
+    assert 20.0 < f_mode < 60.0  # the frame's mode sits below the FT300's 50 Hz filter
+
+
+def test_a_rigid_frame_reads_contact_plus_carriage_inertia() -> None:
+    p = PlantParams(frame_stiffness_n_per_m=0.0, surface_m=0.005, start_position_m=0.0049,
+                    tissue_stiffness=1e6, platform_lead_m=0.0)
+    ph = Physics(p)
+    ph.advance(1.0, lambda s: 1.0)
+    s = ph.state
+    assert s.sensor_n == pytest.approx(s.contact_n + p.probe_mass_kg * s.accel, rel=1e-12)
+
+
+def test_the_platform_speed_is_capped_by_its_back_emf() -> None:
+    p = PlantParams()
+    plat = Platform(p, 0.0)
+    top = 0.0
+    for _ in range(5000):  # a 50 mm step: the position loop asks for all it has
+        plat.step(1e-4, 0.05, 0.0)
+        top = max(top, plat.speed_m_s)
+    motor = platform_motor()
+    no_load = p.platform_supply_v * p.platform_kv_rpm_per_v / 60 / motor.gear_ratio
+    assert top < no_load * p.platform_lead_m  # rev/s x lead
+    assert top > 0.5 * no_load * p.platform_lead_m

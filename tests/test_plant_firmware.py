@@ -336,7 +336,9 @@ def test_mit_v1_enter_torque_exit(make_bench: MakeBench) -> None:
     assert b.plant.state.omega == 0.0  # friction stopped it
     x1 = b.plant.state.x
     b.run(20, 1.0)
-    assert b.plant.state.x == x1
+    # the body still rings on its PLA frame for a while, and the carriage, held by rail
+    # stiction on a belt spring, sways with it by a fraction of a micrometre
+    assert b.plant.state.x == pytest.approx(x1, abs=1e-6)
 
 
 def test_mit_v1_reply_on_standard_id_zero_with_motor_id_in_d0(make_bench: MakeBench) -> None:

@@ -21,7 +21,8 @@ from ..bus import BusConfig, open_bus
 from ..clock import LockstepClock
 from ..config import AppConfig
 from ..driver import AkMotor
-from ..plant.disturbance import Breathing, Disturbance, NoMotion, Sudden
+from ..plant.arm import ArmRig
+from ..plant.disturbance import BackScan, Breathing, Disturbance, NoMotion, Sudden
 from ..plant.ft300 import ForceSample
 from ..plant.params import PlantParams
 from ..plant.sim import VirtualPlant
@@ -34,20 +35,28 @@ TRIAL_S = 8.0  # paper: 8 s trials (two breathing cycles)
 SUDDEN_WINDOW_S = 3.0
 
 
+ROLES = ("paper", "arm-pid", "arm-admittance", "default", "sensorless")
+
+
 @dataclass(frozen=True, slots=True)
 class Case:
-    scenario: str  # breathing | sudden | static
+    scenario: str  # breathing | sudden | static | scan
     target_n: float
-    controller: str  # paper | pid | model
+    controller: str  # paper | pid | model | arm (the arm-only rig: no end-effector)
     feedback: str = "fused"  # fused | sensorless (the paper's PID always reads the FT300)
     rate_hz: float = 1000.0
     seed: int = 1
     params: PlantParams = field(default_factory=PlantParams)
     label: str = ""
     gains: tuple[float, float, float] | None = None  # override (kp, ki, kd)
+    role: str = ""  # paper | arm-pid | arm-admittance | default | sensorless
+    tissue: str = "porcine"
+    speed_m_s: float = 0.0  # the scan's path speed (0 in the other scenarios)
 
     @property
     def name(self) -> str:
+        if self.controller == "arm":
+            return self.role
         return self.label or (self.controller if self.feedback == "fused"
                               else f"{self.controller}-{self.feedback}")
 
@@ -59,6 +68,7 @@ class Metrics:
     pct_over_150: float
     min_n: float
     max_n: float
+    std_n: float = math.nan  # the spread about its own mean (a static row: the noise)
 
     @staticmethod
     def of(force: np.ndarray, target: float) -> Metrics:
@@ -66,7 +76,7 @@ class Metrics:
             return Metrics(math.nan, math.nan, math.nan, math.nan, math.nan)
         return Metrics(float(force.mean()), float(np.sqrt(np.mean((force - target) ** 2))),
                        float(100.0 * np.mean(force > 1.5 * target)), float(force.min()),
-                       float(force.max()))
+                       float(force.max()), float(force.std()))
 
 
 @dataclass(slots=True)
@@ -100,12 +110,24 @@ def paper_config(cfg: AppConfig, case: Case) -> AppConfig:
     return replace(cfg, control=c, safety=safety)
 
 
-def _disturbance(scenario: str) -> Disturbance:
-    if scenario == "breathing":
+def _disturbance(case: Case) -> Disturbance:
+    if case.scenario == "breathing":
         return Breathing(start_s=MOTION_START_S)
-    if scenario == "sudden":
+    if case.scenario == "sudden":
         return Sudden(start_s=MOTION_START_S + 1.0)
+    if case.scenario == "scan":
+        return BackScan(speed_m_s=case.speed_m_s, start_s=MOTION_START_S,
+                        breathing=Breathing(start_s=MOTION_START_S))
     return NoMotion()
+
+
+def window_s(case: Case) -> float:
+    """How long the measured window lasts after the motion starts."""
+    if case.scenario == "sudden":
+        return SUDDEN_WINDOW_S
+    if case.scenario == "scan":
+        return BackScan(speed_m_s=case.speed_m_s).duration_s
+    return TRIAL_S
 
 
 class _Recorded:
@@ -133,7 +155,24 @@ def placed(params: PlantParams, target_n: float) -> PlantParams:
     return replace(params, surface_m=max(0.004, params.travel_m / 2 - lo))
 
 
+def run_arm_trial(case: Case) -> TrialResult:
+    """The arm-only baseline: a rigid tool on the position-controlled arm (no appliance)."""
+    law = "admittance" if case.role == "arm-admittance" else "pid"
+    t0, t1 = MOTION_START_S, MOTION_START_S + window_s(case)
+    rig = ArmRig(case.params, _disturbance(case), target_n=case.target_n, law=law,
+                 sudden=case.scenario == "sudden", seed=case.seed)
+    run = rig.run(t1, (t0, t1))
+    finite = np.isfinite(run.ft_force)
+    return TrialResult(
+        case=case, t=run.t, true_force=run.true_force,
+        estimate=np.full(run.t.shape, math.nan), ft_t=run.ft_t, ft_force=run.ft_force,
+        exit_reason="duration reached", true=Metrics.of(run.true_force, case.target_n),
+        measured=Metrics.of(run.ft_force[finite], case.target_n), estimator_rmse_n=math.nan)
+
+
 def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case) -> TrialResult:
+    if case.controller == "arm":
+        return run_arm_trial(case)
     cfg = paper_config(cfg, case)
     bus_cfg = BusConfig("virtual", f"bench-{uuid.uuid4().hex}")
     plant_bus, host_bus = open_bus(bus_cfg), open_bus(bus_cfg)
@@ -141,7 +180,7 @@ def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case) -> TrialResu
         clock = LockstepClock()
         plant = VirtualPlant(plant_bus, profile, motor_id=cfg.motor.motor_id,
                              params=placed(case.params, case.target_n),
-                             disturbance=_disturbance(case.scenario),
+                             disturbance=_disturbance(case),
                              seed=case.seed)
         clock.add_hook(plant.advance_to)
         motor = AkMotor(host_bus, profile, cfg.motor.motor_id, clock=clock.now)
@@ -152,8 +191,7 @@ def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case) -> TrialResu
                                               or case.controller == "paper") else NoForceSensor()
         app = Appliance(cfg, motor, _Recorded(sensor, ft), clock, controller=ctrl,
                         estimator=build_estimator(cfg, model, profile), model=model)
-        window = SUDDEN_WINDOW_S if case.scenario == "sudden" else TRIAL_S
-        t0, t1 = MOTION_START_S, MOTION_START_S + window
+        t0, t1 = MOTION_START_S, MOTION_START_S + window_s(case)
         rows: list[tuple[float, float, float]] = []
 
         def record(t: float) -> None:

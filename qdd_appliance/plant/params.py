@@ -23,7 +23,9 @@ class PlantParams:
     belt_damping_n_s_per_m: float = 3.0  # assumption: zeta ~ 0.1 for the belt mode
     belt_slip_force_n: float = 15.0  # paper: belt slips above about 15 N
     tensioner_preload_n: float = 6.5  # each span's pretension: the slack span unloads at 2x
-    frame_stiffness_n_per_m: float = 40000.0  # PLA frame + pulley mounts, in series with k_b
+    frame_stiffness_n_per_m: float = 50000.0  # PLA frame between the FT300 flange and the body
+    frame_damping_ratio: float = 0.03  # PLA loss factor ~0.06
+    body_mass_kg: float = 0.83  # paper: 1.13 kg end-effector, less the probe carriage
     # --- probe carriage ---------------------------------------------------------------
     probe_mass_kg: float = 0.30  # not in the paper: assumption, calibrated later
     probe_angle_deg: float = 0.0  # probe axis from vertical; 0 = pointing down
@@ -40,9 +42,9 @@ class PlantParams:
     motor_damping_nm_s_per_rad: float = 0.03  # paper's b_m = J_m / tau_mech (motor shaft)
     rail_viscous_n_s_per_m: float = 2.0
     # --- AK60-6 cogging and torque ripple (motor shaft) -----------------------------
-    cogging_torque_nm: float = 0.002  # amplitude; ~0.4 % of the 0.5 Nm rated motor torque
+    cogging_torque_nm: float = 0.001  # amplitude; ~0.2 % of the 0.5 Nm rated motor torque
     cogging_periods_per_rev: float = 168.0  # LCM(24 slots, 28 magnets)
-    torque_ripple_fraction: float = 0.01  # of K_t * i, at 6x the electrical frequency
+    torque_ripple_fraction: float = 0.005  # of K_t * i, at 6x the electrical frequency
     ripple_periods_per_rev: float = 84.0  # 6 x 14 pole pairs
     # --- motor electrical / thermal -------------------------------------------------
     current_time_constant_s: float = 2.0e-4  # FOC current loop, ~800 Hz bandwidth
@@ -65,11 +67,13 @@ class PlantParams:
     tissue_relax_fraction: float = 0.0  # QLV: the share of stiffness that relaxes
     tissue_relax_time_s: float = 1.5
     # --- tissue platform: AK80-9 on a lead screw, its own position loop -------------
-    platform_lead_m: float = 0.008  # screw lead per revolution; 0 = an ideal position source
-    platform_screw_efficiency: float = 0.4  # trapezoidal screw, self-locking below 0.5
+    platform_lead_m: float = 0.032  # high-helix screw: fast enough for the sudden 20 mm; 0 = ideal
+    platform_screw_efficiency: float = 0.75  # high lead angle: not self-locking (> 0.5)
     platform_stage_mass_kg: float = 2.0  # stage + printed back surface + tissue
     platform_drag_nm: float = 0.02  # nut preload and seal drag at the screw
     platform_mount_stiffness_n_per_m: float = 50000.0  # stage, surface and fixture, in series
+    platform_supply_v: float = 24.0  # paper: the same electronics, 24 V
+    platform_kv_rpm_per_v: float = 100.0  # AK80-9 "KV100": back-EMF limits its speed
     # --- sensing --------------------------------------------------------------------
     current_noise_a: float = 0.02
     ft_rate_hz: float = 100.0

@@ -37,6 +37,10 @@ class PlantState:
     accel: float = 0.0  # probe acceleration, for the force sensor's inertial term
     surface_m: float = 0.0  # where the tissue surface is now
     platform_error_m: float = 0.0  # the platform's reference minus its lift
+    body_m: float = 0.0  # the end-effector body's deflection on the PLA frame (+x)
+    body_v: float = 0.0
+    body_accel: float = 0.0
+    sensor_n: float = 0.0  # what the FT300 flange carries (gravity tared), before its filter
 
     @property
     def output_angle(self) -> float:
@@ -61,7 +65,8 @@ class Physics:
         # start at rest in static equilibrium: the belt already carries the probe's weight
         self.state = PlantState(theta=x0 * n / r, x=x0, winding_c=params.ambient_c,
                                 board_c=params.ambient_c, surface_m=params.surface_m - d0,
-                                slip_m=params.gravity_n / self._k1, belt_n=-params.gravity_n)
+                                slip_m=params.gravity_n / self._k1, belt_n=-params.gravity_n,
+                                body_m=params.gravity_n / self._kf if self._kf else 0.0)
 
     def _precompute(self) -> None:
         p = self.p
@@ -71,12 +76,14 @@ class Physics:
         self._b_gear = p.motor_damping_nm_s_per_rad
         self._alpha = 1.0 - math.exp(-p.substep_s / p.current_time_constant_s)
         self._fg = p.gravity_n
-        # the belt drive: both spans in parallel (k_b, the paper's figure) in series with
-        # the PLA frame, until the slack span unloads at twice the tensioner's preload;
-        # then one span (k_b / 2) carries it, up to the tooth-jump (slip) force
-        kf = p.frame_stiffness_n_per_m
-        self._k1 = _series(p.belt_stiffness_n_per_m, kf)
-        self._k2 = _series(p.belt_stiffness_n_per_m / 2.0, kf)
+        # the belt drive: both spans in parallel (k_b, the paper's figure) until the slack
+        # span unloads at twice the tensioner's preload; then one span (k_b / 2) carries
+        # it, up to the tooth-jump (slip) force
+        self._k1 = p.belt_stiffness_n_per_m
+        self._k2 = p.belt_stiffness_n_per_m / 2.0
+        # the body (motor, pulley, rails) on the PLA frame below the FT300: 0 = rigid
+        self._kf = p.frame_stiffness_n_per_m
+        self._cf = 2.0 * p.frame_damping_ratio * math.sqrt(self._kf * p.body_mass_kg)
         self._knee_n = min(2.0 * p.tensioner_preload_n, p.belt_slip_force_n)
         self._knee_m = self._knee_n / self._k1
         self._slip_m = self._knee_m + (p.belt_slip_force_n - self._knee_n) / self._k2
@@ -108,7 +115,7 @@ class Physics:
 
     @property
     def belt_stiffness_n_per_m(self) -> float:
-        """The belt drive's small-load stiffness: the belt's k_b in series with the frame."""
+        """The belt drive's small-load stiffness (both spans carrying: the paper's k_b)."""
         return self._k1
 
     def belt_force(self, stretch: float) -> float:
@@ -131,7 +138,7 @@ class Physics:
         # current loop
         s.current_a += (i_ref - s.current_a) * self._alpha
         i = s.current_a
-        # belt (frame in series, tensioner knee); beyond the slip force the teeth jump
+        # belt (tensioner knee); beyond the slip force the teeth jump
         stretch = k * s.theta - s.x - s.slip_m
         stretch_rate = k * s.omega - s.v
         if stretch > self._slip_m or stretch < -self._slip_m:
@@ -146,7 +153,7 @@ class Physics:
             plat.step(h, self.disturbance(s.t), s.contact_n)
             s.platform_error_m = self.disturbance(s.t) - plat.lift_m
         surface, sdot = self._surface(s.t)
-        f_contact = self.tissue.step(h, s.x - surface, s.v - sdot)
+        f_contact = self.tissue.step(h, s.x + s.body_m - surface, s.v + s.body_v - sdot)
         s.surface_m = surface
         f_stop = 0.0
         if s.x < 0.0:
@@ -171,10 +178,22 @@ class Physics:
         f = f_belt - f_contact + self._fg + f_stop - p.rail_viscous_n_s_per_m * s.v
         if self.external is not None:
             f += self.external(s)
-        v = s.v + h * f / p.probe_mass_kg
-        v = _friction(v, s.v, h / p.probe_mass_kg, p.rail_coulomb_n, p.stiction_ratio,
+        v_free = s.v + h * (f / p.probe_mass_kg - s.body_accel)  # on the moving body
+        v = _friction(v_free, s.v, h / p.probe_mass_kg, p.rail_coulomb_n, p.stiction_ratio,
                       p.stribeck_velocity_m_s)
         s.accel = (v - s.v) / h
+        if self._kf:
+            # the body carries the reactions of everything that acts on the carriage from it
+            # (belt, stops, rail drag and friction); the frame holds it to the flange
+            on_carriage = (f_belt + f_stop - p.rail_viscous_n_s_per_m * s.v
+                           + p.probe_mass_kg * (v - v_free) / h)
+            spring = -self._kf * s.body_m - self._cf * s.body_v
+            s.body_accel = (spring - on_carriage) / p.body_mass_kg
+            s.body_v += h * s.body_accel
+            s.body_m += h * s.body_v
+            s.sensor_n = spring + self._fg
+        else:
+            s.sensor_n = f_contact + p.probe_mass_kg * s.accel
         s.omega, s.v = omega, v
         s.theta += h * omega
         s.x += h * v
@@ -188,11 +207,6 @@ class Physics:
         s.board_c += h * (p_b - (s.board_c - p.ambient_c) / p.board_thermal_resistance_k_per_w
                           ) / p.board_thermal_capacity_j_per_k
         s.t += h
-
-
-def _series(a: float, b: float) -> float:
-    """Two springs in series (N/m); 0 for ``b`` means rigid."""
-    return a if b <= 0.0 else a * b / (a + b)
 
 
 def _friction(v_new: float, v_old: float, h_over_m: float, coulomb: float,

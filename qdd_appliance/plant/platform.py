@@ -43,6 +43,11 @@ class Platform:
         self._kt_out = motor.output_torque_per_amp
         self._j_out = motor.rotor_inertia_kg_m2 * motor.gear_ratio ** 2
         self._limit = motor.peak_current_a
+        # the supply caps the winding voltage: R i + K_e w_motor <= V (KV: rpm per volt)
+        self._gear = motor.gear_ratio
+        self._r = motor.phase_resistance_ohm
+        self._ke = 60.0 / (2.0 * math.pi * params.platform_kv_rpm_per_v)  # V s/rad, motor
+        self._supply = params.platform_supply_v
         self._drag = params.platform_drag_nm
         eff = params.platform_screw_efficiency
         self._loss = 1.0 / eff - 1.0 if eff > 0.0 else 1e9  # friction / load torque
@@ -86,6 +91,10 @@ class Platform:
         self.integral += err * h
         i = self._kp * err + self._kd * (ref_rate - self.omega) + self._ki * self.integral
         i = max(-self._limit, min(self._limit, i))
+        emf = self._ke * self.omega * self._gear
+        if i * self.omega > 0.0:  # driving with the motion: the back-EMF leaves less headroom
+            headroom = max(0.0, (self._supply - abs(emf)) / self._r)
+            i = math.copysign(min(abs(i), headroom), i)
         self.current_a = i
         axial = self._stage_n + contact_n  # what the nut lifts
         load = axial * self._m_per_rad

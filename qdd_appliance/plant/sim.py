@@ -92,7 +92,7 @@ class VirtualPlant:
             phys.advance(h, self._current_ref)
             s = phys.state
             s.board_c += heat
-            self.ft300.observe(h, s.contact_n + m_probe * s.accel)
+            self.ft300.observe(h, s.sensor_n)
             if self.ft300.sample_due(s.t):
                 self.ft300.take(s.t, s.contact_n, m_probe * s.accel)
             if self.profile.status.mode == "periodic" and s.t >= self._next_periodic:
