@@ -327,3 +327,13 @@ def test_signing_key_files(tmp_path: Path) -> None:
         load_signing_key(bad)
     with pytest.raises(SignatureError, match="cannot read"):
         load_signing_key(tmp_path / "missing.key")
+
+
+def test_the_view_shows_a_long_event_text_whole() -> None:
+    text = "operator link lost: no operator heartbeat for 5.2 s, and more words after it"
+    tx, rx = frames.MavCodec(1, 25), frames.MavCodec(255, 190)
+    views = Views()
+    for chunk in frames.statustext_chunks(4, text, chunk_id=3):
+        (msg,) = rx.parse(tx.pack(chunk))
+        view = views.update(Received("bed-2", "events", "qdd/bed-2/events", msg, 0.0))
+    assert view.last_event == text

@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass, field
 
 from .dialect import qdd as mav2
-from .frames import text_of
+from .frames import TextJoiner, text_of
 from .monitor import Received
 
 _CN_INVALID = -32768
@@ -70,6 +70,7 @@ class DeviceView:
     samples: int = 0  # QDD_PROBE_STATE or QDD_HIGH_LATENCY
     last_seen: float = math.nan
     counts: dict[str, int] = field(default_factory=dict)
+    _texts: TextJoiner = field(default_factory=TextJoiner, repr=False, compare=False)
 
     @property
     def complete(self) -> bool:
@@ -93,7 +94,9 @@ class DeviceView:
             self.last_event_seq = int(msg.seq)
             self.last_event = f"#{msg.seq} {text_of(msg)}"
         elif isinstance(msg, mav2.MAVLink_statustext_message) and r.kind == "events":
-            self.last_event = text_of(msg)
+            whole = self._texts.add(msg)  # a long one comes in chunks
+            if whole is not None:
+                self.last_event = whole
 
     def _probe(self, msg: mav2.MAVLink_qdd_probe_state_message) -> None:
         self.samples += 1
