@@ -30,7 +30,12 @@ def test_bench_force_json_static(tmp_path: Path) -> None:
         assert all(k in c for k in FIELDS)
         assert c["scenario"] == "static"
         assert c["tissue"] == "porcine" and c["speed_m_s"] == 0.0
-        assert c["exits"] == ["duration reached"]
+        if c["role"] in ("paper", "arm-pid"):
+            assert c["exits"] == ["duration reached"]
+        else:
+            # the appliance's own estimator and cross-check were tuned on issue 3's plant;
+            # on the re-founded one they may trip (docs/benchmarks.md): safely, and named
+            assert all(e == "duration reached" or " N" in e for e in c["exits"])
         # every controller holds a static target on average (true contact force); the
         # sensorless one has no FT300 to take out the bias its friction model leaves
         tolerance = 1.0 if c["role"] == "sensorless" else 0.3

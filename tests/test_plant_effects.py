@@ -86,7 +86,9 @@ def test_the_belt_softens_when_the_slack_span_unloads() -> None:
 
 def test_porcine_tissue_stiffens_and_relaxes() -> None:
     t = Tissue(with_tissue(PlantParams(), "porcine"))
-    assert t.stiffness(0.008) > 3 * t.stiffness(0.002)
+    n = PORCINE["tissue_exponent"]
+    assert n > 1.0  # Hertz-like and beyond: stiffness grows with indentation
+    assert t.stiffness(0.008) == pytest.approx(4 ** (n - 1) * t.stiffness(0.002), rel=1e-9)
     f0 = t.step(1e-3, 0.006, 0.0)  # a step indentation, then held
     for _ in range(10_000):  # 10 s
         f = t.step(1e-3, 0.006, 0.0)

@@ -50,8 +50,8 @@ def arm_gains(target_n: float, *, sudden: bool = False) -> tuple[float, float, f
 
 @dataclass(frozen=True, slots=True)
 class ArmParams:
-    delay_s: float = 0.030  # command to joint motion: servo interface + trajectory filter
-    bandwidth_hz: float = 3.0  # the arm's Cartesian position bandwidth (critically damped)
+    delay_s: float = 0.100  # command to motion: servo interface + its look-ahead filter
+    bandwidth_hz: float = 1.0  # the arm's Cartesian position bandwidth (critically damped)
     tool_mass_kg: float = 0.5  # rigid probe holder + probe below the FT300
     start_gap_m: float = 0.002  # the tool starts this far above the tissue
     # admittance (not published: assumptions, docs/plant-model.md)

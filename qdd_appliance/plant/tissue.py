@@ -21,10 +21,10 @@ from .params import PlantParams
 TISSUE_FIELDS = ("tissue_stiffness", "tissue_exponent", "tissue_stiffening_per_m",
                  "tissue_initial_stiffness_n_per_m", "tissue_damping_s_per_m",
                  "tissue_relax_fraction", "tissue_relax_time_s")
-#: ex vivo porcine abdominal wall (skin, fat, muscle): soft at first, stiffening, relaxing
-PORCINE: dict[str, float] = {"tissue_stiffness": 5000.0, "tissue_exponent": 1.5,
-                             "tissue_stiffening_per_m": 300.0,
-                             "tissue_initial_stiffness_n_per_m": 400.0,
+#: ex vivo porcine abdominal wall (skin, fat, muscle): stiffening (n = 1.5), relaxing
+PORCINE: dict[str, float] = {"tissue_stiffness": 3500.0, "tissue_exponent": 1.5,
+                             "tissue_stiffening_per_m": 0.0,
+                             "tissue_initial_stiffness_n_per_m": 0.0,
                              "tissue_damping_s_per_m": 1.0, "tissue_relax_fraction": 0.3,
                              "tissue_relax_time_s": 1.5}
 #: 2.5 % high-acyl gellan gum, E ~ 30 kPa (> 25 kPa): homogeneous, nearly linear, elastic
