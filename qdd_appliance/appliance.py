@@ -549,7 +549,8 @@ class Appliance:
             ft_ref_n=self._ft_ref[0], ft_ref_x_m=self._ft_ref[1],
             position_m=est.position_m, velocity_m_s=est.velocity_m_s,
             estimator_ok=self.estimator.healthy(), missed=self._missed,
-            model_force_n=self._shadow_force, ft_latest_n=self._last_two_ft[1])
+            model_force_n=self._shadow_force, ft_latest_n=self._last_two_ft[1],
+            commanded_a=self._sent[1])  # in force when the status was measured
 
     def _auto_arm(self, now: float) -> None:
         refusal = self._arm_refusal()

@@ -18,6 +18,7 @@
 | FT300 implausible | the sensorless estimate well above the FT300 | debounce, zero |
 | FT300 dropout | no sample in fused mode | trip, release |
 | deadlines | a burst of missed deadlines | trip, zero |
+| status plausible | a temperature below -20 C; a current far from the command | trip, zero |
 
 The stopping bound is what makes the limit hold although the FT300 is 10-20 ms late
 and the estimate lags a fast rise: from the last FT300 sample (force F_s with the
@@ -49,6 +50,13 @@ from .faults import Fault, Trip
 from .limits import SafetyConfig
 from .states import ENERGISED, State
 
+#: a driver board colder than this is not in a clinic: its temperature reading is broken
+TEMP_PLAUSIBLE_MIN_C = -20.0
+#: the motor's reported current may stray from the command by this much (the firmware's
+#: current loop saturates at speed, against back-EMF)...
+CURRENT_BAND_A = 2.0
+CURRENT_BAND_FRACTION = 0.5  # ...plus this share of the command...
+CURRENT_MISMATCH_S = 0.05  # ...for at most this long
 CONSISTENCY_TAU_S = 0.02  # low-pass of both forces in the FT300 plausibility check
 CONSISTENCY_DEBOUNCE_S = 0.02
 CONSISTENCY_SETTLE_S = 0.3  # judged from this long after contact (not the contact transient)
@@ -112,6 +120,7 @@ class Interlocks:
         self._too_fast = _Held()
         self._disagreeing = _Held()
         self._lying = _Held()  # the FT300 well below the sensorless twin
+        self._current_off = _Held()  # the reported current far from the command
         self._in_contact = _Held()
         self._glitches = 0
         self._last_x: float | None = None
@@ -153,7 +162,8 @@ class Interlocks:
                ft_pair_min_n: float, ft_age_s: float, ft_ref_n: float, ft_ref_x_m: float,
                position_m: float,
                velocity_m_s: float, estimator_ok: bool, missed: int,
-               model_force_n: float = math.nan, ft_latest_n: float = math.nan) -> Trip | None:
+               model_force_n: float = math.nan, ft_latest_n: float = math.nan,
+               commanded_a: float = math.nan) -> Trip | None:
         """The first interlock that trips this tick, or None. Updates :attr:`derate`."""
         c = self.cfg
         energised = state in ENERGISED
@@ -170,6 +180,8 @@ class Interlocks:
                 name = self._error_name.get(code, f"error {code}")
                 return Trip(Fault.MOTOR_ERROR, f"motor reports error {code}: {name}", code)
             trip = self._temperature(status.temperature_c)
+            if trip is None:
+                trip = self._current(now, status.current_a, commanded_a)
             if trip is not None:
                 return trip
             if new_status:
@@ -229,8 +241,29 @@ class Interlocks:
                         f"but the FT300 reads {self._ft_lp:.1f} N", self._model_lp)
         return None
 
+    def _current(self, now: float, measured_a: float, commanded_a: float) -> Trip | None:
+        """The motor's reported current against the one in force (``commanded_a``, nan:
+        unknown). A board that reports 327 A while it is told zero is not to be trusted
+        with anything else it reports."""
+        if not math.isfinite(commanded_a):
+            self._current_off(False, now, 0.0)
+            return None
+        band = CURRENT_BAND_A + CURRENT_BAND_FRACTION * abs(commanded_a)
+        off = not math.isfinite(measured_a) or abs(measured_a - commanded_a) > band
+        if self._current_off(off, now, CURRENT_MISMATCH_S):
+            return Trip(Fault.MOTOR_ERROR, f"motor reports {measured_a:.2f} A while "
+                        f"{commanded_a:.2f} A is commanded (more than {band:.1f} A apart for "
+                        f"{CURRENT_MISMATCH_S * 1000:.0f} ms): its status is implausible",
+                        measured_a)
+        return None
+
     def _temperature(self, temp_c: float) -> Trip | None:
         c = self.cfg
+        if math.isfinite(temp_c) and temp_c < TEMP_PLAUSIBLE_MIN_C:
+            self.derate = 0.0
+            return Trip(Fault.MOTOR_ERROR, f"motor reports {temp_c:.1f} C, below "
+                        f"{TEMP_PLAUSIBLE_MIN_C:g} C: its temperature reading is implausible",
+                        temp_c)
         if not math.isfinite(temp_c) or temp_c >= c.temp_trip_c:
             self.derate = 0.0
             return Trip(Fault.OVER_TEMP, f"motor temperature {temp_c:.1f} C at or above "

@@ -1,0 +1,63 @@
+"""Run-time plausibility of the motor's status (issue 15's red team: a temperature of
+-128 C passed, and 327 A reported while zero was commanded raised nothing)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from qdd_appliance.config import load_config
+from qdd_appliance.protocol import MotorStatus
+from qdd_appliance.safety.faults import Fault, Trip
+from qdd_appliance.safety.interlocks import CURRENT_MISMATCH_S, Interlocks
+from qdd_appliance.safety.states import State
+
+CFG = load_config("configs/sim.toml")
+
+
+def _assess(locks: Interlocks, t: float, status: MotorStatus, commanded_a: float,
+            state: State = State.STANDBY) -> Trip | None:
+    return locks.assess(t, state, status=status, status_age_s=0.0, new_status=True,
+                        force_n=0.0, force_rate_n_s=0.0, residual_n=0.0,
+                        ft_pair_min_n=0.0, ft_age_s=0.0, ft_ref_n=0.0, ft_ref_x_m=0.0,
+                        position_m=0.01, velocity_m_s=0.0, estimator_ok=True, missed=0,
+                        commanded_a=commanded_a)
+
+
+def _status(k: int, current_a: float = 0.0, temperature_c: float = 30.0) -> MotorStatus:
+    return MotorStatus(104, 0.2 + 1e-4 * k, 0.0, current_a, temperature_c, 0)  # moving: not frozen
+
+
+@pytest.mark.parametrize("temperature_c", [-128.0, -40.0])
+def test_an_implausibly_cold_board_trips_at_once(temperature_c: float) -> None:
+    locks = Interlocks(CFG.safety, rate_hz=1000.0, fused=False)
+    trip = _assess(locks, 0.0, _status(0, temperature_c=temperature_c), 0.0)
+    assert trip is not None and trip.fault is Fault.MOTOR_ERROR
+    assert "implausible" in trip.cause and f"{temperature_c:.1f} C" in trip.cause
+
+
+def test_a_cool_room_is_plausible() -> None:
+    locks = Interlocks(CFG.safety, rate_hz=1000.0, fused=False)
+    assert _assess(locks, 0.0, _status(0, temperature_c=5.0), 0.0) is None
+
+
+def test_a_current_far_from_the_command_trips_after_its_debounce() -> None:
+    locks = Interlocks(CFG.safety, rate_hz=1000.0, fused=False)
+    ticks = round(CURRENT_MISMATCH_S * 1000)
+    trips = [_assess(locks, k * 1e-3, _status(k, current_a=327.0), 0.0) for k in range(ticks + 2)]
+    assert all(t is None for t in trips[:ticks])  # one glitch is not enough
+    last = trips[-1]
+    assert last is not None and last.fault is Fault.MOTOR_ERROR
+    assert "327.00 A while 0.00 A is commanded" in last.cause
+
+
+def test_a_current_that_follows_its_command_is_plausible() -> None:
+    """Within the band: the firmware's loop lags a changing command and saturates at
+    speed (a 3 A dither at 100 Hz moves 1.9 A in a period)."""
+    locks = Interlocks(CFG.safety, rate_hz=1000.0, fused=False)
+    for k in range(500):
+        cmd = 3.0 * math.sin(2 * math.pi * 100 * k * 1e-3)
+        lagged = 3.0 * math.sin(2 * math.pi * 100 * (k - 1) * 1e-3)
+        assert _assess(locks, k * 1e-3, _status(k, current_a=lagged), cmd,
+                       State.IN_CONTACT) is None
