@@ -225,6 +225,8 @@ def plot(results: list[TrialResult], directory: str) -> list[str]:
     for (scenario, target, tissue, speed), rs in groups.items():
         fig, ax = plt.subplots(figsize=(8, 3.5))
         for r in rs:
+            if not len(r.t):  # it tripped before the window: nothing to draw
+                continue
             ax.plot(r.t - r.t[0], r.true_force, lw=1, label=f"{r.case.name} (true)")
         ax.axhline(target, color="k", ls="--", lw=0.8, label="target")
         if scenario != "sudden":
