@@ -31,7 +31,8 @@ the limit, the loop trips before the force gets there.
 
 The FT300 plausibility check runs a second, sensorless estimator (current and
 encoder only) beside the fused one: when it says the tissue carries more than
-``safety.ft_disagree_n`` above what the FT300 reads, for ``CONSISTENCY_DEBOUNCE_S``,
+``safety.ft_disagree_n`` (plus a quarter of the FT300's reading) above what the FT300
+reads, for ``CONSISTENCY_DEBOUNCE_S``,
 the sensor is lying (a dead sensor streaming zeros, a broken cable) and the force
 controller is pushing blind: trip, zero current. Only that direction is checked: an
 FT300 reading too high makes the controller back off, which is safe.
@@ -58,6 +59,12 @@ CURRENT_BAND_A = 2.0
 CURRENT_BAND_FRACTION = 0.5  # ...plus this share of the command...
 CURRENT_MISMATCH_S = 0.05  # ...for at most this long
 CONSISTENCY_TAU_S = 0.02  # low-pass of both forces in the FT300 plausibility check
+#: ...and the share of the FT300's own reading the twin may exceed it by, on top of
+#: ``safety.ft_disagree_n``: the gearbox loses more with the torque it carries (the
+#: physical plant's planetary efficiency, which the nominal model does not have yet), so
+#: the sensorless twin reads high in proportion to the load (20.2 N against 14.9 N held
+#: static at 15 N). A dead sensor reads nothing: its allowance stays ft_disagree_n.
+CONSISTENCY_FRACTION = 0.25
 CONSISTENCY_DEBOUNCE_S = 0.02
 CONSISTENCY_SETTLE_S = 0.3  # judged from this long after contact (not the contact transient)
 
@@ -235,7 +242,8 @@ class Interlocks:
         self._model_lp += a * (model_n - self._model_lp)
         if ft_age_s <= 0.5 * self.cfg.ft_dropout_s:
             self._ft_lp += a * (ft_n - self._ft_lp)
-        lying = settled and self._model_lp - self._ft_lp > self.cfg.ft_disagree_n
+        allowed = self.cfg.ft_disagree_n + CONSISTENCY_FRACTION * max(0.0, self._ft_lp)
+        lying = settled and self._model_lp - self._ft_lp > allowed
         if self._lying(lying, now, CONSISTENCY_DEBOUNCE_S):
             return Trip(Fault.FT_DISAGREE, f"current and encoder say {self._model_lp:.1f} N "
                         f"but the FT300 reads {self._ft_lp:.1f} N", self._model_lp)
