@@ -70,7 +70,8 @@ def test_state_csv_has_the_documented_header_and_a_row_per_tick(recording: Path)
     assert t[0] == 0.0 and all(b > a for a, b in itertools.pairwise(t))
     assert t[-1] == pytest.approx(2.101, abs=1e-6)  # the first tick is 1 ms after the boot
     assert [r["phase"] for r in rows][:2] == ["STANDBY", "STANDBY"]  # auto-arm waits
-    assert {r["phase"] for r in rows} == {"STANDBY", "ARMED", "RELEASING"}
+    # the sim config's surface sits at 12 mm (issue 13's porcine preset): contact within 2 s
+    assert {r["phase"] for r in rows} == {"STANDBY", "ARMED", "IN_CONTACT", "RELEASING"}
     assert all(float(r["setpoint_n"]) == 5.0 for r in rows)
     assert float(rows[0]["position_mm"]) == pytest.approx(2.0, abs=0.3)
     assert rows[0]["force_ft_n"] == ""  # no FT300 sample in the first millisecond
