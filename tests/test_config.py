@@ -67,7 +67,7 @@ def test_sim_config_keeps_its_values() -> None:
     cfg = load_config("configs/sim.toml", env=NO_ENV)
     assert cfg.sim.enabled and cfg.bus.interface == "virtual"
     assert not cfg.ft300.enabled
-    assert cfg.control.force_n == 5.0 and cfg.sim.params.surface_m == 0.020
+    assert cfg.control.force_n == 5.0 and cfg.sim.params.surface_m == 0.012  # issue 13: porcine
     assert cfg.control.feedback == "fused"
     assert cfg.overrides == ()
 
