@@ -41,20 +41,25 @@ from .driver import AkMotor
 from .errors import BusError, EncodeError, QddError
 from .estimation.kalman import Estimate, ForceEstimator
 from .estimation.model import NominalModel
-from .estimation.twin import SensorlessTwin
+from .estimation.twin import SensorlessTwin, twin_every
 from .loop import DeadlineScheduler, LoopStats
 from .plant.ft300 import ForceSample
 from .protocol import make_set_origin
 from .queues import drain
 from .ratechoice import PathTimer, RateChoice, choose_rate, time_control_path
 from .safety.faults import Fault, Trip
-from .safety.interlocks import Interlocks
 from .safety.limits import BOUNDS as SAFETY_BOUNDS
 from .safety.limits import SafetyConfig
 from .safety.machine import SafetyMachine, Verdict
 from .safety.selftest import self_test
 from .safety.states import ENERGISED, State
-from .wiring import build_controller, build_estimator, nominal_model
+from .wiring import (
+    build_controller,
+    build_estimator,
+    build_interlocks,
+    fused_feedback,
+    nominal_model,
+)
 
 CONTACT_DWELL_S = 0.05  # the filtered force above threshold this long declares contact
 #   (single FT300 samples are too noisy: at 0.6 N noise, three in a row above 0.5 N
@@ -65,8 +70,6 @@ APPROACH_KI = 4000.0  # N per m of position lag (the integral carries the dampin
 FORCE_RATE_TAU_S = 0.005  # low-pass on the estimated force's rate of change
 AUTO_ARM_WAIT_S = 2.0  # control.auto_arm: arm as soon as the checks allow, within this
 GC_EVERY_TICKS = 1000
-SHADOW_RATE_HZ = 500.0  # the sensorless twin steps at about this rate (every 2nd tick at
-#   1 kHz; every tick at the paper's 142.8 Hz, where 14 ms steps made it part from the FT300)
 TRACK_TICKS = 64  # the probe's recent places, to find where it was at an FT300 sample
 MAX_DT_S = 0.1  # beyond this the loop is not running: the status timeout trips first
 SET_ZERO_BAND_M = 0.003  # set zero only this close to the home end of the travel...
@@ -134,7 +137,7 @@ class Appliance:
         # fused: a sensorless twin of the estimator, so the FT300 can be doubted (being
         # sensorless, it keeps the force's slow random walk at every speed: see
         # ForceEstimator._regime)
-        self._shadow_every = max(1, round(cfg.control.rate_hz / SHADOW_RATE_HZ))
+        self._shadow_every = twin_every(cfg.control.rate_hz)
         est = self.estimator
         self._shadow = (SensorlessTwin(self.model, est.belt, est.tuning)
                         if cfg.control.feedback == "fused" else None)
@@ -142,13 +145,8 @@ class Appliance:
         self._shadow_q = self._shadow_t = 0.0  # current x time, and time, since its step
         self._shadow_n = 0
         self.machine = SafetyMachine()
-        self.fused = cfg.control.feedback == "fused" or cfg.control.controller == "paper"
-        self.interlocks = Interlocks(
-            cfg.safety, rate_hz=cfg.control.rate_hz, fused=self.fused,
-            moving_mass_kg=self.model.probe_mass_kg + self.model.reflected_mass_kg,
-            force_per_amp=self.model.force_per_amp,
-            damping_n_s_per_m=self.model.damping_n_s_per_m,
-            error_name=dict(motor.profile.error_codes))
+        self.fused = fused_feedback(cfg)
+        self.interlocks = build_interlocks(cfg, self.model, motor.profile)
         self.setpoint_n = cfg.control.force_n
         self.exit_reason = ""
         self.exit_on_fault = True  # the CLI's runs end in FAULT; a linked service stays
@@ -707,7 +705,7 @@ class Appliance:
         """Run at ``rate_hz``: the twin's decimation, the interlocks' burst, the filter's
         matrices (computed now, not in the loop)."""
         self.cfg = replace(self.cfg, control=replace(self.cfg.control, rate_hz=rate_hz))
-        self._shadow_every = max(1, round(rate_hz / SHADOW_RATE_HZ))
+        self._shadow_every = twin_every(rate_hz)
         self.interlocks.set_rate(rate_hz)
         self.estimator.prepare(1.0 / rate_hz)
         self.estimator.split_phase(1.0 / rate_hz)

@@ -30,13 +30,12 @@ from .config import AppConfig
 from .control.dither import MIN_SAMPLES_PER_PERIOD
 from .driver import AkMotor
 from .estimation.model import NominalModel
-from .estimation.twin import SensorlessTwin
+from .estimation.twin import SensorlessTwin, twin_every
 from .plant.ipcbus import IpcBus, socket_pair
 from .profiles import FirmwareProfile
 from .protocol import MotorStatus
-from .safety.interlocks import Interlocks
 from .safety.states import State
-from .wiring import build_controller, build_estimator
+from .wiring import build_controller, build_estimator, build_interlocks
 
 BUDGET_SHARE = 0.5  # the control path's p99 may take this share of the period
 WARMUP_TICKS = 50
@@ -45,7 +44,6 @@ BATCHES = 5  # the p99 is the median of the batches' p99s: one preemption by ano
 #   process during the measurement (a property of the moment, not of the path) does not
 #   decide the rate; the deadline interlock watches the real ticks
 BARE_LOOP_ITERATIONS = 200_000
-SHADOW_RATE_HZ = 500.0  # as the appliance's twin (appliance.SHADOW_RATE_HZ)
 FRAMES = 250  # the synthetic statuses, encoded beforehand (the plant's work, not the path's)
 
 
@@ -186,11 +184,8 @@ class _Rig:
         self.est.split_phase(self.dt)
         self.twin = (SensorlessTwin(model, self.est.belt, self.est.tuning)
                      if c.feedback == "fused" else None)
-        self.every = max(1, round(1.0 / (period_s * SHADOW_RATE_HZ)))
-        self.locks = Interlocks(cfg.safety, rate_hz=c.rate_hz, fused=c.feedback == "fused",
-                                moving_mass_kg=model.probe_mass_kg + model.reflected_mass_kg,
-                                force_per_amp=model.force_per_amp,
-                                damping_n_s_per_m=model.damping_n_s_per_m)
+        self.every = twin_every(1.0 / period_s)
+        self.locks = build_interlocks(cfg, model, profile)
         self.ctl = build_controller(replace(cfg, control=replace(c, force_n=5.0)), model)
         self.r = cfg.geometry.pulley_radius_m
         self.amps = 5.0 / model.force_per_amp

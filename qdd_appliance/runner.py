@@ -50,8 +50,6 @@ from .simulation import make_plant
 from .tapbus import TappedBus
 
 SERVICE_EVERY_S = 0.2  # the main thread's period for observers and the status display
-TAP_SETTLE_S = 0.05  # let frames in flight reach the tap (socketcan echoes on transmit)
-TAP_EVERY_TICKS = 1000  # lockstep: hand the tapped frames to the taps this often
 SERVICE_CHECK_TICKS = 50  # lockstep: how often the loop looks at the wall clock
 
 
@@ -214,23 +212,17 @@ def _motor_side(stack: ExitStack, cfg: AppConfig, profile: FirmwareProfile, cloc
 
 
 class _TapDrain:
-    """An observer that hands the tapped frames to the taps: on the main thread in real
-    time, every TAP_EVERY_TICKS ticks in lockstep (where the loop is the main thread)."""
+    """An observer that hands the tapped frames to the taps when observers are flushed:
+    on the main thread in real time, from the loop's service in lockstep (_Service)."""
 
     def __init__(self, tap: TappedBus, taps: Sequence[can.Listener]) -> None:
         self._tap, self._taps = tap, taps
-        self._ticks = 0
-        self._lockstep = False
 
     def attach(self, app: Appliance) -> None:
-        self._lockstep = app.clock.simulated
+        """Nothing to attach: the tap wraps the motor's bus."""
 
     def on_tick(self, now: float) -> None:
-        if self._lockstep:
-            self._ticks += 1
-            if self._ticks >= TAP_EVERY_TICKS:
-                self._ticks = 0
-                self._tap.drain(self._taps)
+        """Nothing per tick: the loop only queues frames."""
 
     def flush(self) -> None:
         self._tap.drain(self._taps)

@@ -11,6 +11,7 @@ from .control.pid import ForcePid, PidGains
 from .estimation.kalman import ForceEstimator
 from .estimation.model import NominalModel
 from .profiles import FirmwareProfile
+from .safety.interlocks import Interlocks
 
 
 def nominal_model(cfg: AppConfig, profile: FirmwareProfile) -> NominalModel:
@@ -36,6 +37,20 @@ def build_estimator(cfg: AppConfig, model: NominalModel, profile: FirmwareProfil
                           current_tau_s=profile.motor.current_loop_tau_s,
                           speed_filter_tau_s=profile.status.speed_filter_tau_s,
                           fused=cfg.control.feedback == "fused")
+
+
+def fused_feedback(cfg: AppConfig) -> bool:
+    """Whether the loop watches the FT300 (the paper's controller always does)."""
+    return cfg.control.feedback == "fused" or cfg.control.controller == "paper"
+
+
+def build_interlocks(cfg: AppConfig, model: NominalModel, profile: FirmwareProfile
+                     ) -> Interlocks:
+    return Interlocks(cfg.safety, rate_hz=cfg.control.rate_hz, fused=fused_feedback(cfg),
+                      moving_mass_kg=model.probe_mass_kg + model.reflected_mass_kg,
+                      force_per_amp=model.force_per_amp,
+                      damping_n_s_per_m=model.damping_n_s_per_m,
+                      error_name=dict(profile.error_codes))
 
 
 def _gains(cfg: AppConfig, default: PidGains) -> PidGains:

@@ -26,6 +26,14 @@ from .discrete import BeltModel, EstimatorTuning
 from .kalman import ForceEstimator
 from .model import NominalModel
 
+SHADOW_RATE_HZ = 500.0  # the twin steps at about this rate (every 2nd tick at 1 kHz; every
+#   tick at the paper's 142.8 Hz, where 14 ms steps made it part from the FT300)
+
+
+def twin_every(rate_hz: float) -> int:
+    """Control ticks per twin step at a loop rate of ``rate_hz``."""
+    return max(1, round(rate_hz / SHADOW_RATE_HZ))
+
 
 class SensorlessTwin:
     """See the module. :attr:`force_n` is the latest estimate (nan until there is one)."""
@@ -76,4 +84,4 @@ class SensorlessTwin:
         return self.force_n
 
 
-__all__ = ["SensorlessTwin"]
+__all__ = ["SHADOW_RATE_HZ", "SensorlessTwin", "twin_every"]
