@@ -23,6 +23,7 @@ from __future__ import annotations
 import gc
 import math
 import queue
+import sys
 import threading
 from array import array
 from collections import deque
@@ -42,7 +43,7 @@ from .errors import BusError, EncodeError, QddError
 from .estimation.kalman import Estimate, ForceEstimator
 from .estimation.model import NominalModel
 from .estimation.twin import SensorlessTwin, twin_every
-from .loop import DeadlineScheduler, LoopStats
+from .loop import SPIN_SHARE, DeadlineScheduler, LoopStats
 from .plant.ft300 import ForceSample
 from .protocol import make_set_origin
 from .queues import drain
@@ -467,7 +468,8 @@ class Appliance:
         """After the command is on the bus, what the next ticks need but this one does not
         wait for: the filter's covariance and deferred FT300 samples (ForceEstimator.finish)
         and the sensorless twin's half step."""
-        self.estimator.finish()
+        sent = self._sent  # [now, a tick ago]: the next reading's interval, the projection's
+        self.estimator.finish(sent[1], sent[0])
         if self._shadow is not None and self._twin_in is not None:
             self._step_shadow(self._shadow, *self._twin_in)
             self._twin_in = None
@@ -566,8 +568,9 @@ class Appliance:
 
     def _watch_link(self, now: float) -> None:
         if self.link_ok:
-            self._link_handled = False
-            self.interlocks.warnings &= ~Fault.LINK_LOSS
+            if self._link_handled:  # (flag arithmetic is slow: only when it changes)
+                self._link_handled = False
+                self.interlocks.warnings &= ~Fault.LINK_LOSS
             return
         if self._link_handled or not self.machine.energised:
             return
@@ -722,6 +725,11 @@ class Appliance:
         gc_was_enabled = gc.isenabled()
         gc.freeze()
         gc.disable()
+        # Another thread that holds the GIL when the loop wakes keeps it for up to the
+        # switch interval (5 ms by default): in real time, at most half a period.
+        switch = sys.getswitchinterval()
+        if not self.clock.simulated:
+            sys.setswitchinterval(min(switch, 0.5 / self.cfg.control.rate_hz))
         try:
             self.boot()  # the duration counts from here: timing the host takes a moment
             t_end = self.clock.now() + duration_s if duration_s is not None else math.inf
@@ -733,6 +741,7 @@ class Appliance:
             raise
         finally:
             self.motor.safe_zero()
+            sys.setswitchinterval(switch)
             gc.unfreeze()
             if gc_was_enabled:
                 gc.enable()
@@ -740,7 +749,7 @@ class Appliance:
 
     def _loop(self, stop: threading.Event, t_end: float,
               on_tick: Callable[[float], None] | None) -> None:
-        sched = DeadlineScheduler(self.clock, self.cfg.control.rate_hz)
+        sched = DeadlineScheduler(self.clock, self.cfg.control.rate_hz, spin_share=SPIN_SHARE)
         self.last_loop_stats = sched.stats
         period = sched.period
         prev = self.clock.now()
@@ -828,7 +837,7 @@ class Appliance:
             current_a=amps,
             temperature_c=st.temperature_c if st else math.nan,
             rate_hz=sched.stats.rate_hz, missed=sched.stats.missed,
-            faults=int(self.machine.faults | self.interlocks.warnings),
+            faults=self.machine.faults.value | self.interlocks.warnings.value,
             rate_target_hz=self.cfg.control.rate_hz,
         )
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import can
 
@@ -35,6 +35,18 @@ def open_bus(cfg: BusConfig, *, receive_own_messages: bool = False) -> can.BusAB
         return can.Bus(interface=cfg.interface, channel=cfg.channel, **kwargs)
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         raise BusError(f"cannot open {cfg.interface} bus {cfg.channel!r}: {exc}") from exc
+
+
+@runtime_checkable
+class FrameBus(Protocol):
+    """A bus that carries the codec's frames itself, without python-can's Message (the
+    plant's inter-process bus, and a tap over it). The driver uses these two calls, when
+    its bus has them, for the control loop's receive and send of every tick; they raise
+    python-can's errors, as ``recv`` and ``send`` do."""
+
+    def recv_frame_nowait(self) -> tuple[CanFrame, float] | None: ...
+
+    def send_frame_nowait(self, frame: CanFrame) -> None: ...
 
 
 def to_message(frame: CanFrame) -> can.Message:

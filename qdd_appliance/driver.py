@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import can
 
 from . import protocol
-from .bus import recv_frame, send_frame
+from .bus import FrameBus, recv_frame, send_frame
 from .clock import Clock
 from .errors import (
     BusError,
@@ -30,6 +30,7 @@ from .errors import (
 )
 from .profiles import FirmwareProfile
 from .protocol import CanFrame, MotorStatus
+from .protocol.bound import BoundCodec
 
 
 class CommandRangeError(EncodeError):
@@ -72,6 +73,10 @@ class AkMotor:
         self.last_command: CanFrame | None = None
         self.last_command_current_a: float | None = None
         self.counters = DriverCounters()
+        self._codec = BoundCodec(profile, motor_id)  # the tick's two codec calls
+        # the tick's two bus calls without python-can Messages, where the bus has them
+        self._frames: FrameBus | None = bus if isinstance(bus, FrameBus) else None
+        self._limit_a = profile.current_limit_a
 
     def _own_command_ids(self) -> frozenset[int]:
         base = self.profile.ids.command_base
@@ -82,13 +87,20 @@ class AkMotor:
     # --- sending ----------------------------------------------------------------------
 
     def send(self, frame: CanFrame) -> None:
-        send_frame(self.bus, frame)
+        fb = self._frames
+        if fb is None:
+            send_frame(self.bus, frame)
+        else:
+            try:
+                fb.send_frame_nowait(frame)
+            except (can.CanError, OSError, ValueError) as exc:
+                raise BusError(f"send {frame} failed: {exc}") from exc
         self.last_command = frame
         self.counters.sent += 1
 
     def command_current(self, amps: float) -> None:
         """Command a q-axis current. Out-of-range or non-finite: zero is sent, then raise."""
-        limit = self.profile.current_limit_a
+        limit = self._limit_a
         if isinstance(amps, bool) or not isinstance(amps, int | float) or not math.isfinite(amps):
             self.zero()
             raise EncodeError(f"current command must be a finite number, got {amps!r}; "
@@ -97,7 +109,7 @@ class AkMotor:
             self.zero()
             raise CommandRangeError(f"current command {amps:.3f} A exceeds the profile limit "
                                     f"+/-{limit:g} A ({self.profile.name}); zero current sent")
-        self.send(protocol.make_current_command(self.profile, self.motor_id, float(amps)))
+        self.send(self._codec.current(float(amps)))
         self.last_command_current_a = float(amps)
 
     def zero(self) -> None:
@@ -125,7 +137,7 @@ class AkMotor:
                 self.counters.commands_seen += 1
             return None
         try:
-            status = protocol.decode_reply(self.profile, frame)
+            status = self._codec.status(frame)
         except DecodeError:
             self.counters.malformed += 1
             return None
@@ -137,6 +149,19 @@ class AkMotor:
     def poll(self, timeout: float = 0.0, *, max_frames: int = 64) -> MotorStatus | None:
         """Drain received frames (wait up to ``timeout`` for the first); the newest status."""
         newest: MotorStatus | None = None
+        fb = self._frames
+        if fb is not None and timeout == 0.0:  # the control loop's drain, every tick
+            for _ in range(max_frames):
+                try:
+                    got = fb.recv_frame_nowait()
+                except (can.CanError, OSError, ValueError) as exc:
+                    raise BusError(f"receive failed: {exc}") from exc
+                if got is None:
+                    break
+                status = self.handle(*got)
+                if status is not None:
+                    newest = status
+            return newest
         wait: float | None = timeout
         for _ in range(max_frames):
             got = recv_frame(self.bus, wait)

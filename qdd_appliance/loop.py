@@ -3,6 +3,16 @@
 Deadlines are ``t0 + k * period`` on an injected clock, so the loop never drifts;
 a tick that starts more than one period late skips the missed deadlines (no burst)
 and counts them.
+
+Waiting awake: in real time the scheduler sleeps until :data:`SPIN_SHARE` of the period
+before the deadline, and waits the rest awake (a busy wait on the clock). A core that
+wakes from sleep runs the next tick up to twice as slowly (its caches and, on a virtual
+machine, its L1 flushed; on a Pi its clock lowered by the governor): measured on this
+project's 2-core test host, the control path's p99 fell from 214 to 129 us with the last
+0.7 ms awake (docs/benchmarks.md). The sleep before it keeps the core idle for a share of
+every period, so a SCHED_FIFO loop stays inside the kernel's real-time throttling
+(``sched_rt_runtime_us``, 95 % of each second), whose 50 ms pause a loop that never slept
+would meet. On the device, the loop's core is best reserved (``isolcpus``).
 """
 
 from __future__ import annotations
@@ -30,18 +40,32 @@ class LoopStats:
             self._window_start, self._window_ticks = now, 0
 
 
+#: the share of each period the real-time loop waits awake, before its deadline
+SPIN_SHARE = 0.6
+
+
 class DeadlineScheduler:
-    def __init__(self, clock: Clock, rate_hz: float) -> None:
+    def __init__(self, clock: Clock, rate_hz: float, *, spin_share: float = 0.0) -> None:
+        """``spin_share``: the share of the period to wait awake (the module); 0 in
+        simulated time, where the clock does not move by itself."""
         self.clock = clock
         self.period = 1.0 / rate_hz
+        self._spin_s = spin_share * self.period if not clock.simulated else 0.0
         self.stats = LoopStats()
         self._next = clock.now() + self.period
         self.stats._window_start = clock.now()
 
     def wait(self) -> float:
         """Sleep until the next deadline; returns the time the tick starts."""
-        self.clock.sleep_until(self._next)
-        now = self.clock.now()
+        clock, deadline = self.clock, self._next
+        if self._spin_s > 0.0:
+            clock.sleep_until(deadline - self._spin_s)
+            now = clock.now()
+            while now < deadline:
+                now = clock.now()
+        else:
+            clock.sleep_until(deadline)
+            now = clock.now()
         late = now - self._next
         if late > self.stats.max_late_s:
             self.stats.max_late_s = late

@@ -31,6 +31,7 @@ from .control.dither import MIN_SAMPLES_PER_PERIOD
 from .driver import AkMotor
 from .estimation.model import NominalModel
 from .estimation.twin import SensorlessTwin, twin_every
+from .loop import SPIN_SHARE
 from .plant.ipcbus import IpcBus, socket_pair
 from .profiles import FirmwareProfile
 from .protocol import MotorStatus
@@ -133,24 +134,28 @@ def time_control_path(cfg: AppConfig, profile: FirmwareProfile, model: NominalMo
                       period_s: float, *, ticks: int = TIMED_TICKS,
                       warmup: int = WARMUP_TICKS) -> PathTiming:
     """Time the control path ``ticks`` times on synthetic in-contact data (after
-    ``warmup``), one tick every ``period_s`` of real time, as the loop runs it: a tick
-    that wakes from sleep costs two to three times one run back to back (caches and the
-    CPU have gone cold), so back-to-back timing would choose too high a rate. The
+    ``warmup``), one tick every ``period_s`` of real time, as the loop runs it (asleep,
+    then awake for the end of the period, loop.py): a tick that wakes from sleep costs
+    two to three times one run back to back (caches and the CPU have gone cold), so
+    back-to-back timing would choose too high a rate. The
     garbage collector is off, as in the loop."""
     rig = _Rig(cfg, profile, model, period_s)
     was_enabled = gc.isenabled()
     gc.disable()
     times = []
     pc = time.perf_counter
+    awake = SPIN_SHARE * period_s  # the loop waits the end of each period awake (loop.py)
     try:
         deadline = pc()
         for k in range(warmup + ticks):
             rig.before(k)
             deadline += period_s
-            wait = deadline - pc()
+            wait = deadline - awake - pc()
             if wait > 0:
                 time.sleep(wait)
             t0 = pc()
+            while t0 < deadline:
+                t0 = pc()
             rig.tick(k)
             if k >= warmup:
                 times.append(pc() - t0)
@@ -241,7 +246,8 @@ class _Rig:
                                         velocity_m_s=e.velocity_m_s, peak_a=10.0,
                                         motor_velocity_m_s=v, encoder_speed_m_s=v)
         self.motor.command_current(max(-6.0, min(6.0, amps)))
-        est.finish()  # the deferred half: the appliance does it after the command is sent
+        # the deferred half: the appliance does it after the command is sent
+        est.finish(self.amps, self.amps)
         if self.twin is not None and k % 10:
             if self.twin.pending:
                 self.twin.correct(self.dt)

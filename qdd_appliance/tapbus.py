@@ -17,12 +17,17 @@ from collections.abc import Callable, Sequence
 
 import can
 
+from .bus import FrameBus, to_message
+from .protocol.frame import CanFrame
+
 
 class TappedBus(can.BusABC):
     def __init__(self, inner: can.BusABC, clock: Callable[[], float]) -> None:
         self.inner = inner
         self._clock = clock
-        self._frames: queue.SimpleQueue[tuple[can.Message, bool, float]] = queue.SimpleQueue()
+        self._frames: queue.SimpleQueue[tuple[can.Message | CanFrame, bool, float]] = (
+            queue.SimpleQueue())
+        self._inner_frames: FrameBus | None = inner if isinstance(inner, FrameBus) else None
         self.channel_info = f"tap on {inner.channel_info}"
         super().__init__(channel="tap")
 
@@ -36,6 +41,34 @@ class TappedBus(can.BusABC):
             self._frames.put((msg, True, self._clock()))
         return msg, True
 
+    def recv_frame_nowait(self) -> tuple[CanFrame, float] | None:
+        """As :class:`~qdd_appliance.bus.FrameBus` (the driver's path every tick): the
+        frame is queued as it is; :meth:`drain` makes the message, off the loop."""
+        fb = self._inner_frames
+        if fb is None:
+            while True:  # error and remote frames are logged, and skipped
+                msg = self.inner.recv(0.0)
+                if msg is None:
+                    return None
+                if not (msg.is_error_frame or msg.is_remote_frame):
+                    break
+                self._frames.put((msg, True, self._clock()))
+            frame = CanFrame(int(msg.arbitration_id), bytes(msg.data), bool(msg.is_extended_id))
+            self._frames.put((frame, True, self._clock()))
+            return frame, float(msg.timestamp)
+        got = fb.recv_frame_nowait()
+        if got is not None:
+            self._frames.put((got[0], True, self._clock()))
+        return got
+
+    def send_frame_nowait(self, frame: CanFrame) -> None:
+        fb = self._inner_frames
+        if fb is None:
+            self.inner.send(to_message(frame), 0.01)
+        else:
+            fb.send_frame_nowait(frame)
+        self._frames.put((frame, False, self._clock()))
+
     def shutdown(self) -> None:
         """This tap only; the bus it wraps belongs to whoever opened it."""
         super().shutdown()
@@ -48,7 +81,7 @@ class TappedBus(can.BusABC):
                 msg, rx, t = self._frames.get_nowait()
             except queue.Empty:
                 return n
-            logged = copy.copy(msg)
+            logged = to_message(msg) if isinstance(msg, CanFrame) else copy.copy(msg)
             logged.is_rx, logged.timestamp = rx, t
             for listener in listeners:
                 listener.on_message_received(logged)

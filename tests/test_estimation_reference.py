@@ -72,23 +72,32 @@ def test_the_split_phase_is_the_inline_filter_one_tick_later() -> None:
     split, inline = _pair(True)[0], _pair(True)[0]
     split.split_phase(0.001)
     sent = [0.0, 0.0]
-    worst_x = worst_p = 0.0
-    fused = 0
+    before: list[object] = []
+    worst_x = worst_p = worst_est = 0.0
+    fused = prepared = 0
     try:
         for k in range(3000):
             dt = 0.003 if k % 700 == 699 else 0.001  # a stall now and then
             amps = 0.6 + 0.3 * math.sin(k * 0.003) + 0.5 * math.sin(k * 0.05)
             st = bench.motor.poll()
             samples = bench.plant.ft300.poll()
+            estimates = []
             for e in (split, inline):
                 e.advance(sent[1], dt)
                 if st is not None:
                     e.update_encoder(st.position_rad * R, st.velocity_rad_s * R, dt)
                 for s in samples:
                     fused += e.update_force(s.force_n, s.t_measured)
-                e.estimate(sent[0], dt)
+                estimates.append(e.estimate(sent[0], dt))
+            prepared += split._fast
+            if not samples and not before:  # both have fused the same samples by now
+                a, b = estimates
+                worst_est = max(worst_est, abs(a.force_n - b.force_n),
+                                1e3 * abs(a.position_m - b.position_m),
+                                abs(a.friction_residual_n - b.friction_residual_n))
+            before = samples
             bench.motor.command_current(amps)
-            split.finish()
+            split.finish(sent[0], amps)
             worst_x = max(worst_x, float(np.abs(split.x - inline.x).max()))
             worst_p = max(worst_p, float(np.abs(split.P - inline.P).max()))
             sent = [amps, sent[0]]
@@ -96,8 +105,9 @@ def test_the_split_phase_is_the_inline_filter_one_tick_later() -> None:
     finally:
         bench.close()
     assert fused > 400  # FT300 samples were fused (both filters count)
+    assert prepared > 2500  # most ticks ran on the prepared prediction and projection
     assert split.healthy()
-    assert worst_x < 1e-9 and worst_p < 1e-9
+    assert worst_x < 1e-9 and worst_p < 1e-9 and worst_est < 1e-9
 
 
 def test_the_control_path_does_not_load_filterpy() -> None:

@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from math import tanh
 from typing import NamedTuple
 
 import numpy as np
@@ -152,6 +153,20 @@ class ForceEstimator:
         self._prepped = False  # this tick's covariance came from _pp, the gain is ready
         self._pending_p = False  # the state is corrected; the covariance waits for finish()
         self._deferred: list[tuple[float, float]] = []  # FT300 samples for finish()
+        # split phase, the state's side (finish() prepares, the next tick only reads):
+        self._xnext = np.zeros((N_STATES, 1))  # the next tick's predicted state
+        self._next_a = math.nan  # the current that prediction assumed over its interval
+        self._zp = np.zeros((N_STATES + 3, 1))  # [predicted x; the projection's inputs]
+        self._b6 = np.zeros((len(PROJECTED), 1))  # the projection of the prediction
+        self._m6 = np.zeros((len(PROJECTED), 2))  # the projection's response to y
+        self._proj: tuple[float, ...] = ()  # b6, m6, the variances ... as floats (_prepare)
+        self._cols: tuple[list[float], list[float]] = ([], [])
+        self._proj_a = math.nan  # the current the prepared projection assumed
+        self._fast = False  # this tick runs on what finish() prepared
+        self._y0 = self._y1 = 0.0  # this tick's encoder innovation (position, speed)
+        self._pending_x = False  # the state's correction waits for finish()
+        self._ok = True  # the prepared state and covariance are finite
+        self._last_fc = 0.0  # the last estimate's contact force
         self._history: deque[tuple[float, float, float]] = deque(maxlen=HISTORY)
         self.t = 0.0
         self.initialised = False
@@ -183,6 +198,8 @@ class ForceEstimator:
         """Forget everything; the next encoder reading initialises the filter at ``t``."""
         self.t, self.initialised = t, False
         self._ahead, self._prepped, self._pending_p = None, False, False
+        self._fast = self._pending_x = False
+        self._next_a = self._proj_a = math.nan
         self._deferred.clear()
         self._history.clear()
         self._positions.clear()
@@ -199,6 +216,8 @@ class ForceEstimator:
         self.t = t
         self.initialised = True
         self._ahead, self._prepped, self._pending_p = None, False, False
+        self._fast = self._pending_x = False
+        self._next_a = self._proj_a = math.nan
         self._history.clear()
         self._positions.clear()
 
@@ -283,50 +302,111 @@ class ForceEstimator:
         self._period_key = round(period_s / DT_QUANTUM_S)
         self._ahead = None
 
-    def finish(self) -> None:
-        """After the tick's command: the covariance's correction, the deferred FT300
-        samples, and the next tick's covariance and gain (split phase only)."""
+    def finish(self, next_interval_a: float = math.nan,
+               projection_a: float = math.nan) -> None:
+        """After the tick's command (split phase only): the correction this tick's
+        encoder reading left waiting (state and covariance), the deferred FT300 samples,
+        and the next tick's prediction. ``next_interval_a`` is the current in force over
+        the interval the next reading will describe (the one commanded a tick ago), and
+        ``projection_a`` the one just commanded. Given both, the next tick's state
+        prediction and its projection are prepared too, so that tick only applies its
+        innovation (:meth:`estimate`); without them, only the covariance and gain."""
         if self._period_key is None or not self.initialised:
             return
+        if self._pending_x:
+            self._pending_x = False
+            y = self._y
+            y[0, 0], y[1, 0] = self._y0, self._y1
+            self._k.dot(y, out=self._tx)
+            self.x += self._tx
         if self._pending_p:
             self._pending_p = False
             self._k.dot(self._ph.T, out=self._tp)
             self.P -= self._tp
-            self._record()  # the same instant, with the corrected covariance
+        self._fast = False
+        self._record()  # this instant's sensor prediction, with the corrected belief
         while self._deferred:
             force_n, t_measured = self._deferred.pop(0)
             self._fuse_force(force_n, t_measured)
-        regime = self._regime(self._xf.item(V))
-        st = self.discrete.step(self._period_key * DT_QUANTUM_S, regime)
+        xf = self._xf
+        v, vp = xf.item(V), xf.item(VP)
+        regime = self._regime(v)
+        period = self._period_key * DT_QUANTUM_S
+        st = self.discrete.step(period, regime)
         st.f.dot(self.P, out=self._tp)
         self._tp.dot(st.ft, out=self._pp)
         self._pp += st.q
         self._encoder_gain(self._pp)
         self._ahead = regime
+        self._next_a = self._proj_a = math.nan
+        if math.isfinite(next_interval_a) and math.isfinite(projection_a):
+            self._prepare(st, period, next_interval_a, projection_a, v, vp)
+
+    def _prepare(self, st: Step, period: float, next_interval_a: float, projection_a: float,
+                 v: float, vp: float) -> None:
+        """The next tick's state prediction, and its projection as b6 + m6 y in the
+        encoder's innovation y (linear: the corrected state is the prediction plus K y)."""
+        self._set_input(next_interval_a, v, vp)
+        st.g.dot(self._z, out=self._xnext)
+        self._next_a = next_interval_a
+        zp = self._zp
+        zp[:N_STATES] = self._xnext
+        xn = self._xnext.reshape(-1)
+        v_p, vp_p = xn.item(V), xn.item(VP)
+        regime_p = self._regime(v_p)  # the positions are those the next tick will see
+        sp = self.discrete.step(period, regime_p)
+        m = self.model
+        zp[N_STATES, 0] = projection_a
+        zp[N_STATES + 1, 0] = m.gear_friction(v_p)
+        zp[N_STATES + 2, 0] = self._gravity_n - m.rail_friction(vp_p)
+        sp.g6.dot(zp, out=self._b6)
+        sp.g6[:, :N_STATES].dot(self._k, out=self._m6)
+        pp, k = self._pp, self._k
+        q_fc = sp.q.item(FC, FC)
+        pos_var = pp.item(PP, PP) + pp.item(E, E) - 2.0 * pp.item(PP, E)
+        self._proj = (*self._b6.reshape(-1).tolist(), *self._m6.reshape(-1).tolist(),
+                      xn.item(PP), xn.item(self._iv), pos_var, pp.item(FC, FC) + q_fc,
+                      # the posterior speeds (v, vp = prior + K y), for the inputs' part
+                      v_p, k.item(V, 0), k.item(V, 1), vp_p, k.item(VP, 0), k.item(VP, 1),
+                      zp.item(N_STATES + 1), zp.item(N_STATES + 2), regime_p)
+        # the projection's response to the friction inputs (it is linear in them)
+        self._cols = (sp.g6[:, N_STATES + 1].tolist(), sp.g6[:, N_STATES + 2].tolist())
+        self._proj_a = projection_a
+        self._ok = (math.isfinite(sum(self._proj) + sum(pp.diagonal().tolist()))
+                    and pp.item(FC, FC) < DIVERGED_VAR_N2)
 
     # --- the filter -----------------------------------------------------------------
 
     def advance(self, current_a: float, dt: float) -> None:
         """Propagate the filter by ``dt`` with the current in force over that interval."""
-        self._prepped = False
+        self._prepped = self._fast = False
+        self._y0 = self._y1 = 0.0
         if not self.initialised or dt <= 0:
             self._ahead = None
             return
-        x = self._xf
-        v, vp = x.item(V), x.item(VP)
-        self._set_input(current_a, v, vp)
-        regime = self._regime(v)
-        s = self.discrete.step(dt, regime)
         key = self._period_key
-        if (self._ahead == regime and key is not None
-                and abs(round(dt / DT_QUANTUM_S) - key) * 4 <= key):
-            s.g.dot(self._z, out=self._tx)  # the state only: _pp is the covariance
-            self.x[:] = self._tx
+        steps = round(dt / DT_QUANTUM_S)
+        if steps == key and current_a == self._next_a and self._ahead is not None:
+            # split phase, as prepared: the prediction is ready, the covariance too
+            self.x[:] = self._xnext
             self.P, self._pp = self._pp, self.P
-            self._prepped = True
+            self._prepped = self._fast = True
         else:
-            self._predict(s)
+            x = self._xf
+            v, vp = x.item(V), x.item(VP)
+            self._set_input(current_a, v, vp)
+            regime = self._regime(v)
+            s = self.discrete.step(dt, regime)
+            if (self._ahead == regime and key is not None
+                    and abs(steps - key) * 4 <= key):
+                s.g.dot(self._z, out=self._tx)  # the state only: _pp is the covariance
+                self.x[:] = self._tx
+                self.P, self._pp = self._pp, self.P
+                self._prepped = True
+            else:
+                self._predict(s)
         self._ahead = None
+        self._next_a = math.nan
         self.t += dt
 
     def update_encoder(self, position_m: float, velocity_m_s: float, dt: float = 0.0) -> None:
@@ -336,13 +416,20 @@ class ForceEstimator:
             return
         if not (math.isfinite(position_m) and math.isfinite(velocity_m_s)):
             return
-        if self._prepped:  # split phase: the gain is ready; finish() corrects P
+        if self._fast:  # split phase, prepared: the innovation only; finish() applies it
+            pr = self._proj
+            self._y0 = position_m - pr[18]
+            self._y1 = velocity_m_s - pr[19]
+            self._pending_x = self._pending_p = True
+            self._prepped = False
+        elif self._prepped:  # split phase: the gain is ready; finish() corrects P
             self._correct_state(position_m, velocity_m_s)
             self._prepped, self._pending_p = False, True
         else:
             self._correct_encoder(position_m, velocity_m_s)
+            if self._period_key is None:
+                self._record()
         self._positions.append((self.t, position_m))
-        self._record()
 
     def correct_encoder(self, position_m: float, velocity_m_s: float) -> None:
         """The encoder correction alone (no surface tracker, no progress record): the
@@ -438,14 +525,46 @@ class ForceEstimator:
     # --- outputs --------------------------------------------------------------------
 
     def estimate(self, current_a: float, dt: float) -> Estimate:
-        """The state one period ahead of the filter (now), with ``current_a`` in force."""
+        """The state one period ahead of the filter (now), with ``current_a`` in force.
+        In the split phase, on a tick as prepared, the projection is the prepared one plus
+        the innovation's part and the friction inputs' change at the corrected speeds: the
+        projection is linear in both, so this is the full projection, in scalars."""
+        if self._fast and current_a == self._proj_a and round(dt / DT_QUANTUM_S) == \
+                self._period_key:
+            pr, y0, y1 = self._proj, self._y0, self._y1
+            v_post = pr[22] + pr[23] * y0 + pr[24] * y1
+            # the regime at the corrected speed (as _regime): the prepared one, or not fast
+            a = v_post if v_post >= 0.0 else -v_post
+            t = self.tuning
+            regime = (STICKING if a < t.stick_speed_m_s else
+                      self._regime(v_post) if a > t.fast_speed_m_s else SLIDING)
+            if regime == pr[30]:
+                m = self.model
+                vp_post = pr[25] + pr[26] * y0 + pr[27] * y1
+                d1 = m.gear_coulomb_n * tanh(v_post / m.friction_velocity_m_s) - pr[28]
+                d2 = (self._gravity_n - m.rail_coulomb_n * tanh(vp_post / m.friction_velocity_m_s)
+                      - pr[29])
+                c1, c2 = self._cols
+                pos = pr[0] + pr[6] * y0 + pr[7] * y1 + c1[0] * d1 + c2[0] * d2
+                stretch = pr[1] + pr[8] * y0 + pr[9] * y1 + c1[1] * d1 + c2[1] * d2
+                fc = pr[2] + pr[10] * y0 + pr[11] * y1 + c1[2] * d1 + c2[2] * d2
+                v = pr[3] + pr[12] * y0 + pr[13] * y1 + c1[3] * d1 + c2[3] * d2
+                vp = pr[4] + pr[14] * y0 + pr[15] * y1 + c1[4] * d1 + c2[4] * d2
+                fr = pr[5] + pr[16] * y0 + pr[17] * y1 + c1[5] * d1 + c2[5] * d2
+                self._last_fc = fc
+                return self._estimate(dt, pos, stretch, fc, v, vp, fr, pr[20], pr[21])
+        if self._pending_x:  # prepared, but this tick is not as prepared: correct now
+            self._pending_x = False
+            self._correct_state(self._y0 + self._xf.item(PP), self._y1 + self._xf.item(self._iv))
         hist = self._history
-        if self.initialised and (not hist or hist[-1][0] != self.t):
+        if (self._period_key is None and self.initialised
+                and (not hist or hist[-1][0] != self.t)):
             self._record()  # no encoder reading this tick: the prediction stands
         xf = self._xf
         if self.initialised and dt > 0:
-            s = self.discrete.step(dt, self._regime(xf.item(V)))
-            self._set_input(current_a, xf.item(V), xf.item(VP))
+            v_c = xf.item(V)
+            s = self.discrete.step(dt, self._regime(v_c))
+            self._set_input(current_a, v_c, xf.item(VP))
             s.g6.dot(self._z, out=self._x6)
             pos, stretch, fc, v, vp, fr = self._x6.reshape(-1).tolist()
             q_fc = s.q.item(FC, FC)
@@ -457,6 +576,11 @@ class ForceEstimator:
         p = self.P
         pos_var = p.item(PP, PP) + p.item(E, E) - 2.0 * p.item(PP, E)
         force_var = p.item(FC, FC) + q_fc
+        self._last_fc = fc
+        return self._estimate(dt, pos, stretch, fc, v, vp, fr, pos_var, force_var)
+
+    def _estimate(self, dt: float, pos: float, stretch: float, fc: float, v: float,
+                  vp: float, fr: float, pos_var: float, force_var: float) -> Estimate:
         surface_v = self.motion.velocity
         t = self.tuning
         if t.surface_model and dt > 0:
@@ -468,20 +592,20 @@ class ForceEstimator:
             # blend toward the fast estimate only while the force moves quickly
             w = min(1.0, abs(self._fc_rate) / t.sudden_rate_n_s)
             surface_v = surface_v + w * (fast - surface_v)
-        belt_n = self.k_belt * stretch + self.c_belt * (v - vp)
+        kb = self.k_belt
         return Estimate(
-            t=self.t + dt, force_n=fc, force_var=force_var,
-            position_m=pos - (stretch - self._stretch0), position_var=pos_var,
-            velocity_m_s=vp, belt_force_n=belt_n,
-            measured_force_n=self.measured_force_n, measured_force_t=self.measured_force_t,
-            ft_rejected=self.ft_rejected, friction_residual_n=fr,
-            surface_velocity_m_s=surface_v,
+            self.t + dt, fc, force_var, pos - (stretch - self._stretch0), pos_var,
+            vp, kb * stretch + self.c_belt * (v - vp), self.measured_force_n,
+            self.measured_force_t, self.ft_rejected, fr, surface_v,
         )
 
     def healthy(self) -> bool:
         """False if the filter has diverged (non-finite or exploding covariance): a sum
         is finite only if every term is, and a non-finite covariance reaches the diagonal
-        within one step (f is dense)."""
+        within one step (f is dense). On a prepared tick of the split phase: what
+        finish() found of the prediction, and this tick's estimate."""
+        if self._fast:
+            return self._ok and math.isfinite(self._last_fc + self._y0 + self._y1)
         return (math.isfinite(sum(self._xf.tolist()) + sum(self.P.diagonal().tolist()))
                 and self.P.item(FC, FC) < DIVERGED_VAR_N2)
 

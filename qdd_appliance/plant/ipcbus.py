@@ -13,6 +13,10 @@ no address and no port, so no traffic can leave the host.
 - Each frame is stamped ``time.time()`` when it is sent, like python-can's ``virtual``.
 - When the other end closes, ``recv`` and ``send`` raise :class:`can.CanOperationError`
   and :attr:`IpcBus.peer_closed` is set: a closed peer never looks like a quiet bus.
+- ``recv_frame_nowait()`` and ``send_frame_nowait(frame)`` carry the codec's
+  :class:`~qdd_appliance.protocol.CanFrame` directly, without python-can's
+  :class:`can.Message` (:class:`~qdd_appliance.bus.FrameBus`: the control loop's two
+  bus calls per tick).
 - ``shutdown()`` closes this end (the peer then sees the close); it is idempotent.
 
 Classic CAN only (up to 8 data bytes, 11- or 29-bit ids); every error is a
@@ -29,6 +33,8 @@ import time
 
 import can
 import can.typechecking
+
+from ..protocol.frame import CanFrame
 
 #: timestamp (s, f64), arbitration id (u32), flags (u8), dlc (u8), data (8 bytes, padded)
 FRAME = struct.Struct("<dIBB8s")
@@ -65,23 +71,29 @@ def encode(msg: can.Message) -> bytes:
     return FRAME.pack(time.time(), msg.arbitration_id, flags, dlc, data)
 
 
-def decode(record: bytes, channel: str | None = None) -> can.Message:
-    """A received :data:`FRAME` as a message; CanOperationError if it is not one."""
+def fields(record: bytes) -> tuple[float, int, int, int, bytes]:
+    """A received :data:`FRAME`'s timestamp, id, flags, dlc and data (``dlc`` bytes);
+    CanOperationError if it is not one."""
     if len(record) != FRAME.size:
         raise can.CanOperationError(f"{len(record)}-byte record is not a frame "
                                     f"({FRAME.size} bytes)")
     timestamp, arbitration_id, flags, dlc, data = FRAME.unpack(record)
-    remote = bool(flags & FLAG_REMOTE)
-    extended = bool(flags & FLAG_EXTENDED)
     # python-can's own check (check=True) costs as much as the rest of a receive: the
     # record's fields are checked here instead (the data can be no longer than 8 bytes)
-    if dlc > 8 or not 0 <= arbitration_id <= (MAX_EXTENDED_ID if extended
+    if dlc > 8 or not 0 <= arbitration_id <= (MAX_EXTENDED_ID if flags & FLAG_EXTENDED
                                               else MAX_STANDARD_ID):
         raise can.CanOperationError(f"malformed frame: id 0x{arbitration_id:X}, dlc {dlc}")
+    return timestamp, arbitration_id, flags, dlc, data[:dlc]
+
+
+def decode(record: bytes, channel: str | None = None) -> can.Message:
+    """A received :data:`FRAME` as a message; CanOperationError if it is not one."""
+    timestamp, arbitration_id, flags, dlc, data = fields(record)
+    remote = bool(flags & FLAG_REMOTE)
     return can.Message(timestamp=timestamp, arbitration_id=arbitration_id,
-                       is_extended_id=extended, is_remote_frame=remote,
+                       is_extended_id=bool(flags & FLAG_EXTENDED), is_remote_frame=remote,
                        is_error_frame=bool(flags & FLAG_ERROR), dlc=dlc,
-                       data=None if remote else data[:dlc], channel=channel)
+                       data=None if remote else data, channel=channel)
 
 
 class IpcBus(can.BusABC):
@@ -136,17 +148,66 @@ class IpcBus(can.BusABC):
         # answers, one system call instead of two
         if timeout != 0.0 and not self._select(write=False, timeout=timeout):
             return None, False
+        record = self._record()
+        if record is None:
+            return None, False
+        return decode(record, self._channel), False
+
+    def _record(self) -> bytes | None:
+        """The next record waiting, or None (the socket is non-blocking)."""
         try:
             record = self._sock.recv(FRAME.size + 1)  # one byte more shows an oversize record
         except BlockingIOError:
-            return None, False
+            return None
         except OSError as exc:
             raise self._failure("receive", exc) from exc
         if not record:
             self.peer_closed = True
             raise can.CanOperationError(f"{self._channel}: the other end closed the bus")
         self.frames_received += 1
-        return decode(record, self._channel), False
+        return record
+
+    def recv_frame_nowait(self) -> tuple[CanFrame, float] | None:
+        """The next data frame waiting and its timestamp, or None (never blocks). Error
+        and remote frames are skipped, as :func:`~qdd_appliance.bus.recv_frame` does."""
+        if self._filters:
+            return self._frame_of(self.recv(0.0))
+        self._check_open()
+        while True:
+            record = self._record()
+            if record is None:
+                return None
+            timestamp, arbitration_id, flags, _, data = fields(record)
+            if not flags & (FLAG_REMOTE | FLAG_ERROR):
+                return CanFrame(arbitration_id, data, bool(flags & FLAG_EXTENDED)), timestamp
+
+    @staticmethod
+    def _frame_of(msg: can.Message | None) -> tuple[CanFrame, float] | None:
+        if msg is None or msg.is_error_frame or msg.is_remote_frame:
+            return None
+        return (CanFrame(int(msg.arbitration_id), bytes(msg.data), bool(msg.is_extended_id)),
+                float(msg.timestamp))
+
+    def send_frame_nowait(self, frame: CanFrame) -> None:
+        """Send ``frame``; if the socket's buffer is full, wait for room as ``send`` does
+        with its default 10 ms."""
+        self._check_open()
+        arbitration_id, data, extended = frame
+        n = len(data)
+        if n > 8 or not 0 <= arbitration_id <= (MAX_EXTENDED_ID if extended
+                                                else MAX_STANDARD_ID):
+            raise can.CanOperationError(f"not a classic CAN frame: {frame}")
+        record = FRAME.pack(time.time(), arbitration_id, FLAG_EXTENDED if extended else 0,
+                            n, data)
+        try:
+            self._sock.send(record, socket.MSG_NOSIGNAL)
+        except BlockingIOError:
+            self.send(can.Message(arbitration_id=arbitration_id, data=data,
+                                  is_extended_id=extended), timeout=0.01)
+            return
+        except OSError as exc:
+            raise self._failure("send", exc) from exc
+        self.frames_sent += 1
 
     def shutdown(self) -> None:
         if self._is_shutdown:

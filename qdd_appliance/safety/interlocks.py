@@ -279,7 +279,7 @@ class Interlocks:
         if temp_c > c.temp_derate_c:
             self.derate = (c.temp_trip_c - temp_c) / (c.temp_trip_c - c.temp_derate_c)
             self.warnings |= Fault.TEMP_DERATE
-        else:
+        elif self.derate != 1.0 or self.warnings:  # (flag arithmetic is slow: only on change)
             self.derate = 1.0
             self.warnings &= ~Fault.TEMP_DERATE
         return None
