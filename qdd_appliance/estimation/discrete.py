@@ -82,6 +82,10 @@ class Step:
     g: np.ndarray
     ft: np.ndarray
     g6: np.ndarray
+    g6x: np.ndarray  # g6's state columns (contiguous): the projection's response to x
+    #: g6's two friction-input columns, as floats (the split phase's scalar projection)
+    g6u: tuple[float, ...]
+    q_fc: float  # q's contact-force entry
 
 
 @dataclass(frozen=True, slots=True)
@@ -174,9 +178,11 @@ class Discretiser:
         q[I, I] = 1e-4 * dt  # the current loop is well known
         q[VP, VP] = (0.05 ** 2) * dt  # unmodelled probe-side forces (m/s per sqrt(s))
         g = np.ascontiguousarray(np.hstack([f, bd]))
-        step = Step(f, bd, q, g, np.ascontiguousarray(f.T),
-                    np.ascontiguousarray(g[list(PROJECTED), :]))
-        for arr in (step.f, step.bd, step.q, step.g, step.ft, step.g6):
+        g6 = np.ascontiguousarray(g[list(PROJECTED), :])
+        step = Step(f, bd, q, g, np.ascontiguousarray(f.T), g6,
+                    np.ascontiguousarray(g6[:, :n]),
+                    (*g6[:, n + 1].tolist(), *g6[:, n + 2].tolist()), float(q[FC, FC]))
+        for arr in (step.f, step.bd, step.q, step.g, step.ft, step.g6, step.g6x):
             arr.flags.writeable = False
         return step
 

@@ -160,7 +160,7 @@ class ForceEstimator:
         self._b6 = np.zeros((len(PROJECTED), 1))  # the projection of the prediction
         self._m6 = np.zeros((len(PROJECTED), 2))  # the projection's response to y
         self._proj: tuple[float, ...] = ()  # b6, m6, the variances ... as floats (_prepare)
-        self._cols: tuple[list[float], list[float]] = ([], [])
+        self._cols: tuple[float, ...] = ()  # the projection's response to the friction inputs
         self._proj_a = math.nan  # the current the prepared projection assumed
         self._fast = False  # this tick runs on what finish() prepared
         self._y0 = self._y1 = 0.0  # this tick's encoder innovation (position, speed)
@@ -360,17 +360,16 @@ class ForceEstimator:
         zp[N_STATES + 1, 0] = m.gear_friction(v_p)
         zp[N_STATES + 2, 0] = self._gravity_n - m.rail_friction(vp_p)
         sp.g6.dot(zp, out=self._b6)
-        sp.g6[:, :N_STATES].dot(self._k, out=self._m6)
+        sp.g6x.dot(self._k, out=self._m6)
         pp, k = self._pp, self._k
-        q_fc = sp.q.item(FC, FC)
+        q_fc = sp.q_fc
         pos_var = pp.item(PP, PP) + pp.item(E, E) - 2.0 * pp.item(PP, E)
         self._proj = (*self._b6.reshape(-1).tolist(), *self._m6.reshape(-1).tolist(),
                       xn.item(PP), xn.item(self._iv), pos_var, pp.item(FC, FC) + q_fc,
                       # the posterior speeds (v, vp = prior + K y), for the inputs' part
                       v_p, k.item(V, 0), k.item(V, 1), vp_p, k.item(VP, 0), k.item(VP, 1),
                       zp.item(N_STATES + 1), zp.item(N_STATES + 2), regime_p)
-        # the projection's response to the friction inputs (it is linear in them)
-        self._cols = (sp.g6[:, N_STATES + 1].tolist(), sp.g6[:, N_STATES + 2].tolist())
+        self._cols = sp.g6u  # the projection's response to the friction inputs (linear)
         self._proj_a = projection_a
         self._ok = (math.isfinite(sum(self._proj) + sum(pp.diagonal().tolist()))
                     and pp.item(FC, FC) < DIVERGED_VAR_N2)
@@ -531,28 +530,31 @@ class ForceEstimator:
         projection is linear in both, so this is the full projection, in scalars."""
         if self._fast and current_a == self._proj_a and round(dt / DT_QUANTUM_S) == \
                 self._period_key:
-            pr, y0, y1 = self._proj, self._y0, self._y1
-            v_post = pr[22] + pr[23] * y0 + pr[24] * y1
+            y0, y1 = self._y0, self._y1
+            (b0, b1, b2, b3, b4, b5, m00, m01, m10, m11, m20, m21, m30, m31, m40, m41, m50,
+             m51, _, _, pos_var, force_var, v_p, kv0, kv1, vp_p, kp0, kp1, u1, u2,
+             regime_p) = self._proj
+            v_post = v_p + kv0 * y0 + kv1 * y1
             # the regime at the corrected speed (as _regime): the prepared one, or not fast
             a = v_post if v_post >= 0.0 else -v_post
             t = self.tuning
             regime = (STICKING if a < t.stick_speed_m_s else
                       self._regime(v_post) if a > t.fast_speed_m_s else SLIDING)
-            if regime == pr[30]:
-                m = self.model
-                vp_post = pr[25] + pr[26] * y0 + pr[27] * y1
-                d1 = m.gear_coulomb_n * tanh(v_post / m.friction_velocity_m_s) - pr[28]
+            if regime == regime_p:
+                m = self.model  # its gear_friction and rail_friction, inlined
+                vp_post = vp_p + kp0 * y0 + kp1 * y1
+                d1 = m.gear_coulomb_n * tanh(v_post / m.friction_velocity_m_s) - u1
                 d2 = (self._gravity_n - m.rail_coulomb_n * tanh(vp_post / m.friction_velocity_m_s)
-                      - pr[29])
-                c1, c2 = self._cols
-                pos = pr[0] + pr[6] * y0 + pr[7] * y1 + c1[0] * d1 + c2[0] * d2
-                stretch = pr[1] + pr[8] * y0 + pr[9] * y1 + c1[1] * d1 + c2[1] * d2
-                fc = pr[2] + pr[10] * y0 + pr[11] * y1 + c1[2] * d1 + c2[2] * d2
-                v = pr[3] + pr[12] * y0 + pr[13] * y1 + c1[3] * d1 + c2[3] * d2
-                vp = pr[4] + pr[14] * y0 + pr[15] * y1 + c1[4] * d1 + c2[4] * d2
-                fr = pr[5] + pr[16] * y0 + pr[17] * y1 + c1[5] * d1 + c2[5] * d2
+                      - u2)
+                c10, c11, c12, c13, c14, c15, c20, c21, c22, c23, c24, c25 = self._cols
+                fc = b2 + m20 * y0 + m21 * y1 + c12 * d1 + c22 * d2
                 self._last_fc = fc
-                return self._estimate(dt, pos, stretch, fc, v, vp, fr, pr[20], pr[21])
+                return self._estimate(
+                    dt, b0 + m00 * y0 + m01 * y1 + c10 * d1 + c20 * d2,
+                    b1 + m10 * y0 + m11 * y1 + c11 * d1 + c21 * d2, fc,
+                    b3 + m30 * y0 + m31 * y1 + c13 * d1 + c23 * d2,
+                    b4 + m40 * y0 + m41 * y1 + c14 * d1 + c24 * d2,
+                    b5 + m50 * y0 + m51 * y1 + c15 * d1 + c25 * d2, pos_var, force_var)
         if self._pending_x:  # prepared, but this tick is not as prepared: correct now
             self._pending_x = False
             self._correct_state(self._y0 + self._xf.item(PP), self._y1 + self._xf.item(self._iv))
