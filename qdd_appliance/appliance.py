@@ -550,7 +550,8 @@ class Appliance:
             position_m=est.position_m, velocity_m_s=est.velocity_m_s,
             estimator_ok=self.estimator.healthy(), missed=self._missed,
             model_force_n=self._shadow_force, ft_latest_n=self._last_two_ft[1],
-            commanded_a=self._sent[1])  # in force when the status was measured
+            commanded_a=self._sent[1],  # in force when the status was measured
+            status_surplus=self.motor.status_surplus())
 
     def _auto_arm(self, now: float) -> None:
         refusal = self._arm_refusal()

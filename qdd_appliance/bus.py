@@ -69,11 +69,16 @@ def send_frame(bus: can.BusABC, frame: CanFrame, timeout: float | None = 0.01) -
 
 
 def recv_frame(bus: can.BusABC, timeout: float | None) -> tuple[CanFrame, float] | None:
-    """One frame and its receive timestamp, or None on timeout. Error frames are skipped."""
-    try:
-        msg = bus.recv(timeout=timeout)
-    except (can.CanError, OSError, ValueError) as exc:
-        raise BusError(f"receive failed: {exc}") from exc
-    if msg is None or msg.is_error_frame or msg.is_remote_frame:
-        return None
-    return from_message(msg), float(msg.timestamp)
+    """One data frame and its receive timestamp, or None on timeout. Error and remote
+    frames are skipped, and the next frame read at once: a remote frame on the bus must
+    not end a drain early and leave the motor's reply for the next tick."""
+    while True:
+        try:
+            msg = bus.recv(timeout=timeout)
+        except (can.CanError, OSError, ValueError) as exc:
+            raise BusError(f"receive failed: {exc}") from exc
+        if msg is None:
+            return None
+        if not (msg.is_error_frame or msg.is_remote_frame):
+            return from_message(msg), float(msg.timestamp)
+        timeout = 0.0

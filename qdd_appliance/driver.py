@@ -78,6 +78,11 @@ class AkMotor:
         self._frames: FrameBus | None = bus if isinstance(bus, FrameBus) else None
         self._limit_a = profile.current_limit_a
 
+    @property
+    def command_ids(self) -> frozenset[int]:
+        """The arbitration ids of commands to this motor."""
+        return self._command_ids
+
     def _own_command_ids(self) -> frozenset[int]:
         base = self.profile.ids.command_base
         if self.profile.family == "servo":
@@ -172,6 +177,14 @@ class AkMotor:
                 newest = status
             wait = 0.0
         return newest
+
+    def status_surplus(self) -> int:
+        """How many more statuses than commands this motor has answered with, in
+        query-reply mode (0 otherwise): a motor answers each command once at most, so a
+        surplus is another node answering on its id (or frames replayed onto the bus)."""
+        if self.profile.status.mode != "query-reply":
+            return 0
+        return max(0, self.counters.status - self.counters.sent)
 
     def status_age(self) -> float:
         """Seconds since the last status (inf if none yet)."""

@@ -61,3 +61,67 @@ def test_a_current_that_follows_its_command_is_plausible() -> None:
         lagged = 3.0 * math.sin(2 * math.pi * 100 * (k - 1) * 1e-3)
         assert _assess(locks, k * 1e-3, _status(k, current_a=lagged), cmd,
                        State.IN_CONTACT) is None
+
+
+def test_a_second_node_answering_on_the_motors_id_trips() -> None:
+    """Query-reply: one status per command at most. A node echoing statuses on the
+    motor's id (a second board with the same id, frames replayed onto the bus) is found
+    by the driver's count against its commands, and the interlocks trip on it."""
+    from qdd_appliance.bus import BusConfig, open_bus, send_frame
+    from qdd_appliance.driver import AkMotor
+    from qdd_appliance.profiles import load_profile
+    from qdd_appliance.protocol import encode_reply
+
+    prof = load_profile(CFG.motor.profile)
+    cfg = BusConfig("virtual", "surplus-test")
+    host, other = open_bus(cfg), open_bus(cfg)
+    try:
+        motor = AkMotor(host, prof, 104, clock=lambda: 0.0)
+        locks = Interlocks(CFG.safety, rate_hz=1000.0, fused=False)
+        frame = encode_reply(prof, _status(0))
+        for k in range(10):
+            motor.zero()  # one command...
+            send_frame(other, frame)  # ...answered once by the motor...
+            if k >= 5:
+                send_frame(other, frame)  # ...and, from the sixth, by someone else too
+            st = motor.poll()
+            assert st is not None
+            trip = locks.assess(k * 1e-3, State.STANDBY, status=st, status_age_s=0.0,
+                                new_status=True, force_n=0.0, force_rate_n_s=0.0,
+                                residual_n=0.0, ft_pair_min_n=0.0, ft_age_s=0.0,
+                                ft_ref_n=0.0, ft_ref_x_m=0.0, position_m=0.01,
+                                velocity_m_s=0.0, estimator_ok=True, missed=0,
+                                status_surplus=motor.status_surplus())
+            assert (trip is None) == (motor.status_surplus() <= 3)
+        assert trip is not None and trip.fault is Fault.MOTOR_ERROR
+        assert "another node answers" in trip.cause
+    finally:
+        host.shutdown()
+        other.shutdown()
+
+
+def test_a_remote_frame_does_not_end_the_drain() -> None:
+    """Error and remote frames are skipped and the drain goes on: the motor's reply
+    behind them is read in the same tick (a fuzz row found it left for the next)."""
+    import can
+
+    from qdd_appliance.bus import BusConfig, open_bus, send_frame
+    from qdd_appliance.driver import AkMotor
+    from qdd_appliance.profiles import load_profile
+    from qdd_appliance.protocol import encode_reply
+
+    prof = load_profile(CFG.motor.profile)
+    cfg = BusConfig("virtual", "remote-test")
+    host, other = open_bus(cfg), open_bus(cfg)
+    try:
+        motor = AkMotor(host, prof, 104, clock=lambda: 0.0)
+        other.send(can.Message(arbitration_id=0x12, is_remote_frame=True, dlc=2,
+                               is_extended_id=False))
+        other.send(can.Message(arbitration_id=0x13, is_error_frame=True))
+        send_frame(other, encode_reply(prof, _status(7)))
+        st = motor.poll()
+        assert st is not None and st.position_rad == pytest.approx(_status(7).position_rad,
+                                                                  abs=2e-3)
+    finally:
+        host.shutdown()
+        other.shutdown()

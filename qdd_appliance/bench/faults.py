@@ -40,7 +40,12 @@ from ..profiles import FirmwareProfile
 from ..safestop import safe_stop
 from ..safety.faults import Fault, fault_names
 from ..safety.states import State
+from .canfuzz import FUZZ_FRAMES, FUZZ_PER_TICK, CanFuzzer
 
+#: what a garbage status on the motor's own id may trip (any of them)
+STATUS_LIES = (Fault.MOTOR_ERROR | Fault.TRAVEL | Fault.OVER_TEMP | Fault.VELOCITY
+               | Fault.FORCE_LIMIT | Fault.FORCE_RATE | Fault.ESTIMATOR | Fault.FT_DISAGREE
+               | Fault.STATUS_FROZEN)
 CONTACT_WAIT_S = 3.0  # the appliance must be IN_CONTACT by then
 SURFACE_M = 0.008  # the resting surface, close to the probe: contact in about a second
 TARGET_N = 5.0
@@ -60,6 +65,10 @@ class Rig:
     state_at_end: State | None = None  # before the run's own stop fade-out
     detectable_at: float = math.nan  # when the fault became detectable (default: inject)
     stalls: int = 0
+    bus_cfg: BusConfig | None = None  # the row's bus (a third node may join it)
+    fuzz: CanFuzzer | None = None
+    plant_tx0: int = 0  # the plant's replies sent when the fuzz began
+    why: list[str] = field(default_factory=list)  # a row's own findings, for the verdict
 
 
 Inject = Callable[[Rig], None]
@@ -177,6 +186,31 @@ def _heat_watch(rig: Rig, now: float) -> None:
         rig.detectable_at = now
 
 
+def _fuzz_start(rig: Rig) -> None:
+    """A third node joins the bus (see canfuzz.py); its frames go from the next tick."""
+    assert rig.bus_cfg is not None
+    rig.fuzz = CanFuzzer(open_bus(rig.bus_cfg), rig.app.motor, seed=FUZZ_FRAMES)
+    rig.plant_tx0 = rig.plant.firmware.counters.tx
+    rig.app.exit_on_fault = False  # the loop keeps running (and counting) in FAULT
+
+
+def _fuzz_tick(rig: Rig, now: float) -> None:
+    """Per tick: what the last burst and the plant's replies put on the bus must all have
+    been counted by the driver's drain (lockstep: they arrived before this tick's poll;
+    none is counted twice), then the next burst."""
+    fz = rig.fuzz
+    if fz is None:
+        return
+    missing = fz.uncounted(rig.plant.firmware.counters.tx - rig.plant_tx0)
+    if missing and not rig.why:
+        rig.why.append(f"{missing} frames not counted by the driver at t={now:.3f} s")
+    if fz.done:
+        fz.bus.shutdown()
+        rig.fuzz = None
+        return
+    fz.burst()
+
+
 def _nothing(rig: Rig) -> None:
     """The fault is in the motion profile or the clock, not a hook."""
 
@@ -197,6 +231,10 @@ def rows(cfg: AppConfig, profile: FirmwareProfile) -> list[Row]:
             note="the models no longer fit: the estimates part, trip"),
         Row("reply-delay-100ms", _hook(reply_delay_s=0.100), State.FAULT, Fault.STATUS_TIMEOUT,
             s.status_timeout_periods + 2),
+        Row("can-fuzz-100k", _fuzz_start, State.FAULT, STATUS_LIES,
+            after_s=FUZZ_FRAMES / FUZZ_PER_TICK / rate + 0.05, watch=_fuzz_tick,
+            note=f"{FUZZ_FRAMES:,} random and mutated frames, the status id's among them: "
+                 "a lying status trips; then zero current, every frame counted"),
         Row("frozen-status", _hook(freeze_status=True), State.FAULT, Fault.STATUS_FROZEN,
             s.frozen_status_s * rate + 3),
         Row("bus-loss", _bus_loss, State.FAULT, Fault.BUS_ERROR, s.bus_error_limit + 1,
@@ -268,7 +306,7 @@ def run_row(cfg: AppConfig, profile: FirmwareProfile, row: Row, *, seed: int = 1
         clock.add_hook(plant.advance_to)
         motor = AkMotor(host_bus, profile, cfg.motor.motor_id, clock=clock.now)
         app = Appliance(cfg, motor, plant.ft300, clock)
-        rig = Rig(cfg, app, plant, clock, threading.Event())
+        rig = Rig(cfg, app, plant, clock, threading.Event(), bus_cfg=bus_cfg)
         if row.kind == "kill":
             return _kill_row(rig, row, bus_cfg, profile)
         return _loop_row(rig, row)
@@ -346,6 +384,7 @@ def _judge(rig: Rig, row: Row, peak: float, over: int, hot: int, why: list[str])
             why.append("not detected")
         elif periods > row.bound_periods + 1e-6:
             why.append(f"detected after {periods:.1f} periods, bound {row.bound_periods:.1f}")
+    why.extend(rig.why)
     if over > 1:
         why.append(f"contact force above the {rig.cfg.safety.force_limit_n:g} N limit for "
                    f"{over} ticks")

@@ -58,6 +58,8 @@ TEMP_PLAUSIBLE_MIN_C = -20.0
 CURRENT_BAND_A = 2.0
 CURRENT_BAND_FRACTION = 0.5  # ...plus this share of the command...
 CURRENT_MISMATCH_S = 0.05  # ...for at most this long
+#: statuses beyond one per command (query-reply mode) before the status is not trusted
+STATUS_SURPLUS_LIMIT = 3
 CONSISTENCY_TAU_S = 0.02  # low-pass of both forces in the FT300 plausibility check
 #: ...and the share of the FT300's own reading the twin may exceed it by, on top of
 #: ``safety.ft_disagree_n``: the gearbox loses more with the torque it carries (the
@@ -170,7 +172,7 @@ class Interlocks:
                position_m: float,
                velocity_m_s: float, estimator_ok: bool, missed: int,
                model_force_n: float = math.nan, ft_latest_n: float = math.nan,
-               commanded_a: float = math.nan) -> Trip | None:
+               commanded_a: float = math.nan, status_surplus: int = 0) -> Trip | None:
         """The first interlock that trips this tick, or None. Updates :attr:`derate`."""
         c = self.cfg
         energised = state in ENERGISED
@@ -181,6 +183,9 @@ class Interlocks:
             return Trip(Fault.STATUS_TIMEOUT, f"no motor status for {status_age_s * 1000:.0f} ms "
                         f"(limit {c.status_timeout_periods} periods, "
                         f"{self.status_timeout_s * 1000:.0f} ms)", status_age_s)
+        if status_surplus > STATUS_SURPLUS_LIMIT:
+            return Trip(Fault.MOTOR_ERROR, f"{status_surplus} more statuses than commands: "
+                        f"another node answers on the motor's id", status_surplus)
         if status is not None:
             if status.error_code:
                 code = status.error_code
