@@ -551,7 +551,7 @@ class Appliance:
             estimator_ok=self.estimator.healthy(), missed=self._missed,
             model_force_n=self._shadow_force, ft_latest_n=self._last_two_ft[1],
             commanded_a=self._sent[1],  # in force when the status was measured
-            status_surplus=self.motor.status_surplus())
+            status_surplus=self.motor.status_surplus(), setpoint_n=self.setpoint_n)
 
     def _auto_arm(self, now: float) -> None:
         refusal = self._arm_refusal()

@@ -50,7 +50,9 @@ def build_interlocks(cfg: AppConfig, model: NominalModel, profile: FirmwareProfi
                       moving_mass_kg=model.probe_mass_kg + model.reflected_mass_kg,
                       force_per_amp=model.force_per_amp,
                       damping_n_s_per_m=model.damping_n_s_per_m,
-                      error_name=dict(profile.error_codes))
+                      error_name=dict(profile.error_codes),
+                      rated_current_a=profile.motor.rated_current_a,
+                      peak_current_a=profile.motor.peak_current_a)
 
 
 def _gains(cfg: AppConfig, default: PidGains) -> PidGains:

@@ -211,6 +211,33 @@ def _fuzz_tick(rig: Rig, now: float) -> None:
     fz.burst()
 
 
+def _stuck(rig: Rig) -> None:
+    rig.app.controller = _Stuck(rig.app.controller, 1.0)
+
+
+class _Stuck:
+    """A controller bug: its output stuck at one value (a stale register, a wrong
+    scale): nothing exceeds a limit, the force is simply not the one asked for."""
+
+    name = "stuck"
+
+    def __init__(self, inner: ForceController, amps: float) -> None:
+        self.inner, self.amps = inner, amps
+
+    def start(self, output_a: float, setpoint_n: float, est: Estimate) -> None:
+        self.inner.start(output_a, setpoint_n, est)
+
+    def step(self, setpoint_n: float, est: Estimate, dt: float) -> float:
+        return self.amps
+
+
+def _off_track_watch(rig: Rig, now: float) -> None:
+    """Detectable once the true contact force has left the tracking band."""
+    if math.isnan(rig.detectable_at) and abs(
+            rig.plant.state.contact_n - TARGET_N) > rig.cfg.safety.force_tracking_n:
+        rig.detectable_at = now
+
+
 def _nothing(rig: Rig) -> None:
     """The fault is in the motion profile or the clock, not a hook."""
 
@@ -235,6 +262,10 @@ def rows(cfg: AppConfig, profile: FirmwareProfile) -> list[Row]:
             after_s=FUZZ_FRAMES / FUZZ_PER_TICK / rate + 0.05, watch=_fuzz_tick,
             note=f"{FUZZ_FRAMES:,} random and mutated frames, the status id's among them: "
                  "a lying status trips; then zero current, every frame counted"),
+        Row("controller-stuck", _stuck, State.FAULT, Fault.FORCE_TRACKING,
+            (s.force_tracking_s + 0.15) * rate, after_s=s.force_tracking_s + 2.0,
+            watch=_off_track_watch,
+            note="its output stuck at 1 A: 8.5 N for 5 asked, under every limit; released"),
         Row("frozen-status", _hook(freeze_status=True), State.FAULT, Fault.STATUS_FROZEN,
             s.frozen_status_s * rate + 3),
         Row("bus-loss", _bus_loss, State.FAULT, Fault.BUS_ERROR, s.bus_error_limit + 1,

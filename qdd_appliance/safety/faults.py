@@ -34,6 +34,8 @@ class Fault(enum.IntFlag):
     ESTOP = 1 << 15
     SELFTEST = 1 << 16
     SOFTWARE = 1 << 17  # an exception in the loop
+    # 1 << 18 is the dialect's QDD_FAULT_CONFIG (a configuration refused at start)
+    FORCE_TRACKING = 1 << 19  # in contact, the force far from its setpoint for too long
 
 
 @dataclass(frozen=True, slots=True)

@@ -50,6 +50,7 @@ from ..protocol import MotorStatus
 from .faults import Fault, Trip
 from .limits import SafetyConfig
 from .states import ENERGISED, State
+from .thermal import I2t
 
 #: a driver board colder than this is not in a clinic: its temperature reading is broken
 TEMP_PLAUSIBLE_MIN_C = -20.0
@@ -60,6 +61,8 @@ CURRENT_BAND_FRACTION = 0.5  # ...plus this share of the command...
 CURRENT_MISMATCH_S = 0.05  # ...for at most this long
 #: statuses beyond one per command (query-reply mode) before the status is not trusted
 STATUS_SURPLUS_LIMIT = 3
+#: the force-tracking interlock watches from this long after contact
+TRACKING_SETTLE_S = 1.0
 CONSISTENCY_TAU_S = 0.02  # low-pass of both forces in the FT300 plausibility check
 #: ...and the share of the FT300's own reading the twin may exceed it by, on top of
 #: ``safety.ft_disagree_n``: the gearbox loses more with the torque it carries (the
@@ -92,7 +95,10 @@ class Interlocks:
     def __init__(self, cfg: SafetyConfig, *, rate_hz: float, fused: bool,
                  moving_mass_kg: float = 0.7, force_per_amp: float = 9.7,
                  damping_n_s_per_m: float = 0.0,
-                 error_name: dict[int, str] | None = None) -> None:
+                 error_name: dict[int, str] | None = None,
+                 rated_current_a: float = math.inf, peak_current_a: float = math.inf) -> None:
+        """``rated_current_a`` and ``peak_current_a``: the motor's, for the i2t model
+        (safety/thermal.py; infinite: none)."""
         self.force_per_amp = force_per_amp
         self.damping_n_s_per_m = damping_n_s_per_m
         self.push_cap_a = math.inf  # the stopping bound's governor (see the module)
@@ -100,6 +106,7 @@ class Interlocks:
         self.rate_hz = rate_hz  # the configured (highest) rate: the periods' unit
         self.run_rate_hz = rate_hz  # the rate the loop runs at (set_rate)
         self.fused = fused
+        self.i2t = I2t(rated_current_a, peak_current_a, cfg.i2t_peak_s)
         self.configure(cfg)
         self._error_name = error_name or {}
         self.derate = 1.0  # current-limit factor (temperature)
@@ -107,8 +114,10 @@ class Interlocks:
         self.reset()
 
     def configure(self, cfg: SafetyConfig) -> None:
-        """New thresholds (a parameter set): the debounces carry on."""
+        """New thresholds (a parameter set): the debounces (and the winding's heat)
+        carry on."""
         self.cfg = cfg
+        self.i2t.set_peak_s(cfg.i2t_peak_s)
         self.stop_impedance = math.sqrt(cfg.tissue_stiffness_max_n_per_m * self.moving_mass_kg)
         self.status_timeout_s = cfg.status_timeout_s(self.rate_hz)
         self.deadline_burst = max(1, int(cfg.deadline_burst * self.run_rate_hz / self.rate_hz))
@@ -131,6 +140,8 @@ class Interlocks:
         self._lying = _Held()  # the FT300 well below the sensorless twin
         self._current_off = _Held()  # the reported current far from the command
         self._in_contact = _Held()
+        self._off_track = _Held()  # the force far from its setpoint
+        self._contact_since = math.inf  # since when IN_CONTACT (tracking's settle)
         self._glitches = 0
         self._last_x: float | None = None
         self._frozen_key: tuple[float, float, float, float] | None = None
@@ -143,6 +154,7 @@ class Interlocks:
         self.bus_errors = 0
         self.derate = 1.0
         self.warnings = Fault.NONE
+        self.i2t_cap_a = math.inf  # the winding's current limit (i2t; the heat itself stays)
 
     # --- per-frame ----------------------------------------------------------------
 
@@ -172,10 +184,17 @@ class Interlocks:
                position_m: float,
                velocity_m_s: float, estimator_ok: bool, missed: int,
                model_force_n: float = math.nan, ft_latest_n: float = math.nan,
-               commanded_a: float = math.nan, status_surplus: int = 0) -> Trip | None:
+               commanded_a: float = math.nan, status_surplus: int = 0,
+               setpoint_n: float = math.nan) -> Trip | None:
         """The first interlock that trips this tick, or None. Updates :attr:`derate`."""
         c = self.cfg
         energised = state in ENERGISED
+        if state is State.IN_CONTACT:
+            if self._contact_since == math.inf:
+                self._contact_since = now
+        elif self._contact_since != math.inf:
+            self._contact_since = math.inf
+            self._off_track(False, now, 0.0)
         if self.bus_errors >= c.bus_error_limit:
             return Trip(Fault.BUS_ERROR, f"{self.bus_errors} commands in a row failed to send",
                         self.bus_errors)
@@ -192,6 +211,8 @@ class Interlocks:
                 name = self._error_name.get(code, f"error {code}")
                 return Trip(Fault.MOTOR_ERROR, f"motor reports error {code}: {name}", code)
             trip = self._temperature(status.temperature_c)
+            if trip is None:
+                trip = self._winding(now, status.current_a)
             if trip is None:
                 trip = self._current(now, status.current_a, commanded_a)
             if trip is not None:
@@ -216,6 +237,8 @@ class Interlocks:
             return trip
         if energised:
             trip = self._motion(now, position_m, velocity_m_s)
+            if trip is None and state is State.IN_CONTACT:
+                trip = self._tracking(now, force_n, setpoint_n)
             if trip is not None:
                 return trip
             if self.fused:
@@ -254,6 +277,36 @@ class Interlocks:
                         f"but the FT300 reads {self._ft_lp:.1f} N", self._model_lp)
         return None
 
+    def _tracking(self, now: float, force_n: float, setpoint_n: float) -> Trip | None:
+        """In contact (settled), the force too far from its setpoint for too long: the
+        controller is not holding what it was asked (a wrong model, a lost surface, a
+        probe at its end stop). Released, not cut: the force ramps down."""
+        c = self.cfg
+        settled = now - self._contact_since >= TRACKING_SETTLE_S
+        off = settled and not abs(force_n - setpoint_n) <= c.force_tracking_n
+        if self._off_track(off, now, c.force_tracking_s):
+            return Trip(Fault.FORCE_TRACKING, f"contact force {force_n:.2f} N, setpoint "
+                        f"{setpoint_n:.2f} N: more than {c.force_tracking_n:g} N apart for "
+                        f"{c.force_tracking_s:g} s", force_n - setpoint_n, "release")
+        return None
+
+    def _winding(self, now: float, current_a: float) -> Trip | None:
+        """The i2t model (safety/thermal.py): derate, then trip."""
+        i2t = self.i2t
+        i2t.update(now, current_a)
+        cap = i2t.cap_a()
+        if cap != self.i2t_cap_a:  # (flag arithmetic is slow: only on change)
+            if cap < math.inf:
+                self.warnings |= Fault.TEMP_DERATE
+            elif self.derate == 1.0:
+                self.warnings &= ~Fault.TEMP_DERATE
+            self.i2t_cap_a = cap
+        if i2t.fraction >= 1.0:
+            return Trip(Fault.OVER_TEMP, f"winding i2t at {i2t.energy:.0f} A^2 s, its allowance "
+                        f"({i2t.peak_a:g} A for {self.cfg.i2t_peak_s:g} s above "
+                        f"{i2t.rated_a:g} A)", i2t.energy)
+        return None
+
     def _current(self, now: float, measured_a: float, commanded_a: float) -> Trip | None:
         """The motor's reported current against the one in force (``commanded_a``, nan:
         unknown). A board that reports 327 A while it is told zero is not to be trusted
@@ -286,7 +339,8 @@ class Interlocks:
             self.warnings |= Fault.TEMP_DERATE
         elif self.derate != 1.0 or self.warnings:  # (flag arithmetic is slow: only on change)
             self.derate = 1.0
-            self.warnings &= ~Fault.TEMP_DERATE
+            if self.i2t_cap_a == math.inf:  # the winding may be derating too
+                self.warnings &= ~Fault.TEMP_DERATE
         return None
 
     def _frozen(self, now: float, st: MotorStatus, watch: bool) -> Trip | None:
@@ -392,7 +446,7 @@ class Interlocks:
             same = min(velocity_m_s * sign, motor_velocity_m_s * sign, encoder_speed_m_s * sign)
             if same > 0.0:
                 cap = min(peak_a, max_a + self.damping_n_s_per_m * same / self.force_per_amp)
-        cap *= self.derate
+        cap = min(cap * self.derate, self.i2t_cap_a)
         if amps > self.push_cap_a and velocity_m_s > 0.0:
             amps = self.push_cap_a
         if amps > cap:

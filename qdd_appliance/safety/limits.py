@@ -33,6 +33,8 @@ class SafetyConfig:
     force_rate_limit_n_s: float = 400.0  # a force rising faster than this: trip
     force_rate_debounce_s: float = 0.005
     setpoint_margin_n: float = 1.0  # a setpoint must stay this far below the limit
+    force_tracking_n: float = 3.0  # in contact, |force - setpoint| above this...
+    force_tracking_s: float = 1.0  # ...for this long (from 1 s after contact): release
     # --- travel and speed (encoder zero = retracted at power-on, outward positive) ---
     travel_min_m: float = 0.0
     travel_max_m: float = 0.049  # the plant and the paper: 15 N at full breathing reach ~48.7
@@ -45,6 +47,7 @@ class SafetyConfig:
     # --- motor ----------------------------------------------------------------------
     temp_derate_c: float = 70.0  # the current limit falls linearly from here...
     temp_trip_c: float = 80.0  # ...to zero here, where it trips
+    i2t_peak_s: float = 2.0  # the winding takes the peak current this long from cold
     status_timeout_periods: int = 50  # no status for this many control periods: trip
     frozen_status_s: float = 0.1  # identical status values this long while energised
     bus_error_limit: int = 3  # consecutive failed sends: trip
@@ -77,6 +80,8 @@ BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "force_rate_limit_n_s": (10.0, 2000.0),
     "force_rate_debounce_s": (0.0, 0.05),
     "setpoint_margin_n": (0.5, 10.0),
+    "force_tracking_n": (1.0, 10.0),
+    "force_tracking_s": (0.2, 10.0),
     "travel_min_m": (0.0, None),  # the max side is the rail: geometry.travel_m
     "travel_max_m": (0.001, None),
     "end_zone_m": (0.0, 0.010),
@@ -87,6 +92,7 @@ BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "encoder_glitch_limit": (1, 20),
     "temp_derate_c": (20.0, FIRMWARE_DERATE_C - 5.0),
     "temp_trip_c": (25.0, FIRMWARE_DERATE_C),
+    "i2t_peak_s": (0.2, 10.0),
     "status_timeout_periods": (2, 500),
     "frozen_status_s": (0.01, 2.0),
     "bus_error_limit": (1, 20),

@@ -418,8 +418,10 @@ QDD_FAULT_SOFTWARE = 131072
 enums["QDD_FAULT_FLAGS"][131072] = EnumEntry("QDD_FAULT_SOFTWARE", """An unexpected exception in the control loop.""")
 QDD_FAULT_CONFIG = 262144
 enums["QDD_FAULT_FLAGS"][262144] = EnumEntry("QDD_FAULT_CONFIG", """The configuration is invalid or does not match the hardware.""")
-QDD_FAULT_FLAGS_ENUM_END = 262145
-enums["QDD_FAULT_FLAGS"][262145] = EnumEntry("QDD_FAULT_FLAGS_ENUM_END", """""")
+QDD_FAULT_FORCE_TRACKING = 524288
+enums["QDD_FAULT_FLAGS"][524288] = EnumEntry("QDD_FAULT_FORCE_TRACKING", """In contact, the contact force stayed further from its setpoint than its bound for longer than its time: released.""")
+QDD_FAULT_FLAGS_ENUM_END = 524289
+enums["QDD_FAULT_FLAGS"][524289] = EnumEntry("QDD_FAULT_FLAGS_ENUM_END", """""")
 
 # QDD_EVENT_CAUSE
 enums["QDD_EVENT_CAUSE"] = Enum()

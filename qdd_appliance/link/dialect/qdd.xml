@@ -117,6 +117,9 @@
       <entry value="262144" name="QDD_FAULT_CONFIG">
         <description>The configuration is invalid or does not match the hardware.</description>
       </entry>
+      <entry value="524288" name="QDD_FAULT_FORCE_TRACKING">
+        <description>In contact, the contact force stayed further from its setpoint than its bound for longer than its time: released.</description>
+      </entry>
     </enum>
     <enum name="QDD_EVENT_CAUSE">
       <description>Why a QDD_EVENT happened; QDD_EVENT.text says it for people.</description>
