@@ -19,15 +19,15 @@ from dataclasses import dataclass, field, replace
 
 import can
 
-from qdd_appliance.appliance import Appliance
-from qdd_appliance.bus import open_bus
+from qdd_appliance.appliance.core import Appliance
 from qdd_appliance.clock import LockstepClock
-from qdd_appliance.config import load_config
-from qdd_appliance.driver import AkMotor
+from qdd_appliance.config.app import load_config
+from qdd_appliance.hardware.bus import open_bus
+from qdd_appliance.hardware.driver import AkMotor
 from qdd_appliance.link.service import LinkService, LinkServiceConfig
 from qdd_appliance.link.session import LinkConfig, Profile
-from qdd_appliance.profiles import load_profile
-from qdd_appliance.simulation import make_plant
+from qdd_appliance.plant.simulation import make_plant
+from qdd_appliance.protocol.profiles import load_profile
 
 from .delayproxy import free_port
 

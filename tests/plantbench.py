@@ -16,15 +16,15 @@ from dataclasses import dataclass, field
 
 import can
 
-from qdd_appliance.bus import BusConfig, open_bus, recv_frame
 from qdd_appliance.clock import LockstepClock
-from qdd_appliance.driver import AkMotor
+from qdd_appliance.hardware.bus import BusConfig, open_bus, recv_frame
+from qdd_appliance.hardware.driver import AkMotor
 from qdd_appliance.plant.faults import FaultHooks
 from qdd_appliance.plant.ft300 import ForceSample
 from qdd_appliance.plant.params import PlantParams
 from qdd_appliance.plant.sim import VirtualPlant
-from qdd_appliance.profiles import FirmwareProfile, load_profile
 from qdd_appliance.protocol import CanFrame, MotorStatus
+from qdd_appliance.protocol.profiles import FirmwareProfile, load_profile
 
 SERVO_ID = 104  # 0x68
 DT = 0.001

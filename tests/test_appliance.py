@@ -10,17 +10,17 @@ from typing import Any
 import numpy as np
 import pytest
 
-from qdd_appliance.appliance import Appliance
-from qdd_appliance.bus import open_bus
+from qdd_appliance.appliance.core import Appliance
 from qdd_appliance.clock import LockstepClock
-from qdd_appliance.config import AppConfig, load_config
-from qdd_appliance.driver import AkMotor
+from qdd_appliance.config.app import AppConfig, load_config
 from qdd_appliance.estimation.kalman import Estimate
+from qdd_appliance.hardware.bus import open_bus
+from qdd_appliance.hardware.driver import AkMotor
 from qdd_appliance.plant.sim import VirtualPlant
-from qdd_appliance.profiles import load_profile
+from qdd_appliance.plant.simulation import make_plant
+from qdd_appliance.protocol.profiles import load_profile
 from qdd_appliance.safety.faults import Fault
 from qdd_appliance.safety.states import State
-from qdd_appliance.simulation import make_plant
 
 
 def _setup(force_n: float = 5.0, motion: str = "breathing") -> tuple[

@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 
 from qdd_appliance.bench.loop import run_loop_bench
-from qdd_appliance.config import load_config
-from qdd_appliance.profiles import load_profile
+from qdd_appliance.config.app import load_config
+from qdd_appliance.protocol.profiles import load_profile
 
 ROOT = Path(__file__).resolve().parent.parent
 FIELDS = ("scenario", "target_n", "controller", "mean_n", "rmse_n", "pct_over_150", "min_n",
@@ -52,7 +52,7 @@ def test_bench_force_json_static(tmp_path: Path) -> None:
 
 def test_bench_force_names_agree() -> None:
     from qdd_appliance.bench.force import SCENARIOS
-    from qdd_appliance.cli_bench import SCENARIO_NAMES, TISSUE_CHOICES
+    from qdd_appliance.cli.bench import SCENARIO_NAMES, TISSUE_CHOICES
     from qdd_appliance.plant.tissue import TISSUES
 
     assert SCENARIO_NAMES == SCENARIOS

@@ -12,14 +12,14 @@ from typing import Any
 
 import pytest
 
-from qdd_appliance.bus import BusConfig, open_bus
-from qdd_appliance.calibration import force_per_amp_from_config, friction_from_config
-from qdd_appliance.config import load_config
-from qdd_appliance.ft300_emulator import Ft300Emulator
-from qdd_appliance.plant.characterize import RIGID_STOP
+from qdd_appliance.calibration.characterize import RIGID_STOP
+from qdd_appliance.calibration.device import force_per_amp_from_config, friction_from_config
+from qdd_appliance.config.app import load_config
+from qdd_appliance.hardware.bus import BusConfig, open_bus
+from qdd_appliance.plant.ft300_emulator import Ft300Emulator
 from qdd_appliance.plant.params import PlantParams
 from qdd_appliance.plant.sim import RealtimePlantThread, VirtualPlant
-from qdd_appliance.profiles import load_profile
+from qdd_appliance.protocol.profiles import load_profile
 
 PROF = load_profile("ak60-6-servo")
 

@@ -10,9 +10,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from qdd_appliance.calibration.forceperamp import Step, fit_force_per_amp
+from qdd_appliance.calibration.friction import Segment, SweepPlan, fit_friction
 from qdd_appliance.errors import CalibrationError
-from qdd_appliance.forceperamp import Step, fit_force_per_amp
-from qdd_appliance.friction import Segment, SweepPlan, fit_friction
 
 PLAN = SweepPlan()
 finite = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False, allow_infinity=False)

@@ -8,11 +8,11 @@ import can
 from click.testing import CliRunner
 
 from qdd_appliance import protocol
-from qdd_appliance.bus import to_message
-from qdd_appliance.candump import DumpPrinter, describe
-from qdd_appliance.cli import main
-from qdd_appliance.profiles import load_profile
+from qdd_appliance.cli.main import main
+from qdd_appliance.hardware.bus import to_message
+from qdd_appliance.hardware.candump import DumpPrinter, describe
 from qdd_appliance.protocol import CanFrame, MitCommand, MotorStatus
+from qdd_appliance.protocol.profiles import load_profile
 
 SERVO = load_profile("ak60-6-servo")
 MIT = load_profile("ak60-6-mit-v1")

@@ -17,8 +17,8 @@ import pytest
 
 from qdd_appliance import protocol
 from qdd_appliance.plant.params import PlantParams
-from qdd_appliance.profiles import load_profile
 from qdd_appliance.protocol import CanFrame
+from qdd_appliance.protocol.profiles import load_profile
 from qdd_appliance.queues import drain
 
 from .realtime import RELAXED

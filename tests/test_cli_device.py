@@ -17,20 +17,20 @@ from typing import Any
 
 import pytest
 
-from qdd_appliance.appliance import Appliance, NoForceSensor
-from qdd_appliance.bus import BusConfig, open_bus
-from qdd_appliance.config import load_config
+from qdd_appliance.app.forcesource import SENSORLESS_KT_WARNING
+from qdd_appliance.app.heartbeat import Heartbeat
+from qdd_appliance.app.runner import RunOptions, run_session
+from qdd_appliance.app.sdnotify import Notifier
+from qdd_appliance.appliance.core import Appliance, NoForceSensor
+from qdd_appliance.config.app import load_config
 from qdd_appliance.errors import BusError
-from qdd_appliance.forcesource import SENSORLESS_KT_WARNING
-from qdd_appliance.ft300 import Ft300
-from qdd_appliance.ft300_emulator import Ft300Emulator
-from qdd_appliance.heartbeat import Heartbeat
+from qdd_appliance.hardware.bus import BusConfig, open_bus
+from qdd_appliance.hardware.ft300 import Ft300
+from qdd_appliance.hardware.safestop import safe_stop
+from qdd_appliance.plant.ft300_emulator import Ft300Emulator
 from qdd_appliance.plant.sim import RealtimePlantThread, VirtualPlant
-from qdd_appliance.profiles import load_profile
 from qdd_appliance.protocol import CanFrame, MotorStatus
-from qdd_appliance.runner import RunOptions, run_session
-from qdd_appliance.safestop import safe_stop
-from qdd_appliance.sdnotify import Notifier
+from qdd_appliance.protocol.profiles import load_profile
 
 ROOT = Path(__file__).resolve().parent.parent
 QDD = [sys.executable, "-m", "qdd_appliance"]

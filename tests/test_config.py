@@ -10,16 +10,16 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from qdd_appliance.cli import main
-from qdd_appliance.config import (
+from qdd_appliance.cli.main import main
+from qdd_appliance.config.app import (
     AppConfig,
     ConfigProblems,
     check_config,
     collect_config,
     load_config,
 )
+from qdd_appliance.config.layered import Override
 from qdd_appliance.errors import ConfigError
-from qdd_appliance.layered import Override
 
 ROOT = Path(__file__).resolve().parent.parent
 SIM = ROOT / "configs/sim.toml"
@@ -290,7 +290,7 @@ def test_link_section_parses_and_names_bad_keys() -> None:
 
 
 def test_persisted_parameters_sit_between_file_and_environment(tmp_path: Path) -> None:
-    from qdd_appliance.config import with_persisted
+    from qdd_appliance.config.app import with_persisted
 
     store = tmp_path / "params.toml"
     store.write_text("[safety]\nforce_limit_n = 12.5\nvelocity_limit_m_s = 9.0\n"

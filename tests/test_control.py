@@ -7,16 +7,16 @@ import math
 
 import pytest
 
+from qdd_appliance.appliance.wiring import nominal_model
 from qdd_appliance.bench.trial import Case, run_trial
-from qdd_appliance.config import load_config
+from qdd_appliance.config.app import load_config
 from qdd_appliance.control.dither import Dither
 from qdd_appliance.control.model_informed import DEFAULT_GAINS, ModelInformed, scheduled
 from qdd_appliance.control.paper import PAPER_GAINS, PaperPid, paper_gains
 from qdd_appliance.control.pid import ForcePid, PidGains
 from qdd_appliance.estimation.kalman import Estimate
 from qdd_appliance.plant.params import PlantParams
-from qdd_appliance.profiles import load_profile
-from qdd_appliance.wiring import nominal_model
+from qdd_appliance.protocol.profiles import load_profile
 
 
 def est(force: float, measured: float | None = None, v: float = 0.0) -> Estimate:

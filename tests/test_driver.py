@@ -9,12 +9,12 @@ import can
 import pytest
 
 from qdd_appliance import protocol
-from qdd_appliance.bus import BusConfig, open_bus
 from qdd_appliance.clock import LockstepClock
-from qdd_appliance.driver import AkMotor, CommandRangeError
 from qdd_appliance.errors import BusError, EncodeError, MotorFault, StatusTimeout
-from qdd_appliance.profiles import load_profile
+from qdd_appliance.hardware.bus import BusConfig, open_bus
+from qdd_appliance.hardware.driver import AkMotor, CommandRangeError
 from qdd_appliance.protocol import CanFrame, MotorStatus
+from qdd_appliance.protocol.profiles import load_profile
 
 from .conftest import Bench
 
@@ -35,7 +35,7 @@ def test_status_is_matched_on_the_full_arbitration_id() -> None:
     clock = LockstepClock()
     m = AkMotor(host, PROF, 0x68, clock=clock.now)
     try:
-        from qdd_appliance.bus import send_frame
+        from qdd_appliance.hardware.bus import send_frame
         send_frame(other, _status(0x69))  # another motor's status
         send_frame(other, CanFrame(0x0168, b"\x00\x00\x00\x00", True))  # a command to us
         send_frame(other, CanFrame(0x68, _status().data, False))  # standard id, same low byte
@@ -67,7 +67,7 @@ def test_malformed_frame_on_reply_id_is_counted_not_raised() -> None:
     host, other, _ = _pair()
     m = AkMotor(host, PROF, 0x68, clock=LockstepClock().now)
     try:
-        from qdd_appliance.bus import send_frame
+        from qdd_appliance.hardware.bus import send_frame
         send_frame(other, CanFrame(0x2968, b"\x01\x02\x03", True))
         assert m.poll() is None
         assert m.counters.malformed == 1

@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from qdd_appliance.config import load_config
+from qdd_appliance.appliance.wiring import build_estimator, nominal_model
+from qdd_appliance.config.app import load_config
 from qdd_appliance.estimation.kalman import ForceEstimator
 from qdd_appliance.estimation.motion import MotionTracker
 from qdd_appliance.plant.params import PlantParams
-from qdd_appliance.profiles import load_profile
-from qdd_appliance.wiring import build_estimator, nominal_model
+from qdd_appliance.protocol.profiles import load_profile
 
 from .conftest import Bench, make_bench
 

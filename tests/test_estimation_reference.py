@@ -8,10 +8,10 @@ import sys
 import numpy as np
 import pytest
 
+from qdd_appliance.appliance.wiring import nominal_model
 from qdd_appliance.estimation.kalman import ForceEstimator
 from qdd_appliance.estimation.reference import ReferenceEstimator
 from qdd_appliance.plant.params import PlantParams
-from qdd_appliance.wiring import nominal_model
 
 from .conftest import make_bench
 from .test_estimation import CFG, PROF, R
@@ -102,7 +102,7 @@ def test_the_split_phase_is_the_inline_filter_one_tick_later() -> None:
 
 def test_the_control_path_does_not_load_filterpy() -> None:
     """filterpy (and with it scipy.stats) is imported only by the reference."""
-    code = ("import sys, qdd_appliance.appliance, qdd_appliance.estimation.kalman; "
+    code = ("import sys, qdd_appliance.appliance.core, qdd_appliance.estimation.kalman; "
             "print('filterpy' in sys.modules, 'scipy.stats' in sys.modules)")
     import subprocess
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

@@ -11,14 +11,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from qdd_appliance.appliance import Appliance
+from qdd_appliance.appliance.core import Appliance
 from qdd_appliance.bench.faults import fault_config, rows, run_row
-from qdd_appliance.bus import BusConfig, open_bus
 from qdd_appliance.clock import LockstepClock
-from qdd_appliance.config import load_config
-from qdd_appliance.driver import AkMotor
+from qdd_appliance.config.app import load_config
+from qdd_appliance.hardware.bus import BusConfig, open_bus
+from qdd_appliance.hardware.driver import AkMotor
 from qdd_appliance.plant.sim import VirtualPlant
-from qdd_appliance.profiles import load_profile
+from qdd_appliance.protocol.profiles import load_profile
 from qdd_appliance.safety.states import State
 
 CFG = load_config("configs/sim.toml", env={})

@@ -1,4 +1,4 @@
-"""The static force per amp (qdd_appliance.forceperamp): its slope against the plant's
+"""The static force per amp (qdd_appliance.calibration.forceperamp): its slope against the plant's
 true N K_t / r, the K_t it gives the model, and its guards, in lockstep on the virtual
 plant through the real driver; then ``qdd calibrate force-per-amp`` in real time."""
 
@@ -13,13 +13,13 @@ from pathlib import Path
 
 import pytest
 
-from qdd_appliance.config import load_config
+from qdd_appliance.appliance.wiring import nominal_model
+from qdd_appliance.calibration.characterize import RIGID_STOP
+from qdd_appliance.calibration.forceperamp import StepPlan, check_plan, fit_force_per_amp, run_steps
+from qdd_appliance.config.app import load_config
 from qdd_appliance.errors import CalibrationError, ConfigError, MotorError
-from qdd_appliance.forceperamp import StepPlan, check_plan, fit_force_per_amp, run_steps
-from qdd_appliance.plant.characterize import RIGID_STOP
 from qdd_appliance.plant.params import PlantParams
-from qdd_appliance.profiles import load_profile
-from qdd_appliance.wiring import nominal_model
+from qdd_appliance.protocol.profiles import load_profile
 
 from .plantbench import Bench, bench_factory
 

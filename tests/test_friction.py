@@ -1,4 +1,4 @@
-"""The friction sweep (qdd_appliance.friction): its fit against the plant's own friction,
+"""The friction sweep (qdd_appliance.calibration.friction): its fit against the plant's friction,
 and its guards, in lockstep on the virtual plant through the real driver; then
 ``qdd calibrate friction`` in real time on the in-process plant."""
 
@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from qdd_appliance.calibration.friction import SweepPlan, check_plan, fit_friction, run_sweep
 from qdd_appliance.errors import (
     CalibrationError,
     ConfigError,
@@ -23,7 +24,6 @@ from qdd_appliance.errors import (
     MotorFault,
     StatusTimeout,
 )
-from qdd_appliance.friction import SweepPlan, check_plan, fit_friction, run_sweep
 from qdd_appliance.plant.params import PlantParams
 
 from .plantbench import Bench, bench_factory
@@ -243,10 +243,10 @@ def test_another_commander_on_the_bus_refuses_the_sweep(make: Callable[..., Benc
 def test_the_plans_press_the_same_forces_on_every_motor(profile: str) -> None:
     """The levels are sized in force at the probe: an AK80-9 (2.2 times the force per amp)
     gets smaller currents, not a refusal, and never more force than the AK60-6's."""
-    from qdd_appliance.config import load_config
-    from qdd_appliance.forceperamp import check_plan as check_steps
-    from qdd_appliance.plant.characterize import force_per_amp_nominal, step_plan, sweep_plan
-    from qdd_appliance.profiles import load_profile
+    from qdd_appliance.calibration.characterize import force_per_amp_nominal, step_plan, sweep_plan
+    from qdd_appliance.calibration.forceperamp import check_plan as check_steps
+    from qdd_appliance.config.app import load_config
+    from qdd_appliance.protocol.profiles import load_profile
 
     cfg = load_config(Path(__file__).resolve().parents[1] / "configs/sim.toml",
                       overrides=[f"motor.profile={profile}"])

@@ -17,18 +17,18 @@ from pathlib import Path
 import can
 import pytest
 
-from qdd_appliance.appliance import Appliance
-from qdd_appliance.bus import recv_frame, send_frame
+from qdd_appliance.appliance.core import Appliance
 from qdd_appliance.clock import MonotonicClock
-from qdd_appliance.config import load_config
-from qdd_appliance.driver import AkMotor
+from qdd_appliance.config.app import load_config
 from qdd_appliance.errors import BusError
+from qdd_appliance.hardware.bus import recv_frame, send_frame
+from qdd_appliance.hardware.driver import AkMotor
 from qdd_appliance.plant.ft300 import ForceSample
 from qdd_appliance.plant.ipcbus import FRAME, IpcBus, decode, socket_pair
 from qdd_appliance.plant.ipcforce import ForceSender, IpcForceSource
 from qdd_appliance.plant.process import PlantProcess
-from qdd_appliance.profiles import load_profile
 from qdd_appliance.protocol import CanFrame, make_zero_current
+from qdd_appliance.protocol.profiles import load_profile
 from qdd_appliance.safety.states import State
 
 from .realtime import RELAXED

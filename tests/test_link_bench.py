@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from qdd_appliance.bench.link import command_round_trip, table, telemetry_latency
-from qdd_appliance.config import load_config
-from qdd_appliance.profiles import load_profile
+from qdd_appliance.config.app import load_config
+from qdd_appliance.protocol.profiles import load_profile
 
 
 def test_bench_link_measures_telemetry_and_round_trips() -> None:

@@ -20,9 +20,9 @@ from pymavlink.dialects.v20 import common as stock
 
 from qdd_appliance.errors import LinkError
 from qdd_appliance.link import frames
-from qdd_appliance.link.bridge import UdpBridge, parse_hostport
 from qdd_appliance.link.dialect import qdd as mav2
-from qdd_appliance.link.operator import Operator
+from qdd_appliance.link.station.bridge import UdpBridge, parse_hostport
+from qdd_appliance.link.station.operator import Operator
 
 from .linkfake import WAIT_S, FakeAppliance, Loopback, fake_appliance, loopback, wait_until
 from .linkrig import linked_appliance
@@ -165,11 +165,11 @@ def _ensure_mavproxy() -> None:
 
 def _bridge_argv() -> list[str]:
     """``qdd bridge`` when cli.py registers it, else the same command on its own."""
-    from qdd_appliance.cli import main
+    from qdd_appliance.cli.main import main
 
     if "bridge" in main.commands:
         return [sys.executable, "-m", "qdd_appliance", "bridge"]
-    return [sys.executable, "-m", "qdd_appliance.cli_link", "bridge"]
+    return [sys.executable, "-m", "qdd_appliance.cli.link", "bridge"]
 
 
 def test_mavproxy_sees_the_heartbeat_through_qdd_bridge_udp(tmp_path: Path) -> None:

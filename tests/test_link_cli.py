@@ -10,7 +10,7 @@ import click
 import pytest
 from click.testing import CliRunner, Result
 
-from qdd_appliance.cli_link import (
+from qdd_appliance.cli.link import (
     EXIT_FAILED,
     EXIT_LINK,
     EXIT_NO_ANSWER,

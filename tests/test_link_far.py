@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import time
 
-from qdd_appliance.link.operator import Operator
 from qdd_appliance.link.session import LinkConfig
+from qdd_appliance.link.station.operator import Operator
 from qdd_appliance.safety.states import State
 
 from .delayproxy import DelayProxy

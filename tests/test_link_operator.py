@@ -17,10 +17,10 @@ from qdd_appliance.errors import LinkError, SignatureError
 from qdd_appliance.link import frames, keys
 from qdd_appliance.link.dialect import qdd as mav2
 from qdd_appliance.link.frames import SigningConfig
-from qdd_appliance.link.monitor import Received
-from qdd_appliance.link.operator import Operator, load_signing_key
-from qdd_appliance.link.requests import UnknownParam, command_params, float32
-from qdd_appliance.link.view import Views
+from qdd_appliance.link.station.monitor import Received
+from qdd_appliance.link.station.operator import Operator, load_signing_key
+from qdd_appliance.link.station.requests import UnknownParam, command_params, float32
+from qdd_appliance.link.station.view import Views
 
 from .linkfake import WAIT_S, FakeAppliance, Loopback, fake_appliance, loopback, wait_until
 

@@ -16,15 +16,15 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from qdd_appliance.appliance import Appliance
-from qdd_appliance.cli_link import EXIT_OK, EXIT_REFUSED, link_cli
+from qdd_appliance.appliance.core import Appliance
+from qdd_appliance.cli.link import EXIT_OK, EXIT_REFUSED, link_cli
 from qdd_appliance.link.dialect import qdd as mav2
 from qdd_appliance.link.frames import SigningConfig
-from qdd_appliance.link.monitor import Received
-from qdd_appliance.link.operator import Operator
-from qdd_appliance.link.requests import float32
 from qdd_appliance.link.service import LinkService
 from qdd_appliance.link.session import LinkConfig
+from qdd_appliance.link.station.monitor import Received
+from qdd_appliance.link.station.operator import Operator
+from qdd_appliance.link.station.requests import float32
 from qdd_appliance.safety.states import State
 
 from .linkrig import WAIT_S, linked_appliance

@@ -13,8 +13,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as stock
 
-from qdd_appliance.config import load_config
-from qdd_appliance.layered import Override
+from qdd_appliance.config.app import load_config
+from qdd_appliance.config.layered import Override
 from qdd_appliance.link import params as P
 from qdd_appliance.link.dialect import qdd
 from qdd_appliance.link.frames import MavCodec

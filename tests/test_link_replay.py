@@ -22,10 +22,10 @@ from qdd_appliance.link import keys
 from qdd_appliance.link.commands import CommandGate
 from qdd_appliance.link.dialect import qdd
 from qdd_appliance.link.frames import MavCodec, SigningConfig, command_long
-from qdd_appliance.link.operator import Operator as RealOperator
 from qdd_appliance.link.replay import ReplayStore
 from qdd_appliance.link.service_config import LinkServiceConfig
 from qdd_appliance.link.session import LinkConfig
+from qdd_appliance.link.station.operator import Operator as RealOperator
 
 from .test_link_service import KEY, US, Rig, RigFactory
 from .test_link_service import make_rig as make_rig  # the fixture, found by name

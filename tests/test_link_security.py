@@ -17,10 +17,9 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from qdd_appliance.config import load_config
+from qdd_appliance.config.app import load_config
 from qdd_appliance.errors import ConfigError
 from qdd_appliance.link import keys
-from qdd_appliance.link.operator import Operator
 from qdd_appliance.link.session import (
     LinkConfig,
     LinkSessionError,
@@ -30,6 +29,7 @@ from qdd_appliance.link.session import (
     open_session,
     zenoh_config,
 )
+from qdd_appliance.link.station.operator import Operator
 
 from .certs import OPENSSL, Pem, make_ca, make_leaf
 from .delayproxy import free_port

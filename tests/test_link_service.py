@@ -25,7 +25,7 @@ import pytest
 import zenoh
 from pymavlink.dialects.v20 import common as stock
 
-from qdd_appliance.appliance import Appliance
+from qdd_appliance.appliance.core import Appliance
 from qdd_appliance.errors import ConfigError
 from qdd_appliance.link import keys
 from qdd_appliance.link.dialect import qdd

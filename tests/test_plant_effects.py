@@ -20,7 +20,7 @@ from qdd_appliance.plant.params import PlantParams
 from qdd_appliance.plant.physics import Physics
 from qdd_appliance.plant.platform import Platform, platform_motor
 from qdd_appliance.plant.tissue import PHANTOM, PORCINE, Tissue, with_tissue
-from qdd_appliance.profiles import load_profile
+from qdd_appliance.protocol.profiles import load_profile
 
 STIFF_STOP = {"surface_m": 0.005, "start_position_m": 0.0049, "tissue_stiffness": 1e6,
               "tissue_stiffening_per_m": 0.0,

@@ -12,7 +12,7 @@ from collections.abc import Iterator
 import pytest
 
 from qdd_appliance import protocol
-from qdd_appliance.driver import CommandRangeError
+from qdd_appliance.hardware.driver import CommandRangeError
 from qdd_appliance.plant.params import PlantParams
 from qdd_appliance.protocol import (
     CanFrame,

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from qdd_appliance.config import load_config
+from qdd_appliance.config.app import load_config
 from qdd_appliance.protocol import MotorStatus
 from qdd_appliance.safety.faults import Fault, Trip
 from qdd_appliance.safety.interlocks import CURRENT_MISMATCH_S, Interlocks

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from qdd_appliance.errors import ConfigError, ProfileError
-from qdd_appliance.profiles import (
+from qdd_appliance.protocol.profiles import (
     FAMILIES,
     FirmwareProfile,
     available_profiles,

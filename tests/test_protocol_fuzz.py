@@ -35,7 +35,6 @@ from hypothesis import strategies as st
 
 from qdd_appliance import protocol
 from qdd_appliance.errors import EncodeError, ProtocolError
-from qdd_appliance.profiles import FirmwareProfile, available_profiles, load_profile
 from qdd_appliance.protocol import (
     CanFrame,
     MitCommand,
@@ -44,6 +43,7 @@ from qdd_appliance.protocol import (
     ServoCommand,
     ServoPacket,
 )
+from qdd_appliance.protocol.profiles import FirmwareProfile, available_profiles, load_profile
 from qdd_appliance.protocol.scaling import clamp, quantum
 
 PROFILES: dict[str, FirmwareProfile] = {n: load_profile(n) for n in available_profiles()}

@@ -17,7 +17,6 @@ import pytest
 
 from qdd_appliance import protocol
 from qdd_appliance.errors import EncodeError, ProtocolError
-from qdd_appliance.profiles import FirmwareProfile, load_profile
 from qdd_appliance.protocol import (
     CanFrame,
     MitCommand,
@@ -26,6 +25,7 @@ from qdd_appliance.protocol import (
     ServoCommand,
     ServoPacket,
 )
+from qdd_appliance.protocol.profiles import FirmwareProfile, load_profile
 from qdd_appliance.protocol.servo import status_id
 
 MOTOR = 0x68  # AKA60-6 V3.2 default controller id (104)

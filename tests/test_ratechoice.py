@@ -10,18 +10,18 @@ from dataclasses import replace
 
 import pytest
 
-from qdd_appliance.appliance import Appliance
-from qdd_appliance.bus import open_bus
+from qdd_appliance.appliance.core import Appliance
+from qdd_appliance.appliance.ratechoice import PathTiming, bare_loop_ns, choose_rate, rates
 from qdd_appliance.clock import LockstepClock
-from qdd_appliance.config import AppConfig, load_config
-from qdd_appliance.driver import AkMotor
+from qdd_appliance.config.app import AppConfig, load_config
+from qdd_appliance.hardware.bus import open_bus
+from qdd_appliance.hardware.driver import AkMotor
 from qdd_appliance.link import telemetry
 from qdd_appliance.plant.sim import VirtualPlant
-from qdd_appliance.profiles import FirmwareProfile, load_profile
-from qdd_appliance.ratechoice import PathTiming, bare_loop_ns, choose_rate, rates
+from qdd_appliance.plant.simulation import make_plant
+from qdd_appliance.protocol.profiles import FirmwareProfile, load_profile
 from qdd_appliance.safety.interlocks import Interlocks
 from qdd_appliance.safety.states import State
-from qdd_appliance.simulation import make_plant
 
 CFG = load_config("configs/sim.toml")
 

@@ -17,14 +17,14 @@ import can
 import pytest
 
 from qdd_appliance import protocol
-from qdd_appliance.profiles import load_profile
-from qdd_appliance.protocol import CanFrame, MotorStatus
-from qdd_appliance.recording import (
+from qdd_appliance.app.recording import (
     COLUMNS,
     RecordingError,
     StateRecorder,
     read_state,
 )
+from qdd_appliance.protocol import CanFrame, MotorStatus
+from qdd_appliance.protocol.profiles import load_profile
 
 from .realtime import RELAXED
 

@@ -11,12 +11,12 @@ import threading
 import uuid
 from pathlib import Path
 
-from qdd_appliance.bus import BusConfig, open_bus, recv_frame, send_frame
-from qdd_appliance.exitcodes import EXIT_NOT_CONFIRMED
+from qdd_appliance.app.exitcodes import EXIT_NOT_CONFIRMED
+from qdd_appliance.hardware.bus import BusConfig, open_bus, recv_frame, send_frame
+from qdd_appliance.hardware.safestop import safe_stop_confirmed
 from qdd_appliance.plant.sim import RealtimePlantThread, VirtualPlant
-from qdd_appliance.profiles import load_profile
 from qdd_appliance.protocol import MotorStatus, encode_reply
-from qdd_appliance.safestop import safe_stop_confirmed
+from qdd_appliance.protocol.profiles import load_profile
 
 ROOT = Path(__file__).resolve().parent.parent
 PROF = load_profile("ak60-6-servo")

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from qdd_appliance.config import check_config
+from qdd_appliance.config.app import check_config
 from qdd_appliance.protocol import MotorStatus
 from qdd_appliance.safety.faults import Fault, Trip
 from qdd_appliance.safety.interlocks import Interlocks

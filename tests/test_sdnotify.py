@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from qdd_appliance.sdnotify import Notifier, NotifyError
+from qdd_appliance.app.sdnotify import Notifier, NotifyError
 
 
 @pytest.fixture

@@ -27,17 +27,17 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from ..appliance import Appliance
-from ..bus import BusConfig, open_bus
+from ..appliance.core import Appliance
 from ..clock import LockstepClock
-from ..config import AppConfig, check_config
+from ..config.app import AppConfig, check_config
 from ..control.base import ForceController
-from ..driver import AkMotor
 from ..estimation.kalman import Estimate
+from ..hardware.bus import BusConfig, open_bus
+from ..hardware.driver import AkMotor
+from ..hardware.safestop import safe_stop
 from ..plant.disturbance import NoMotion, Sudden
 from ..plant.sim import VirtualPlant
-from ..profiles import FirmwareProfile
-from ..safestop import safe_stop
+from ..protocol.profiles import FirmwareProfile
 from ..safety.faults import Fault, fault_names
 from ..safety.states import State
 

@@ -19,12 +19,12 @@ from typing import Any
 
 import numpy as np
 
-from ..config import AppConfig
+from ..config.app import AppConfig
 from ..control.paper import PAPER_RATE_HZ
 from ..plant.arm import ARM_ADMITTANCE_RATE_HZ, ARM_PID_RATE_HZ
 from ..plant.params import PlantParams
 from ..plant.tissue import with_tissue
-from ..profiles import FirmwareProfile
+from ..protocol.profiles import FirmwareProfile
 from .trial import Case, Metrics, TrialResult, run_trial
 
 TARGETS = (2.5, 5.0, 10.0, 15.0)

@@ -10,13 +10,13 @@ read one monotonic clock.
   :class:`~qdd_appliance.link.outbox.Outbox` (best effort, drop-on-full), each
   stamped with its send time (``time_boot_us``) and numbered (``missed_deadlines``
   carries the sample number); an operator's
-  :class:`~qdd_appliance.link.monitor.Monitor` receives. Latency is receive time
+  :class:`~qdd_appliance.link.station.monitor.Monitor` receives. Latency is receive time
   minus send time; drops are frames offered and never received (the outbox's own
   refusals are reported apart).
 - Command round trip: :meth:`Operator.send_command` (``set-force``, accepted in any
   state, alternating 5.0 / 5.5 N) against the real
   :class:`~qdd_appliance.link.service.LinkService` attached to an
-  :class:`~qdd_appliance.appliance.Appliance` running its real-time loop on the
+  :class:`~qdd_appliance.appliance.core.Appliance` running its real-time loop on the
   virtual plant, so each round trip includes the wait for the next control tick
   (the loop executes commands) and the service thread's 10 ms cycle at worst. The
   loop's missed deadlines during that run are reported too.
@@ -39,19 +39,19 @@ from typing import Any
 
 import numpy as np
 
-from ..appliance import Appliance
-from ..bus import open_bus
+from ..appliance.core import Appliance
 from ..clock import MonotonicClock
-from ..config import AppConfig
-from ..driver import AkMotor
+from ..config.app import AppConfig
+from ..hardware.bus import open_bus
+from ..hardware.driver import AkMotor
 from ..link import frames, keys
 from ..link.dialect import qdd as mav2
-from ..link.operator import Operator
 from ..link.outbox import Outbox
 from ..link.session import LinkConfig, open_session, undeclare
+from ..link.station.operator import Operator
 from ..plant.sim import RealtimePlantThread
-from ..profiles import FirmwareProfile
-from ..simulation import make_plant
+from ..plant.simulation import make_plant
+from ..protocol.profiles import FirmwareProfile
 
 DEVICE = "bench"
 SETTLE_S = 0.5  # after the last frame, wait this long for stragglers

@@ -30,18 +30,18 @@ from typing import Any, Literal
 import can
 import numpy as np
 
-from ..appliance import TICK_SECTIONS, Appliance, ForceSource
-from ..bus import open_bus
+from ..app.rtsched import LOOP_PRIORITY, PLANT_PRIORITY, on_cpus, realtime_priority, split_cpus
+from ..appliance.core import TICK_SECTIONS, Appliance, ForceSource
+from ..appliance.ratechoice import bare_loop_ns
 from ..clock import MonotonicClock
-from ..config import AppConfig
-from ..driver import AkMotor
+from ..config.app import AppConfig
+from ..hardware.bus import open_bus
+from ..hardware.driver import AkMotor
 from ..plant.process import PlantProcess
 from ..plant.sim import RealtimePlantThread
-from ..profiles import FirmwareProfile
-from ..ratechoice import bare_loop_ns
-from ..rtsched import LOOP_PRIORITY, PLANT_PRIORITY, on_cpus, realtime_priority, split_cpus
+from ..plant.simulation import make_plant
+from ..protocol.profiles import FirmwareProfile
 from ..safety.states import State
-from ..simulation import make_plant
 
 #: Bits on the wire for one extended 8-byte data frame at worst-case stuffing
 #: (CAN 2.0B: 67 + 64 data bits, one stuff bit per 4 of the 98 stuffable).

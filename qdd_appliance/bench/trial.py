@@ -16,19 +16,19 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..appliance import Appliance, ForceSource, NoForceSensor
-from ..bus import BusConfig, open_bus
+from ..appliance.core import Appliance, ForceSource, NoForceSensor
+from ..appliance.wiring import build_controller, build_estimator, nominal_model
 from ..clock import LockstepClock
-from ..config import AppConfig
-from ..driver import AkMotor
+from ..config.app import AppConfig
+from ..hardware.bus import BusConfig, open_bus
+from ..hardware.driver import AkMotor
 from ..plant.arm import ArmRig
 from ..plant.disturbance import BackScan, Breathing, Disturbance, NoMotion, Sudden
 from ..plant.ft300 import ForceSample
 from ..plant.params import PlantParams
 from ..plant.sim import VirtualPlant
 from ..plant.tissue import Tissue
-from ..profiles import FirmwareProfile
-from ..wiring import build_controller, build_estimator, nominal_model
+from ..protocol.profiles import FirmwareProfile
 
 MOTION_START_S = 4.0  # contact is made by ~2.5 s; 1.5 s to settle
 TRIAL_S = 8.0  # paper: 8 s trials (two breathing cycles)

@@ -90,7 +90,7 @@ from .service_config import LinkServiceConfig
 from .session import LinkConfig, open_session
 
 if TYPE_CHECKING:
-    from ..appliance import Appliance
+    from ..appliance.core import Appliance
 
 SERVICE_PERIOD_S = 0.01  # the service thread runs at least this often
 WATCH_PERIOD_S = 0.01  # the link watch looks at presence and heartbeats this often

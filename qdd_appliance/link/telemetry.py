@@ -17,9 +17,9 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from ..appliance import Snapshot
+from ..appliance.core import Snapshot
+from ..appliance.loop import LoopStats
 from ..estimation.kalman import Estimate
-from ..loop import LoopStats
 from ..protocol.status import MotorStatus
 from ..safety.states import Event, State
 from .dialect import qdd as mav2

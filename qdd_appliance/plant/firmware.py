@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 from .. import protocol
 from ..errors import ProtocolError
-from ..profiles import FirmwareProfile
 from ..protocol import CanFrame, MitCommand, MitSpecial, MotorStatus, ServoCommand, ServoPacket
+from ..protocol.profiles import FirmwareProfile
 from .faults import FaultHooks
 from .params import PlantParams
 from .physics import PlantState

@@ -9,7 +9,7 @@ import math
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
-from ..tomlread import Table
+from ..config.tomlread import Table
 
 
 @dataclass(frozen=True, slots=True)

@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from functools import lru_cache
 
-from ..profiles import MotorConstants, load_profile
+from ..protocol.profiles import MotorConstants, load_profile
 from .params import PlantParams
 
 PLATFORM_PROFILE = "ak80-9-servo"

@@ -29,15 +29,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from ..bus import recv_frame
-from ..config import AppConfig
+from ..config.app import AppConfig
 from ..errors import BusError
-from ..profiles import FirmwareProfile
+from ..hardware.bus import recv_frame
 from ..protocol import CanFrame
-from ..simulation import make_plant
+from ..protocol.profiles import FirmwareProfile
 from .ipcbus import IpcBus, socket_pair
 from .ipcforce import ForceSender, IpcForceSource
 from .sim import VirtualPlant
+from .simulation import make_plant
 
 #: a fresh interpreter imports numpy, scipy and the plant: allow for a loaded machine
 START_TIMEOUT_S = 30.0

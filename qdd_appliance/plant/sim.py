@@ -16,10 +16,10 @@ import time
 
 import can
 
-from ..bus import recv_frame, send_frame
 from ..errors import BusError
-from ..profiles import FirmwareProfile
+from ..hardware.bus import recv_frame, send_frame
 from ..protocol import CanFrame
+from ..protocol.profiles import FirmwareProfile
 from .disturbance import Disturbance
 from .faults import FaultHooks
 from .firmware import FirmwareEmulator

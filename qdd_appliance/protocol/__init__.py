@@ -10,7 +10,6 @@ import math
 import sys
 
 from ..errors import DecodeError
-from ..profiles import FirmwareProfile
 from .frame import CanFrame
 from .mit import (
     MitCommand,
@@ -21,6 +20,7 @@ from .mit import (
     make_mit,
     make_special,
 )
+from .profiles import FirmwareProfile
 from .scaling import finite
 from .servo import (
     ServoCommand,

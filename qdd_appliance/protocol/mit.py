@@ -13,8 +13,8 @@ from dataclasses import dataclass
 from enum import Enum
 
 from ..errors import DecodeError, EncodeError
-from ..profiles import FirmwareProfile, MitRanges
 from .frame import CanFrame
+from .profiles import FirmwareProfile, MitRanges
 from .scaling import finite, float_to_uint, uint_to_float
 from .status import MotorStatus
 

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 from ..errors import DecodeError, EncodeError
-from ..profiles import FirmwareProfile, ServoScales
 from .frame import CanFrame
+from .profiles import FirmwareProfile, ServoScales
 from .scaling import INT16, INT32, clamp, finite, scaled_int
 from .status import MotorStatus
 

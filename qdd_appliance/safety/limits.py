@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Literal
 
-from ..layered import LayeredTable
+from ..config.layered import LayeredTable
 
 #: Hard ceiling on the contact-force limit: about the pain threshold over the probe face.
 FORCE_LIMIT_CEILING_N = 20.0

@@ -1,0 +1,1 @@
+"""Assembly: the runner, the rig builders, the force source, recordings, systemd glue."""

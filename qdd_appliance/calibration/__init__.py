@@ -1,0 +1,1 @@
+"""Calibration: friction sweeps, force per amp, line fits and plant characterisation."""

@@ -1,0 +1,1 @@
+"""The command line: ``qdd`` (main), ``qdd bench`` (bench), the link commands (link)."""

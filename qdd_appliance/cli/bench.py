@@ -1,0 +1,175 @@
+"""``qdd bench ...``: benchmarks that print numbers (never used as tests)."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import click
+
+from ..app.exitcodes import EXIT_TRIPPED
+from ..config.app import AppConfig
+from ..plant.tissue import TISSUES
+from ..protocol.profiles import FirmwareProfile
+
+#: the force bench's scenarios (bench.force.SCENARIOS: kept here so that --help loads no
+#: bench; tests/test_bench.py checks that the two agree)
+SCENARIO_NAMES = ("breathing", "sudden", "static", "scan")
+TISSUE_CHOICES = tuple(TISSUES)
+
+
+def _load(config_path: str) -> tuple[AppConfig, FirmwareProfile]:
+    """The CLI's one loader (layered config, every problem named, exit 2)."""
+    from .main import _load as load  # cli registers this group, so it is already imported
+
+    return load(config_path, ())
+
+
+@click.group()
+def bench() -> None:
+    """Benchmarks: the paper's protocol on the plant, and the real-time loop."""
+
+
+@bench.command("force")
+@click.option("--config", "-c", "config_path", default="configs/sim.toml", show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
+@click.option("--plot", "plot_dir", type=click.Path(file_okay=False),
+              help="Write PNG force-tracking plots here.")
+@click.option("--scenario", type=click.Choice([*SCENARIO_NAMES, "all"]),
+              help="Run one scenario, or all (default: breathing and sudden).")
+@click.option("--tissue", type=click.Choice([*TISSUE_CHOICES, "all"]), default="porcine",
+              show_default=True, help="The tissue on the platform.")
+@click.option("--motion", type=click.Choice(["breathing", "sudden", "none"]), hidden=True,
+              help="Old spelling of --scenario (none = static).")
+@click.option("--trials", type=click.IntRange(1, 20), default=3, show_default=True)
+@click.option("--perturb", is_flag=True,
+              help="Rerun the default controller on plants that differ from nominal.")
+def bench_force(config_path: str, as_json: bool, plot_dir: str | None, scenario: str | None,
+                tissue: str, motion: str | None, trials: int, perturb: bool) -> None:
+    """The paper's protocol in lockstep: the paper's PID @142.8 Hz, the arm-only baselines,
+    and the appliance's default, fused and sensorless."""
+    from ..bench.force import count_trials, plot, run_bench, table
+    from ..bench.trial import TrialResult
+
+    if scenario is None and motion is not None:
+        scenario = "static" if motion == "none" else motion
+    cfg, profile = _load(config_path)
+    if scenario == "all":
+        scenarios = list(SCENARIO_NAMES)
+    elif scenario:
+        scenarios = [scenario]
+    else:
+        scenarios = ["breathing"] if perturb else ["breathing", "sudden"]
+    tissues = list(TISSUE_CHOICES) if tissue == "all" else [tissue]
+    runs = [(s, t) for t in tissues for s in scenarios]
+    total = sum(count_trials(cfg, scenario=s, trials=trials, perturb=perturb, tissue=t)
+                for s, t in runs)
+    rows = []
+    kept: list[TrialResult] = []
+    with click.progressbar(length=total, label="trials", file=sys.stderr) as bar:
+        for s, t in runs:
+            rows += run_bench(cfg, profile, scenario=s, tissue=t, trials=trials,
+                              perturb=perturb, progress=bar.update,
+                              keep=kept if plot_dir else None)
+    if plot_dir:
+        for path in plot(kept, plot_dir):
+            click.echo(f"wrote {path}", err=True)
+    if as_json:
+        click.echo(json.dumps({"command": "qdd bench force " + " ".join(sys.argv[3:]),
+                               "trials": trials, "cases": [r.as_json() for r in rows]},
+                              indent=1))
+    else:
+        click.echo(table(rows))
+
+
+@bench.command("loop")
+@click.option("--config", "-c", "config_path", default="configs/sim.toml", show_default=True)
+@click.option("--set", "sets", multiple=True, metavar="SECTION.KEY=VALUE",
+              help="Override one config value (repeatable), as for qdd run.")
+@click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
+@click.option("--seconds", type=click.FloatRange(1.0, 600.0), default=30.0, show_default=True)
+@click.option("--rt", is_flag=True,
+              help="SCHED_FIFO for the control loop only (root or CAP_SYS_NICE).")
+@click.option("--plant", "plant_mode", type=click.Choice(["process", "thread"]),
+              default="process", show_default=True,
+              help="Where the virtual plant runs: a child process on an inter-process CAN "
+                   "bus, or a thread of this process on python-can's virtual bus.")
+@click.option("--pin/--no-pin", default=True, show_default=True,
+              help="With --plant process: the loop on the last CPU, the plant on the others.")
+@click.option("--plant-rt/--no-plant-rt", default=None,
+              help="With --plant process: SCHED_FIFO for the plant too, below the loop "
+                   "(a plant that is never starved, like a motor). Default: with --rt.")
+def bench_loop(config_path: str, sets: tuple[str, ...], as_json: bool, seconds: float,
+               rt: bool, plant_mode: str, pin: bool, plant_rt: bool | None) -> None:
+    """The real-time loop at its configured rate against the virtual plant.
+
+    Ctrl-C ends the run early (fade-out, zero current) and still reports."""
+    from ..bench.loop import run_loop_bench
+    from .main import _load as load
+    from .main import _stop_on_signals
+
+    if plant_mode == "thread" and plant_rt:
+        raise click.UsageError("--plant-rt needs --plant process")
+    if plant_rt is None:  # a starved plant process stalls like no motor does
+        plant_rt = rt and plant_mode == "process"
+    cfg, profile = load(config_path, sets)
+    sys.setswitchinterval(0.0005)  # let the loop thread win the GIL within half a period
+    result = run_loop_bench(cfg, profile, seconds=seconds, realtime=rt,
+                            plant="thread" if plant_mode == "thread" else "process", pin=pin,
+                            plant_realtime=plant_rt, stop=_stop_on_signals())
+    if sets:
+        result["overrides"] = list(sets)
+    if as_json:
+        click.echo(json.dumps(result, indent=1))
+    else:
+        for k, v in result.items():
+            click.echo(f"{k:<26} {v}")
+    if result["faults"]:
+        sys.exit(EXIT_TRIPPED)  # the loop faulted: the run is not a measurement of health
+
+
+@bench.command("faults")
+@click.option("--config", "-c", "config_path", default="configs/sim.toml", show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
+@click.option("--only", multiple=True, help="Run only this row (repeatable).")
+def bench_faults(config_path: str, as_json: bool, only: tuple[str, ...]) -> None:
+    """The fault-injection matrix on the plant: detection, state, peak force, pass/fail."""
+    from ..bench.faults import rows, run_row, table
+
+    cfg, profile = _load(config_path)
+    selected = [r for r in rows(cfg, profile) if not only or r.name in only]
+    if not selected:
+        raise click.BadParameter(f"no such row: {', '.join(only)}", param_hint="--only")
+    results = []
+    with click.progressbar(selected, label="faults", file=sys.stderr) as bar:
+        for row in bar:
+            results.append(run_row(cfg, profile, row))
+    if as_json:
+        click.echo(json.dumps({"command": "qdd bench faults " + " ".join(sys.argv[3:]),
+                               "faults": [r.as_json() for r in results]}, indent=1))
+    else:
+        click.echo(table(results))
+    if not all(r.passed for r in results):
+        sys.exit(1)
+
+
+@bench.command("link")
+@click.option("--config", "-c", "config_path", default="configs/sim.toml", show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
+@click.option("--seconds", type=click.FloatRange(0.5, 600.0), default=5.0, show_default=True,
+              help="Telemetry run per rate.")
+@click.option("--commands", type=click.IntRange(1, 100000), default=200, show_default=True,
+              help="Command round trips.")
+def bench_link(config_path: str, as_json: bool, seconds: float, commands: int) -> None:
+    """The remote link on loopback: telemetry latency and drops at 100 and 1000 Hz, and the
+    command round trip against a real appliance."""
+    from ..bench.link import run_link_bench, table
+
+    cfg, profile = _load(config_path)
+    sys.setswitchinterval(0.0005)
+    result = run_link_bench(cfg, profile, seconds=seconds, commands=commands)
+    if as_json:
+        click.echo(json.dumps({"command": "qdd bench link " + " ".join(sys.argv[3:]),
+                               **result}, indent=1))
+    else:
+        click.echo(table(result))

@@ -1,0 +1,67 @@
+"""Opening a python-can bus from configuration, with errors in the project's terms."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import can
+
+from ..errors import BusError
+from ..protocol.frame import CanFrame
+
+#: Interfaces we accept. udp_multicast is refused: its traffic leaves loopback.
+ALLOWED_INTERFACES = ("socketcan", "virtual", "pcan", "slcan", "kvaser", "gs_usb", "seeedstudio")
+
+
+@dataclass(frozen=True, slots=True)
+class BusConfig:
+    interface: str = "virtual"
+    channel: str = "qdd"
+    bitrate: int = 1_000_000
+
+
+def open_bus(cfg: BusConfig, *, receive_own_messages: bool = False) -> can.BusABC:
+    """Open the bus ``cfg`` names (``socketcan``/``can0`` on the Pi, ``virtual`` here)."""
+    if cfg.interface not in ALLOWED_INTERFACES:
+        raise BusError(
+            f"bus.interface {cfg.interface!r} is not supported "
+            f"(use one of {', '.join(ALLOWED_INTERFACES)})"
+        )
+    kwargs: dict[str, Any] = {"receive_own_messages": receive_own_messages}
+    if cfg.interface != "socketcan":  # socketcan takes the bitrate from `ip link`
+        kwargs["bitrate"] = cfg.bitrate
+    try:
+        return can.Bus(interface=cfg.interface, channel=cfg.channel, **kwargs)
+    except (can.CanError, OSError, ValueError, ImportError) as exc:
+        raise BusError(f"cannot open {cfg.interface} bus {cfg.channel!r}: {exc}") from exc
+
+
+def to_message(frame: CanFrame) -> can.Message:
+    return can.Message(
+        arbitration_id=frame.arbitration_id,
+        data=frame.data,
+        is_extended_id=frame.is_extended,
+    )
+
+
+def from_message(msg: can.Message) -> CanFrame:
+    return CanFrame(int(msg.arbitration_id), bytes(msg.data), bool(msg.is_extended_id))
+
+
+def send_frame(bus: can.BusABC, frame: CanFrame, timeout: float | None = 0.01) -> None:
+    try:
+        bus.send(to_message(frame), timeout=timeout)
+    except (can.CanError, OSError, ValueError) as exc:
+        raise BusError(f"send {frame} failed: {exc}") from exc
+
+
+def recv_frame(bus: can.BusABC, timeout: float | None) -> tuple[CanFrame, float] | None:
+    """One frame and its receive timestamp, or None on timeout. Error frames are skipped."""
+    try:
+        msg = bus.recv(timeout=timeout)
+    except (can.CanError, OSError, ValueError) as exc:
+        raise BusError(f"receive failed: {exc}") from exc
+    if msg is None or msg.is_error_frame or msg.is_remote_frame:
+        return None
+    return from_message(msg), float(msg.timestamp)

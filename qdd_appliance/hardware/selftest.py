@@ -1,0 +1,80 @@
+"""BOOT's self-test: the bus is up, the motor answers in the profile's format, its
+status is sane, and the profile lets the motor stop by itself if this host dies.
+
+It sends zero current (the only command BOOT ever sends) once a control period and
+reads what comes back, for at most ``safety.boot_timeout_s``. The first problem
+found is the answer; None means STANDBY may begin.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..clock import Clock
+from ..errors import BusError
+from ..protocol import CanFrame
+from ..safety.limits import SafetyConfig
+from .bus import recv_frame
+from .driver import AkMotor
+
+SERVO_STATUS_BASE = 0x29 << 8  # servo-family status ids: 0x29 << 8 | motor id
+
+
+def self_test(motor: AkMotor, clock: Clock, cfg: SafetyConfig, *, period_s: float) -> str | None:
+    """None if the motor is fit to arm, else what is wrong (for the FAULT event)."""
+    prof = motor.profile
+    if cfg.require_firmware_timeout and prof.command_timeout_ms == 0:
+        return (f"profile {prof.name} has no firmware command timeout, so the motor would "
+                f"hold its last command if this host died; set the motor's timeout and the "
+                f"profile's timeout.command_timeout_ms, or safety.require_firmware_timeout "
+                f"= false")
+    deadline = clock.now() + cfg.boot_timeout_s
+    foreign_family = ""
+    while clock.now() < deadline:
+        try:
+            motor.zero()
+        except BusError as exc:
+            return f"bus: {exc}"
+        clock.sleep_until(clock.now() + period_s)
+        try:
+            while (got := recv_frame(motor.bus, 0.0)) is not None:
+                if motor.handle(*got) is None:
+                    foreign_family = foreign_family or _other_family(motor, got[0])
+        except BusError as exc:
+            return f"bus: {exc}"
+        if motor.last_status is not None:
+            return _sane(motor, cfg)
+    if foreign_family:
+        return (f"motor {motor.motor_id} answers in {foreign_family} format; profile "
+                f"{prof.name} expects {prof.family}")
+    return (f"motor {motor.motor_id} did not answer within {cfg.boot_timeout_s * 1000:.0f} ms "
+            f"(profile {prof.name}, reply id 0x{motor.reply_id:X})")
+
+
+def _other_family(motor: AkMotor, frame: CanFrame) -> str:
+    """The protocol family a frame of our motor's suggests, if not ours."""
+    mid, fam = motor.motor_id, motor.profile.family
+    if frame.is_extended and frame.arbitration_id == SERVO_STATUS_BASE | mid and fam != "servo":
+        return "servo"
+    if (not frame.is_extended and frame.data and frame.data[0] == mid
+            and frame.arbitration_id != mid and fam == "servo"):
+        return "MIT"
+    return ""
+
+
+def _sane(motor: AkMotor, cfg: SafetyConfig) -> str | None:
+    st = motor.last_status
+    assert st is not None
+    if st.error_code:
+        return f"motor reports error {st.error_code}: {motor.profile.error_name(st.error_code)}"
+    if not math.isfinite(st.temperature_c) or not -20.0 <= st.temperature_c < cfg.temp_derate_c:
+        return (f"motor temperature {st.temperature_c:.1f} C outside -20 .. "
+                f"{cfg.temp_derate_c:g} C (safety.temp_derate_c)")
+    if not all(math.isfinite(v) for v in (st.position_rad, st.velocity_rad_s, st.current_a)):
+        return "motor status carries non-finite values"
+    if abs(st.current_a) > 0.5:
+        return f"motor reports {st.current_a:+.2f} A while commanded zero"
+    return None
+
+
+__all__ = ["self_test"]

@@ -1,0 +1,162 @@
+"""What ``qdd monitor`` shows of each appliance: the latest values, from decoded messages.
+
+Pure code: :class:`DeviceView` folds :class:`~qdd_appliance.link.station.monitor.Received`
+messages into the latest state, force, setpoint, position, temperature, faults
+and last event of one device, and renders them as a line or as JSON.
+HEARTBEAT gives the state (``custom_mode``), MAV_STATE and the armed flag;
+QDD_PROBE_STATE the values; on a high-latency link QDD_HIGH_LATENCY stands in
+for both (centinewtons and micrometres are converted); QDD_EVENT and
+STATUSTEXT on the events key are the last event.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from ..dialect import qdd as mav2
+from ..frames import TextJoiner, text_of
+from .monitor import Received
+
+_CN_INVALID = -32768
+_UM_INVALID = 65535
+_DEGC_INVALID = -128
+
+
+def state_name(state: int | None) -> str:
+    if state is None:
+        return "?"
+    entry = mav2.enums["QDD_STATE"].get(state)
+    return f"state {state}" if entry is None else entry.name.removeprefix("QDD_STATE_")
+
+
+def fault_names(flags: int) -> list[str]:
+    """The QDD_FAULT_FLAGS set in ``flags``, without the prefix (unknown bits by value)."""
+    names = []
+    for bit in range(32):
+        if flags & (1 << bit):
+            entry = mav2.enums["QDD_FAULT_FLAGS"].get(1 << bit)
+            names.append(str(1 << bit) if entry is None
+                         else entry.name.removeprefix("QDD_FAULT_"))
+    return names
+
+
+def _fmt(value: float, spec: str) -> str:
+    return "    -" if math.isnan(value) else format(value, spec)
+
+
+ENERGISED_STATES = (2, 3, 4)  # QDD_STATE: ARMED, IN_CONTACT, RELEASING
+
+
+@dataclass
+class DeviceView:
+    """The latest of one device; feed it with :meth:`update`."""
+
+    device: str
+    state: int | None = None
+    mav_state: int | None = None
+    armed: bool | None = None
+    setpoint_n: float = math.nan
+    force_n: float = math.nan
+    force_ft_n: float = math.nan
+    position_mm: float = math.nan
+    temperature_c: float = math.nan
+    current_a: float = math.nan
+    loop_rate_hz: float = math.nan
+    fault_flags: int = 0
+    last_event: str = ""
+    last_event_seq: int = 0
+    heartbeats: int = 0
+    samples: int = 0  # QDD_PROBE_STATE or QDD_HIGH_LATENCY
+    last_seen: float = math.nan
+    counts: dict[str, int] = field(default_factory=dict)
+    _texts: TextJoiner = field(default_factory=TextJoiner, repr=False, compare=False)
+
+    @property
+    def complete(self) -> bool:
+        """A heartbeat and a probe state (or a high-latency summary) have been seen."""
+        return self.heartbeats > 0 and self.samples > 0
+
+    def update(self, r: Received) -> None:
+        msg = r.msg
+        self.last_seen = r.t
+        self.counts[r.name] = self.counts.get(r.name, 0) + 1
+        if isinstance(msg, mav2.MAVLink_heartbeat_message) and msg.type != mav2.MAV_TYPE_GCS:
+            self.heartbeats += 1
+            self.state = int(msg.custom_mode)
+            self.mav_state = int(msg.system_status)
+            self.armed = bool(msg.base_mode & mav2.MAV_MODE_FLAG_SAFETY_ARMED)
+        elif isinstance(msg, mav2.MAVLink_qdd_probe_state_message):
+            self._probe(msg)
+        elif isinstance(msg, mav2.MAVLink_qdd_high_latency_message):
+            self._high_latency(msg)
+        elif isinstance(msg, mav2.MAVLink_qdd_event_message):
+            self.last_event_seq = int(msg.seq)
+            self.last_event = f"#{msg.seq} {text_of(msg)}"
+        elif isinstance(msg, mav2.MAVLink_statustext_message) and r.kind == "events":
+            whole = self._texts.add(msg)  # a long one comes in chunks
+            if whole is not None:
+                self.last_event = whole
+
+    def _probe(self, msg: mav2.MAVLink_qdd_probe_state_message) -> None:
+        self.samples += 1
+        self.state = int(msg.state)
+        # energised exactly in ARMED, IN_CONTACT and RELEASING: newer than the last beat
+        self.armed = self.state in ENERGISED_STATES
+        self.setpoint_n, self.force_n = float(msg.force_setpoint), float(msg.force)
+        self.force_ft_n, self.position_mm = float(msg.force_ft), float(msg.position)
+        self.temperature_c, self.current_a = float(msg.temperature), float(msg.current)
+        self.loop_rate_hz, self.fault_flags = float(msg.loop_rate), int(msg.fault_flags)
+
+    def _high_latency(self, msg: mav2.MAVLink_qdd_high_latency_message) -> None:
+        self.samples += 1
+        self.state, self.fault_flags = int(msg.state), int(msg.fault_flags)
+
+        def cn(v: int) -> float:
+            return math.nan if v == _CN_INVALID else v / 100.0
+
+        self.setpoint_n, self.force_n = cn(msg.force_setpoint), cn(msg.force_mean)
+        self.position_mm = math.nan if msg.position == _UM_INVALID else msg.position / 1000.0
+        self.temperature_c = math.nan if msg.temperature == _DEGC_INVALID \
+            else float(msg.temperature)
+
+    def line(self) -> str:
+        armed = "armed" if self.armed else "safe " if self.armed is not None else "?    "
+        faults = ",".join(fault_names(self.fault_flags)) or "-"
+        event = f"  last: {self.last_event}" if self.last_event else ""
+        return (f"{self.device:<12} {state_name(self.state):<10} {armed} "
+                f"F={_fmt(self.force_n, '6.2f')} N (set {_fmt(self.setpoint_n, '5.2f')})  "
+                f"x={_fmt(self.position_mm, '6.2f')} mm  T={_fmt(self.temperature_c, '5.1f')} C"
+                f"  faults={faults}{event}")
+
+    def as_json(self) -> dict[str, object]:
+        def num(v: float) -> float | None:
+            return None if math.isnan(v) else round(v, 4)
+
+        return {
+            "device": self.device, "state": state_name(self.state), "state_value": self.state,
+            "mav_state": self.mav_state, "armed": self.armed,
+            "force_n": num(self.force_n), "force_ft_n": num(self.force_ft_n),
+            "setpoint_n": num(self.setpoint_n), "position_mm": num(self.position_mm),
+            "temperature_c": num(self.temperature_c), "current_a": num(self.current_a),
+            "loop_rate_hz": num(self.loop_rate_hz), "fault_flags": self.fault_flags,
+            "faults": fault_names(self.fault_flags), "last_event": self.last_event,
+            "last_event_seq": self.last_event_seq, "messages": dict(sorted(self.counts.items())),
+        }
+
+
+class Views:
+    """One :class:`DeviceView` per device seen."""
+
+    def __init__(self) -> None:
+        self.devices: dict[str, DeviceView] = {}
+
+    def update(self, r: Received) -> DeviceView:
+        view = self.devices.get(r.device)
+        if view is None:
+            view = self.devices[r.device] = DeviceView(r.device)
+        view.update(r)
+        return view
+
+
+__all__ = ["DeviceView", "Views", "fault_names", "state_name"]
