@@ -19,8 +19,8 @@ import can
 from qdd_appliance.clock import LockstepClock
 from qdd_appliance.hardware.bus import BusConfig, open_bus, recv_frame
 from qdd_appliance.hardware.driver import AkMotor
+from qdd_appliance.hardware.forcesample import ForceSample
 from qdd_appliance.plant.faults import FaultHooks
-from qdd_appliance.plant.ft300 import ForceSample
 from qdd_appliance.plant.params import PlantParams
 from qdd_appliance.plant.sim import VirtualPlant
 from qdd_appliance.protocol import CanFrame, MotorStatus

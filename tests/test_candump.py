@@ -5,9 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import can
+import pytest
 from click.testing import CliRunner
 
 from qdd_appliance import protocol
+from qdd_appliance.app.exitcodes import EXIT_CONFIG
 from qdd_appliance.cli.main import main
 from qdd_appliance.hardware.bus import to_message
 from qdd_appliance.hardware.candump import DumpPrinter, describe
@@ -87,3 +89,19 @@ def test_can_dump_decodes_a_log_file(tmp_path: Path) -> None:
     assert "cmd     m104 CURRENT +0.5000 A" in lines[0]
     assert "status  m104" in lines[1]
     assert lines[2].rstrip().endswith("raw")
+
+
+@pytest.mark.parametrize(("name", "content", "says"), [
+    ("garbage.blf", bytes(range(256)) * 2, "not a readable CAN log"),
+    ("short.blf", b"LOGG", "not a readable CAN log"),
+    ("empty.asc", b"", "no CAN frames"),
+    ("text.asc", b"hello\nnot a log\n", "no CAN frames"),
+])
+def test_can_dump_refuses_a_file_that_is_not_a_can_log(tmp_path: Path, name: str,
+                                                      content: bytes, says: str) -> None:
+    log = tmp_path / name
+    log.write_bytes(content)
+    result = CliRunner().invoke(main, ["can", "dump", "--file", str(log)], env={})
+    assert result.exit_code == EXIT_CONFIG, result.output  # a usage error, not FAULT (1)
+    assert says in result.stderr and "Traceback" not in result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit)

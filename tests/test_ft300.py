@@ -18,6 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from qdd_appliance.errors import ConfigError, EncodeError, QddError
+from qdd_appliance.hardware.forcesample import ForceSample
 from qdd_appliance.hardware.ft300 import (
     FRAME_LEN,
     FRAME_TIME_S,
@@ -31,7 +32,6 @@ from qdd_appliance.hardware.ft300 import (
     encode_stream_frame,
     open_ft300,
 )
-from qdd_appliance.plant.ft300 import ForceSample
 from qdd_appliance.plant.ft300_emulator import START_REPLY, EmulatorError, Ft300Emulator
 
 START_BYTES = bytes([0x09, 0x10, 0x01, 0x9A, 0x00, 0x01, 0x02, 0x02, 0x00, 0xCD, 0xCA])

@@ -23,7 +23,7 @@ from qdd_appliance.config.app import load_config
 from qdd_appliance.errors import BusError
 from qdd_appliance.hardware.bus import recv_frame, send_frame
 from qdd_appliance.hardware.driver import AkMotor
-from qdd_appliance.plant.ft300 import ForceSample
+from qdd_appliance.hardware.forcesample import ForceSample
 from qdd_appliance.plant.ipcbus import FRAME, IpcBus, decode, socket_pair
 from qdd_appliance.plant.ipcforce import ForceSender, IpcForceSource
 from qdd_appliance.plant.process import PlantProcess
@@ -43,7 +43,7 @@ import socket, struct, sys, time
 import can
 from qdd_appliance.plant.ipcbus import IpcBus
 from qdd_appliance.plant.ipcforce import ForceSender
-from qdd_appliance.plant.ft300 import ForceSample
+from qdd_appliance.hardware.forcesample import ForceSample
 sock = socket.socket(fileno=int(sys.argv[1]))
 mode, arg = sys.argv[2], float(sys.argv[3])
 if mode == "force":

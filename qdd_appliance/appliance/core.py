@@ -42,8 +42,7 @@ from ..estimation.kalman import Estimate, ForceEstimator
 from ..estimation.model import NominalModel
 from ..estimation.twin import SensorlessTwin, twin_every
 from ..hardware.driver import AkMotor
-from ..hardware.selftest import self_test
-from ..plant.ft300 import ForceSample
+from ..hardware.forcesample import ForceSample
 from ..protocol import make_set_origin
 from ..queues import drain
 from ..safety.faults import Fault, Trip
@@ -53,6 +52,7 @@ from ..safety.machine import SafetyMachine, Verdict
 from ..safety.states import ENERGISED, State
 from .loop import DeadlineScheduler, LoopStats
 from .ratechoice import PathTimer, RateChoice, choose_rate, time_control_path
+from .selftest import self_test
 from .wiring import (
     build_controller,
     build_estimator,

@@ -22,9 +22,9 @@ from ..clock import LockstepClock
 from ..config.app import AppConfig
 from ..hardware.bus import BusConfig, open_bus
 from ..hardware.driver import AkMotor
+from ..hardware.forcesample import ForceSample
 from ..plant.arm import ArmRig
 from ..plant.disturbance import BackScan, Breathing, Disturbance, NoMotion, Sudden
-from ..plant.ft300 import ForceSample
 from ..plant.params import PlantParams
 from ..plant.sim import VirtualPlant
 from ..plant.tissue import Tissue

@@ -11,6 +11,7 @@ from ..app.exitcodes import EXIT_TRIPPED
 from ..config.app import AppConfig
 from ..plant.tissue import TISSUES
 from ..protocol.profiles import FirmwareProfile
+from .common import load, stop_on_signals
 
 #: the force bench's scenarios (bench.force.SCENARIOS: kept here so that --help loads no
 #: bench; tests/test_bench.py checks that the two agree)
@@ -20,7 +21,6 @@ TISSUE_CHOICES = tuple(TISSUES)
 
 def _load(config_path: str) -> tuple[AppConfig, FirmwareProfile]:
     """The CLI's one loader (layered config, every problem named, exit 2)."""
-    from .main import _load as load  # cli registers this group, so it is already imported
 
     return load(config_path, ())
 
@@ -105,8 +105,6 @@ def bench_loop(config_path: str, sets: tuple[str, ...], as_json: bool, seconds: 
 
     Ctrl-C ends the run early (fade-out, zero current) and still reports."""
     from ..bench.loop import run_loop_bench
-    from .main import _load as load
-    from .main import _stop_on_signals
 
     if plant_mode == "thread" and plant_rt:
         raise click.UsageError("--plant-rt needs --plant process")
@@ -116,7 +114,7 @@ def bench_loop(config_path: str, sets: tuple[str, ...], as_json: bool, seconds: 
     sys.setswitchinterval(0.0005)  # let the loop thread win the GIL within half a period
     result = run_loop_bench(cfg, profile, seconds=seconds, realtime=rt,
                             plant="thread" if plant_mode == "thread" else "process", pin=pin,
-                            plant_realtime=plant_rt, stop=_stop_on_signals())
+                            plant_realtime=plant_rt, stop=stop_on_signals())
     if sets:
         result["overrides"] = list(sets)
     if as_json:

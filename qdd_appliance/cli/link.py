@@ -162,8 +162,8 @@ def monitor(devices: tuple[str, ...], once: bool, as_json: bool, wait: float, pa
 
     Live, the monitor is an operator station: it declares its presence and sends
     each device it sees a 1 Hz heartbeat, which the appliance's link-loss policy
-    watches (so closing the last monitor is losing the link). ``--once`` and
-    ``--passive`` only watch.
+    watches (so closing the last monitor is losing the link). --once and
+    --passive only watch.
     """
     opts = _options(kw)
     passive = passive or once
@@ -315,8 +315,8 @@ def cmd(device: str, action: str, value: str | None, expiry: float, retries: int
 @_link_options
 def param(device: str, action: str, name: str | None, value: float | None, timeout: float,
           retries: int, as_json: bool, **kw: Any) -> None:
-    """The appliance's parameters (MAVLink parameter protocol): ``list``, ``get NAME``,
-    ``set NAME VALUE`` (exit 4 with the appliance's reason if it refuses, or if it has
+    """The appliance's parameters (MAVLink parameter protocol): list, get NAME,
+    set NAME VALUE (exit 4 with the appliance's reason if it refuses, or if it has
     no parameter NAME)."""
     wants = {"list": (False, False), "get": (True, False), "set": (True, True)}[action]
     if (name is not None, value is not None) != wants:

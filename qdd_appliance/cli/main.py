@@ -8,75 +8,42 @@ between the two. The logic lives in the modules each command calls.
 from __future__ import annotations
 
 import functools
+import importlib
 import json
-import signal
+import struct
 import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
 from contextlib import ExitStack
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NoReturn
+from typing import TYPE_CHECKING, Any
 
 import can
 import click
+from can.io.blf import BLFParseError
 
 from .. import __version__
-from ..app.exitcodes import EXIT_CONFIG, exit_code
-from ..config.app import AppConfig, collect_config, with_persisted
+from ..app.exitcodes import EXIT_CONFIG
+from ..config.app import AppConfig, collect_config
 from ..config.layered import Override
 from ..errors import ConfigError, QddError
 from ..hardware.candump import DumpPrinter, dump_bus
-from ..protocol.profiles import FirmwareProfile, available_profiles, load_profile
+from ..protocol.profiles import available_profiles, load_profile
+from .common import (
+    EXIT_CODES_HELP,
+    config_options,
+    fail,
+    load,
+    say,
+    stop_on_signals,
+)
 
 if TYPE_CHECKING:  # the appliance (numpy, scipy) loads only for the commands that run it:
     # `qdd safe-stop`, systemd's ExecStopPost after a crash, must put out its zero fast
     from ..app.heartbeat import Heartbeat
     from ..app.runner import RunResult
     from ..appliance.core import Snapshot
-
-DEFAULT_CONFIG = "configs/sim.toml"
-EXIT_CODES_HELP = ("Exit codes: 0 ok, 1 FAULT (an interlock, a failed self-test, an "
-                   "emergency stop), 2 configuration or usage error, 3 bus error (CAN bus or "
-                   "FT300 serial port). qdd cmd and qdd param: see their own help.")
-
-
-def _fail(exc: QddError, code: int | None = None) -> NoReturn:
-    click.echo(f"error: {exc}", err=True)
-    sys.exit(exit_code(exc) if code is None else code)
-
-
-def _say(text: str) -> None:
-    click.echo(text, err=True)
-
-
-def _config_options(f: Any) -> Any:
-    """The shared option group: ``--config`` and the repeatable ``--set``."""
-    f = click.option("--set", "sets", multiple=True, metavar="SECTION.KEY=VALUE",
-                     help="Override one config value (repeatable); wins over QDD_* "
-                          "environment variables, which win over the file.")(f)
-    return click.option("--config", "-c", "config_path", default=DEFAULT_CONFIG,
-                        show_default=True, type=click.Path(dir_okay=False),
-                        help="Appliance configuration (TOML).")(f)
-
-
-def _load(config_path: str, sets: Sequence[str], extra: Sequence[Override] = ()
-          ) -> tuple[AppConfig, FirmwareProfile]:
-    """The layered configuration and its firmware profile, or exit 2 naming every problem."""
-    try:
-        cfg = with_persisted(config_path, overrides=[*sets, *extra], say=_say)
-        return cfg, load_profile(cfg.motor.profile)
-    except QddError as exc:
-        _fail(exc)
-
-
-def _stop_on_signals() -> threading.Event:
-    """Ctrl-C and systemd's SIGTERM set the event: every run ends at zero current."""
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    return stop
-
 
 class _StatusLine:
     """The live status line on stderr: redrawn on a terminal, once a second otherwise."""
@@ -109,14 +76,42 @@ def _heartbeat() -> Heartbeat:
     try:
         return Heartbeat(Notifier.from_env())
     except NotifyError as exc:
-        _fail(exc, EXIT_CONFIG)
+        fail(exc, EXIT_CONFIG)
 
 
 def _force_override(force_n: float | None) -> list[Override]:
     return [] if force_n is None else [Override("control.force_n", repr(force_n), "--force")]
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]}, epilog=EXIT_CODES_HELP)
+#: Commands in their own modules, imported only when named (``qdd bench ...``) or listed
+#: (``qdd --help``): the link commands load zenoh and the MAVLink dialect, the benches
+#: the appliance; ``qdd safe-stop`` and ``qdd status`` must not wait for either.
+LAZY_COMMANDS = {
+    "bench": "qdd_appliance.cli.bench:bench",
+    "monitor": "qdd_appliance.cli.link:monitor",
+    "cmd": "qdd_appliance.cli.link:cmd",
+    "param": "qdd_appliance.cli.link:param",
+    "bridge": "qdd_appliance.cli.link:bridge",
+}
+
+
+class LazyGroup(click.Group):
+    """A click group whose :data:`LAZY_COMMANDS` are imported on first use."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted({*super().list_commands(ctx), *LAZY_COMMANDS})
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name in LAZY_COMMANDS and cmd_name not in self.commands:
+            module, _, attr = LAZY_COMMANDS[cmd_name].partition(":")
+            command = getattr(importlib.import_module(module), attr)
+            assert isinstance(command, click.Command)
+            self.add_command(command, cmd_name)
+        return super().get_command(ctx, cmd_name)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]},
+             epilog=EXIT_CODES_HELP)
 @click.version_option(__version__, prog_name="qdd")
 def main() -> None:
     """qdd-appliance: force control for a compliant QDD ultrasound end-effector."""
@@ -136,7 +131,7 @@ def _run_options(f: Any) -> Any:
 
 
 @main.command(epilog=EXIT_CODES_HELP)
-@_config_options
+@config_options
 @_run_options
 @click.option("--can-log", type=click.Path(dir_okay=False),
               help="Record all CAN traffic (.asc, .blf, .log, .csv: python-can formats).")
@@ -150,23 +145,23 @@ def run(config_path: str, sets: tuple[str, ...], force_n: float | None,
     """
     from ..app.runner import EventLog, RunOptions, make_logger, run_session
 
-    cfg, profile = _load(config_path, sets, _force_override(force_n))
+    cfg, profile = load(config_path, sets, _force_override(force_n))
     heartbeat = _heartbeat()
     try:
         taps = [make_logger(Path(can_log))] if can_log else []
     except QddError as exc:
-        _fail(exc)
-    stop = _stop_on_signals()
+        fail(exc)
+    stop = stop_on_signals()
     result = run_session(cfg, profile, RunOptions(duration, lockstep), stop,
-                         observers=[heartbeat, EventLog(_say)], taps=taps,
-                         show=None if quiet else _StatusLine(), say=_say)
+                         observers=[heartbeat, EventLog(say)], taps=taps,
+                         show=None if quiet else _StatusLine(), say=say)
     heartbeat.stopping(result.reason)
     _report_end(result)
     sys.exit(result.code)
 
 
 @main.command(epilog=EXIT_CODES_HELP)
-@_config_options
+@config_options
 @_run_options
 @click.option("--can-format", type=click.Choice(["asc", "blf"]), default="asc",
               show_default=True, help="python-can log format of the CAN traffic.")
@@ -191,7 +186,7 @@ def record(config_path: str, sets: tuple[str, ...], force_n: float | None,
     )
     from ..app.runner import RunOptions, make_logger, run_session
 
-    cfg, profile = _load(config_path, sets, _force_override(force_n))
+    cfg, profile = load(config_path, sets, _force_override(force_n))
     out = Path(out_dir)
     heartbeat = _heartbeat()
     try:
@@ -200,13 +195,13 @@ def record(config_path: str, sets: tuple[str, ...], force_n: float | None,
         recorder = StateRecorder(out / STATE_FILE, chunk=1000 if lockstep else None)
         logger = make_logger(out / can_log_name(can_format))
     except QddError as exc:
-        _fail(exc)
-    stop = _stop_on_signals()
+        fail(exc)
+    stop = stop_on_signals()
     started = time.time()
     try:
         result = run_session(cfg, profile, RunOptions(duration, lockstep), stop,
                              observers=[recorder, heartbeat], taps=[logger],
-                             show=None if quiet else _StatusLine(), say=_say)
+                             show=None if quiet else _StatusLine(), say=say)
     finally:
         recorder.close()
     heartbeat.stopping(result.reason)
@@ -239,7 +234,7 @@ def plot(recording_dir: str, out: str | None) -> None:
     try:
         written = plot_recording(rec, Path(out) if out else rec / "plot.png")
     except QddError as exc:
-        _fail(exc)
+        fail(exc)
     click.echo(str(written))
 
 
@@ -247,7 +242,7 @@ def plot(recording_dir: str, out: str | None) -> None:
 
 
 @main.command(epilog=EXIT_CODES_HELP)
-@_config_options
+@config_options
 @click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
 def status(config_path: str, sets: tuple[str, ...], as_json: bool) -> None:
     """Read the motor's status once: position, speed, current, temperature, error code.
@@ -257,11 +252,11 @@ def status(config_path: str, sets: tuple[str, ...], as_json: bool) -> None:
     """
     from ..app.motorstatus import status_from_config
 
-    cfg, profile = _load(config_path, sets)
+    cfg, profile = load(config_path, sets)
     try:
         st, queried = status_from_config(cfg, profile)
     except QddError as exc:
-        _fail(exc)
+        fail(exc)
     r = cfg.geometry.pulley_radius_m
     fields = {
         "motor_id": st.motor_id, "position_rad": st.position_rad,
@@ -289,7 +284,7 @@ def status(config_path: str, sets: tuple[str, ...], as_json: bool) -> None:
 
 @main.command("safe-stop", epilog=f"{EXIT_CODES_HELP} 7 (safe-stop): the zero frames went "
               "out, but no status from the motor confirmed zero current.")
-@_config_options
+@config_options
 @click.option("--frames", type=click.IntRange(1, 100), default=3, show_default=True,
               help="Zero-current frames to send, 10 ms apart.")
 @click.option("--confirm", "confirm_s", type=click.FloatRange(0.01, 10.0), default=0.5,
@@ -303,7 +298,7 @@ def safe_stop_cmd(config_path: str, sets: tuple[str, ...], frames: int,
     reported and does not stop the motor from being stopped. Exit 0 when the motor's
     status confirmed zero current after the frames, 7 when the frames went out but no
     status confirmed it (no answer, or current still flowing), 3 when the bus cannot be
-    used. With a sim config a virtual plant runs in this process, as for ``qdd status``.
+    used. With a sim config a virtual plant runs in this process, as for qdd status.
     """
     from contextlib import nullcontext
 
@@ -313,7 +308,7 @@ def safe_stop_cmd(config_path: str, sets: tuple[str, ...], frames: int,
     try:
         cfg, problems = collect_config(config_path, overrides=sets)
     except QddError as exc:
-        _fail(exc)
+        fail(exc)
     blocking = [p for p in problems if p.key.split(".")[0] in ("", "bus", "motor")]
     for p in problems:
         click.echo(f"{'error' if p in blocking else 'warning (ignored)'}: {p}", err=True)
@@ -330,7 +325,7 @@ def safe_stop_cmd(config_path: str, sets: tuple[str, ...], frames: int,
             res = safe_stop_confirmed(cfg.bus, profile, cfg.motor.motor_id, frames=frames,
                                       interval_s=INTERVAL_S, confirm_s=confirm_s)
     except QddError as exc:
-        _fail(exc)
+        fail(exc)
     click.echo(f"safe-stop: {res.sent}/{frames} zero-current frames sent to motor "
                f"{cfg.motor.motor_id} on {cfg.bus.interface}:{cfg.bus.channel}"
                + (f" (and {res.queries} more, asking for its status)" if res.queries else ""))
@@ -347,7 +342,7 @@ def can_group() -> None:
 
 
 @can_group.command("dump", epilog=EXIT_CODES_HELP)
-@_config_options
+@config_options
 @click.option("--duration", type=click.FloatRange(min=0.0, min_open=True),
               help="Stop after this many seconds [default: until Ctrl-C].")
 @click.option("--count", "-n", type=click.IntRange(min=1), help="Stop after N frames.")
@@ -365,35 +360,48 @@ def can_dump(config_path: str, sets: tuple[str, ...], duration: float | None,
     """
     from ..app.runner import RunOptions, open_on, run_session
 
-    cfg, profile = _load(config_path, sets)
-    stop = _stop_on_signals()
+    cfg, profile = load(config_path, sets)
+    stop = stop_on_signals()
     printer = DumpPrinter(profile, click.echo, limit=count, on_limit=stop.set)
     if log_file:
         _dump_file(Path(log_file), printer, stop)
         return
     if cfg.sim.enabled:
-        _say(f"can dump: {cfg.bus.interface}:{cfg.bus.channel} is in-process only; "
+        say(f"can dump: {cfg.bus.interface}:{cfg.bus.channel} is in-process only; "
              f"running the appliance on the virtual plant for traffic")
         result = run_session(cfg, profile, RunOptions(duration, lockstep), stop,
-                             taps=[printer], say=_say)
-        _say(f"{printer.count} frames; {result.reason}")
+                             taps=[printer], say=say)
+        say(f"{printer.count} frames; {result.reason}")
         sys.exit(result.code)
     with ExitStack() as stack:
         try:
             dump_bus(open_on(stack, cfg), printer, stop, duration)
         except QddError as exc:
-            _fail(exc)
-    _say(f"{printer.count} frames")
+            fail(exc)
+    say(f"{printer.count} frames")
 
 
 def _dump_file(path: Path, printer: DumpPrinter, stop: threading.Event) -> None:
+    """Every frame of a CAN log; a file that is not one (unreadable, garbage, empty, or
+    text with no frame lines) exits 2 with the reason, never a traceback or a silent 0."""
+    frames = 0
     try:
-        for msg in can.LogReader(str(path)):
-            if stop.is_set():
+        reader = iter(can.LogReader(str(path)))
+        while not stop.is_set():
+            try:
+                msg = next(reader)
+            except StopIteration:
                 break
+            frames += 1
             printer.on_message_received(msg)
-    except (ValueError, OSError, can.CanError) as exc:
-        _fail(ConfigError(f"cannot read CAN log: {exc}", source=str(path)))
+    except (ValueError, OSError, can.CanError, BLFParseError, struct.error) as exc:
+        detail = str(exc) or type(exc).__name__  # what the readers raise on garbage
+        fail(ConfigError(f"not a readable CAN log ({path.suffix or 'no suffix'}): {detail}",
+                         source=str(path)))
+    if frames == 0:
+        fail(ConfigError(f"no CAN frames in the file: empty, or not a {path.suffix or ''} "
+                         "CAN log (qdd record and qdd run --can-log write .asc or .blf)",
+                         source=str(path)))
 
 
 # --- configuration, profiles, plant ----------------------------------------------------
@@ -445,17 +453,17 @@ def plant() -> None:
 
 
 @plant.command("characterize")
-@_config_options
+@config_options
 @click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
 def plant_characterize(config_path: str, sets: tuple[str, ...], as_json: bool) -> None:
     """Measure backdrive force, static force per amp and belt-mode frequency."""
     from ..calibration.characterize import characterize
 
-    cfg, profile = _load(config_path, sets)
+    cfg, profile = load(config_path, sets)
     try:
         result = characterize(cfg, profile)
     except QddError as exc:
-        _fail(exc)
+        fail(exc)
     if as_json:
         click.echo(json.dumps(result, indent=2))
     else:
@@ -469,7 +477,7 @@ def calibrate() -> None:
 
 
 @calibrate.command("friction", epilog=EXIT_CODES_HELP)
-@_config_options
+@config_options
 @click.option("--probe-free", is_flag=True,
               help="Confirm that nothing touches the probe (no patient, phantom or hand): "
                    "the sweep moves it along its travel. Required.")
@@ -503,7 +511,7 @@ def calibrate_friction(config_path: str, sets: tuple[str, ...], probe_free: bool
 
 
 @calibrate.command("force-per-amp", epilog=EXIT_CODES_HELP)
-@_config_options
+@config_options
 @click.option("--probe-blocked", is_flag=True,
               help="Confirm that the probe rests on a rigid stop (a block on the bench, "
                    "never a person) with the FT300 reading it. Required.")
@@ -542,15 +550,15 @@ def calibrate_force_per_amp(config_path: str, sets: tuple[str, ...], probe_block
 def _calibration(run: Callable[..., dict[str, Any]], config_path: str, sets: Sequence[str]
                  ) -> tuple[AppConfig, dict[str, Any]]:
     """Load, run with Ctrl-C and SIGTERM as its stop, or exit with the error's code."""
-    cfg, profile = _load(config_path, sets)
-    stop = _stop_on_signals()
+    cfg, profile = load(config_path, sets)
+    stop = stop_on_signals()
     where = "an in-process virtual plant" if cfg.sim.enabled else (
         f"{cfg.bus.interface}:{cfg.bus.channel}")
-    _say(f"calibrating motor {cfg.motor.motor_id} on {where}; Ctrl-C stops it at zero current")
+    say(f"calibrating motor {cfg.motor.motor_id} on {where}; Ctrl-C stops it at zero current")
     try:
         return cfg, run(cfg, profile, stop=stop.is_set)
     except QddError as exc:
-        _fail(exc)
+        fail(exc)
 
 
 def _print_result(result: dict[str, Any], as_json: bool) -> bool:
@@ -562,18 +570,6 @@ def _print_result(result: dict[str, Any], as_json: bool) -> bool:
         click.echo(f"{k:<36} {v}")
     return False
 
-
-try:  # the benchmark commands live in their own module
-    from .bench import bench as _bench
-except ModuleNotFoundError as exc:
-    if exc.name != f"{__package__}.cli_bench":
-        raise  # cli_bench is there, but something it imports is missing: say so
-else:
-    main.add_command(_bench)
-
-from .link import register as register_link_commands  # noqa: E402 (after main exists)
-
-register_link_commands(main)
 
 if __name__ == "__main__":
     main()

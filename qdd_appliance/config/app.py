@@ -20,14 +20,13 @@ from typing import Any, TypeVar
 from ..control.dither import MIN_SAMPLES_PER_PERIOD
 from ..errors import ConfigError
 from ..hardware.bus import ALLOWED_INTERFACES, BusConfig
-from ..link.service_config import LinkServiceConfig
-from ..link.session import LinkConfig
 from ..plant.disturbance import MOTIONS
 from ..plant.params import PlantParams, parse_plant_params
 from ..plant.tissue import TISSUES, with_tissue
 from ..protocol.profiles import load_profile
 from ..safety.limits import FORCE_LIMIT_CEILING_N, SafetyConfig, parse_safety
 from .layered import LayeredTable, Override, Problems, apply_overrides, env_overrides, set_overrides
+from .link import LinkConfig, LinkServiceConfig
 from .tomlread import Table, load_toml
 
 
@@ -195,7 +194,7 @@ def with_persisted(path: str | Path, *, env: Mapping[str, str] | None = None,
     store_path = cfg.link.service.params_path
     if not store_path:
         return cfg
-    from ..link.params import ParamStore  # the link's store; config reads only its pairs
+    from .persisted import ParamStore
 
     store = ParamStore(store_path)
     pairs = store.load()

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from typing import Literal, Protocol
 
 from ..errors import ConfigError, EncodeError, QddError
-from ..plant.ft300 import ForceSample
+from .forcesample import ForceSample
 
 BAUDRATE = 19200
 SLAVE_ID = 9

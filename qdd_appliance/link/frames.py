@@ -45,6 +45,7 @@ import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 
+from ..config.link import DEFAULT_MAX_AGE_S, SigningConfig, device_key
 from ..errors import FrameError, SignatureError
 from .dialect import qdd as mav2
 
@@ -54,8 +55,6 @@ Message = mav2.MAVLink_message
 SIGNING_EPOCH_UNIX = 1_420_070_400
 #: Signing timestamps count 10 us.
 SIGNING_TICKS_PER_S = 100_000
-#: Frames signed longer ago than this (against our clock) are refused.
-DEFAULT_MAX_AGE_S = 60.0
 
 STATUSTEXT_LEN = 50
 EVENT_TEXT_LEN = 50
@@ -95,46 +94,6 @@ def boot_us(t_s: float) -> int:
 
 
 # -- signing and counters -------------------------------------------------------------------
-
-_DEVICE_KEY_LABEL = b"qdd-appliance link device key v1\x00"
-
-
-def device_key(secret: bytes, device: str, system_id: int) -> bytes:
-    """The signing key of one device: SHA-256 over a label, the shared ``secret``, the
-    device name (``link.device``) and the appliance's MAVLink system id. Operators
-    derive it from the same three; a frame signed for ``bed-2`` fails at ``qdd``."""
-    if not 1 <= system_id <= 255:
-        raise SignatureError(f"system id {system_id} is not in 1..255")
-    return hashlib.sha256(_DEVICE_KEY_LABEL + secret + device.encode("utf-8") + b"\x00"
-                          + bytes((system_id,))).digest()
-
-
-@dataclass(frozen=True, slots=True)
-class SigningConfig:
-    """A MAVLink 2 signing key, the link id we sign with, and the age limit for frames."""
-
-    secret_key: bytes
-    link_id: int = 0
-    max_age_s: float = DEFAULT_MAX_AGE_S
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.secret_key, bytes) or len(self.secret_key) != 32:
-            raise SignatureError("the MAVLink signing key must be exactly 32 bytes")
-        if not 0 <= self.link_id <= 255:
-            raise SignatureError(f"signing link id {self.link_id} is not in 0..255")
-        # pymavlink's own check (run after ours) refuses new streams older than 60 s
-        if not (math.isfinite(self.max_age_s) and 0 < self.max_age_s <= DEFAULT_MAX_AGE_S):
-            raise SignatureError(f"signing max_age_s {self.max_age_s} is not in (0, 60]")
-
-    def __repr__(self) -> str:  # never print the key
-        return f"SigningConfig(secret_key=<32 bytes>, link_id={self.link_id}, " \
-               f"max_age_s={self.max_age_s})"
-
-    def for_device(self, device: str, system_id: int) -> SigningConfig:
-        """The same settings with the device's own key (:func:`device_key`)."""
-        return SigningConfig(device_key(self.secret_key, device, system_id),
-                             link_id=self.link_id, max_age_s=self.max_age_s)
-
 
 @dataclass(slots=True)
 class LinkCounters:

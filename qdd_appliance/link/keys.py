@@ -22,37 +22,19 @@ Monitors subscribe to :func:`telemetry_monitor` (``qdd/*/telemetry/**``).
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from typing import Literal
 
-from ..errors import ConfigError
+from ..config.link import KEY_CHUNK, OPERATOR_SUBTREE
+from ..config.link import validate_chunk as validate_chunk
+from ..config.link import validate_device as validate_device
 
 ROOT = "qdd"
-OPERATOR_SUBTREE = "operator"
 MAVLINK_ENCODING = "application/x-mavlink2"
 
 KeyKind = Literal["telemetry", "events", "cmd", "ack", "presence"]
 
-_CHUNK = re.compile(r"[A-Za-z0-9_-]+")
 _SINGLE: tuple[KeyKind, ...] = ("events", "cmd", "ack", "presence")
-
-
-def validate_chunk(name: str, *, key: str) -> str:
-    """Return ``name`` if it is one safe key chunk; else ConfigError naming ``key``."""
-    if not isinstance(name, str) or not _CHUNK.fullmatch(name):
-        raise ConfigError(
-            f"{name!r} is not a valid name: use one or more of A-Z a-z 0-9 _ - "
-            "(no '/', '*', '$', spaces or empty names)", key=key)
-    return name
-
-
-def validate_device(name: str) -> str:
-    """Return a valid device name; ConfigError naming ``link.device`` otherwise."""
-    validate_chunk(name, key="link.device")
-    if name == OPERATOR_SUBTREE:
-        raise ConfigError(f"{name!r} is reserved for operator keys", key="link.device")
-    return name
 
 
 @dataclass(frozen=True)
@@ -122,9 +104,9 @@ def key_kind(key: str) -> KeyKind | None:
     parts = key.split("/")
     if len(parts) < 3 or parts[0] != ROOT or parts[1] == OPERATOR_SUBTREE:
         return None
-    if not _CHUNK.fullmatch(parts[1]):
+    if not KEY_CHUNK.fullmatch(parts[1]):
         return None
-    if len(parts) == 4 and parts[2] == "telemetry" and _CHUNK.fullmatch(parts[3]):
+    if len(parts) == 4 and parts[2] == "telemetry" and KEY_CHUNK.fullmatch(parts[3]):
         return "telemetry"
     if len(parts) == 3:
         for kind in _SINGLE:

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .atomicfile import temporaries, write_atomically
+from ..config.atomicfile import temporaries, write_atomically
 from .commands import Ack, CommandKey
 
 VERSION = 1

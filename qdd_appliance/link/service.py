@@ -63,15 +63,17 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from types import TracebackType
-from typing import TYPE_CHECKING, Protocol
+from typing import Protocol
 
 import zenoh
 
+from ..config.link import LinkServiceConfig
 from ..errors import FrameError, LinkError, QddError
 from ..queues import drain
 from ..safety.machine import Verdict
 from ..safety.states import Event, State
 from . import telemetry
+from .attached import AttachedAppliance
 from .commands import Ack, CommandGate, GateCounters, Step
 from .dialect import qdd as mav2
 from .frames import LinkCounters, MavCodec, Message, heartbeat, statustext_chunks
@@ -86,11 +88,7 @@ from .params import (
     addressed_to,
 )
 from .replay import ReplayStateError, ReplayStore
-from .service_config import LinkServiceConfig
 from .session import LinkConfig, open_session
-
-if TYPE_CHECKING:
-    from ..appliance.core import Appliance
 
 SERVICE_PERIOD_S = 0.01  # the service thread runs at least this often
 WATCH_PERIOD_S = 0.01  # the link watch looks at presence and heartbeats this often
@@ -186,7 +184,7 @@ class LinkService:
         self._replay_saved = -math.inf
         self.codec = MavCodec(cfg.system_id, cfg.component_id)  # replaced in start()
         self.table: ParamTable | None = None
-        self._app: Appliance | None = None
+        self._app: AttachedAppliance | None = None
         self._t0 = 0.0
         self._session: zenoh.Session | None = None
         self._outbox: Outbox | None = None
@@ -266,7 +264,7 @@ class LinkService:
             self.close()
             raise
 
-    def attach(self, app: Appliance) -> None:
+    def attach(self, app: AttachedAppliance) -> None:
         """Serve ``app``: its parameters, its events, its verdicts; starts the service."""
         if self._app is not None:
             raise LinkError("the link service is already attached to an appliance")

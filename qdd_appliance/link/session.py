@@ -68,18 +68,15 @@ from __future__ import annotations
 
 import contextlib
 import json
-import re
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, Protocol
+from typing import Protocol
 
 import zenoh
 
+from ..config.link import LinkConfig as LinkConfig  # the settings, kept with the config
+from ..config.link import Mode as Mode
+from ..config.link import Profile as Profile
 from ..errors import ConfigError, LinkError
-from .keys import validate_device
-
-Mode = Literal["peer", "client"]
-Profile = Literal["normal", "high-latency"]
 
 #: zenoh config keys and values (ms) of the ``high-latency`` profile.
 HIGH_LATENCY: dict[str, int] = {
@@ -90,85 +87,8 @@ HIGH_LATENCY: dict[str, int] = {
     "routing/interests/timeout": 60000,
 }
 
-_ENDPOINT = re.compile(r"[a-z][a-z0-9]*/\S+")
-_PATHS = ("tls_root_ca", "tls_cert", "tls_key", "auth_dictionary_file", "access_control_file")
-
-
 class LinkSessionError(LinkError):
     """The zenoh session could not be opened."""
-
-
-@dataclass(frozen=True)
-class LinkConfig:
-    """The ``[link]`` settings; validated on construction (ConfigError names the key)."""
-
-    enabled: bool = False
-    device: str = "qdd"
-    mode: Mode = "peer"
-    listen: tuple[str, ...] = ()
-    connect: tuple[str, ...] = ()
-    profile: Profile = "normal"
-    tls_root_ca: str | None = None
-    tls_cert: str | None = None
-    tls_key: str | None = None
-    tls_mtls: bool = False
-    #: the listener's certificate must name the host dialled (zenoh's default).
-    tls_verify_name: bool = True
-    user: str | None = None
-    password: str | None = None
-    #: ``user:password`` lines; the users a listener admits.
-    auth_dictionary_file: str | None = None
-    #: zenoh's ``access_control`` value (JSON5), e.g. ``configs/link-acl.json5``.
-    access_control_file: str | None = None
-    #: zenoh timestamps on samples; the events history cache needs them.
-    timestamping: bool = True
-
-    def __post_init__(self) -> None:
-        validate_device(self.device)
-        if self.mode not in ("peer", "client"):
-            raise ConfigError(f"mode must be 'peer' or 'client', not {self.mode!r}",
-                              key="link.mode")
-        if self.profile not in ("normal", "high-latency"):
-            raise ConfigError(
-                f"profile must be 'normal' or 'high-latency', not {self.profile!r}",
-                key="link.profile")
-        for field in ("listen", "connect"):
-            for ep in getattr(self, field):
-                if not isinstance(ep, str) or not _ENDPOINT.fullmatch(ep):
-                    raise ConfigError(f"{ep!r} is not an endpoint like 'tcp/127.0.0.1:7447'",
-                                      key=f"link.{field}")
-        if self.mode == "client" and not self.connect:
-            raise ConfigError("a client needs at least one endpoint to connect to",
-                              key="link.connect")
-        for field in _PATHS:
-            if getattr(self, field) == "":
-                raise ConfigError("must be a file path, not empty", key=f"link.{field}")
-        self._check_tls()
-        self._check_auth()
-
-    def _check_auth(self) -> None:
-        if (self.user is None) != (self.password is None):
-            raise ConfigError("user and password go together",
-                              key="link.password" if self.password is None else "link.user")
-        if self.user == "" or (self.user is not None and ":" in self.user):
-            raise ConfigError("a user name must be non-empty and without ':'", key="link.user")
-        if self.password == "":
-            raise ConfigError("a password must not be empty", key="link.password")
-        if self.auth_dictionary_file is not None and not self.listen:
-            raise ConfigError("the dictionary admits incoming sessions: it needs a listen "
-                              "endpoint", key="link.auth_dictionary_file")
-
-    def _check_tls(self) -> None:
-        if (self.tls_cert is None) != (self.tls_key is None):
-            raise ConfigError("tls_cert and tls_key go together",
-                              key="link.tls_key" if self.tls_key is None else "link.tls_cert")
-        if self.tls_mtls and (self.tls_cert is None or self.tls_root_ca is None):
-            raise ConfigError("mutual TLS needs tls_root_ca, tls_cert and tls_key",
-                              key="link.tls_mtls")
-        listens_tls = any(ep.startswith(("tls/", "quic/")) for ep in self.listen)
-        if listens_tls and self.tls_cert is None:
-            raise ConfigError("a tls/ or quic/ listen endpoint needs tls_cert and tls_key",
-                              key="link.tls_cert")
 
 
 def _insert(cfg: zenoh.Config, key: str, value: object, *, link_key: str) -> None:

@@ -17,11 +17,10 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from ..appliance.core import Snapshot
-from ..appliance.loop import LoopStats
 from ..estimation.kalman import Estimate
 from ..protocol.status import MotorStatus
 from ..safety.states import Event, State
+from .attached import LoopStatsView, SnapshotView
 from .dialect import qdd as mav2
 from .frames import boot_ms, boot_us, event, high_latency
 
@@ -32,7 +31,7 @@ _SENSORS = mav2.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
 class Sample:
     """One probe-state sample, as the loop hands it over (no copying, no packing)."""
 
-    snapshot: Snapshot
+    snapshot: SnapshotView
     estimate: Estimate | None
     status: MotorStatus | None
 
@@ -64,7 +63,7 @@ def probe_state(t_s: float, s: Sample) -> mav2.MAVLink_qdd_probe_state_message:
         missed_deadlines=min(max(snap.missed, 0), 0xFFFFFFFF))
 
 
-def loop_stats(t_s: float, stats: LoopStats | None, *, telemetry_drops: int,
+def loop_stats(t_s: float, stats: LoopStatsView | None, *, telemetry_drops: int,
                compute_s: Sequence[float] = ()) -> mav2.MAVLink_qdd_loop_stats_message:
     """QDD_LOOP_STATS; the compute median and p99 of the recent ticks' ``compute_s``
     (the appliance's ring, read on this thread, never the loop's); what the loop does

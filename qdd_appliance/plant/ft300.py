@@ -13,17 +13,10 @@ from __future__ import annotations
 import math
 import random
 from collections import deque
-from dataclasses import dataclass
 
+from ..hardware.forcesample import ForceSample
 from .faults import FaultHooks
 from .params import PlantParams
-
-
-@dataclass(frozen=True, slots=True)
-class ForceSample:
-    t_measured: float  # when the sensor sampled (plant time)
-    t_available: float  # when the host can have it
-    force_n: float  # along the probe axis, pushing into tissue positive
 
 
 class Ft300Model:

@@ -17,7 +17,7 @@ import socket
 import struct
 from collections.abc import Iterable
 
-from .ft300 import ForceSample
+from ..hardware.forcesample import ForceSample
 
 #: t_measured (s), t_available (s), force (N), all f64
 SAMPLE = struct.Struct("<ddd")

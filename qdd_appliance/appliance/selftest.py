@@ -12,10 +12,10 @@ import math
 
 from ..clock import Clock
 from ..errors import BusError
+from ..hardware.bus import recv_frame
+from ..hardware.driver import AkMotor
 from ..protocol import CanFrame
 from ..safety.limits import SafetyConfig
-from .bus import recv_frame
-from .driver import AkMotor
 
 SERVO_STATUS_BASE = 0x29 << 8  # servo-family status ids: 0x29 << 8 | motor id
 

@@ -7,13 +7,154 @@ the MAVLink side: ids, rates, timeouts, buffer sizes, signing and the parameter 
 
 from __future__ import annotations
 
+import hashlib
 import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 from ..errors import ConfigError, SignatureError
-from .frames import DEFAULT_MAX_AGE_S, SigningConfig
+
+OPERATOR_SUBTREE = "operator"
+KEY_CHUNK = re.compile(r"[A-Za-z0-9_-]+")
+
+
+def validate_chunk(name: str, *, key: str) -> str:
+    """Return ``name`` if it is one safe key chunk; else ConfigError naming ``key``."""
+    if not isinstance(name, str) or not KEY_CHUNK.fullmatch(name):
+        raise ConfigError(
+            f"{name!r} is not a valid name: use one or more of A-Z a-z 0-9 _ - "
+            "(no '/', '*', '$', spaces or empty names)", key=key)
+    return name
+
+
+def validate_device(name: str) -> str:
+    """Return a valid device name; ConfigError naming ``link.device`` otherwise."""
+    validate_chunk(name, key="link.device")
+    if name == OPERATOR_SUBTREE:
+        raise ConfigError(f"{name!r} is reserved for operator keys", key="link.device")
+    return name
+
+#: Frames signed longer ago than this (against our clock) are refused.
+DEFAULT_MAX_AGE_S = 60.0
+
+_DEVICE_KEY_LABEL = b"qdd-appliance link device key v1\x00"
+
+
+def device_key(secret: bytes, device: str, system_id: int) -> bytes:
+    """The signing key of one device: SHA-256 over a label, the shared ``secret``, the
+    device name (``link.device``) and the appliance's MAVLink system id. Operators
+    derive it from the same three; a frame signed for ``bed-2`` fails at ``qdd``."""
+    if not 1 <= system_id <= 255:
+        raise SignatureError(f"system id {system_id} is not in 1..255")
+    return hashlib.sha256(_DEVICE_KEY_LABEL + secret + device.encode("utf-8") + b"\x00"
+                          + bytes((system_id,))).digest()
+
+@dataclass(frozen=True, slots=True)
+class SigningConfig:
+    """A MAVLink 2 signing key, the link id we sign with, and the age limit for frames."""
+
+    secret_key: bytes
+    link_id: int = 0
+    max_age_s: float = DEFAULT_MAX_AGE_S
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.secret_key, bytes) or len(self.secret_key) != 32:
+            raise SignatureError("the MAVLink signing key must be exactly 32 bytes")
+        if not 0 <= self.link_id <= 255:
+            raise SignatureError(f"signing link id {self.link_id} is not in 0..255")
+        # pymavlink's own check (run after ours) refuses new streams older than 60 s
+        if not (math.isfinite(self.max_age_s) and 0 < self.max_age_s <= DEFAULT_MAX_AGE_S):
+            raise SignatureError(f"signing max_age_s {self.max_age_s} is not in (0, 60]")
+
+    def __repr__(self) -> str:  # never print the key
+        return f"SigningConfig(secret_key=<32 bytes>, link_id={self.link_id}, " \
+               f"max_age_s={self.max_age_s})"
+
+    def for_device(self, device: str, system_id: int) -> SigningConfig:
+        """The same settings with the device's own key (:func:`device_key`)."""
+        return SigningConfig(device_key(self.secret_key, device, system_id),
+                             link_id=self.link_id, max_age_s=self.max_age_s)
+
+Mode = Literal["peer", "client"]
+Profile = Literal["normal", "high-latency"]
+
+_ENDPOINT = re.compile(r"[a-z][a-z0-9]*/\S+")
+_PATHS = ("tls_root_ca", "tls_cert", "tls_key", "auth_dictionary_file", "access_control_file")
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """The ``[link]`` settings; validated on construction (ConfigError names the key)."""
+
+    enabled: bool = False
+    device: str = "qdd"
+    mode: Mode = "peer"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    profile: Profile = "normal"
+    tls_root_ca: str | None = None
+    tls_cert: str | None = None
+    tls_key: str | None = None
+    tls_mtls: bool = False
+    #: the listener's certificate must name the host dialled (zenoh's default).
+    tls_verify_name: bool = True
+    user: str | None = None
+    password: str | None = None
+    #: ``user:password`` lines; the users a listener admits.
+    auth_dictionary_file: str | None = None
+    #: zenoh's ``access_control`` value (JSON5), e.g. ``configs/link-acl.json5``.
+    access_control_file: str | None = None
+    #: zenoh timestamps on samples; the events history cache needs them.
+    timestamping: bool = True
+
+    def __post_init__(self) -> None:
+        validate_device(self.device)
+        if self.mode not in ("peer", "client"):
+            raise ConfigError(f"mode must be 'peer' or 'client', not {self.mode!r}",
+                              key="link.mode")
+        if self.profile not in ("normal", "high-latency"):
+            raise ConfigError(
+                f"profile must be 'normal' or 'high-latency', not {self.profile!r}",
+                key="link.profile")
+        for field in ("listen", "connect"):
+            for ep in getattr(self, field):
+                if not isinstance(ep, str) or not _ENDPOINT.fullmatch(ep):
+                    raise ConfigError(f"{ep!r} is not an endpoint like 'tcp/127.0.0.1:7447'",
+                                      key=f"link.{field}")
+        if self.mode == "client" and not self.connect:
+            raise ConfigError("a client needs at least one endpoint to connect to",
+                              key="link.connect")
+        for field in _PATHS:
+            if getattr(self, field) == "":
+                raise ConfigError("must be a file path, not empty", key=f"link.{field}")
+        self._check_tls()
+        self._check_auth()
+
+    def _check_auth(self) -> None:
+        if (self.user is None) != (self.password is None):
+            raise ConfigError("user and password go together",
+                              key="link.password" if self.password is None else "link.user")
+        if self.user == "" or (self.user is not None and ":" in self.user):
+            raise ConfigError("a user name must be non-empty and without ':'", key="link.user")
+        if self.password == "":
+            raise ConfigError("a password must not be empty", key="link.password")
+        if self.auth_dictionary_file is not None and not self.listen:
+            raise ConfigError("the dictionary admits incoming sessions: it needs a listen "
+                              "endpoint", key="link.auth_dictionary_file")
+
+    def _check_tls(self) -> None:
+        if (self.tls_cert is None) != (self.tls_key is None):
+            raise ConfigError("tls_cert and tls_key go together",
+                              key="link.tls_key" if self.tls_key is None else "link.tls_cert")
+        if self.tls_mtls and (self.tls_cert is None or self.tls_root_ca is None):
+            raise ConfigError("mutual TLS needs tls_root_ca, tls_cert and tls_key",
+                              key="link.tls_mtls")
+        listens_tls = any(ep.startswith(("tls/", "quic/")) for ep in self.listen)
+        if listens_tls and self.tls_cert is None:
+            raise ConfigError("a tls/ or quic/ listen endpoint needs tls_cert and tls_key",
+                              key="link.tls_cert")
 
 _HEX_KEY = re.compile(r"[0-9A-Fa-f]{64}")
 

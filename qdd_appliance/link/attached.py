@@ -1,0 +1,82 @@
+"""What the link reads and calls on the appliance it serves: structural types, so that
+the link never imports the appliance (the appliance satisfies them as it is)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Protocol
+
+from ..clock import Clock
+from ..estimation.kalman import Estimate
+from ..protocol import MotorStatus
+from ..safety.machine import SafetyMachine, Verdict
+
+
+class SnapshotView(Protocol):
+    """The loop's per-tick snapshot, as telemetry reads it."""
+
+    @property
+    def t(self) -> float: ...
+    @property
+    def phase(self) -> str: ...
+    @property
+    def force_n(self) -> float: ...
+    @property
+    def measured_force_n(self) -> float: ...
+    @property
+    def setpoint_n(self) -> float: ...
+    @property
+    def position_mm(self) -> float: ...
+    @property
+    def current_a(self) -> float: ...
+    @property
+    def temperature_c(self) -> float: ...
+    @property
+    def rate_hz(self) -> float: ...
+    @property
+    def missed(self) -> int: ...
+    @property
+    def faults(self) -> int: ...
+
+
+class LoopStatsView(Protocol):
+    """The loop scheduler's statistics, as QDD_LOOP_STATS reports them."""
+
+    rate_hz: float
+    missed: int
+    max_late_s: float
+
+
+class MotorView(Protocol):
+    last_status: MotorStatus | None
+
+
+class AttachedAppliance(Protocol):
+    """The appliance as :class:`~.service.LinkService` uses it."""
+
+    link_ok: bool  # the link writes it; the interlocks watch it while energised
+
+    @property
+    def clock(self) -> Clock: ...
+    @property
+    def machine(self) -> SafetyMachine: ...
+    @property
+    def motor(self) -> MotorView: ...
+    @property
+    def snapshot(self) -> SnapshotView | None: ...
+    @property
+    def estimate(self) -> Estimate | None: ...
+    @property
+    def last_loop_stats(self) -> LoopStatsView | None: ...
+    @property
+    def compute_ring(self) -> Sequence[float]: ...
+
+    def parameters(self) -> dict[str, float]: ...
+    def submit(self, command: str, value: float = math.nan,
+               reply: Callable[[Verdict], None] | None = None) -> None: ...
+    def submit_param(self, key: str, value: float,
+                     reply: Callable[[Verdict], None] | None = None) -> None: ...
+
+
+__all__ = ["AttachedAppliance", "LoopStatsView", "MotorView", "SnapshotView"]
