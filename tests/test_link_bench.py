@@ -16,7 +16,9 @@ def test_bench_link_measures_telemetry_and_round_trips() -> None:
     assert cmd["results"] == {"ACCEPTED": 3} and cmd["rtt_ms"]["median"] > 0
     assert "LinkService" in cmd["target"]
     text = table({"telemetry": [tel], "command": cmd})
-    assert "telemetry    200 Hz" in text and "command round trip" in text
+    assert "command round trips" in text and "results: ACCEPTED 3" in text
+    assert "{" not in text  # a table for people, not a Python dict
+    assert text.splitlines()[2].split()[0] == "200"  # the telemetry row at 200 Hz
 
 
 def test_bench_link_round_trips_under_a_flood() -> None:
@@ -24,4 +26,5 @@ def test_bench_link_round_trips_under_a_flood() -> None:
     cmd = command_round_trip(cfg, load_profile(cfg.motor.profile), 3, flood=True)
     assert cmd["results"] == {"ACCEPTED": 3} and cmd["oversized_dropped"] >= 1
     assert "flooded" in cmd["target"]
-    assert "oversized payloads dropped" in table({"telemetry": [], "command_flooded": cmd})
+    text = table({"telemetry": [], "command_flooded": cmd})
+    assert "oversized dropped" in text and "flooded" in text

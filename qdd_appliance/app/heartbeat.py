@@ -24,9 +24,10 @@ import time
 from collections.abc import Callable
 
 from ..appliance.core import Appliance
+from ..safety.states import State
 from .sdnotify import Notifier
 
-HEALTHY_PHASES = ("standby", "armed", "in_contact", "releasing")
+HEALTHY_STATES = frozenset({State.STANDBY, State.ARMED, State.IN_CONTACT, State.RELEASING})
 
 
 class Heartbeat:
@@ -49,9 +50,9 @@ class Heartbeat:
         app = self._app
         if app is None:
             return False
-        if app.phase == "fault":
+        if app.state is State.FAULT:
             return not app.exit_on_fault  # held for a reset: alive; else it is ending
-        if app.phase not in HEALTHY_PHASES or app.motor.last_status is None:
+        if app.state not in HEALTHY_STATES or app.motor.last_status is None:
             return False
         return app.motor.status_age() <= app.interlocks.status_timeout_s
 
@@ -82,4 +83,4 @@ class Heartbeat:
             self.notifier.stopping()
 
 
-__all__ = ["HEALTHY_PHASES", "Heartbeat"]
+__all__ = ["HEALTHY_STATES", "Heartbeat"]

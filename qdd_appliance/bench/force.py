@@ -15,11 +15,11 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
-from ..config.app import AppConfig
+from ..config.app import AppConfig, Controller, Feedback
 from ..control.paper import PAPER_RATE_HZ
 from ..plant.arm import ARM_ADMITTANCE_RATE_HZ, ARM_PID_RATE_HZ
 from ..plant.params import PlantParams
@@ -122,9 +122,10 @@ def _roles(cfg: AppConfig, scenario: str, target: float, tissue: str, speed: flo
     """The trials of every role in one scenario, target, tissue and speed."""
     default, rate = cfg.control.controller, cfg.control.rate_hz
     arm = "arm-admittance" if scenario == "scan" else "arm-pid"
-    for role, controller, feedback, hz in (
-            ("paper", "paper", "fused", PAPER_RATE_HZ), (arm, "arm", "fused", 0.0),
-            ("default", default, "fused", rate), ("sensorless", default, "sensorless", rate)):
+    roles: tuple[tuple[str, Controller | Literal["arm"], Feedback, float], ...] = (
+        ("paper", "paper", "fused", PAPER_RATE_HZ), (arm, "arm", "fused", 0.0),
+        ("default", default, "fused", rate), ("sensorless", default, "sensorless", rate))
+    for role, controller, feedback, hz in roles:
         if role == "arm-pid":
             hz = ARM_PID_RATE_HZ
         elif role == "arm-admittance":

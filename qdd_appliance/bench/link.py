@@ -240,24 +240,42 @@ def run_link_bench(cfg: AppConfig, profile: FirmwareProfile, *,
             "command_flooded": command_round_trip(cfg, profile, commands, flood=True)}
 
 
-def table(result: dict[str, Any]) -> str:
-    """``qdd bench link`` for people."""
-    def ms(d: dict[str, Any]) -> str:
-        return f"median {d['median']} ms, p99 {d['p99']} ms, max {d['max']} ms"
+def _cell(v: Any) -> str:
+    return "-" if v is None else f"{v:g}" if isinstance(v, float) else str(v)
 
-    lines = []
-    for t in result["telemetry"]:
-        lines.append(f"telemetry {t['rate_hz']:>6g} Hz: {t['received']}/{t['sent']} received, "
-                     f"{t['dropped']} dropped ({t['outbox_dropped']} by the outbox); "
-                     f"latency {ms(t['latency_ms'])}")
-    for name in ("command", "command_flooded"):
-        c = result.get(name)
-        if c is None:
-            continue
-        lines.append(f"command round trip ({c['target']}): {c['commands']} commands, "
-                     f"{c['results']}, {c['attempts']} sends; {ms(c['rtt_ms'])}; "
-                     f"loop missed {c['loop_missed_pct']} %; "
-                     f"{c['oversized_dropped']} oversized payloads dropped")
+
+def _rows(head: tuple[str, ...], rows: list[tuple[Any, ...]]) -> list[str]:
+    cells = [head, *[tuple(_cell(v) for v in r) for r in rows]]
+    width = [max(len(r[i]) for r in cells) for i in range(len(head))]
+    return ["  " + "  ".join(c.rjust(w) for c, w in zip(r, width, strict=True)) for r in cells]
+
+
+def _results(results: Any) -> str:
+    if isinstance(results, dict):
+        return ", ".join(f"{k} {v}" for k, v in results.items())
+    return str(results)
+
+
+def table(result: dict[str, Any]) -> str:
+    """``qdd bench link`` for people: one table for telemetry, one for commands."""
+    lines = ["telemetry (QDD_PROBE_STATE over loopback zenoh); latency in ms"]
+    lines += _rows(("rate Hz", "sent", "received", "dropped", "by outbox", "median", "p99",
+                    "max"),
+                   [(t["rate_hz"], t["sent"], t["received"], t["dropped"], t["outbox_dropped"],
+                     t["latency_ms"]["median"], t["latency_ms"]["p99"], t["latency_ms"]["max"])
+                    for t in result["telemetry"]])
+    commands = [c for c in (result.get("command"), result.get("command_flooded")) if c]
+    if commands:
+        lines.append("command round trips; time in ms")
+        lines += _rows(("run", "commands", "sends", "median", "p99", "max", "loop missed %",
+                        "oversized dropped"),
+                       [("flooded" if "flooded" in c["target"] else "plain", c["commands"],
+                         c["attempts"], c["rtt_ms"]["median"], c["rtt_ms"]["p99"],
+                         c["rtt_ms"]["max"], c["loop_missed_pct"], c["oversized_dropped"])
+                        for c in commands])
+        for c in commands:
+            lines.append(f"  {'flooded' if 'flooded' in c['target'] else 'plain'}: "
+                         f"{c['target']}; results: {_results(c['results'])}")
     return "\n".join(lines)
 
 

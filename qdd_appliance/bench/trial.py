@@ -13,13 +13,14 @@ import math
 import threading
 import uuid
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 import numpy as np
 
 from ..appliance.core import Appliance, ForceSource, NoForceSensor
 from ..appliance.wiring import build_controller, build_estimator, nominal_model
 from ..clock import LockstepClock
-from ..config.app import AppConfig
+from ..config.app import AppConfig, Controller, Feedback
 from ..hardware.bus import BusConfig, open_bus
 from ..hardware.driver import AkMotor
 from ..hardware.forcesample import ForceSample
@@ -42,8 +43,8 @@ ROLES = ("paper", "arm-pid", "arm-admittance", "default", "sensorless")
 class Case:
     scenario: str  # breathing | sudden | static | scan
     target_n: float
-    controller: str  # paper | pid | model | arm (the arm-only rig: no end-effector)
-    feedback: str = "fused"  # fused | sensorless (the paper's PID always reads the FT300)
+    controller: Controller | Literal["arm"]  # arm: the arm-only rig, no end-effector
+    feedback: Feedback = "fused"  # fused | sensorless (the paper's PID always reads the FT300)
     rate_hz: float = 1000.0
     seed: int = 1
     params: PlantParams = field(default_factory=PlantParams)
@@ -95,7 +96,9 @@ class TrialResult:
 
 def paper_config(cfg: AppConfig, case: Case) -> AppConfig:
     kp, ki, kd = case.gains if case.gains is not None else (None, None, None)
-    c = replace(cfg.control, controller=case.controller, feedback=case.feedback,
+    controller = case.controller
+    assert controller != "arm", "the arm-only rig has no appliance config"
+    c = replace(cfg.control, controller=controller, feedback=case.feedback,
                 force_n=case.target_n, rate_hz=case.rate_hz,
                 auto_arm=True, kp=kp, ki=ki, kd=kd)
     # the paper's protocol runs at the hardware's limits: 15 N under full breathing takes

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+from typing import Any
 
 import click
 
@@ -11,7 +12,7 @@ from ..app.exitcodes import EXIT_TRIPPED
 from ..config.app import AppConfig
 from ..plant.tissue import TISSUES
 from ..protocol.profiles import FirmwareProfile
-from .common import load, stop_on_signals
+from .common import DEFAULT_CONFIG, load, stop_on_signals
 
 #: the force bench's scenarios (bench.force.SCENARIOS: kept here so that --help loads no
 #: bench; tests/test_bench.py checks that the two agree)
@@ -25,13 +26,19 @@ def _load(config_path: str) -> tuple[AppConfig, FirmwareProfile]:
     return load(config_path, ())
 
 
+def _config_option(f: Any) -> Any:
+    return click.option("--config", "-c", "config_path", default=DEFAULT_CONFIG,
+                        show_default=True, type=click.Path(dir_okay=False),
+                        help="Appliance configuration (TOML); the benches run on its plant.")(f)
+
+
 @click.group()
 def bench() -> None:
     """Benchmarks: the paper's protocol on the plant, and the real-time loop."""
 
 
 @bench.command("force")
-@click.option("--config", "-c", "config_path", default="configs/sim.toml", show_default=True)
+@_config_option
 @click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
 @click.option("--plot", "plot_dir", type=click.Path(file_okay=False),
               help="Write PNG force-tracking plots here.")
@@ -41,7 +48,8 @@ def bench() -> None:
               show_default=True, help="The tissue on the platform.")
 @click.option("--motion", type=click.Choice(["breathing", "sudden", "none"]), hidden=True,
               help="Old spelling of --scenario (none = static).")
-@click.option("--trials", type=click.IntRange(1, 20), default=3, show_default=True)
+@click.option("--trials", type=click.IntRange(1, 20), default=3, show_default=True,
+              help="Trials per case (seeds 1..N), as the paper's n = 3.")
 @click.option("--perturb", is_flag=True,
               help="Rerun the default controller on plants that differ from nominal.")
 def bench_force(config_path: str, as_json: bool, plot_dir: str | None, scenario: str | None,
@@ -83,11 +91,12 @@ def bench_force(config_path: str, as_json: bool, plot_dir: str | None, scenario:
 
 
 @bench.command("loop")
-@click.option("--config", "-c", "config_path", default="configs/sim.toml", show_default=True)
+@_config_option
 @click.option("--set", "sets", multiple=True, metavar="SECTION.KEY=VALUE",
               help="Override one config value (repeatable), as for qdd run.")
 @click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
-@click.option("--seconds", type=click.FloatRange(1.0, 600.0), default=30.0, show_default=True)
+@click.option("--seconds", type=click.FloatRange(1.0, 600.0), default=30.0, show_default=True,
+              help="How long the loop runs.")
 @click.option("--rt", is_flag=True,
               help="SCHED_FIFO for the control loop only (root or CAP_SYS_NICE).")
 @click.option("--plant", "plant_mode", type=click.Choice(["process", "thread"]),
@@ -127,17 +136,21 @@ def bench_loop(config_path: str, sets: tuple[str, ...], as_json: bool, seconds: 
 
 
 @bench.command("faults")
-@click.option("--config", "-c", "config_path", default="configs/sim.toml", show_default=True)
+@_config_option
 @click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
-@click.option("--only", multiple=True, help="Run only this row (repeatable).")
+@click.option("--only", multiple=True, metavar="ROW",
+              help="Run only this row (repeatable); a wrong name lists the rows.")
 def bench_faults(config_path: str, as_json: bool, only: tuple[str, ...]) -> None:
     """The fault-injection matrix on the plant: detection, state, peak force, pass/fail."""
     from ..bench.faults import rows, run_row, table
 
     cfg, profile = _load(config_path)
-    selected = [r for r in rows(cfg, profile) if not only or r.name in only]
-    if not selected:
-        raise click.BadParameter(f"no such row: {', '.join(only)}", param_hint="--only")
+    every = rows(cfg, profile)
+    unknown = [name for name in only if name not in {r.name for r in every}]
+    if unknown:
+        raise click.BadParameter(f"no such row: {', '.join(unknown)}; the rows are: "
+                                 + ", ".join(r.name for r in every), param_hint="--only")
+    selected = [r for r in every if not only or r.name in only]
     results = []
     with click.progressbar(selected, label="faults", file=sys.stderr) as bar:
         for row in bar:
@@ -152,7 +165,7 @@ def bench_faults(config_path: str, as_json: bool, only: tuple[str, ...]) -> None
 
 
 @bench.command("link")
-@click.option("--config", "-c", "config_path", default="configs/sim.toml", show_default=True)
+@_config_option
 @click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
 @click.option("--seconds", type=click.FloatRange(0.5, 600.0), default=5.0, show_default=True,
               help="Telemetry run per rate.")

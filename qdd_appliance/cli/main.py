@@ -457,13 +457,23 @@ def plant() -> None:
 @click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
 def plant_characterize(config_path: str, sets: tuple[str, ...], as_json: bool) -> None:
     """Measure backdrive force, static force per amp and belt-mode frequency."""
-    from ..calibration.characterize import characterize
+    from ..calibration import characterize as ch
 
     cfg, profile = load(config_path, sets)
+    # characterize() step by step, with progress on stderr (the whole takes minutes)
+    steps = (("backdrive force", ch.backdrive_force), ("static force per amp", ch.force_per_amp),
+             ("belt mode", ch.belt_mode), ("friction sweep", ch.friction_sweep))
+    out: dict[str, Any] = {"profile": profile.name}
     try:
-        result = characterize(cfg, profile)
+        for i, (label, step) in enumerate(steps, 1):
+            started = time.monotonic()
+            say(f"plant characterize: {i}/{len(steps)} {label} ...")
+            out.update(step(cfg, profile))
+            say(f"plant characterize: {i}/{len(steps)} {label}: "
+                f"{time.monotonic() - started:.1f} s")
     except QddError as exc:
         fail(exc)
+    result = {k: (round(v, 4) if isinstance(v, float) else v) for k, v in out.items()}
     if as_json:
         click.echo(json.dumps(result, indent=2))
     else:

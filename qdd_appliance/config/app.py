@@ -15,7 +15,7 @@ import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar, cast, get_args
 
 from ..control.dither import MIN_SAMPLES_PER_PERIOD
 from ..errors import ConfigError
@@ -57,8 +57,12 @@ class SimConfig:
     tissue: str = "porcine"  # the tissue preset under [sim.plant]'s overrides
 
 
-CONTROLLERS = ("paper", "pid", "model")
-FEEDBACKS = ("fused", "sensorless")
+#: control.controller: the paper's PID as published, the guarded PID, the model-informed default
+Controller = Literal["paper", "pid", "model"]
+#: control.feedback: the estimate fused with the FT300, or the motor's own signals only
+Feedback = Literal["fused", "sensorless"]
+CONTROLLERS: tuple[Controller, ...] = get_args(Controller)
+FEEDBACKS: tuple[Feedback, ...] = get_args(Feedback)
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,8 +84,8 @@ class ModelConfig:
 
 @dataclass(frozen=True, slots=True)
 class ControlConfig:
-    controller: str = "model"
-    feedback: str = "fused"
+    controller: Controller = "model"
+    feedback: Feedback = "fused"
     rate_hz: float = 1000.0  # the rate to run at, if this host's control path fits it
     #: the slower rates the boot may choose instead, highest first (appliance/rate.py)
     fallback_rates_hz: tuple[float, ...] = (500.0, 250.0)
@@ -340,8 +344,8 @@ def _plant_params(t: LayeredTable, base: PlantParams) -> PlantParams:
 def _control(t: LayeredTable) -> ControlConfig:
     c = ControlConfig()
     control = ControlConfig(
-        controller=t.string("controller", c.controller, choices=CONTROLLERS),
-        feedback=t.string("feedback", c.feedback, choices=FEEDBACKS),
+        controller=cast(Controller, t.string("controller", c.controller, choices=CONTROLLERS)),
+        feedback=cast(Feedback, t.string("feedback", c.feedback, choices=FEEDBACKS)),
         rate_hz=t.number("rate_hz", c.rate_hz, min=10.0, max=2000.0),
         fallback_rates_hz=_rates(t, "fallback_rates_hz", c.fallback_rates_hz),
         force_n=t.number("force_n", c.force_n, min=0.0),
@@ -485,7 +489,7 @@ def _validated(cls: type[_D], values: dict[str, Any], t: LayeredTable, before: i
 
 def _rates(t: LayeredTable, name: str, default: tuple[float, ...]) -> tuple[float, ...]:
     """A list of loop rates (Hz), each 10 .. 2000; from an override, comma-separated."""
-    raw = t._get(name, list(default))
+    raw = t.raw(name, list(default))
     if isinstance(raw, str):
         try:
             raw = [float(part) for part in raw.split(",") if part.strip()]
@@ -505,7 +509,7 @@ def _rates(t: LayeredTable, name: str, default: tuple[float, ...]) -> tuple[floa
 
 def _strings(t: LayeredTable, name: str) -> tuple[str, ...]:
     """A list of strings; from an override, comma-separated text."""
-    raw = t._get(name, [])
+    raw = t.raw(name, [])
     if isinstance(raw, str):
         raw = [part.strip() for part in raw.split(",") if part.strip()]
     if not isinstance(raw, list) or not all(isinstance(x, str) for x in raw):

@@ -61,6 +61,11 @@ class Table:
     def has(self, name: str) -> bool:
         return name in self._data
 
+    def raw(self, name: str, default: Any) -> Any:
+        """The value of ``name`` as stored (marked as read), ``default`` when absent: for
+        readers of their own (lists of several types)."""
+        return self._get(name, default)
+
     def _get(self, name: str, default: Any) -> Any:
         self._seen.add(name)
         if name in self._data:
