@@ -31,6 +31,7 @@ from qdd_appliance.plant.ft300_emulator import Ft300Emulator
 from qdd_appliance.plant.sim import RealtimePlantThread, VirtualPlant
 from qdd_appliance.protocol import CanFrame, MotorStatus
 from qdd_appliance.protocol.profiles import load_profile
+from qdd_appliance.safety.states import State
 
 ROOT = Path(__file__).resolve().parent.parent
 QDD = [sys.executable, "-m", "qdd_appliance"]
@@ -277,11 +278,11 @@ def test_run_notifies_systemd_ready_watchdog_stopping(notify_socket: Any) -> Non
     assert got[-2] == "STATUS=stopped: duration reached"
 
 
-def _stub_app(phase: str = "armed", status: bool = True, age: float = 0.0) -> Any:
+def _stub_app(state: State = State.ARMED, status: bool = True, age: float = 0.0) -> Any:
     st = MotorStatus(104, 0.0, 0.0, 0.0, 25.0, 0) if status else None
     motor = SimpleNamespace(last_status=st, status_age=lambda: age)
     interlocks = SimpleNamespace(status_timeout_s=0.05)
-    return SimpleNamespace(phase=phase, motor=motor, interlocks=interlocks, snapshot=None,
+    return SimpleNamespace(state=state, motor=motor, interlocks=interlocks, snapshot=None,
                            exit_on_fault=True)
 
 
@@ -306,7 +307,7 @@ def test_heartbeat_pings_only_while_the_loop_is_healthy(notify_socket: Any) -> N
     app.motor.status_age = lambda: 0.5  # the motor went quiet
     hb.on_tick(0.0)
     app.motor.status_age = lambda: 0.0
-    app.phase = "fault"
+    app.state = State.FAULT
     hb.on_tick(0.0)  # a FAULT that ends the run: no more pings
     assert hb.pings == 2 and notifier.sent == 4
     now[0] = 0.3

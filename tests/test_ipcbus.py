@@ -12,6 +12,7 @@ import sys
 import threading
 import time
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import can
@@ -275,6 +276,9 @@ def test_the_appliance_reaches_contact_on_a_plant_process_and_ends_at_zero() -> 
         "safety.boot_timeout_s=5.0", "control.rate_hz=200", "sim.motion=none",
         "sim.plant.surface_m=0.006"]
     cfg = load_config(ROOT / "configs" / "sim.toml", overrides=overrides)
+    # a loaded machine (xdist's other worker, other users) may not fit 200 Hz's half
+    # period: the boot then falls back to a slower rate rather than refusing to arm
+    cfg = replace(cfg, control=replace(cfg.control, fallback_rates_hz=(100.0, 50.0)))
     profile = load_profile(cfg.motor.profile)
     clock = MonotonicClock()
     with PlantProcess(cfg, profile) as plant:

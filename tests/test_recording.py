@@ -86,6 +86,14 @@ def test_meta_and_config_copy(recording: Path) -> None:
     assert meta["exit_code"] == 0 and meta["exit_reason"] == "duration reached"
     assert meta["can_log"] == "can.asc" and meta["profile"] == "ak60-6-servo"
     assert (recording / "config.toml").read_text() == (ROOT / "configs/sim.toml").read_text()
+    assert meta["events_file"] == "events.log" and meta["events"] >= 3
+
+
+def test_record_keeps_the_events(recording: Path) -> None:
+    lines = (recording / "events.log").read_text().splitlines()
+    assert lines[0].startswith("event #0 t=") and "BOOT -> STANDBY" in lines[0]
+    assert any("-> IN_CONTACT" in line for line in lines)  # the surface is reached in 2 s
+    assert lines[-1].endswith(lines[-1].split(": ")[-1]) and "-> STANDBY" in lines[-1]
 
 
 def test_plot_writes_a_png(recording: Path, tmp_path: Path) -> None:

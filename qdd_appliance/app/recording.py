@@ -6,6 +6,7 @@ A recording directory holds
   "Recordings", documents each); an empty field is a value that does not exist yet
   (no FT300 sample, no motor status);
 - ``can.asc`` (or ``can.blf``): every CAN frame, readable with ``can.LogReader``;
+- ``events.log``: the state machine's events, as ``qdd run`` prints them;
 - ``meta.json``: what was run (config, overrides, profile, rate, clock), the exit
   reason and code, rows written and dropped, and the wall-clock time of the first
   row, to line the CSV up with the CAN log;
@@ -34,6 +35,7 @@ from ..errors import ConfigError
 COLUMNS = ("t_s", "phase", "setpoint_n", "force_est_n", "force_ft_n", "position_mm",
            "velocity_mm_s", "current_a", "current_meas_a", "temperature_c")
 STATE_FILE = "state.csv"
+EVENTS_FILE = "events.log"  # the state machine's events, one line each (qdd record)
 META_FILE = "meta.json"
 CONFIG_FILE = "config.toml"
 CAN_FORMATS = ("asc", "blf")
@@ -190,6 +192,19 @@ def read_state(rec_dir: Path) -> dict[str, list[Any]]:
     return cols
 
 
+def _title(rec_dir: Path) -> str:
+    """The recording's name, and what ran: controller, target force, feedback (meta.json)."""
+    try:
+        meta = json.loads((rec_dir / META_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return f"qdd recording {rec_dir.name}"
+    parts = [f"controller {meta.get('controller', '?')}"]
+    if isinstance(meta.get("force_n"), int | float):
+        parts.append(f"target {meta['force_n']:g} N")
+    parts.append(f"feedback {meta.get('feedback', '?')}")
+    return f"qdd recording {rec_dir.name}: " + ", ".join(parts)
+
+
 def plot_recording(rec_dir: Path, out: Path) -> Path:
     """Force (estimated, FT300, setpoint), position, current and phase over time, as PNG."""
     import matplotlib
@@ -222,7 +237,7 @@ def plot_recording(rec_dir: Path, out: Path) -> Path:
     ax_p.set_xlabel("time (s)")
     for ax in axes:
         ax.grid(True, alpha=0.3)
-    fig.suptitle(f"qdd recording {rec_dir.name}")
+    fig.suptitle(_title(rec_dir))
     fig.tight_layout()
     try:
         fig.savefig(out, format="png", dpi=100)
@@ -233,5 +248,6 @@ def plot_recording(rec_dir: Path, out: Path) -> Path:
     return out
 
 
-__all__ = ["CAN_FORMATS", "COLUMNS", "RecordingError", "StateRecorder", "can_log_name",
-           "copy_config", "plot_recording", "prepare_dir", "read_state", "write_meta"]
+__all__ = ["CAN_FORMATS", "COLUMNS", "EVENTS_FILE", "STATE_FILE", "RecordingError",
+           "StateRecorder", "can_log_name", "copy_config", "plot_recording", "prepare_dir",
+           "read_state", "write_meta"]

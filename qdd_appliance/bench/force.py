@@ -25,7 +25,7 @@ from ..plant.arm import ARM_ADMITTANCE_RATE_HZ, ARM_PID_RATE_HZ
 from ..plant.params import PlantParams
 from ..plant.tissue import with_tissue
 from ..protocol.profiles import FirmwareProfile
-from .trial import Case, Metrics, TrialResult, run_trial
+from .trial import Case, Metrics, TrialResult, disturbance_of, run_trial
 
 TARGETS = (2.5, 5.0, 10.0, 15.0)
 #: The paper's end-effector results: mean, RMSE, % time above 150 % of target.
@@ -206,6 +206,16 @@ def table(rows: list[CaseSummary]) -> str:
     return "\n".join(lines)
 
 
+def _surface(ax: Any, r: TrialResult) -> None:
+    """The surface's motion (mm) on a second axis: what the force is tracking against."""
+    motion = disturbance_of(r.case)
+    twin = ax.twinx()
+    twin.plot(r.t - r.t[0], [1e3 * motion(float(t)) for t in r.t], color="0.6", lw=0.8,
+              label="surface motion")
+    twin.set_ylabel("surface (mm)", color="0.4")
+    twin.legend(fontsize=7, loc="lower right")
+
+
 def plot(results: list[TrialResult], directory: str) -> list[str]:
     """PNG force-tracking plots in the style of the paper's figures (first trial of each)."""
     import matplotlib
@@ -225,13 +235,19 @@ def plot(results: list[TrialResult], directory: str) -> list[str]:
     written = []
     for (scenario, target, tissue, speed), rs in groups.items():
         fig, ax = plt.subplots(figsize=(8, 3.5))
-        for r in rs:
-            if not len(r.t):  # it tripped before the window: nothing to draw
-                continue
-            ax.plot(r.t - r.t[0], r.true_force, lw=1, label=f"{r.case.name} (true)")
+        drawn = [r for r in rs if len(r.t)]  # one that tripped before the window: nothing
+        for r in drawn:
+            t0 = r.t[0]
+            line, = ax.plot(r.t - t0, r.true_force, lw=1,
+                            label=f"{r.case.name}: true, RMSE {r.true.rmse_n:.2f} N")
+            in_window = r.ft_t >= t0
+            ax.plot(r.ft_t[in_window] - t0, r.ft_force[in_window], lw=0.6, ls="--",
+                    color=line.get_color(), alpha=0.7,
+                    label=f"{r.case.name}: FT300, RMSE {r.measured.rmse_n:.2f} N")
         ax.axhline(target, color="k", ls="--", lw=0.8, label="target")
-        if scenario != "sudden":
-            ax.axhline(1.5 * target, color="r", ls=":", lw=0.8, label="150 % target")
+        ax.axhline(1.5 * target, color="r", ls=":", lw=0.8, label="150 % target")
+        if drawn:
+            _surface(ax, drawn[0])
         ax.set_xlabel("time (s)")
         ax.set_ylabel("contact force (N)")
         ax.set_title(f"{scenario}, {tissue}, target {target:g} N"

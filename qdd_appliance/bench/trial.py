@@ -113,7 +113,8 @@ def paper_config(cfg: AppConfig, case: Case) -> AppConfig:
     return replace(cfg, control=c, safety=safety)
 
 
-def _disturbance(case: Case) -> Disturbance:
+def disturbance_of(case: Case) -> Disturbance:
+    """The surface motion of ``case``'s scenario (plant time -> displacement, m)."""
     if case.scenario == "breathing":
         return Breathing(start_s=MOTION_START_S)
     if case.scenario == "sudden":
@@ -162,7 +163,7 @@ def run_arm_trial(case: Case) -> TrialResult:
     """The arm-only baseline: a rigid tool on the position-controlled arm (no appliance)."""
     law = "admittance" if case.role == "arm-admittance" else "pid"
     t0, t1 = MOTION_START_S, MOTION_START_S + window_s(case)
-    rig = ArmRig(case.params, _disturbance(case), target_n=case.target_n, law=law,
+    rig = ArmRig(case.params, disturbance_of(case), target_n=case.target_n, law=law,
                  sudden=case.scenario == "sudden", seed=case.seed)
     run = rig.run(t1, (t0, t1))
     finite = np.isfinite(run.ft_force)
@@ -183,7 +184,7 @@ def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case) -> TrialResu
         clock = LockstepClock()
         plant = VirtualPlant(plant_bus, profile, motor_id=cfg.motor.motor_id,
                              params=placed(case.params, case.target_n),
-                             disturbance=_disturbance(case),
+                             disturbance=disturbance_of(case),
                              seed=case.seed)
         clock.add_hook(plant.advance_to)
         motor = AkMotor(host_bus, profile, cfg.motor.motor_id, clock=clock.now)

@@ -177,6 +177,7 @@ def record(config_path: str, sets: tuple[str, ...], force_n: float | None,
     ("Recordings") documents the columns.
     """
     from ..app.recording import (
+        EVENTS_FILE,
         STATE_FILE,
         StateRecorder,
         can_log_name,
@@ -184,7 +185,7 @@ def record(config_path: str, sets: tuple[str, ...], force_n: float | None,
         prepare_dir,
         write_meta,
     )
-    from ..app.runner import RunOptions, make_logger, run_session
+    from ..app.runner import EventLog, RunOptions, make_logger, run_session
 
     cfg, profile = load(config_path, sets, _force_override(force_n))
     out = Path(out_dir)
@@ -194,16 +195,18 @@ def record(config_path: str, sets: tuple[str, ...], force_n: float | None,
         copy_config(out, cfg.source)
         recorder = StateRecorder(out / STATE_FILE, chunk=1000 if lockstep else None)
         logger = make_logger(out / can_log_name(can_format))
+        events = _EventFile(out / EVENTS_FILE)
     except QddError as exc:
         fail(exc)
     stop = stop_on_signals()
     started = time.time()
     try:
         result = run_session(cfg, profile, RunOptions(duration, lockstep), stop,
-                             observers=[recorder, heartbeat], taps=[logger],
-                             show=None if quiet else _StatusLine(), say=say)
+                             observers=[recorder, heartbeat, EventLog(events.say)],
+                             taps=[logger], show=None if quiet else _StatusLine(), say=say)
     finally:
         recorder.close()
+        events.close()
     heartbeat.stopping(result.reason)
     write_meta(out, {
         "format": "qdd-recording/1", "qdd_version": __version__,
@@ -211,8 +214,10 @@ def record(config_path: str, sets: tuple[str, ...], force_n: float | None,
         "clock": "simulated (lockstep)" if lockstep else "monotonic",
         "config": cfg.source, "overrides": list(cfg.overrides), "profile": profile.name,
         "motor_id": cfg.motor.motor_id, "rate_hz": cfg.control.rate_hz,
-        "force_n": cfg.control.force_n, "duration_s": duration,
+        "force_n": cfg.control.force_n, "controller": cfg.control.controller,
+        "feedback": cfg.control.feedback, "duration_s": duration,
         "state_file": STATE_FILE, "can_log": can_log_name(can_format),
+        "events_file": EVENTS_FILE, "events": events.count,
         "rows": recorder.written, "rows_dropped": recorder.dropped,
         "exit_reason": result.reason, "exit_code": result.code,
     })
@@ -220,6 +225,27 @@ def record(config_path: str, sets: tuple[str, ...], force_n: float | None,
     click.echo(f"recorded {recorder.written} rows ({recorder.dropped} dropped) and the CAN "
                f"traffic into {out}", err=True)
     sys.exit(result.code)
+
+
+class _EventFile:
+    """The recording's events: each line printed (as ``qdd run`` does) and kept in a file."""
+
+    def __init__(self, path: Path) -> None:
+        from ..app.recording import RecordingError
+
+        try:
+            self._file = path.open("w", encoding="utf-8")
+        except OSError as exc:
+            raise RecordingError(f"cannot write: {exc}", source=str(path)) from exc
+        self.count = 0
+
+    def say(self, line: str) -> None:
+        say(line)
+        self._file.write(line + "\n")
+        self.count += 1
+
+    def close(self) -> None:
+        self._file.close()
 
 
 @main.command(epilog=EXIT_CODES_HELP)
