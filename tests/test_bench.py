@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 from qdd_appliance.bench.loop import run_loop_bench
 from qdd_appliance.config.app import load_config
 from qdd_appliance.protocol.profiles import load_profile
+
+from .clirun import qdd
 
 ROOT = Path(__file__).resolve().parent.parent
 FIELDS = ("scenario", "target_n", "controller", "mean_n", "rmse_n", "pct_over_150", "min_n",
@@ -17,9 +17,8 @@ FIELDS = ("scenario", "target_n", "controller", "mean_n", "rmse_n", "pct_over_15
 
 
 def test_bench_force_json_static(tmp_path: Path) -> None:
-    r = subprocess.run([sys.executable, "-m", "qdd_appliance", "bench", "force", "--json",
-                        "--trials", "1", "--scenario", "static", "--plot", str(tmp_path)],
-                       cwd=ROOT, capture_output=True, text=True, timeout=900)
+    r = qdd("bench", "force", "--json", "--trials", "1", "--scenario", "static",
+            "--plot", str(tmp_path))
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     cases = out["cases"]

@@ -1,4 +1,5 @@
-"""The ``qdd`` command line, run as a user runs it: in a subprocess."""
+"""The ``qdd`` command line: in-process through click (tests/clirun.py), and in a
+subprocess where the process is the point (signals)."""
 
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ from qdd_appliance.protocol import CanFrame
 from qdd_appliance.protocol.profiles import load_profile
 from qdd_appliance.queues import drain
 
+from .clirun import Ran, qdd
 from .realtime import RELAXED
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -28,9 +30,8 @@ QDD = [sys.executable, "-m", "qdd_appliance"]
 PROF = load_profile("ak60-6-servo")
 
 
-def _qdd(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*QDD, *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout)
+def _qdd(*args: str) -> Ran:
+    return qdd(*args)  # in-process; the signal tests below keep their own processes
 
 
 def _host_commands(log: Path) -> list[CanFrame]:
@@ -144,7 +145,7 @@ def test_profiles_list() -> None:
 
 
 def test_plant_characterize_matches_the_hardware_facts() -> None:
-    r = _qdd("plant", "characterize", "--json", timeout=300)
+    r = _qdd("plant", "characterize", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     # paper: 4.1 N to backdrive the unpowered probe

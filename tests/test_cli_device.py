@@ -33,6 +33,8 @@ from qdd_appliance.protocol import CanFrame, MotorStatus
 from qdd_appliance.protocol.profiles import load_profile
 from qdd_appliance.safety.states import State
 
+from .clirun import Ran, qdd
+
 ROOT = Path(__file__).resolve().parent.parent
 QDD = [sys.executable, "-m", "qdd_appliance"]
 PROF = load_profile("ak60-6-servo")
@@ -42,10 +44,8 @@ VIRTUAL_PI = ["--config", "configs/pi.toml", "--set", "bus.interface=virtual",
               "--set", "bus.channel=qdd-no-motor"]
 
 
-def _qdd(*args: str, timeout: float = 120, env: dict[str, str] | None = None
-         ) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*QDD, *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout, env=env)
+def _qdd(*args: str, env: dict[str, str] | None = None) -> Ran:
+    return qdd(*args, env=env)  # in-process (tests/clirun.py)
 
 
 def _channel() -> str:

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -20,6 +18,8 @@ from qdd_appliance.config.app import (
 )
 from qdd_appliance.config.layered import Override
 from qdd_appliance.errors import ConfigError
+
+from .clirun import qdd
 
 ROOT = Path(__file__).resolve().parent.parent
 SIM = ROOT / "configs/sim.toml"
@@ -47,8 +47,7 @@ def _check(path: Path, *sets: str, env: dict[str, str] | None = None) -> list[st
 
 @pytest.mark.parametrize("path", [SIM, PI], ids=["sim", "pi"])
 def test_shipped_configs_check_ok(path: Path) -> None:
-    r = subprocess.run([sys.executable, "-m", "qdd_appliance", "config", "check", str(path)],
-                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    r = qdd("config", "check", str(path))
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "ok"
 
@@ -192,9 +191,7 @@ def test_config_check_reports_every_problem_at_once(tmp_path: Path) -> None:
                     ('interface = "virtual"', 'interface = "udp_multicast"'),
                     ("channel = ", "chanel = "))
     env = {"QDD_CONTROL_FORCE_N": "heavy"}
-    r = subprocess.run([sys.executable, "-m", "qdd_appliance", "config", "check", str(path),
-                        "--set", "motor.id=300"], cwd=ROOT, capture_output=True, text=True,
-                       timeout=60, env={"PATH": "/usr/bin:/bin", **env})
+    r = qdd("config", "check", str(path), "--set", "motor.id=300", env=env)
     assert r.returncode == 2
     lines = [ln for ln in r.stderr.splitlines() if ln.startswith("error: ")]
     keys = ["control.force_newtons", "control.rate_hz", "safety.force_limit_n",
@@ -270,9 +267,7 @@ def test_collect_config_keeps_the_good_sections() -> None:
 
 
 def test_run_refuses_a_bad_environment_variable() -> None:
-    r = subprocess.run([sys.executable, "-m", "qdd_appliance", "run", "--lockstep",
-                        "--duration", "0.1", "-q"], cwd=ROOT, capture_output=True, text=True,
-                       timeout=60, env={"PATH": "/usr/bin:/bin", "QDD_CONTROL_FORCE_N": "-1"})
+    r = qdd("run", "--lockstep", "--duration", "0.1", "-q", env={"QDD_CONTROL_FORCE_N": "-1"})
     assert r.returncode == 2
     assert "environment QDD_CONTROL_FORCE_N:control.force_n: must be >= 0.0" in r.stderr
 

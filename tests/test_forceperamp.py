@@ -5,8 +5,6 @@ plant through the real driver; then ``qdd calibrate force-per-amp`` in real time
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from collections.abc import Callable, Iterator
 from dataclasses import replace
 from pathlib import Path
@@ -21,6 +19,7 @@ from qdd_appliance.errors import CalibrationError, ConfigError, MotorError
 from qdd_appliance.plant.params import PlantParams
 from qdd_appliance.protocol.profiles import load_profile
 
+from .clirun import Ran, qdd
 from .plantbench import Bench, bench_factory
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -133,13 +132,13 @@ def test_plans_that_could_hurt_or_cannot_fit_are_refused() -> None:
         check_plan(replace(PLAN, levels_a=(0.6, 1.0)), force_per_amp_n=KF, force_limit_n=15.0)
 
 
-def _qdd(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "qdd_appliance", *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=timeout)
+def _qdd(*args: str) -> Ran:
+    return qdd(*args)  # in-process (tests/clirun.py)
 
 
 def test_qdd_calibrate_force_per_amp_on_the_sim_in_real_time() -> None:
-    r = _qdd("calibrate", "force-per-amp", "--probe-blocked", "--json")
+    # 1 s per step (the plan holds 3 s): 100 FT300 samples a step still fit within 3 %
+    r = _qdd("calibrate", "force-per-amp", "--probe-blocked", "--hold", "1", "--json")
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout)
     assert got["virtual_plant"] is True

@@ -26,6 +26,7 @@ from qdd_appliance.errors import (
 )
 from qdd_appliance.plant.params import PlantParams
 
+from .clirun import qdd
 from .plantbench import Bench, bench_factory
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -193,16 +194,16 @@ def test_plans_that_could_hurt_or_cannot_run_are_refused() -> None:
 
 
 def _qdd(*args: str) -> subprocess.Popen[str]:
+    """In its own process: for the signal test."""
     return subprocess.Popen([sys.executable, "-m", "qdd_appliance", *args], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
 
 
 def test_qdd_calibrate_friction_on_the_sim_in_real_time() -> None:
-    proc = _qdd("calibrate", "friction", "--probe-free", "--json")
-    out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 0, err
-    got = json.loads(out)
+    r = qdd("calibrate", "friction", "--probe-free", "--json")  # in-process
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout)
     p = PlantParams()  # configs/sim.toml's plant: the defaults, probe pointing down
     assert got["virtual_plant"] is True
     assert got["gear_coulomb_n"] == pytest.approx(p.gearbox_coulomb_n, rel=0.06)
@@ -215,9 +216,8 @@ def test_qdd_calibrate_friction_on_the_sim_in_real_time() -> None:
 
 
 def test_qdd_calibrate_friction_needs_the_probe_free_confirmation() -> None:
-    proc = _qdd("calibrate", "friction")
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 2 and "--probe-free is required" in err
+    r = qdd("calibrate", "friction")
+    assert r.returncode == 2 and "--probe-free is required" in r.stderr
 
 
 def test_sigterm_ends_qdd_calibrate_friction_as_a_stop() -> None:

@@ -6,7 +6,6 @@ import csv
 import itertools
 import json
 import math
-import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -26,6 +25,7 @@ from qdd_appliance.app.recording import (
 from qdd_appliance.protocol import CanFrame, MotorStatus
 from qdd_appliance.protocol.profiles import load_profile
 
+from .clirun import Ran, qdd
 from .realtime import RELAXED
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -34,9 +34,8 @@ PROF = load_profile("ak60-6-servo")
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
-def _qdd(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*QDD, *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout)
+def _qdd(*args: str) -> Ran:
+    return qdd(*args)  # in-process (tests/clirun.py)
 
 
 @pytest.fixture(scope="module")

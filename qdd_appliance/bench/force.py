@@ -13,6 +13,7 @@ is how the paper measured), next to the paper's published figures.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 from typing import Any, Literal
@@ -241,6 +242,8 @@ def plot(results: list[TrialResult], directory: str) -> list[str]:
             line, = ax.plot(r.t - t0, r.true_force, lw=1,
                             label=f"{r.case.name}: true, RMSE {r.true.rmse_n:.2f} N")
             in_window = r.ft_t >= t0
+            if not in_window.any() or math.isnan(r.measured.rmse_n):
+                continue  # no FT300 in this rig (sensorless): nothing measured to draw
             ax.plot(r.ft_t[in_window] - t0, r.ft_force[in_window], lw=0.6, ls="--",
                     color=line.get_color(), alpha=0.7,
                     label=f"{r.case.name}: FT300, RMSE {r.measured.rmse_n:.2f} N")
