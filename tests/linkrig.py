@@ -19,11 +19,10 @@ from dataclasses import dataclass, field, replace
 
 import can
 
+from qdd_appliance.app.rig import lockstep_rig
 from qdd_appliance.appliance.core import Appliance
 from qdd_appliance.clock import LockstepClock
 from qdd_appliance.config.app import load_config
-from qdd_appliance.hardware.bus import open_bus
-from qdd_appliance.hardware.driver import AkMotor
 from qdd_appliance.link.service import LinkService, LinkServiceConfig
 from qdd_appliance.link.session import LinkConfig, Profile
 from qdd_appliance.plant.simulation import make_plant
@@ -58,14 +57,11 @@ def make_appliance() -> tuple[Appliance, LockstepClock, list[can.BusABC]]:
                   sim=replace(cfg.sim, motion="none",
                               params=replace(cfg.sim.params, surface_m=0.010)))
     prof = load_profile(cfg.motor.profile)
-    clock = LockstepClock()
-    plant_bus, host_bus = open_bus(cfg.bus), open_bus(cfg.bus)
-    plant = make_plant(cfg, plant_bus, prof)
-    clock.add_hook(plant.advance_to)
-    motor = AkMotor(host_bus, prof, cfg.motor.motor_id, clock=clock.now)
-    app = Appliance(cfg, motor, plant.ft300, clock)
+    rig = lockstep_rig(prof, cfg.motor.motor_id, lambda bus: make_plant(cfg, bus, prof),
+                       bus=cfg.bus)
+    app = Appliance(cfg, rig.motor, rig.plant.ft300, rig.clock)
     app.exit_on_fault = False  # a linked appliance waits in FAULT for a reset
-    return app, clock, [host_bus, plant_bus]
+    return app, rig.clock, [rig.host_bus, rig.plant_bus]
 
 
 def run_paced(app: Appliance, buses: list[can.BusABC],

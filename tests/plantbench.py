@@ -9,13 +9,13 @@ the test to poll.
 from __future__ import annotations
 
 import math
-import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import can
 
+from qdd_appliance.app.rig import lockstep_rig
 from qdd_appliance.clock import LockstepClock
 from qdd_appliance.hardware.bus import BusConfig, open_bus, recv_frame
 from qdd_appliance.hardware.driver import AkMotor
@@ -120,16 +120,12 @@ def open_bench(profile: str = "ak60-6-servo", motor_id: int | None = None, *, se
     profile's default); the plant answers there too, or at the profile's default id
     with ``plant_at_default_id`` (the firmware tests address other ids on purpose)."""
     prof = load_profile(profile)
-    cfg = BusConfig("virtual", f"test-{uuid.uuid4().hex}")
-    plant_bus, host_bus = open_bus(cfg), open_bus(cfg)
-    clock = LockstepClock()
     mid = prof.motor.default_motor_id if motor_id is None else motor_id
-    plant = VirtualPlant(plant_bus, prof,
-                         motor_id=prof.motor.default_motor_id if plant_at_default_id else mid,
-                         params=params or PlantParams(), seed=seed)
-    clock.add_hook(plant.advance_to)
-    motor = AkMotor(host_bus, prof, mid, clock=clock.now)
-    return Bench(prof, plant, motor, clock, host_bus, plant_bus, collect_forces)
+    rig = lockstep_rig(prof, mid, lambda bus: VirtualPlant(
+        bus, prof, motor_id=prof.motor.default_motor_id if plant_at_default_id else mid,
+        params=params or PlantParams(), seed=seed), prefix="test")
+    return Bench(prof, rig.plant, rig.motor, rig.clock, rig.host_bus, rig.plant_bus,
+                 collect_forces)
 
 
 MakeBench = Callable[..., Bench]

@@ -12,6 +12,7 @@ across keys, and a signing-aware parser refuses a stream's older timestamps.
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 import time
@@ -35,6 +36,7 @@ from qdd_appliance.link.session import LinkConfig, open_session
 from qdd_appliance.safety.states import State
 
 from .delayproxy import free_port
+from .linkfake import wait_until
 from .linkrig import Running, make_appliance, run_paced
 
 KEY = bytes(range(32))
@@ -454,21 +456,35 @@ def test_silent_operator_times_out(make_rig: RigFactory) -> None:
     assert rig.service.stats().link_losses == 1
 
 
+def _ft300_streaming(rig: Rig) -> bool:
+    snap = rig.app.snapshot
+    return snap is not None and math.isfinite(snap.measured_force_n)
+
+
 def test_without_operators_the_link_counts_as_ok_unless_required(
         make_rig: RigFactory) -> None:
     lax = make_rig(operator=False)
     strict = make_rig(operator=False, require_operator=True)
-    time.sleep(0.5)  # both booted; the FT300 is streaming
+    for rig in (lax, strict):  # both booted, and the FT300 streaming (fused arms on it)
+        rig.wait_state(State.STANDBY)
+        wait_until(functools.partial(_ft300_streaming, rig), what="an FT300 sample")
     assert lax.app.link_ok and lax.service.stats().link_ok
     assert not strict.app.link_ok
     verdicts: dict[str, list[Any]] = {"lax": [], "strict": []}
-    lax.app.submit("arm", reply=verdicts["lax"].append)
-    strict.app.submit("arm", reply=verdicts["strict"].append)
+    answered = {name: threading.Event() for name in verdicts}
+
+    def reply(name: str) -> Callable[[Any], None]:
+        def got(v: Any) -> None:
+            verdicts[name].append(v)
+            answered[name].set()
+        return got
+
+    lax.app.submit("arm", reply=reply("lax"))
+    strict.app.submit("arm", reply=reply("strict"))
     lax.wait_state(State.ARMED)
     strict.wait_state(State.STANDBY)
-    deadline = time.monotonic() + 5.0
-    while not all(verdicts.values()) and time.monotonic() < deadline:
-        time.sleep(0.01)  # each loop answers on its own thread, in its own time
+    for name, done in answered.items():  # each loop answers on its own thread, in its time
+        assert done.wait(5.0), f"no verdict from {name}"
     assert [(v.accepted, v.reason) for v in verdicts["lax"]] == [(True, "")]
     assert [(v.accepted, v.reason) for v in verdicts["strict"]] == [
         (False, "no operator on the link")]

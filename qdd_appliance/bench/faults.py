@@ -22,18 +22,17 @@ from __future__ import annotations
 
 import math
 import threading
-import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from ..app.rig import lockstep_rig
 from ..appliance.core import Appliance
 from ..clock import LockstepClock
 from ..config.app import AppConfig, check_config
 from ..control.base import ForceController
 from ..estimation.kalman import Estimate
-from ..hardware.bus import BusConfig, open_bus
-from ..hardware.driver import AkMotor
+from ..hardware.bus import BusConfig
 from ..hardware.safestop import safe_stop
 from ..plant.disturbance import NoMotion, Sudden
 from ..plant.sim import VirtualPlant
@@ -259,22 +258,17 @@ def run_row(cfg: AppConfig, profile: FirmwareProfile, row: Row, *, seed: int = 1
     cfg = fault_config(cfg, row.surface_m)
     if row.kind == "config":
         return _config_row(cfg, row)
-    bus_cfg = BusConfig("virtual", f"faults-{uuid.uuid4().hex}")
-    plant_bus, host_bus = open_bus(bus_cfg), open_bus(bus_cfg)
+    sim = lockstep_rig(profile, cfg.motor.motor_id, lambda bus: VirtualPlant(
+        bus, profile, motor_id=cfg.motor.motor_id, params=cfg.sim.params,
+        disturbance=NoMotion(), seed=seed), prefix="faults")
     try:
-        clock = LockstepClock()
-        plant = VirtualPlant(plant_bus, profile, motor_id=cfg.motor.motor_id,
-                             params=cfg.sim.params, disturbance=NoMotion(), seed=seed)
-        clock.add_hook(plant.advance_to)
-        motor = AkMotor(host_bus, profile, cfg.motor.motor_id, clock=clock.now)
-        app = Appliance(cfg, motor, plant.ft300, clock)
-        rig = Rig(cfg, app, plant, clock, threading.Event())
+        app = Appliance(cfg, sim.motor, sim.plant.ft300, sim.clock)
+        rig = Rig(cfg, app, sim.plant, sim.clock, threading.Event())
         if row.kind == "kill":
-            return _kill_row(rig, row, bus_cfg, profile)
+            return _kill_row(rig, row, sim.bus_cfg, profile)
         return _loop_row(rig, row)
     finally:
-        plant_bus.shutdown()
-        host_bus.shutdown()
+        sim.close()
 
 
 def _loop_row(rig: Rig, row: Row) -> Result:

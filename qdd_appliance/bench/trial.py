@@ -11,18 +11,15 @@ from __future__ import annotations
 
 import math
 import threading
-import uuid
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
 
+from ..app.rig import lockstep_rig
 from ..appliance.core import Appliance, ForceSource, NoForceSensor
 from ..appliance.wiring import build_controller, build_estimator, nominal_model
-from ..clock import LockstepClock
 from ..config.app import AppConfig, Controller, Feedback
-from ..hardware.bus import BusConfig, open_bus
-from ..hardware.driver import AkMotor
 from ..hardware.forcesample import ForceSample
 from ..plant.arm import ArmRig
 from ..plant.disturbance import BackScan, Breathing, Disturbance, NoMotion, Sudden
@@ -178,16 +175,11 @@ def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case) -> TrialResu
     if case.controller == "arm":
         return run_arm_trial(case)
     cfg = paper_config(cfg, case)
-    bus_cfg = BusConfig("virtual", f"bench-{uuid.uuid4().hex}")
-    plant_bus, host_bus = open_bus(bus_cfg), open_bus(bus_cfg)
+    rig = lockstep_rig(profile, cfg.motor.motor_id, lambda bus: VirtualPlant(
+        bus, profile, motor_id=cfg.motor.motor_id, params=placed(case.params, case.target_n),
+        disturbance=disturbance_of(case), seed=case.seed), prefix="bench")
+    plant, motor, clock = rig.plant, rig.motor, rig.clock
     try:
-        clock = LockstepClock()
-        plant = VirtualPlant(plant_bus, profile, motor_id=cfg.motor.motor_id,
-                             params=placed(case.params, case.target_n),
-                             disturbance=disturbance_of(case),
-                             seed=case.seed)
-        clock.add_hook(plant.advance_to)
-        motor = AkMotor(host_bus, profile, cfg.motor.motor_id, clock=clock.now)
         model = nominal_model(cfg, profile)
         ctrl = build_controller(cfg, model, sudden=case.scenario == "sudden")
         ft: list[tuple[float, float]] = []
@@ -205,8 +197,7 @@ def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case) -> TrialResu
 
         reason = app.run(threading.Event(), duration_s=t1, on_tick=record)
     finally:
-        plant_bus.shutdown()
-        host_bus.shutdown()
+        rig.close()
     arr = np.array(rows) if rows else np.zeros((0, 3))
     fta = np.array(ft) if ft else np.zeros((0, 2))
     sel = (fta[:, 0] >= t0) & (fta[:, 0] < t1) if fta.size else np.zeros(0, bool)
