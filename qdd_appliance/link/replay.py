@@ -7,7 +7,7 @@ newer is a replay) and the command gate's answered request ids within their expi
 signed set-force captured before a restart ran again after it. :class:`ReplayStore`
 keeps them in a small JSON file (``link.replay_state_path``; by default beside the
 parameter store, ``<params stem>.replay.json``:
-:meth:`~.service_config.LinkServiceConfig.replay_path`), written atomically
+:meth:`~qdd_appliance.config.link.LinkServiceConfig.replay_path`), written atomically
 (:mod:`.atomicfile`).
 
 The link service saves it before it hands a newly admitted command to the
