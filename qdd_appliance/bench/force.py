@@ -20,7 +20,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..config.app import AppConfig, Controller, Feedback
+from ..config.app import AppConfig
+from ..config.schema import Controller, Feedback
 from ..control.paper import PAPER_RATE_HZ
 from ..plant.arm import ARM_ADMITTANCE_RATE_HZ, ARM_PID_RATE_HZ
 from ..plant.params import PlantParams

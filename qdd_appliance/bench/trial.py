@@ -19,7 +19,8 @@ import numpy as np
 from ..app.rig import lockstep_rig
 from ..appliance.core import Appliance, ForceSource, NoForceSensor
 from ..appliance.wiring import build_controller, build_estimator, nominal_model
-from ..config.app import AppConfig, Controller, Feedback
+from ..config.app import AppConfig
+from ..config.schema import Controller, Feedback
 from ..hardware.forcesample import ForceSample
 from ..plant.arm import ArmRig
 from ..plant.disturbance import BackScan, Breathing, Disturbance, NoMotion, Sudden

@@ -19,21 +19,7 @@ from typing import Any
 from ..errors import ConfigError
 from ..safety.limits import FORCE_LIMIT_CEILING_N
 from .layered import Override, env_overrides, set_overrides
-from .schema import (
-    CONTROLLERS,
-    FEEDBACKS,
-    GAIN_BOUNDS,
-    AppConfig,
-    ControlConfig,
-    Controller,
-    Feedback,
-    Ft300Config,
-    GeometryConfig,
-    LinkSection,
-    ModelConfig,
-    MotorConfig,
-    SimConfig,
-)
+from .schema import GAIN_BOUNDS, AppConfig
 from .sections import collect
 from .tomlread import load_toml
 
@@ -160,8 +146,6 @@ def check_profile_fit(cfg: AppConfig, peak_current_a: float) -> None:
                           source=cfg.source, key="control.max_current_a")
 
 
-__all__ = ["CONTROLLERS", "FEEDBACKS", "FORCE_LIMIT_CEILING_N", "GAIN_BOUNDS", "AppConfig",
-           "ConfigError", "ConfigProblems", "ControlConfig", "Controller", "Feedback",
-           "Ft300Config", "GeometryConfig", "LinkSection", "ModelConfig", "MotorConfig",
-           "SimConfig", "check_config", "check_profile_fit", "collect_config", "find_config",
-           "load_config", "parse_config", "with_persisted"]
+__all__ = ["FORCE_LIMIT_CEILING_N", "GAIN_BOUNDS", "AppConfig", "ConfigError", "ConfigProblems",
+           "check_config", "check_profile_fit", "collect_config", "find_config", "load_config",
+           "parse_config", "with_persisted"]
