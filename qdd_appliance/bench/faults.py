@@ -38,6 +38,7 @@ from ..plant.disturbance import NoMotion, Sudden
 from ..plant.sim import VirtualPlant
 from ..protocol.profiles import FirmwareProfile
 from ..safety.faults import Fault, fault_names
+from ..safety.limits import SafetyConfig
 from ..safety.states import State
 
 CONTACT_WAIT_S = 3.0  # the appliance must be IN_CONTACT by then
@@ -181,9 +182,16 @@ def _nothing(rig: Rig) -> None:
 
 
 def rows(cfg: AppConfig, profile: FirmwareProfile) -> list[Row]:
+    """The matrix, in its order: the bus, the motor's error codes, the sensors, then the
+    procedures (stops, kills, bad configurations)."""
     s, rate = cfg.safety, cfg.control.rate_hz
-    ft_bound = (s.ft_dropout_s + 0.022) * rate + 2  # + sample spacing and latency
-    out = [
+    motor = [Row(f"motor-error-{code}", _hook(error_code=code), State.FAULT, Fault.MOTOR_ERROR,
+                 3, note=name) for code, name in sorted(profile.error_codes.items()) if code]
+    return [*_bus_rows(s, rate), *motor, *_sensor_rows(s, rate), *_procedure_rows(s, rate, profile)]
+
+
+def _bus_rows(s: SafetyConfig, rate: float) -> list[Row]:
+    return [
         Row("can-silence", _hook(silent=True), State.FAULT, Fault.STATUS_TIMEOUT,
             s.status_timeout_periods + 2),
         Row("frame-loss-1pct", _hook(drop_rx_fraction=0.01, drop_tx_fraction=0.01),
@@ -201,9 +209,11 @@ def rows(cfg: AppConfig, profile: FirmwareProfile) -> list[Row]:
         Row("bus-loss", _bus_loss, State.FAULT, Fault.BUS_ERROR, s.bus_error_limit + 1,
             after_s=1.2, note="the motor's own command timeout zeroes it"),
     ]
-    out += [Row(f"motor-error-{code}", _hook(error_code=code), State.FAULT, Fault.MOTOR_ERROR,
-                3, note=name) for code, name in sorted(profile.error_codes.items()) if code]
-    out += [
+
+
+def _sensor_rows(s: SafetyConfig, rate: float) -> list[Row]:
+    ft_bound = (s.ft_dropout_s + 0.022) * rate + 2  # + sample spacing and latency
+    return [
         Row("over-temperature-ramp", _hook(board_heat_c_per_s=25.0), State.FAULT,
             Fault.OVER_TEMP, 3, after_s=3.0, watch=_heat_watch, note="derates first"),
         Row("encoder-glitch", _hook(encoder_glitch_frames=1), State.IN_CONTACT,
@@ -221,6 +231,11 @@ def rows(cfg: AppConfig, profile: FirmwareProfile) -> list[Row]:
             ft_bound),
         Row("ft300-reads-zero", _hook(ft_gain=0.0), State.FAULT, Fault.FT_DISAGREE,
             after_s=2.0, note="a dead sensor streaming zeros"),
+    ]
+
+
+def _procedure_rows(s: SafetyConfig, rate: float, profile: FirmwareProfile) -> list[Row]:
+    return [
         Row("sudden-tissue-motion", _nothing, State.IN_CONTACT, motion="sudden", after_s=2.0,
             surface_m=0.020,
             note="paper: 20 mm in 0.25 s"),
@@ -242,7 +257,6 @@ def rows(cfg: AppConfig, profile: FirmwareProfile) -> list[Row]:
         Row("bad-config-travel", _nothing, State.BOOT, kind="config",
             note="safety.travel_max_m=0.06"),
     ]
-    return out
 
 
 # --- running a row ------------------------------------------------------------------

@@ -35,7 +35,7 @@ import threading
 import time
 import uuid
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -52,6 +52,9 @@ from ..link.station.operator import Operator
 from ..plant.sim import RealtimePlantThread
 from ..plant.simulation import make_plant
 from ..protocol.profiles import FirmwareProfile
+
+if TYPE_CHECKING:
+    from ..link.service import LinkService
 
 DEVICE = "bench"
 SETTLE_S = 0.5  # after the last frame, wait this long for stragglers
@@ -196,21 +199,8 @@ def command_round_trip(cfg: AppConfig, profile: FirmwareProfile, commands: int, 
             with Operator(LinkConfig(connect=(ep,)), name="bench-operator") as op:
                 op.attach(DEVICE)
                 op.send_command(DEVICE, "set-force", 5.0, timeout=2.0)  # routes up
-                flooder = None
-                if flood:
-                    started = threading.Event()
-                    flooder = _flood(ep, flooding, started)
-                    started.wait(WARMUP_S)
-                    deadline = time.monotonic() + WARMUP_S
-                    while service.stats().oversized == 0 and time.monotonic() < deadline:
-                        time.sleep(0.01)  # until the flood reaches the service
-                for i in range(commands):
-                    res = op.send_command(DEVICE, "set-force", 5.0 + 0.5 * (i % 2),
-                                          timeout=1.0, retries=3)
-                    results[res.outcome] = results.get(res.outcome, 0) + 1
-                    attempts += res.attempts
-                    if res.accepted:
-                        rtts.append(res.rtt_s)
+                flooder = _start_flood(ep, flooding, service) if flood else None
+                attempts = _round_trips(op, commands, results, rtts)
                 flooding.set()
                 if flooder is not None:
                     flooder.join(5.0)
@@ -230,6 +220,31 @@ def command_round_trip(cfg: AppConfig, profile: FirmwareProfile, commands: int, 
                       + (", cmd key flooded with 1 MB payloads" if flood else ""),
             "commands": commands, "results": results, "attempts": attempts,
             "rtt_ms": _ms(rtts), "loop_missed_pct": missed, "oversized_dropped": oversized}
+
+
+def _start_flood(ep: str, flooding: threading.Event, service: LinkService
+                 ) -> threading.Thread:
+    """The flooding session, once its payloads reach the service (or WARMUP_S passed)."""
+    started = threading.Event()
+    flooder = _flood(ep, flooding, started)
+    started.wait(WARMUP_S)
+    deadline = time.monotonic() + WARMUP_S
+    while service.stats().oversized == 0 and time.monotonic() < deadline:
+        time.sleep(0.01)  # polled: the service counts, it does not signal
+    return flooder
+
+
+def _round_trips(op: Operator, commands: int, results: dict[str, int],
+                 rtts: list[float]) -> int:
+    """``commands`` set-force commands, alternating 5 and 5.5 N; the sends they took."""
+    attempts = 0
+    for i in range(commands):
+        res = op.send_command(DEVICE, "set-force", 5.0 + 0.5 * (i % 2), timeout=1.0, retries=3)
+        results[res.outcome] = results.get(res.outcome, 0) + 1
+        attempts += res.attempts
+        if res.accepted:
+            rtts.append(res.rtt_s)
+    return attempts
 
 
 def run_link_bench(cfg: AppConfig, profile: FirmwareProfile, *,

@@ -37,6 +37,7 @@ import numpy as np
 from ..clock import Clock
 from ..errors import CalibrationError, ConfigError
 from ..hardware.driver import AkMotor, first_status, refuse_other_commander
+from ..hardware.forcesample import ForceSample
 from .linefit import line
 
 if TYPE_CHECKING:  # the appliance is not needed at run time: a poll() is all it asks
@@ -131,22 +132,9 @@ def run_steps(motor: AkMotor, sensor: ForceSource, clock: Clock, plan: StepPlan,
                 now = clock.now()
                 if st is not None and seated is not None:
                     stretch = force_per_amp_n * (amps - plan.preload_a) / belt_stiffness_n_per_m
-                    moved = st.position_rad * radius_m - seated
-                    if abs(moved - stretch) > plan.max_travel_m:
-                        raise CalibrationError(
-                            f"force per amp stopped: the belt moved {moved * 1000:+.1f} mm at "
-                            f"{amps:g} A, {stretch * 1000:.1f} mm of it the belt's stretch "
-                            f"(more than {plan.max_travel_m * 1000:g} mm beyond): the probe "
-                            "is not on a rigid stop")
-                for s in sensor.poll():
+                    _check_on_stop(st.position_rad * radius_m - seated, stretch, amps, plan)
+                if _take_forces(sensor.poll(), amps, force_limit_n, samples):
                     last_force_t = now
-                    if not math.isfinite(s.force_n):
-                        continue
-                    if s.force_n >= force_limit_n:
-                        raise CalibrationError(
-                            f"force per amp stopped: the FT300 read {s.force_n:.1f} N at "
-                            f"{amps:g} A, at or above the force limit {force_limit_n:g} N")
-                    samples.append((s.t_measured, s.force_n))
                 if now - last_force_t > plan.ft_timeout_s:
                     raise CalibrationError(f"force per amp stopped: no FT300 sample for "
                                            f"{now - last_force_t:.2f} s")
@@ -159,6 +147,30 @@ def run_steps(motor: AkMotor, sensor: ForceSource, clock: Clock, plan: StepPlan,
     for step in steps:
         step.forces = [f for t, f in samples if step.t_start <= t < step.t_end]
     return steps
+
+
+def _check_on_stop(moved: float, stretch: float, amps: float, plan: StepPlan) -> None:
+    """The encoder moved by the belt's stretch and at most ``max_travel_m`` more."""
+    if abs(moved - stretch) > plan.max_travel_m:
+        raise CalibrationError(
+            f"force per amp stopped: the belt moved {moved * 1000:+.1f} mm at "
+            f"{amps:g} A, {stretch * 1000:.1f} mm of it the belt's stretch "
+            f"(more than {plan.max_travel_m * 1000:g} mm beyond): the probe "
+            "is not on a rigid stop")
+
+
+def _take_forces(polled: list[ForceSample], amps: float, force_limit_n: float,
+                 samples: list[tuple[float, float]]) -> bool:
+    """Keep the finite samples (CalibrationError at the force limit); whether any came."""
+    for s in polled:
+        if not math.isfinite(s.force_n):
+            continue
+        if s.force_n >= force_limit_n:
+            raise CalibrationError(
+                f"force per amp stopped: the FT300 read {s.force_n:.1f} N at "
+                f"{amps:g} A, at or above the force limit {force_limit_n:g} N")
+        samples.append((s.t_measured, s.force_n))
+    return bool(polled)
 
 
 def fit_force_per_amp(steps: list[Step]) -> ForcePerAmpFit:
