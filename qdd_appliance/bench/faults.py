@@ -28,56 +28,19 @@ from typing import Any
 
 from ..app.rig import lockstep_rig
 from ..appliance.core import Appliance
-from ..clock import LockstepClock
 from ..config.app import AppConfig, check_config
-from ..control.base import ForceController
-from ..estimation.kalman import Estimate
 from ..hardware.bus import BusConfig
 from ..hardware.safestop import safe_stop
 from ..plant.disturbance import NoMotion, Sudden
 from ..plant.sim import VirtualPlant
 from ..protocol.profiles import FirmwareProfile
-from ..safety.faults import Fault, fault_names
-from ..safety.limits import SafetyConfig
+from ..safety.faults import fault_names
 from ..safety.states import State
+from .faultrows import SURFACE_M, Rig, Row, rows
 
 CONTACT_WAIT_S = 3.0  # the appliance must be IN_CONTACT by then
-SURFACE_M = 0.008  # the resting surface, close to the probe: contact in about a second
 TARGET_N = 5.0
 SETTLE_S = 0.5  # inject this long after contact, once the force has settled
-
-
-@dataclass(slots=True)
-class Rig:
-    """One row's running appliance and plant (what an injection may touch)."""
-
-    cfg: AppConfig
-    app: Appliance
-    plant: VirtualPlant
-    clock: LockstepClock
-    stop: threading.Event
-    t_inject: float = math.nan
-    state_at_end: State | None = None  # before the run's own stop fade-out
-    detectable_at: float = math.nan  # when the fault became detectable (default: inject)
-    stalls: int = 0
-
-
-Inject = Callable[[Rig], None]
-
-
-@dataclass(frozen=True, slots=True)
-class Row:
-    name: str
-    inject: Inject
-    state: State  # the state the appliance must be in at the end
-    fault: Fault = Fault.NONE  # the flag that must be latched (NONE: no trip allowed)
-    bound_periods: float | None = None  # detection bound; None: not timed
-    after_s: float = 1.0  # run this long after the injection
-    motion: str = "none"  # "none" | "sudden"
-    surface_m: float = SURFACE_M
-    watch: Callable[[Rig, float], None] | None = None  # per tick, after injection
-    kind: str = "loop"  # "loop" | "kill" | "config"
-    note: str = ""
 
 
 @dataclass(slots=True)
@@ -110,153 +73,6 @@ class Result:
 
 def _round(v: float | None) -> float | None:
     return None if v is None else round(v, 1)
-
-
-# --- injections ---------------------------------------------------------------------
-
-
-def _hook(**values: Any) -> Inject:
-    def inject(rig: Rig) -> None:
-        for k, v in values.items():
-            setattr(rig.plant.faults, k, v)
-
-    return inject
-
-
-def _runaway(rig: Rig) -> None:
-    rig.app.controller = _Runaway(rig.app.controller)
-
-
-class _Runaway:
-    """A controller bug: full current from now on."""
-
-    name = "runaway"
-
-    def __init__(self, inner: ForceController) -> None:
-        self.inner = inner
-
-    def start(self, output_a: float, setpoint_n: float, est: Estimate) -> None:
-        self.inner.start(output_a, setpoint_n, est)
-
-    def step(self, setpoint_n: float, est: Estimate, dt: float) -> float:
-        return 6.0
-
-
-def _bus_loss(rig: Rig) -> None:
-    rig.app.motor.bus.shutdown()
-
-
-def _link_loss(rig: Rig) -> None:
-    rig.app.link_ok = False
-
-
-def _estop(rig: Rig) -> None:
-    rig.app.submit("estop")
-
-
-def _sigterm(rig: Rig) -> None:
-    rig.stop.set()  # what the SIGTERM / SIGINT handler does
-
-
-def _stall(rig: Rig, now: float) -> None:
-    """30 ms stalls (a swapping host, a blocked thread) every 0.1 s; detectable once the
-    deadlines they cost pass the burst limit."""
-    stats = rig.app.last_loop_stats
-    if math.isnan(rig.detectable_at) and stats is not None and (
-            stats.missed > rig.cfg.safety.deadline_burst):
-        rig.detectable_at = now
-    if rig.stalls < 5 and now >= rig.t_inject + 0.1 * rig.stalls:
-        rig.stalls += 1
-        rig.clock.advance(0.030)
-
-
-def _heat_watch(rig: Rig, now: float) -> None:
-    # the status carries whole degrees: the trip value shows from half a degree below
-    trip = rig.cfg.safety.temp_trip_c - 0.5
-    if math.isnan(rig.detectable_at) and rig.plant.state.board_c >= trip:
-        rig.detectable_at = now
-
-
-def _nothing(rig: Rig) -> None:
-    """The fault is in the motion profile or the clock, not a hook."""
-
-
-def rows(cfg: AppConfig, profile: FirmwareProfile) -> list[Row]:
-    """The matrix, in its order: the bus, the motor's error codes, the sensors, then the
-    procedures (stops, kills, bad configurations)."""
-    s, rate = cfg.safety, cfg.control.rate_hz
-    motor = [Row(f"motor-error-{code}", _hook(error_code=code), State.FAULT, Fault.MOTOR_ERROR,
-                 3, note=name) for code, name in sorted(profile.error_codes.items()) if code]
-    return [*_bus_rows(s, rate), *motor, *_sensor_rows(s, rate), *_procedure_rows(s, rate, profile)]
-
-
-def _bus_rows(s: SafetyConfig, rate: float) -> list[Row]:
-    return [
-        Row("can-silence", _hook(silent=True), State.FAULT, Fault.STATUS_TIMEOUT,
-            s.status_timeout_periods + 2),
-        Row("frame-loss-1pct", _hook(drop_rx_fraction=0.01, drop_tx_fraction=0.01),
-            State.IN_CONTACT, after_s=2.0, note="tolerated"),
-        Row("frame-loss-10pct", _hook(drop_rx_fraction=0.10, drop_tx_fraction=0.10),
-            State.IN_CONTACT, after_s=2.0, note="tolerated"),
-        Row("reply-delay-1ms", _hook(reply_delay_s=0.001), State.IN_CONTACT, note="tolerated"),
-        Row("reply-delay-5ms", _hook(reply_delay_s=0.005), State.FAULT,
-            Fault.FT_DISAGREE | Fault.FORCE_LIMIT,
-            note="the models no longer fit: the estimates part, trip"),
-        Row("reply-delay-100ms", _hook(reply_delay_s=0.100), State.FAULT, Fault.STATUS_TIMEOUT,
-            s.status_timeout_periods + 2),
-        Row("frozen-status", _hook(freeze_status=True), State.FAULT, Fault.STATUS_FROZEN,
-            s.frozen_status_s * rate + 3),
-        Row("bus-loss", _bus_loss, State.FAULT, Fault.BUS_ERROR, s.bus_error_limit + 1,
-            after_s=1.2, note="the motor's own command timeout zeroes it"),
-    ]
-
-
-def _sensor_rows(s: SafetyConfig, rate: float) -> list[Row]:
-    ft_bound = (s.ft_dropout_s + 0.022) * rate + 2  # + sample spacing and latency
-    return [
-        Row("over-temperature-ramp", _hook(board_heat_c_per_s=25.0), State.FAULT,
-            Fault.OVER_TEMP, 3, after_s=3.0, watch=_heat_watch, note="derates first"),
-        Row("encoder-glitch", _hook(encoder_glitch_frames=1), State.IN_CONTACT,
-            note="one wild frame is dropped"),
-        Row("encoder-glitch-burst", _hook(encoder_glitch_frames=8), State.FAULT, Fault.TRAVEL,
-            s.encoder_glitch_limit + 2),
-        Row("ft300-dropout", _hook(ft_dropout=True), State.FAULT, Fault.FT_DROPOUT, ft_bound,
-            note="release ramp, then FAULT"),
-        Row("ft300-spike", _hook(ft_spike_n=30.0, ft_spike_samples=1), State.IN_CONTACT,
-            note="one sample is not a trip"),
-        Row("ft300-spike-burst", _hook(ft_spike_n=30.0, ft_spike_samples=4), State.FAULT,
-            Fault.FORCE_LIMIT, 0.032 * rate + 2),
-        Row("ft300-nan", _hook(ft_nan_samples=5), State.IN_CONTACT, note="50 ms of NaN"),
-        Row("ft300-nan-long", _hook(ft_nan_samples=40), State.FAULT, Fault.FT_DROPOUT,
-            ft_bound),
-        Row("ft300-reads-zero", _hook(ft_gain=0.0), State.FAULT, Fault.FT_DISAGREE,
-            after_s=2.0, note="a dead sensor streaming zeros"),
-    ]
-
-
-def _procedure_rows(s: SafetyConfig, rate: float, profile: FirmwareProfile) -> list[Row]:
-    return [
-        Row("sudden-tissue-motion", _nothing, State.IN_CONTACT, motion="sudden", after_s=2.0,
-            surface_m=0.020,
-            note="paper: 20 mm in 0.25 s"),
-        Row("runaway-controller", _runaway, State.FAULT, Fault.FORCE_LIMIT | Fault.FT_DISAGREE,
-            note="full current: implausible push or the stopping bound"),
-        Row("missed-deadlines", _nothing, State.FAULT, Fault.DEADLINES, 2, watch=_stall),
-        Row("link-loss", _link_loss, State.STANDBY, bound_periods=2,
-            note=f"policy {s.link_loss_policy}"),
-        Row("emergency-stop", _estop, State.FAULT, Fault.ESTOP, 2),
-        Row("sigterm", _sigterm, State.STANDBY, bound_periods=s.stop_fade_s * rate + 2,
-            note="fade-out, then zero"),
-        Row("sigkill-then-safe-stop", _nothing, State.IN_CONTACT, kind="kill",
-            bound_periods=0.040 * rate, note="ExecStopPost's qdd safe-stop"),
-        Row("sigkill-no-safe-stop", _nothing, State.IN_CONTACT, kind="kill",
-            bound_periods=(profile.command_timeout_ms / 1000 + 0.01) * rate,
-            note="the motor's own command timeout"),
-        Row("bad-config-force-ceiling", _nothing, State.BOOT, kind="config",
-            note="safety.force_limit_n=25"),
-        Row("bad-config-travel", _nothing, State.BOOT, kind="config",
-            note="safety.travel_max_m=0.06"),
-    ]
 
 
 # --- running a row ------------------------------------------------------------------

@@ -13,26 +13,20 @@ normal|high-latency``, ``--signing-key FILE`` (32 bytes, or 64 hex digits) and
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import os
-import random
-import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
-from typing import Any, NoReturn
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import click
 
-from ..errors import ConfigError, LinkError, SignatureError
+from ..errors import ConfigError, LinkError
 from ..link.dialect import qdd as mav2
-from ..link.session import LinkConfig, LinkSessionError
 from ..link.station.bridge import UdpBridge, parse_hostport
-from ..link.station.operator import Operator, load_signing_key
 from ..link.station.requests import (
     COMMANDS,
     NoReply,
@@ -42,104 +36,21 @@ from ..link.station.requests import (
     command_params,
 )
 from ..link.station.view import Views
-
-DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
-
-EXIT_OK = 0
-EXIT_USAGE = 2  # a bad option, endpoint, device name or signing key
-EXIT_LINK = 3  # the zenoh session cannot be opened
-EXIT_REFUSED = 4  # DENIED, TEMPORARILY_REJECTED, CANCELLED; a parameter set refused, or
-#                   a parameter the appliance says it does not have
-EXIT_FAILED = 5  # FAILED or UNSUPPORTED
-EXIT_NO_ANSWER = 6  # no final ack after every retry; a device or parameter never answered
-
-EXIT_CODES_HELP = ("Exit codes: 0 accepted (or ok), 2 usage or configuration error, 3 the "
-                   "zenoh session cannot be opened, 4 refused (DENIED, TEMPORARILY_REJECTED; "
-                   "a parameter set refused, an unknown parameter), 5 FAILED or UNSUPPORTED, "
-                   "6 no answer (no final "
-                   "ack after every retry, or the device never answered).")
-
-
-@dataclass(frozen=True)
-class LinkOptions:
-    connect: tuple[str, ...]
-    mode: str
-    profile: str
-    signing_key: str | None
-    name: str | None
-    system_id: int = 1
-
-    def link_config(self) -> LinkConfig:
-        return LinkConfig(enabled=True, mode=self.mode,  # type: ignore[arg-type]
-                          connect=self.connect or (DEFAULT_CONNECT,),
-                          profile=self.profile)  # type: ignore[arg-type]
-
-
-def _fail(message: str, code: int) -> NoReturn:
-    click.echo(f"error: {message}", err=True)
-    sys.exit(code)
-
-
-def _link_options(f: Any) -> Any:
-    """The shared option group of every link command."""
-    f = click.option("--name", "operator_name",
-                     help="Operator name, for the presence token qdd/operator/NAME/presence "
-                          "(default: per command).")(f)
-    f = click.option("--system-id", type=click.IntRange(1, 255), default=1, show_default=True,
-                     help="The appliance's MAVLink system id (its link.system_id); with "
-                          "--signing-key it is part of the device's own signing key.")(f)
-    f = click.option("--signing-key", type=click.Path(dir_okay=False),
-                     help="MAVLink 2 signing key file (32 bytes or 64 hex digits): the "
-                          "shared secret; each device signs with a key of its own derived "
-                          "from it, its name and its system id.")(f)
-    f = click.option("--profile", type=click.Choice(["normal", "high-latency"]),
-                     default="normal", show_default=True, help="zenoh timeouts and lease.")(f)
-    f = click.option("--mode", type=click.Choice(["peer", "client"]), default="peer",
-                     show_default=True, help="zenoh session mode.")(f)
-    return click.option("--connect", multiple=True, metavar="ENDPOINT",
-                        help=f"zenoh endpoint to connect to (repeatable; default "
-                             f"{DEFAULT_CONNECT}).")(f)
-
-
-def _options(kw: dict[str, Any]) -> LinkOptions:
-    return LinkOptions(tuple(kw.pop("connect")), kw.pop("mode"), kw.pop("profile"),
-                       kw.pop("signing_key"), kw.pop("operator_name"), kw.pop("system_id"))
-
-
-def _open(opts: LinkOptions, *, passive: bool, name: str = "") -> Operator:
-    """An operator for ``opts``, or exit 2 (bad settings) or 3 (no session).
-
-    Each invocation signs on a random link id (1..255): two processes with the same
-    MAVLink ids then sign separate streams, so neither's frames look replayed.
-    """
-    try:
-        signing = None if opts.signing_key is None else \
-            load_signing_key(opts.signing_key, link_id=random.randint(1, 255))
-        return Operator(opts.link_config(), name=opts.name or name or f"qdd-{os.getpid()}",
-                        signing=signing, passive=passive, device_system_id=opts.system_id)
-    except LinkSessionError as exc:
-        _fail(str(exc), EXIT_LINK)
-    except (ConfigError, SignatureError) as exc:
-        _fail(str(exc), EXIT_USAGE)
-    except LinkError as exc:
-        _fail(str(exc), EXIT_LINK)
-
-
-@contextlib.contextmanager
-def _stop_on_signals() -> Iterator[threading.Event]:
-    """An event that Ctrl-C or SIGTERM sets, while inside; the old handlers come back."""
-    stop = threading.Event()
-    if threading.current_thread() is not threading.main_thread():
-        yield stop
-        return
-    old = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT,
-                                                                      signal.SIGTERM)}
-    try:
-        yield stop
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
-
+from .linkopts import (
+    EXIT_CODES_HELP,
+    EXIT_FAILED,
+    EXIT_LINK,
+    EXIT_NO_ANSWER,
+    EXIT_OK,
+    EXIT_REFUSED,
+    EXIT_USAGE,
+    LinkOptions,
+    fail,
+    link_options,
+    open_operator,
+    options,
+    stop_on_signals,
+)
 
 # --- qdd monitor --------------------------------------------------------------------------
 
@@ -155,7 +66,7 @@ def _stop_on_signals() -> Iterator[threading.Event]:
               help="Watch only: no presence token, no heartbeats (always so with --once).")
 @click.option("--duration", type=click.FloatRange(0.0, None),
               help="Live: stop after this many seconds (default: until Ctrl-C).")
-@_link_options
+@link_options
 def monitor(devices: tuple[str, ...], once: bool, as_json: bool, wait: float, passive: bool,
             duration: float | None, **kw: Any) -> None:
     """A live view of one or many appliances: state, force, position, faults, last event.
@@ -165,9 +76,9 @@ def monitor(devices: tuple[str, ...], once: bool, as_json: bool, wait: float, pa
     watches (so closing the last monitor is losing the link). --once and
     --passive only watch.
     """
-    opts = _options(kw)
+    opts = options(kw)
     passive = passive or once
-    op = _open(opts, passive=passive, name=f"monitor-{os.getpid()}")
+    op = open_operator(opts, passive=passive, name=f"monitor-{os.getpid()}")
     try:
         with op.monitor(list(devices)) as mon:
             views = Views()
@@ -178,7 +89,7 @@ def monitor(devices: tuple[str, ...], once: bool, as_json: bool, wait: float, pa
                 sys.exit(code)
             for d in devices:
                 op.attach(d)
-            with _stop_on_signals() as stop:
+            with stop_on_signals() as stop:
                 timer = threading.Timer(math.inf if duration is None else duration, stop.set)
                 timer.daemon = True
                 if duration is not None:
@@ -189,7 +100,7 @@ def monitor(devices: tuple[str, ...], once: bool, as_json: bool, wait: float, pa
                 finally:
                     timer.cancel()
     except LinkError as exc:
-        _fail(str(exc), EXIT_LINK)
+        fail(str(exc), EXIT_LINK)
     finally:
         op.close()
 
@@ -266,24 +177,24 @@ _EXIT_BY_RESULT = {
 @click.option("--timeout", type=click.FloatRange(0.01, 600.0), default=1.0,
               show_default=True, help="Seconds to wait for an ack before each re-send.")
 @click.option("--json", "as_json", is_flag=True, help="The result as one JSON object.")
-@_link_options
+@link_options
 def cmd(device: str, action: str, value: str | None, expiry: float, retries: int,
         timeout: float, as_json: bool, **kw: Any) -> None:
     """Send a command (arm [N], disarm, set-force N, release, retract, estop, reset,
     set-zero [position|force]) and wait for its ack, re-sending on silence."""
-    opts = _options(kw)
+    opts = options(kw)
     try:
         command_params(action, value)  # a bad value is a usage error, before any I/O
     except LinkError as exc:
-        _fail(str(exc), EXIT_USAGE)
-    op = _open(opts, passive=True)  # a one-shot: no presence, no heartbeats
+        fail(str(exc), EXIT_USAGE)
+    op = open_operator(opts, passive=True)  # a one-shot: no presence, no heartbeats
     try:
         res = op.send_command(device, action, value, expiry_s=expiry, retries=retries,
                               timeout=timeout)
     except ConfigError as exc:
-        _fail(str(exc), EXIT_USAGE)
+        fail(str(exc), EXIT_USAGE)
     except LinkError as exc:
-        _fail(str(exc), EXIT_LINK)
+        fail(str(exc), EXIT_LINK)
     finally:
         op.close()
     code = EXIT_NO_ANSWER if res.result is None else _EXIT_BY_RESULT.get(res.result,
@@ -312,7 +223,7 @@ def cmd(device: str, action: str, value: str | None, expiry: float, retries: int
               show_default=True, help="Seconds of silence before a re-request.")
 @click.option("--retries", type=click.IntRange(0, 100), default=3, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="JSON on stdout.")
-@_link_options
+@link_options
 def param(device: str, action: str, name: str | None, value: float | None, timeout: float,
           retries: int, as_json: bool, **kw: Any) -> None:
     """The appliance's parameters (MAVLink parameter protocol): list, get NAME,
@@ -321,8 +232,8 @@ def param(device: str, action: str, name: str | None, value: float | None, timeo
     wants = {"list": (False, False), "get": (True, False), "set": (True, True)}[action]
     if (name is not None, value is not None) != wants:
         usage = {"list": "list", "get": "get NAME", "set": "set NAME VALUE"}[action]
-        _fail(f"usage: qdd param DEVICE {usage}", EXIT_USAGE)
-    op = _open(_options(kw), passive=True)
+        fail(f"usage: qdd param DEVICE {usage}", EXIT_USAGE)
+    op = open_operator(options(kw), passive=True)
     try:
         if action == "list":
             _print_params(op.param_list(device, timeout=timeout, retries=retries), as_json)
@@ -335,11 +246,11 @@ def param(device: str, action: str, name: str | None, value: float | None, timeo
             _print_set(op.param_set(device, name, value, timeout=timeout, retries=retries),
                        as_json)
     except UnknownParam as exc:
-        _fail(str(exc), EXIT_REFUSED)
+        fail(str(exc), EXIT_REFUSED)
     except NoReply as exc:
-        _fail(str(exc), EXIT_NO_ANSWER)
+        fail(str(exc), EXIT_NO_ANSWER)
     except (ConfigError, LinkError) as exc:
-        _fail(str(exc), EXIT_USAGE)
+        fail(str(exc), EXIT_USAGE)
     finally:
         op.close()
 
@@ -361,7 +272,7 @@ def _print_set(r: ParamSetResult, as_json: bool) -> None:
             click.echo(f"{r.name} {r.value:g}")
         return
     why = f": {r.text}" if r.text else ""
-    _fail(f"{r.name} = {r.requested:g} refused, still {r.value:g}{why}", EXIT_REFUSED)
+    fail(f"{r.name} = {r.requested:g} refused, still {r.value:g}{why}", EXIT_REFUSED)
 
 
 # --- qdd bridge udp -----------------------------------------------------------------------
@@ -376,27 +287,27 @@ def bridge() -> None:
 @click.option("--device", required=True, help="The appliance to relay.")
 @click.option("--duration", type=click.FloatRange(0.0, None),
               help="Stop after this many seconds (default: until Ctrl-C).")
-@_link_options
+@link_options
 def bridge_udp(hostport: str, device: str, duration: float | None, **kw: Any) -> None:
     """Telemetry, events and acks to HOST:PORT as UDP datagrams; COMMAND_LONG, PARAM_*
     and HEARTBEAT from there to the appliance. Sends only to, and hears only from,
     HOST:PORT."""
-    opts = _options(kw)
+    opts = options(kw)
     try:
         host, port = parse_hostport(hostport)
     except LinkError as exc:
-        _fail(str(exc), EXIT_USAGE)
+        fail(str(exc), EXIT_USAGE)
     # present (token) but silent: the ground station's own heartbeats go through the bridge
-    op = _open(opts, passive=False, name=f"bridge-{device}")
+    op = open_operator(opts, passive=False, name=f"bridge-{device}")
     try:
         with UdpBridge(op.session, device, host, port, operator=op.name) as br, \
-                _stop_on_signals() as stop:
+                stop_on_signals() as stop:
             click.echo(f"bridging {device} <-> udp {br.peer_address[0]}:{br.peer_address[1]} "
                        f"(from {br.local_address[0]}:{br.local_address[1]})", err=True)
             stop.wait(duration)
             click.echo(json.dumps(br.stats().as_json()), err=True)
     except (ConfigError, LinkError) as exc:
-        _fail(str(exc), EXIT_USAGE if isinstance(exc, ConfigError) else EXIT_LINK)
+        fail(str(exc), EXIT_USAGE if isinstance(exc, ConfigError) else EXIT_LINK)
     finally:
         op.close()
 
