@@ -10,17 +10,8 @@ import click
 import pytest
 from click.testing import CliRunner, Result
 
-from qdd_appliance.cli.link import (
-    EXIT_FAILED,
-    EXIT_LINK,
-    EXIT_NO_ANSWER,
-    EXIT_OK,
-    EXIT_REFUSED,
-    EXIT_USAGE,
-    LinkOptions,
-    link_cli,
-    register,
-)
+from qdd_appliance.cli import linkopts as lo
+from qdd_appliance.cli.link import link_cli, register
 
 from .delayproxy import free_port
 from .linkfake import FakeAppliance, Loopback, fake_appliance, loopback
@@ -56,7 +47,7 @@ def test_register_adds_the_four_commands() -> None:
 
 def test_monitor_once_prints_one_snapshot_per_device(lb: Loopback, ward: object) -> None:
     res = run(lb, "monitor", "--once", "--json", "--device", "bed-1", "--device", "bed-2")
-    assert res.exit_code == EXIT_OK, res.output
+    assert res.exit_code == lo.EXIT_OK, res.output
     rows = [json.loads(line) for line in res.stdout.splitlines()]
     assert [r["device"] for r in rows] == ["bed-1", "bed-2"]
     assert [r["state"] for r in rows] == ["STANDBY", "IN_CONTACT"]
@@ -67,7 +58,7 @@ def test_monitor_once_prints_one_snapshot_per_device(lb: Loopback, ward: object)
 
 def test_monitor_once_without_devices_shows_all(lb: Loopback, ward: object) -> None:
     res = run(lb, "monitor", "--once")
-    assert res.exit_code == EXIT_OK, res.output
+    assert res.exit_code == lo.EXIT_OK, res.output
     lines = res.stdout.splitlines()
     assert [ln.split()[0] for ln in lines] == ["bed-1", "bed-2"]
     assert "IN_CONTACT" in lines[1] and "F=  4.90 N" in lines[1]
@@ -75,7 +66,7 @@ def test_monitor_once_without_devices_shows_all(lb: Loopback, ward: object) -> N
 
 def test_monitor_once_for_an_absent_device_exits_6(lb: Loopback, ward: object) -> None:
     res = run(lb, "monitor", "--once", "--device", "bed-9", "--wait", "0.5")
-    assert res.exit_code == EXIT_NO_ANSWER
+    assert res.exit_code == lo.EXIT_NO_ANSWER
     assert "no telemetry from bed-9" in res.stderr
 
 
@@ -83,34 +74,34 @@ def test_live_monitor_is_an_operator_station(lb: Loopback) -> None:
     with fake_appliance(lb, "bed-live", rate_hz=10.0) as app:
         res = run(lb, "monitor", "--device", "bed-live", "--duration", "1.6",
                   "--name", "station")
-        assert res.exit_code == EXIT_OK, res.output
+        assert res.exit_code == lo.EXIT_OK, res.output
         lines = res.stdout.splitlines()
         assert lines and all(ln.startswith("bed-live") for ln in lines)
         gcs = [h for h in app.seen.heartbeats if h.type == 6]  # MAV_TYPE_GCS
         assert gcs and gcs[0].get_srcSystem() == 255
     res = run(lb, "monitor", "--device", "bed-gone", "--duration", "0.3", "--json")
-    assert res.exit_code == EXIT_OK and res.stdout == ""  # nothing seen, nothing shown
+    assert res.exit_code == lo.EXIT_OK and res.stdout == ""  # nothing seen, nothing shown
 
 
 def test_link_options_reach_the_link_config() -> None:
-    opts = LinkOptions(("tcp/127.0.0.1:1",), "client", "high-latency", None, None)
+    opts = lo.LinkOptions(("tcp/127.0.0.1:1",), "client", "high-latency", None, None)
     cfg = opts.link_config()
     assert (cfg.mode, cfg.profile, cfg.connect) == ("client", "high-latency",
                                                     ("tcp/127.0.0.1:1",))
-    assert LinkOptions((), "peer", "normal", None, None).link_config().connect == (
+    assert lo.LinkOptions((), "peer", "normal", None, None).link_config().connect == (
         "tcp/127.0.0.1:7447",)
 
 
 def test_cmd_accepted_exits_0(lb: Loopback, ward: tuple[FakeAppliance, FakeAppliance]) -> None:
     res = run(lb, "cmd", "bed-1", "set-force", "6.5", "--timeout", "2")
-    assert res.exit_code == EXIT_OK, res.output
+    assert res.exit_code == lo.EXIT_OK, res.output
     assert "set-force #" in res.stdout and "on bed-1: ACCEPTED" in res.stdout
     assert ward[0].seen.executed[-1][2] == 6.5
 
 
 def test_cmd_refused_exits_4_with_the_reason(lb: Loopback, ward: object) -> None:
     res = run(lb, "cmd", "bed-1", "set-force", "50", "--timeout", "2", "--json")
-    assert res.exit_code == EXIT_REFUSED
+    assert res.exit_code == lo.EXIT_REFUSED
     assert "DENIED (RANGE)" in res.stderr and "above 20 N" in res.stderr
     out = json.loads(res.stdout)
     assert out["outcome"] == "DENIED" and out["attempts"] == 1
@@ -120,7 +111,7 @@ def test_cmd_unanswered_exits_6(lb: Loopback) -> None:
     with fake_appliance(lb, "mute") as app:
         app.mute = True
         res = run(lb, "cmd", "mute", "arm", "--retries", "1", "--timeout", "0.1")
-    assert res.exit_code == EXIT_NO_ANSWER
+    assert res.exit_code == lo.EXIT_NO_ANSWER
     assert "NO_ACK" in res.stderr and "after 2 attempts" in res.stderr
 
 
@@ -134,7 +125,7 @@ def test_cmd_unanswered_exits_6(lb: Loopback) -> None:
 ])
 def test_usage_errors_exit_2(lb: Loopback, args: tuple[str, ...]) -> None:
     res = run(lb, *args)
-    assert res.exit_code == EXIT_USAGE, res.output
+    assert res.exit_code == lo.EXIT_USAGE, res.output
     assert res.stderr.startswith("error: ")
 
 
@@ -142,37 +133,38 @@ def test_a_bad_signing_key_exits_2(lb: Loopback, tmp_path: Path) -> None:
     key = tmp_path / "short.key"
     key.write_bytes(b"123")
     res = run(lb, "cmd", "bed-1", "arm", "--signing-key", str(key))
-    assert res.exit_code == EXIT_USAGE and "32 bytes or 64 hex" in res.stderr
+    assert res.exit_code == lo.EXIT_USAGE and "32 bytes or 64 hex" in res.stderr
 
 
 def test_no_session_exits_3() -> None:
     res = CliRunner().invoke(link_cli, ["cmd", "bed-1", "arm", "--mode", "client",
                                         "--connect", f"tcp/127.0.0.1:{free_port()}"])
-    assert res.exit_code == EXIT_LINK and "cannot open the zenoh session" in res.stderr
+    assert res.exit_code == lo.EXIT_LINK and "cannot open the zenoh session" in res.stderr
 
 
 def test_param_list_get_set(lb: Loopback, ward: tuple[FakeAppliance, FakeAppliance]) -> None:
     res = run(lb, "param", "bed-2", "list")
-    assert res.exit_code == EXIT_OK, res.output
+    assert res.exit_code == lo.EXIT_OK, res.output
     assert [ln.split()[0] for ln in res.stdout.splitlines()] == [
         "CTL_FORCE", "CTL_KP", "CTL_KI", "SAF_FORCE_LIM"]
     res = run(lb, "param", "bed-2", "list", "--json")
     assert json.loads(res.stdout)["CTL_KI"] == 1.0
     res = run(lb, "param", "bed-2", "get", "CTL_FORCE")
-    assert (res.exit_code, res.stdout.strip()) == (EXIT_OK, "CTL_FORCE 5")
+    assert (res.exit_code, res.stdout.strip()) == (lo.EXIT_OK, "CTL_FORCE 5")
     res = run(lb, "param", "bed-2", "set", "CTL_KI", "2.5")
-    assert (res.exit_code, res.stdout.strip()) == (EXIT_OK, "CTL_KI 2.5")
+    assert (res.exit_code, res.stdout.strip()) == (lo.EXIT_OK, "CTL_KI 2.5")
     assert ward[1].params["CTL_KI"].value == 2.5
 
 
 def test_param_refused_or_unknown_exits_4(lb: Loopback, ward: object) -> None:
     res = run(lb, "param", "bed-2", "set", "SAF_FORCE_LIM", "50")
-    assert res.exit_code == EXIT_REFUSED
+    assert res.exit_code == lo.EXIT_REFUSED
     assert "SAF_FORCE_LIM = 50 refused, still 12" in res.stderr and "[1, 20]" in res.stderr
     res = run(lb, "param", "bed-2", "get", "NOPE", "--timeout", "0.2", "--retries", "1")
-    assert res.exit_code == EXIT_REFUSED and "unknown parameter 'NOPE'" in res.stderr
+    assert res.exit_code == lo.EXIT_REFUSED and "unknown parameter 'NOPE'" in res.stderr
 
 
 def test_exit_codes_are_distinct() -> None:
-    codes = [EXIT_OK, EXIT_USAGE, EXIT_LINK, EXIT_REFUSED, EXIT_FAILED, EXIT_NO_ANSWER]
+    codes = [lo.EXIT_OK, lo.EXIT_USAGE, lo.EXIT_LINK, lo.EXIT_REFUSED, lo.EXIT_FAILED,
+             lo.EXIT_NO_ANSWER]
     assert len(set(codes)) == len(codes)

@@ -44,7 +44,6 @@ from .linkopts import (
     EXIT_OK,
     EXIT_REFUSED,
     EXIT_USAGE,
-    LinkOptions,
     fail,
     link_options,
     open_operator,
@@ -331,5 +330,4 @@ register(link_cli)
 if __name__ == "__main__":
     link_cli()
 
-__all__ = ["EXIT_FAILED", "EXIT_LINK", "EXIT_NO_ANSWER", "EXIT_OK", "EXIT_REFUSED",
-           "EXIT_USAGE", "LINK_COMMANDS", "LinkOptions", "link_cli", "register"]
+__all__ = ["LINK_COMMANDS", "link_cli", "register"]
