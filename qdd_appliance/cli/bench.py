@@ -95,8 +95,8 @@ def bench_force(config_path: str, as_json: bool, plot_dir: str | None, scenario:
 @click.option("--set", "sets", multiple=True, metavar="SECTION.KEY=VALUE",
               help="Override one config value (repeatable), as for qdd run.")
 @click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
-@click.option("--seconds", type=click.FloatRange(1.0, 600.0), default=30.0, show_default=True,
-              help="How long the loop runs.")
+@click.option("--seconds", help="How long the loop runs.", show_default=True,
+              type=click.FloatRange(1.0, 600.0), default=30.0)
 @click.option("--rt", is_flag=True,
               help="SCHED_FIFO for the control loop only (root or CAP_SYS_NICE).")
 @click.option("--plant", "plant_mode", type=click.Choice(["process", "thread"]),
