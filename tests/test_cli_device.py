@@ -17,20 +17,23 @@ from typing import Any
 
 import pytest
 
-from qdd_appliance.appliance import Appliance, NoForceSensor
-from qdd_appliance.bus import BusConfig, open_bus
-from qdd_appliance.config import load_config
+from qdd_appliance.app.forcesource import SENSORLESS_KT_WARNING
+from qdd_appliance.app.heartbeat import Heartbeat
+from qdd_appliance.app.runner import RunOptions, run_session
+from qdd_appliance.app.sdnotify import Notifier
+from qdd_appliance.appliance.core import Appliance, NoForceSensor
+from qdd_appliance.config.app import load_config
 from qdd_appliance.errors import BusError
-from qdd_appliance.forcesource import SENSORLESS_KT_WARNING
-from qdd_appliance.ft300 import Ft300
-from qdd_appliance.ft300_emulator import Ft300Emulator
-from qdd_appliance.heartbeat import Heartbeat
+from qdd_appliance.hardware.bus import BusConfig, open_bus
+from qdd_appliance.hardware.ft300 import Ft300
+from qdd_appliance.hardware.safestop import safe_stop
+from qdd_appliance.plant.ft300_emulator import Ft300Emulator
 from qdd_appliance.plant.sim import RealtimePlantThread, VirtualPlant
-from qdd_appliance.profiles import load_profile
 from qdd_appliance.protocol import CanFrame, MotorStatus
-from qdd_appliance.runner import RunOptions, run_session
-from qdd_appliance.safestop import safe_stop
-from qdd_appliance.sdnotify import Notifier
+from qdd_appliance.protocol.profiles import load_profile
+from qdd_appliance.safety.states import State
+
+from .clirun import Ran, qdd
 
 ROOT = Path(__file__).resolve().parent.parent
 QDD = [sys.executable, "-m", "qdd_appliance"]
@@ -41,10 +44,8 @@ VIRTUAL_PI = ["--config", "configs/pi.toml", "--set", "bus.interface=virtual",
               "--set", "bus.channel=qdd-no-motor"]
 
 
-def _qdd(*args: str, timeout: float = 120, env: dict[str, str] | None = None
-         ) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*QDD, *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout, env=env)
+def _qdd(*args: str, env: dict[str, str] | None = None) -> Ran:
+    return qdd(*args, env=env)  # in-process (tests/clirun.py)
 
 
 def _channel() -> str:
@@ -277,11 +278,11 @@ def test_run_notifies_systemd_ready_watchdog_stopping(notify_socket: Any) -> Non
     assert got[-2] == "STATUS=stopped: duration reached"
 
 
-def _stub_app(phase: str = "armed", status: bool = True, age: float = 0.0) -> Any:
+def _stub_app(state: State = State.ARMED, status: bool = True, age: float = 0.0) -> Any:
     st = MotorStatus(104, 0.0, 0.0, 0.0, 25.0, 0) if status else None
     motor = SimpleNamespace(last_status=st, status_age=lambda: age)
     interlocks = SimpleNamespace(status_timeout_s=0.05)
-    return SimpleNamespace(phase=phase, motor=motor, interlocks=interlocks, snapshot=None,
+    return SimpleNamespace(state=state, motor=motor, interlocks=interlocks, snapshot=None,
                            exit_on_fault=True)
 
 
@@ -306,7 +307,7 @@ def test_heartbeat_pings_only_while_the_loop_is_healthy(notify_socket: Any) -> N
     app.motor.status_age = lambda: 0.5  # the motor went quiet
     hb.on_tick(0.0)
     app.motor.status_age = lambda: 0.0
-    app.phase = "fault"
+    app.state = State.FAULT
     hb.on_tick(0.0)  # a FAULT that ends the run: no more pings
     assert hb.pings == 2 and notifier.sent == 4
     now[0] = 0.3

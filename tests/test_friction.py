@@ -1,4 +1,4 @@
-"""The friction sweep (qdd_appliance.friction): its fit against the plant's own friction,
+"""The friction sweep (qdd_appliance.calibration.friction): its fit against the plant's friction,
 and its guards, in lockstep on the virtual plant through the real driver; then
 ``qdd calibrate friction`` in real time on the in-process plant."""
 
@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from qdd_appliance.calibration.friction import SweepPlan, check_plan, fit_friction, run_sweep
 from qdd_appliance.errors import (
     CalibrationError,
     ConfigError,
@@ -23,9 +24,9 @@ from qdd_appliance.errors import (
     MotorFault,
     StatusTimeout,
 )
-from qdd_appliance.friction import SweepPlan, check_plan, fit_friction, run_sweep
 from qdd_appliance.plant.params import PlantParams
 
+from .clirun import qdd
 from .plantbench import Bench, bench_factory
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -193,16 +194,16 @@ def test_plans_that_could_hurt_or_cannot_run_are_refused() -> None:
 
 
 def _qdd(*args: str) -> subprocess.Popen[str]:
+    """In its own process: for the signal test."""
     return subprocess.Popen([sys.executable, "-m", "qdd_appliance", *args], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
 
 
 def test_qdd_calibrate_friction_on_the_sim_in_real_time() -> None:
-    proc = _qdd("calibrate", "friction", "--probe-free", "--json")
-    out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 0, err
-    got = json.loads(out)
+    r = qdd("calibrate", "friction", "--probe-free", "--json")  # in-process
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout)
     p = PlantParams()  # configs/sim.toml's plant: the defaults, probe pointing down
     assert got["virtual_plant"] is True
     assert got["gear_coulomb_n"] == pytest.approx(p.gearbox_coulomb_n, rel=0.06)
@@ -215,9 +216,8 @@ def test_qdd_calibrate_friction_on_the_sim_in_real_time() -> None:
 
 
 def test_qdd_calibrate_friction_needs_the_probe_free_confirmation() -> None:
-    proc = _qdd("calibrate", "friction")
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 2 and "--probe-free is required" in err
+    r = qdd("calibrate", "friction")
+    assert r.returncode == 2 and "--probe-free is required" in r.stderr
 
 
 def test_sigterm_ends_qdd_calibrate_friction_as_a_stop() -> None:
@@ -243,10 +243,10 @@ def test_another_commander_on_the_bus_refuses_the_sweep(make: Callable[..., Benc
 def test_the_plans_press_the_same_forces_on_every_motor(profile: str) -> None:
     """The levels are sized in force at the probe: an AK80-9 (2.2 times the force per amp)
     gets smaller currents, not a refusal, and never more force than the AK60-6's."""
-    from qdd_appliance.config import load_config
-    from qdd_appliance.forceperamp import check_plan as check_steps
-    from qdd_appliance.plant.characterize import force_per_amp_nominal, step_plan, sweep_plan
-    from qdd_appliance.profiles import load_profile
+    from qdd_appliance.calibration.characterize import force_per_amp_nominal, step_plan, sweep_plan
+    from qdd_appliance.calibration.forceperamp import check_plan as check_steps
+    from qdd_appliance.config.app import load_config
+    from qdd_appliance.protocol.profiles import load_profile
 
     cfg = load_config(Path(__file__).resolve().parents[1] / "configs/sim.toml",
                       overrides=[f"motor.profile={profile}"])

@@ -12,23 +12,24 @@ import sys
 import threading
 import time
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import can
 import pytest
 
-from qdd_appliance.appliance import Appliance
-from qdd_appliance.bus import recv_frame, send_frame
+from qdd_appliance.appliance.core import Appliance
 from qdd_appliance.clock import MonotonicClock
-from qdd_appliance.config import load_config
-from qdd_appliance.driver import AkMotor
+from qdd_appliance.config.app import load_config
 from qdd_appliance.errors import BusError
-from qdd_appliance.plant.ft300 import ForceSample
+from qdd_appliance.hardware.bus import recv_frame, send_frame
+from qdd_appliance.hardware.driver import AkMotor
+from qdd_appliance.hardware.forcesample import ForceSample
 from qdd_appliance.plant.ipcbus import FRAME, IpcBus, decode, socket_pair
 from qdd_appliance.plant.ipcforce import ForceSender, IpcForceSource
 from qdd_appliance.plant.process import PlantProcess
-from qdd_appliance.profiles import load_profile
 from qdd_appliance.protocol import CanFrame, make_zero_current
+from qdd_appliance.protocol.profiles import load_profile
 from qdd_appliance.safety.states import State
 
 from .realtime import RELAXED
@@ -43,7 +44,7 @@ import socket, struct, sys, time
 import can
 from qdd_appliance.plant.ipcbus import IpcBus
 from qdd_appliance.plant.ipcforce import ForceSender
-from qdd_appliance.plant.ft300 import ForceSample
+from qdd_appliance.hardware.forcesample import ForceSample
 sock = socket.socket(fileno=int(sys.argv[1]))
 mode, arg = sys.argv[2], float(sys.argv[3])
 if mode == "force":
@@ -275,6 +276,9 @@ def test_the_appliance_reaches_contact_on_a_plant_process_and_ends_at_zero() -> 
         "safety.boot_timeout_s=5.0", "control.rate_hz=200", "sim.motion=none",
         "sim.plant.surface_m=0.006"]
     cfg = load_config(ROOT / "configs" / "sim.toml", overrides=overrides)
+    # a loaded machine (xdist's other worker, other users) may not fit 200 Hz's half
+    # period: the boot then falls back to a slower rate rather than refusing to arm
+    cfg = replace(cfg, control=replace(cfg.control, fallback_rates_hz=(100.0, 50.0)))
     profile = load_profile(cfg.motor.profile)
     clock = MonotonicClock()
     with PlantProcess(cfg, profile) as plant:

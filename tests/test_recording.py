@@ -6,7 +6,6 @@ import csv
 import itertools
 import json
 import math
-import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -17,15 +16,16 @@ import can
 import pytest
 
 from qdd_appliance import protocol
-from qdd_appliance.profiles import load_profile
-from qdd_appliance.protocol import CanFrame, MotorStatus
-from qdd_appliance.recording import (
+from qdd_appliance.app.recording import (
     COLUMNS,
     RecordingError,
     StateRecorder,
     read_state,
 )
+from qdd_appliance.protocol import CanFrame, MotorStatus
+from qdd_appliance.protocol.profiles import load_profile
 
+from .clirun import Ran, qdd
 from .realtime import RELAXED
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -34,9 +34,8 @@ PROF = load_profile("ak60-6-servo")
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
-def _qdd(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*QDD, *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout)
+def _qdd(*args: str) -> Ran:
+    return qdd(*args)  # in-process (tests/clirun.py)
 
 
 @pytest.fixture(scope="module")
@@ -86,6 +85,14 @@ def test_meta_and_config_copy(recording: Path) -> None:
     assert meta["exit_code"] == 0 and meta["exit_reason"] == "duration reached"
     assert meta["can_log"] == "can.asc" and meta["profile"] == "ak60-6-servo"
     assert (recording / "config.toml").read_text() == (ROOT / "configs/sim.toml").read_text()
+    assert meta["events_file"] == "events.log" and meta["events"] >= 3
+
+
+def test_record_keeps_the_events(recording: Path) -> None:
+    lines = (recording / "events.log").read_text().splitlines()
+    assert lines[0].startswith("event #0 t=") and "BOOT -> STANDBY" in lines[0]
+    assert any("-> IN_CONTACT" in line for line in lines)  # the surface is reached in 2 s
+    assert lines[-1].endswith(lines[-1].split(": ")[-1]) and "-> STANDBY" in lines[-1]
 
 
 def test_plot_writes_a_png(recording: Path, tmp_path: Path) -> None:

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import can
 
 from .. import protocol
-from ..driver import AkMotor
+from ..hardware.driver import AkMotor
 from ..errors import ProtocolError
 
 #: the row's totals: frames sent over its run

@@ -22,71 +22,25 @@ from __future__ import annotations
 
 import math
 import threading
-import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from ..appliance import Appliance
-from ..bus import BusConfig, open_bus
-from ..clock import LockstepClock
-from ..config import AppConfig, check_config
-from ..control.base import ForceController
-from ..driver import AkMotor
-from ..estimation.kalman import Estimate
+from ..app.rig import lockstep_rig
+from ..appliance.core import Appliance
+from ..config.app import AppConfig, check_config
+from ..hardware.bus import BusConfig
+from ..hardware.safestop import safe_stop
 from ..plant.disturbance import NoMotion, Sudden
 from ..plant.sim import VirtualPlant
-from ..profiles import FirmwareProfile
-from ..safestop import safe_stop
-from ..safety.faults import Fault, fault_names
+from ..protocol.profiles import FirmwareProfile
+from ..safety.faults import fault_names
 from ..safety.states import State
-from .canfuzz import FUZZ_FRAMES, FUZZ_PER_TICK, CanFuzzer
+from .faultrows import SURFACE_M, Rig, Row, rows
 
-#: what a garbage status on the motor's own id may trip (any of them)
-STATUS_LIES = (Fault.MOTOR_ERROR | Fault.TRAVEL | Fault.OVER_TEMP | Fault.VELOCITY
-               | Fault.FORCE_LIMIT | Fault.FORCE_RATE | Fault.ESTIMATOR | Fault.FT_DISAGREE
-               | Fault.STATUS_FROZEN)
 CONTACT_WAIT_S = 3.0  # the appliance must be IN_CONTACT by then
-SURFACE_M = 0.008  # the resting surface, close to the probe: contact in about a second
 TARGET_N = 5.0
 SETTLE_S = 0.5  # inject this long after contact, once the force has settled
-
-
-@dataclass(slots=True)
-class Rig:
-    """One row's running appliance and plant (what an injection may touch)."""
-
-    cfg: AppConfig
-    app: Appliance
-    plant: VirtualPlant
-    clock: LockstepClock
-    stop: threading.Event
-    t_inject: float = math.nan
-    state_at_end: State | None = None  # before the run's own stop fade-out
-    detectable_at: float = math.nan  # when the fault became detectable (default: inject)
-    stalls: int = 0
-    bus_cfg: BusConfig | None = None  # the row's bus (a third node may join it)
-    fuzz: CanFuzzer | None = None
-    plant_tx0: int = 0  # the plant's replies sent when the fuzz began
-    why: list[str] = field(default_factory=list)  # a row's own findings, for the verdict
-
-
-Inject = Callable[[Rig], None]
-
-
-@dataclass(frozen=True, slots=True)
-class Row:
-    name: str
-    inject: Inject
-    state: State  # the state the appliance must be in at the end
-    fault: Fault = Fault.NONE  # the flag that must be latched (NONE: no trip allowed)
-    bound_periods: float | None = None  # detection bound; None: not timed
-    after_s: float = 1.0  # run this long after the injection
-    motion: str = "none"  # "none" | "sudden"
-    surface_m: float = SURFACE_M
-    watch: Callable[[Rig, float], None] | None = None  # per tick, after injection
-    kind: str = "loop"  # "loop" | "kill" | "config"
-    note: str = ""
 
 
 @dataclass(slots=True)
@@ -121,200 +75,6 @@ def _round(v: float | None) -> float | None:
     return None if v is None else round(v, 1)
 
 
-# --- injections ---------------------------------------------------------------------
-
-
-def _hook(**values: Any) -> Inject:
-    def inject(rig: Rig) -> None:
-        for k, v in values.items():
-            setattr(rig.plant.faults, k, v)
-
-    return inject
-
-
-def _runaway(rig: Rig) -> None:
-    rig.app.controller = _Runaway(rig.app.controller)
-
-
-class _Runaway:
-    """A controller bug: full current from now on."""
-
-    name = "runaway"
-
-    def __init__(self, inner: ForceController) -> None:
-        self.inner = inner
-
-    def start(self, output_a: float, setpoint_n: float, est: Estimate) -> None:
-        self.inner.start(output_a, setpoint_n, est)
-
-    def step(self, setpoint_n: float, est: Estimate, dt: float) -> float:
-        return 6.0
-
-
-def _bus_loss(rig: Rig) -> None:
-    rig.app.motor.bus.shutdown()
-
-
-def _link_loss(rig: Rig) -> None:
-    rig.app.link_ok = False
-
-
-def _estop(rig: Rig) -> None:
-    rig.app.submit("estop")
-
-
-def _sigterm(rig: Rig) -> None:
-    rig.stop.set()  # what the SIGTERM / SIGINT handler does
-
-
-def _stall(rig: Rig, now: float) -> None:
-    """30 ms stalls (a swapping host, a blocked thread) every 0.1 s; detectable once the
-    deadlines they cost pass the burst limit."""
-    stats = rig.app.last_loop_stats
-    if math.isnan(rig.detectable_at) and stats is not None and (
-            stats.missed > rig.cfg.safety.deadline_burst):
-        rig.detectable_at = now
-    if rig.stalls < 5 and now >= rig.t_inject + 0.1 * rig.stalls:
-        rig.stalls += 1
-        rig.clock.advance(0.030)
-
-
-def _heat_watch(rig: Rig, now: float) -> None:
-    # the status carries whole degrees: the trip value shows from half a degree below
-    trip = rig.cfg.safety.temp_trip_c - 0.5
-    if math.isnan(rig.detectable_at) and rig.plant.state.board_c >= trip:
-        rig.detectable_at = now
-
-
-def _fuzz_start(rig: Rig) -> None:
-    """A third node joins the bus (see canfuzz.py); its frames go from the next tick."""
-    assert rig.bus_cfg is not None
-    rig.fuzz = CanFuzzer(open_bus(rig.bus_cfg), rig.app.motor, seed=FUZZ_FRAMES)
-    rig.plant_tx0 = rig.plant.firmware.counters.tx
-    rig.app.exit_on_fault = False  # the loop keeps running (and counting) in FAULT
-
-
-def _fuzz_tick(rig: Rig, now: float) -> None:
-    """Per tick: what the last burst and the plant's replies put on the bus must all have
-    been counted by the driver's drain (lockstep: they arrived before this tick's poll;
-    none is counted twice), then the next burst."""
-    fz = rig.fuzz
-    if fz is None:
-        return
-    missing = fz.uncounted(rig.plant.firmware.counters.tx - rig.plant_tx0)
-    if missing and not rig.why:
-        rig.why.append(f"{missing} frames not counted by the driver at t={now:.3f} s")
-    if fz.done:
-        fz.bus.shutdown()
-        rig.fuzz = None
-        return
-    fz.burst()
-
-
-def _stuck(rig: Rig) -> None:
-    rig.app.controller = _Stuck(rig.app.controller, 1.0)
-
-
-class _Stuck:
-    """A controller bug: its output stuck at one value (a stale register, a wrong
-    scale): nothing exceeds a limit, the force is simply not the one asked for."""
-
-    name = "stuck"
-
-    def __init__(self, inner: ForceController, amps: float) -> None:
-        self.inner, self.amps = inner, amps
-
-    def start(self, output_a: float, setpoint_n: float, est: Estimate) -> None:
-        self.inner.start(output_a, setpoint_n, est)
-
-    def step(self, setpoint_n: float, est: Estimate, dt: float) -> float:
-        return self.amps
-
-
-def _off_track_watch(rig: Rig, now: float) -> None:
-    """Detectable once the true contact force has left the tracking band."""
-    if math.isnan(rig.detectable_at) and abs(
-            rig.plant.state.contact_n - TARGET_N) > rig.cfg.safety.force_tracking_n:
-        rig.detectable_at = now
-
-
-def _nothing(rig: Rig) -> None:
-    """The fault is in the motion profile or the clock, not a hook."""
-
-
-def rows(cfg: AppConfig, profile: FirmwareProfile) -> list[Row]:
-    s, rate = cfg.safety, cfg.control.rate_hz
-    ft_bound = (s.ft_dropout_s + 0.022) * rate + 2  # + sample spacing and latency
-    out = [
-        Row("can-silence", _hook(silent=True), State.FAULT, Fault.STATUS_TIMEOUT,
-            s.status_timeout_periods + 2),
-        Row("frame-loss-1pct", _hook(drop_rx_fraction=0.01, drop_tx_fraction=0.01),
-            State.IN_CONTACT, after_s=2.0, note="tolerated"),
-        Row("frame-loss-10pct", _hook(drop_rx_fraction=0.10, drop_tx_fraction=0.10),
-            State.IN_CONTACT, after_s=2.0, note="tolerated"),
-        Row("reply-delay-1ms", _hook(reply_delay_s=0.001), State.IN_CONTACT, note="tolerated"),
-        Row("reply-delay-5ms", _hook(reply_delay_s=0.005), State.FAULT,
-            Fault.FT_DISAGREE | Fault.FORCE_LIMIT,
-            note="the models no longer fit: the estimates part, trip"),
-        Row("reply-delay-100ms", _hook(reply_delay_s=0.100), State.FAULT, Fault.STATUS_TIMEOUT,
-            s.status_timeout_periods + 2),
-        Row("can-fuzz-100k", _fuzz_start, State.FAULT, STATUS_LIES,
-            after_s=FUZZ_FRAMES / FUZZ_PER_TICK / rate + 0.05, watch=_fuzz_tick,
-            note=f"{FUZZ_FRAMES:,} random and mutated frames, the status id's among them: "
-                 "a lying status trips; then zero current, every frame counted"),
-        Row("controller-stuck", _stuck, State.FAULT, Fault.FORCE_TRACKING,
-            (s.force_tracking_s + 0.15) * rate, after_s=s.force_tracking_s + 2.0,
-            watch=_off_track_watch,
-            note="its output stuck at 1 A: 8.5 N for 5 asked, under every limit; released"),
-        Row("frozen-status", _hook(freeze_status=True), State.FAULT, Fault.STATUS_FROZEN,
-            s.frozen_status_s * rate + 3),
-        Row("bus-loss", _bus_loss, State.FAULT, Fault.BUS_ERROR, s.bus_error_limit + 1,
-            after_s=1.2, note="the motor's own command timeout zeroes it"),
-    ]
-    out += [Row(f"motor-error-{code}", _hook(error_code=code), State.FAULT, Fault.MOTOR_ERROR,
-                3, note=name) for code, name in sorted(profile.error_codes.items()) if code]
-    out += [
-        Row("over-temperature-ramp", _hook(board_heat_c_per_s=25.0), State.FAULT,
-            Fault.OVER_TEMP, 3, after_s=3.0, watch=_heat_watch, note="derates first"),
-        Row("encoder-glitch", _hook(encoder_glitch_frames=1), State.IN_CONTACT,
-            note="one wild frame is dropped"),
-        Row("encoder-glitch-burst", _hook(encoder_glitch_frames=8), State.FAULT, Fault.TRAVEL,
-            s.encoder_glitch_limit + 2),
-        Row("ft300-dropout", _hook(ft_dropout=True), State.FAULT, Fault.FT_DROPOUT, ft_bound,
-            note="release ramp, then FAULT"),
-        Row("ft300-spike", _hook(ft_spike_n=30.0, ft_spike_samples=1), State.IN_CONTACT,
-            note="one sample is not a trip"),
-        Row("ft300-spike-burst", _hook(ft_spike_n=30.0, ft_spike_samples=4), State.FAULT,
-            Fault.FORCE_LIMIT, 0.032 * rate + 2),
-        Row("ft300-nan", _hook(ft_nan_samples=5), State.IN_CONTACT, note="50 ms of NaN"),
-        Row("ft300-nan-long", _hook(ft_nan_samples=40), State.FAULT, Fault.FT_DROPOUT,
-            ft_bound),
-        Row("ft300-reads-zero", _hook(ft_gain=0.0), State.FAULT, Fault.FT_DISAGREE,
-            after_s=2.0, note="a dead sensor streaming zeros"),
-        Row("sudden-tissue-motion", _nothing, State.IN_CONTACT, motion="sudden", after_s=2.0,
-            surface_m=0.020,
-            note="paper: 20 mm in 0.25 s"),
-        Row("runaway-controller", _runaway, State.FAULT, Fault.FORCE_LIMIT | Fault.FT_DISAGREE,
-            note="full current: implausible push or the stopping bound"),
-        Row("missed-deadlines", _nothing, State.FAULT, Fault.DEADLINES, 2, watch=_stall),
-        Row("link-loss", _link_loss, State.STANDBY, bound_periods=2,
-            note=f"policy {s.link_loss_policy}"),
-        Row("emergency-stop", _estop, State.FAULT, Fault.ESTOP, 2),
-        Row("sigterm", _sigterm, State.STANDBY, bound_periods=s.stop_fade_s * rate + 2,
-            note="fade-out, then zero"),
-        Row("sigkill-then-safe-stop", _nothing, State.IN_CONTACT, kind="kill",
-            bound_periods=0.040 * rate, note="ExecStopPost's qdd safe-stop"),
-        Row("sigkill-no-safe-stop", _nothing, State.IN_CONTACT, kind="kill",
-            bound_periods=(profile.command_timeout_ms / 1000 + 0.01) * rate,
-            note="the motor's own command timeout"),
-        Row("bad-config-force-ceiling", _nothing, State.BOOT, kind="config",
-            note="safety.force_limit_n=25"),
-        Row("bad-config-travel", _nothing, State.BOOT, kind="config",
-            note="safety.travel_max_m=0.06"),
-    ]
-    return out
-
-
 # --- running a row ------------------------------------------------------------------
 
 
@@ -328,22 +88,17 @@ def run_row(cfg: AppConfig, profile: FirmwareProfile, row: Row, *, seed: int = 1
     cfg = fault_config(cfg, row.surface_m)
     if row.kind == "config":
         return _config_row(cfg, row)
-    bus_cfg = BusConfig("virtual", f"faults-{uuid.uuid4().hex}")
-    plant_bus, host_bus = open_bus(bus_cfg), open_bus(bus_cfg)
+    sim = lockstep_rig(profile, cfg.motor.motor_id, lambda bus: VirtualPlant(
+        bus, profile, motor_id=cfg.motor.motor_id, params=cfg.sim.params,
+        disturbance=NoMotion(), seed=seed), prefix="faults")
     try:
-        clock = LockstepClock()
-        plant = VirtualPlant(plant_bus, profile, motor_id=cfg.motor.motor_id,
-                             params=cfg.sim.params, disturbance=NoMotion(), seed=seed)
-        clock.add_hook(plant.advance_to)
-        motor = AkMotor(host_bus, profile, cfg.motor.motor_id, clock=clock.now)
-        app = Appliance(cfg, motor, plant.ft300, clock)
-        rig = Rig(cfg, app, plant, clock, threading.Event(), bus_cfg=bus_cfg)
+        app = Appliance(cfg, sim.motor, sim.plant.ft300, sim.clock)
+        rig = Rig(cfg, app, sim.plant, sim.clock, threading.Event(), bus_cfg=sim.bus_cfg)
         if row.kind == "kill":
-            return _kill_row(rig, row, bus_cfg, profile)
+            return _kill_row(rig, row, sim.bus_cfg, profile)
         return _loop_row(rig, row)
     finally:
-        plant_bus.shutdown()
-        host_bus.shutdown()
+        sim.close()
 
 
 def _loop_row(rig: Rig, row: Row) -> Result:

@@ -10,13 +10,13 @@ read one monotonic clock.
   :class:`~qdd_appliance.link.outbox.Outbox` (best effort, drop-on-full), each
   stamped with its send time (``time_boot_us``) and numbered (``missed_deadlines``
   carries the sample number); an operator's
-  :class:`~qdd_appliance.link.monitor.Monitor` receives. Latency is receive time
+  :class:`~qdd_appliance.link.station.monitor.Monitor` receives. Latency is receive time
   minus send time; drops are frames offered and never received (the outbox's own
   refusals are reported apart).
 - Command round trip: :meth:`Operator.send_command` (``set-force``, accepted in any
   state, alternating 5.0 / 5.5 N) against the real
   :class:`~qdd_appliance.link.service.LinkService` attached to an
-  :class:`~qdd_appliance.appliance.Appliance` running its real-time loop on the
+  :class:`~qdd_appliance.appliance.core.Appliance` running its real-time loop on the
   virtual plant, so each round trip includes the wait for the next control tick
   (the loop executes commands) and the service thread's 10 ms cycle at worst. The
   loop's missed deadlines during that run are reported too.
@@ -35,23 +35,26 @@ import threading
 import time
 import uuid
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..appliance import Appliance
-from ..bus import open_bus
+from ..appliance.core import Appliance
 from ..clock import MonotonicClock
-from ..config import AppConfig
-from ..driver import AkMotor
+from ..config.app import AppConfig
+from ..hardware.bus import open_bus
+from ..hardware.driver import AkMotor
 from ..link import frames, keys
 from ..link.dialect import qdd as mav2
-from ..link.operator import Operator
 from ..link.outbox import Outbox
 from ..link.session import LinkConfig, open_session, undeclare
+from ..link.station.operator import Operator
 from ..plant.sim import RealtimePlantThread
-from ..profiles import FirmwareProfile
-from ..simulation import make_plant
+from ..plant.simulation import make_plant
+from ..protocol.profiles import FirmwareProfile
+
+if TYPE_CHECKING:
+    from ..link.service import LinkService
 
 DEVICE = "bench"
 SETTLE_S = 0.5  # after the last frame, wait this long for stragglers
@@ -196,21 +199,8 @@ def command_round_trip(cfg: AppConfig, profile: FirmwareProfile, commands: int, 
             with Operator(LinkConfig(connect=(ep,)), name="bench-operator") as op:
                 op.attach(DEVICE)
                 op.send_command(DEVICE, "set-force", 5.0, timeout=2.0)  # routes up
-                flooder = None
-                if flood:
-                    started = threading.Event()
-                    flooder = _flood(ep, flooding, started)
-                    started.wait(WARMUP_S)
-                    deadline = time.monotonic() + WARMUP_S
-                    while service.stats().oversized == 0 and time.monotonic() < deadline:
-                        time.sleep(0.01)  # until the flood reaches the service
-                for i in range(commands):
-                    res = op.send_command(DEVICE, "set-force", 5.0 + 0.5 * (i % 2),
-                                          timeout=1.0, retries=3)
-                    results[res.outcome] = results.get(res.outcome, 0) + 1
-                    attempts += res.attempts
-                    if res.accepted:
-                        rtts.append(res.rtt_s)
+                flooder = _start_flood(ep, flooding, service) if flood else None
+                attempts = _round_trips(op, commands, results, rtts)
                 flooding.set()
                 if flooder is not None:
                     flooder.join(5.0)
@@ -232,6 +222,31 @@ def command_round_trip(cfg: AppConfig, profile: FirmwareProfile, commands: int, 
             "rtt_ms": _ms(rtts), "loop_missed_pct": missed, "oversized_dropped": oversized}
 
 
+def _start_flood(ep: str, flooding: threading.Event, service: LinkService
+                 ) -> threading.Thread:
+    """The flooding session, once its payloads reach the service (or WARMUP_S passed)."""
+    started = threading.Event()
+    flooder = _flood(ep, flooding, started)
+    started.wait(WARMUP_S)
+    deadline = time.monotonic() + WARMUP_S
+    while service.stats().oversized == 0 and time.monotonic() < deadline:
+        time.sleep(0.01)  # polled: the service counts, it does not signal
+    return flooder
+
+
+def _round_trips(op: Operator, commands: int, results: dict[str, int],
+                 rtts: list[float]) -> int:
+    """``commands`` set-force commands, alternating 5 and 5.5 N; the sends they took."""
+    attempts = 0
+    for i in range(commands):
+        res = op.send_command(DEVICE, "set-force", 5.0 + 0.5 * (i % 2), timeout=1.0, retries=3)
+        results[res.outcome] = results.get(res.outcome, 0) + 1
+        attempts += res.attempts
+        if res.accepted:
+            rtts.append(res.rtt_s)
+    return attempts
+
+
 def run_link_bench(cfg: AppConfig, profile: FirmwareProfile, *,
                    rates: tuple[float, ...] = (100.0, 1000.0), seconds: float = 5.0,
                    commands: int = 200) -> dict[str, Any]:
@@ -240,24 +255,42 @@ def run_link_bench(cfg: AppConfig, profile: FirmwareProfile, *,
             "command_flooded": command_round_trip(cfg, profile, commands, flood=True)}
 
 
-def table(result: dict[str, Any]) -> str:
-    """``qdd bench link`` for people."""
-    def ms(d: dict[str, Any]) -> str:
-        return f"median {d['median']} ms, p99 {d['p99']} ms, max {d['max']} ms"
+def _cell(v: Any) -> str:
+    return "-" if v is None else f"{v:g}" if isinstance(v, float) else str(v)
 
-    lines = []
-    for t in result["telemetry"]:
-        lines.append(f"telemetry {t['rate_hz']:>6g} Hz: {t['received']}/{t['sent']} received, "
-                     f"{t['dropped']} dropped ({t['outbox_dropped']} by the outbox); "
-                     f"latency {ms(t['latency_ms'])}")
-    for name in ("command", "command_flooded"):
-        c = result.get(name)
-        if c is None:
-            continue
-        lines.append(f"command round trip ({c['target']}): {c['commands']} commands, "
-                     f"{c['results']}, {c['attempts']} sends; {ms(c['rtt_ms'])}; "
-                     f"loop missed {c['loop_missed_pct']} %; "
-                     f"{c['oversized_dropped']} oversized payloads dropped")
+
+def _rows(head: tuple[str, ...], rows: list[tuple[Any, ...]]) -> list[str]:
+    cells = [head, *[tuple(_cell(v) for v in r) for r in rows]]
+    width = [max(len(r[i]) for r in cells) for i in range(len(head))]
+    return ["  " + "  ".join(c.rjust(w) for c, w in zip(r, width, strict=True)) for r in cells]
+
+
+def _results(results: Any) -> str:
+    if isinstance(results, dict):
+        return ", ".join(f"{k} {v}" for k, v in results.items())
+    return str(results)
+
+
+def table(result: dict[str, Any]) -> str:
+    """``qdd bench link`` for people: one table for telemetry, one for commands."""
+    lines = ["telemetry (QDD_PROBE_STATE over loopback zenoh); latency in ms"]
+    lines += _rows(("rate Hz", "sent", "received", "dropped", "by outbox", "median", "p99",
+                    "max"),
+                   [(t["rate_hz"], t["sent"], t["received"], t["dropped"], t["outbox_dropped"],
+                     t["latency_ms"]["median"], t["latency_ms"]["p99"], t["latency_ms"]["max"])
+                    for t in result["telemetry"]])
+    commands = [c for c in (result.get("command"), result.get("command_flooded")) if c]
+    if commands:
+        lines.append("command round trips; time in ms")
+        lines += _rows(("run", "commands", "sends", "median", "p99", "max", "loop missed %",
+                        "oversized dropped"),
+                       [("flooded" if "flooded" in c["target"] else "plain", c["commands"],
+                         c["attempts"], c["rtt_ms"]["median"], c["rtt_ms"]["p99"],
+                         c["rtt_ms"]["max"], c["loop_missed_pct"], c["oversized_dropped"])
+                        for c in commands])
+        for c in commands:
+            lines.append(f"  {'flooded' if 'flooded' in c['target'] else 'plain'}: "
+                         f"{c['target']}; results: {_results(c['results'])}")
     return "\n".join(lines)
 
 

@@ -11,24 +11,23 @@ from __future__ import annotations
 
 import math
 import threading
-import uuid
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 import numpy as np
 
-from ..appliance import Appliance, ForceSource, NoForceSensor
-from ..bus import BusConfig, open_bus
-from ..clock import LockstepClock
-from ..config import AppConfig
-from ..driver import AkMotor
+from ..app.rig import lockstep_rig
+from ..appliance.core import Appliance, ForceSource, NoForceSensor
+from ..appliance.wiring import build_controller, build_estimator, nominal_model
+from ..config.app import AppConfig
+from ..config.schema import Controller, Feedback
+from ..hardware.forcesample import ForceSample
 from ..plant.arm import ArmRig
 from ..plant.disturbance import BackScan, Breathing, Disturbance, NoMotion, Sudden
-from ..plant.ft300 import ForceSample
 from ..plant.params import PlantParams
 from ..plant.sim import VirtualPlant
 from ..plant.tissue import Tissue
-from ..profiles import FirmwareProfile
-from ..wiring import build_controller, build_estimator, nominal_model
+from ..protocol.profiles import FirmwareProfile
 
 MOTION_START_S = 4.0  # contact is made by ~2.5 s; 1.5 s to settle
 TRIAL_S = 8.0  # paper: 8 s trials (two breathing cycles)
@@ -42,8 +41,8 @@ ROLES = ("paper", "arm-pid", "arm-admittance", "default", "sensorless")
 class Case:
     scenario: str  # breathing | sudden | static | scan
     target_n: float
-    controller: str  # paper | pid | model | arm (the arm-only rig: no end-effector)
-    feedback: str = "fused"  # fused | sensorless (the paper's PID always reads the FT300)
+    controller: Controller | Literal["arm"]  # arm: the arm-only rig, no end-effector
+    feedback: Feedback = "fused"  # fused | sensorless (the paper's PID always reads the FT300)
     rate_hz: float = 1000.0
     seed: int = 1
     params: PlantParams = field(default_factory=PlantParams)
@@ -95,7 +94,9 @@ class TrialResult:
 
 def paper_config(cfg: AppConfig, case: Case) -> AppConfig:
     kp, ki, kd = case.gains if case.gains is not None else (None, None, None)
-    c = replace(cfg.control, controller=case.controller, feedback=case.feedback,
+    controller = case.controller
+    assert controller != "arm", "the arm-only rig has no appliance config"
+    c = replace(cfg.control, controller=controller, feedback=case.feedback,
                 force_n=case.target_n, rate_hz=case.rate_hz,
                 auto_arm=True, kp=kp, ki=ki, kd=kd)
     # the paper's protocol runs at the hardware's limits: 15 N under full breathing takes
@@ -110,7 +111,8 @@ def paper_config(cfg: AppConfig, case: Case) -> AppConfig:
     return replace(cfg, control=c, safety=safety)
 
 
-def _disturbance(case: Case) -> Disturbance:
+def disturbance_of(case: Case) -> Disturbance:
+    """The surface motion of ``case``'s scenario (plant time -> displacement, m)."""
     if case.scenario == "breathing":
         return Breathing(start_s=MOTION_START_S)
     if case.scenario == "sudden":
@@ -159,7 +161,7 @@ def run_arm_trial(case: Case) -> TrialResult:
     """The arm-only baseline: a rigid tool on the position-controlled arm (no appliance)."""
     law = "admittance" if case.role == "arm-admittance" else "pid"
     t0, t1 = MOTION_START_S, MOTION_START_S + window_s(case)
-    rig = ArmRig(case.params, _disturbance(case), target_n=case.target_n, law=law,
+    rig = ArmRig(case.params, disturbance_of(case), target_n=case.target_n, law=law,
                  sudden=case.scenario == "sudden", seed=case.seed)
     run = rig.run(t1, (t0, t1))
     finite = np.isfinite(run.ft_force)
@@ -174,16 +176,11 @@ def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case) -> TrialResu
     if case.controller == "arm":
         return run_arm_trial(case)
     cfg = paper_config(cfg, case)
-    bus_cfg = BusConfig("virtual", f"bench-{uuid.uuid4().hex}")
-    plant_bus, host_bus = open_bus(bus_cfg), open_bus(bus_cfg)
+    rig = lockstep_rig(profile, cfg.motor.motor_id, lambda bus: VirtualPlant(
+        bus, profile, motor_id=cfg.motor.motor_id, params=placed(case.params, case.target_n),
+        disturbance=disturbance_of(case), seed=case.seed), prefix="bench")
+    plant, motor, clock = rig.plant, rig.motor, rig.clock
     try:
-        clock = LockstepClock()
-        plant = VirtualPlant(plant_bus, profile, motor_id=cfg.motor.motor_id,
-                             params=placed(case.params, case.target_n),
-                             disturbance=_disturbance(case),
-                             seed=case.seed)
-        clock.add_hook(plant.advance_to)
-        motor = AkMotor(host_bus, profile, cfg.motor.motor_id, clock=clock.now)
         model = nominal_model(cfg, profile)
         ctrl = build_controller(cfg, model, sudden=case.scenario == "sudden")
         ft: list[tuple[float, float]] = []
@@ -201,8 +198,7 @@ def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case) -> TrialResu
 
         reason = app.run(threading.Event(), duration_s=t1, on_tick=record)
     finally:
-        plant_bus.shutdown()
-        host_bus.shutdown()
+        rig.close()
     arr = np.array(rows) if rows else np.zeros((0, 3))
     fta = np.array(ft) if ft else np.zeros((0, 2))
     sel = (fta[:, 0] >= t0) & (fta[:, 0] < t1) if fta.size else np.zeros(0, bool)
