@@ -441,3 +441,70 @@ def test_stability_six_amps_into_tissue() -> None:
     assert 0.0 < rec.contact_max < p.belt_slip_force_n + p.gravity_n + 5.0
     assert abs(s.v) < 1.0 and abs(s.omega) < 500.0
     assert s.winding_c < 60.0
+
+
+# --- the fast loop (run_until) against the reference substep ---------------------------
+
+
+class _HeldFirmware:
+    """A firmware in current mode: what run_until needs of FirmwareEmulator."""
+
+    def __init__(self, current: float) -> None:
+        self.current = current
+        self.velocity_out = 0.0
+        self.last_command_t = 0.0
+        self.speed_alpha = 0.05
+        self.timeout_s = 0.0
+        self.gear = 6.0
+
+    def held_current(self) -> float | None:
+        return self.current
+
+    def current_ref(self, s: PlantState) -> float:  # the reference: what it does each substep
+        self.velocity_out += (s.omega / self.gear - self.velocity_out) * self.speed_alpha
+        return self.current
+
+
+class _Lowpass:
+    def __init__(self) -> None:
+        self.filtered_n: float | None = None
+
+    def filter_alpha(self, h: float) -> float:
+        return 1.0 - math.exp(-2.0 * math.pi * 50.0 * h)
+
+    def observe(self, h: float, force: float) -> None:
+        self.filtered_n = force if self.filtered_n is None else (
+            self.filtered_n + (force - self.filtered_n) * self.filter_alpha(h))
+
+
+@pytest.mark.parametrize(("motion", "overrides", "held"), [
+    (Breathing(start_s=0.2), {"surface_m": 0.012}, True),
+    (Breathing(start_s=0.2), {"surface_m": 0.012}, False),
+    (Sudden(start_s=0.3), {"surface_m": 0.012, "platform_lead_m": 0.0}, True),
+    (Breathing(), {"surface_m": 0.012, "tissue_stiffening_per_m": 300.0,
+                   "tissue_initial_stiffness_n_per_m": 400.0, "tissue_relax_fraction": 0.3,
+                   "frame_stiffness_n_per_m": 0.0}, True),
+])
+def test_fast_loop_is_the_reference_substep_bit_for_bit(
+        motion: Disturbance, overrides: dict[str, float], held: bool) -> None:
+    p = PlantParams(**overrides)
+    ref, fast = Physics(p, motion), Physics(p, motion)
+    fw_ref, fw_fast = _HeldFirmware(0.9), _HeldFirmware(0.9)
+    lp_ref, lp_fast = _Lowpass(), _Lowpass()
+    for _ in range(int(0.8 / p.substep_s)):
+        ref._substep(p.substep_s, fw_ref.current_ref(ref.state))
+        ref.state.board_c += 1e-4
+        lp_ref.observe(p.substep_s, ref.state.sensor_n)
+    t, event = 0.0, 0.0
+    while t < 0.8 - 1e-9:  # in uneven chunks, with events, as the virtual plant calls it
+        t = min(0.8, t + 0.00137)
+        event += 0.0031
+        fast.run_until(t, event, fw_fast.current_ref, lp_fast, 1e-4,
+                       fw_fast if held else None)
+    assert fast.state.t == ref.state.t
+    assert astuple(fast.state) == astuple(ref.state)
+    assert fast.state.contact_n > 0.05  # it touched the tissue
+    assert (fw_fast.velocity_out, lp_fast.filtered_n) == (fw_ref.velocity_out, lp_ref.filtered_n)
+    assert fast.tissue.relax_n == ref.tissue.relax_n
+    if ref.platform is not None and fast.platform is not None:
+        assert vars(fast.platform) == vars(ref.platform)

@@ -33,6 +33,11 @@ class Breathing:
     cycles_per_min: float = 14.6
     start_s: float = 0.0
 
+    @property
+    def angular_rate(self) -> float:
+        """rad/s, computed as :meth:`__call__` computes it."""
+        return 2 * math.pi * self.cycles_per_min / 60
+
     def __call__(self, t: float) -> float:
         if t < self.start_s:
             return 0.0

@@ -17,6 +17,7 @@ from .. import protocol
 from ..errors import ProtocolError
 from ..profiles import FirmwareProfile
 from ..protocol import CanFrame, MitCommand, MitSpecial, MotorStatus, ServoCommand, ServoPacket
+from . import physics
 from .faults import FaultHooks
 from .params import PlantParams
 from .physics import PlantState
@@ -30,8 +31,8 @@ POS_KI_A_PER_RAD_S = 20.0
 BRAKE_GAIN_A_PER_RAD_S = 0.5
 BUS_VOLTAGE_V = 24.0
 SET_ZERO_SILENCE_S = 1.0
-DERATE_START_C = 85.0
-TRIP_C = 100.0
+DERATE_START_C = physics.DERATE_C
+TRIP_C = physics.TRIP_C
 
 
 @dataclass(slots=True)
@@ -72,6 +73,13 @@ class FirmwareEmulator:
         self._codes = {name: code for code, name in profile.error_codes.items()}
         self._now = 0.0
         self._n = params.gear_ratio
+        # constants of the per-substep path (current_ref)
+        self._h = params.substep_s
+        self.speed_alpha = self._h / (profile.status.speed_filter_tau_s + self._h)
+        self.timeout_s = (profile.command_timeout_ms / 1000.0 if profile.command_timeout_ms
+                           else 0.0)
+        self._peak_a = profile.motor.peak_current_a
+        self.gear = params.gear_ratio
 
     # --- commands -------------------------------------------------------------------
 
@@ -152,19 +160,42 @@ class FirmwareEmulator:
 
     def current_ref(self, state: PlantState) -> float:
         """Called every plant substep: the q-current the firmware asks its FOC loop for."""
-        h = self.p.substep_s
-        a = h / (self.profile.status.speed_filter_tau_s + h)
-        self.velocity_out += (state.omega / self._n - self.velocity_out) * a
-        self._thermal(state)
-        timeout = self.profile.command_timeout_ms
-        if timeout and state.t - self.last_command_t > timeout / 1000.0 and self.mode != "idle":
+        self.velocity_out += (state.omega / self._n - self.velocity_out) * self.speed_alpha
+        # the thermal protection (_thermal), its common case first: both cool, no fault
+        if self.fault_code or state.winding_c > TRIP_C or state.board_c > TRIP_C:
+            self._thermal(state)
+        timeout = self.timeout_s
+        if timeout and state.t - self.last_command_t > timeout and self.mode != "idle":
             self.mode, self.mit = "idle", None
             self.counters.timeouts += 1
         if self.fault_code or self.faults.error_code or not self.motor_mode:
             return 0.0
-        i = self._mode_current(state, h)
-        limit = self.profile.motor.peak_current_a * self._derate(state)
+        m = self.mode
+        if m == "current":
+            i = self.value
+        elif m == "idle":
+            i = 0.0
+        else:
+            i = self._mode_current(state, self._h)
+        limit = self._peak_a if state.board_c <= DERATE_START_C else (
+            self._peak_a * self._derate(state))
         return limit if i > limit else -limit if i < -limit else i
+
+    def held_current(self) -> float | None:
+        """The current :meth:`current_ref` returns on every substep while nothing changes
+        (no frame, no timeout, temperatures below the derating), if the mode holds one
+        (current, idle, off, faulted by a hook); None if it must run each substep. The
+        plant's fast loop (physics.run_until) then runs the speed filter itself and calls
+        :meth:`current_ref` again once a timeout or the temperatures could matter."""
+        if self.fault_code:
+            return None  # the thermal fault clears itself as it cools: checked each substep
+        if self.faults.error_code or not self.motor_mode:
+            return 0.0
+        m = self.mode
+        if m == "current":
+            i, limit = self.value, self._peak_a
+            return limit if i > limit else -limit if i < -limit else i
+        return 0.0 if m == "idle" else None
 
     def _mode_current(self, state: PlantState, h: float) -> float:
         m = self.mode

@@ -48,10 +48,19 @@ class Ft300Model:
         if self.filtered_n is None:
             self.filtered_n = force_n
             return
+        self.filtered_n += (force_n - self.filtered_n) * self.filter_alpha(h)
+
+    def filter_alpha(self, h: float) -> float:
+        """The internal low-pass's gain per step of ``h`` seconds."""
         if h != self._h:
             self._h = h
             self._alpha = 1.0 - math.exp(-2.0 * math.pi * self._fc * h) if self._fc > 0 else 1.0
-        self.filtered_n += (force_n - self.filtered_n) * self._alpha
+        return self._alpha
+
+    @property
+    def next_sample_t(self) -> float:
+        """When the next sample is due (plant time)."""
+        return self._next
 
     def sample_due(self, t: float) -> bool:
         return t >= self._next

@@ -82,6 +82,13 @@ class Platform:
     def surface_speed_m_s(self) -> float:
         return self.omega * self._m_per_rad - self.sag_rate
 
+    def consts(self, h: float) -> tuple[float, ...]:
+        """The constants of :meth:`step` for a step of ``h``, in physics.run_until's order."""
+        return (self._m_per_rad, h * self._m_per_rad, self._kp, self._kd, self._ki, self._limit,
+                self._ke, self._gear, self._supply, self._r, self._stage_n, self._loss,
+                self._drag, self._kt_out, self._j_out, self._k_mount, self._c_mount,
+                self._m_stage)
+
     def step(self, h: float, reference_m: float, contact_n: float) -> None:
         """Advance ``h`` seconds; ``contact_n`` is the probe's push on the tissue (down)."""
         ref = reference_m / self._m_per_rad

@@ -85,20 +85,22 @@ class VirtualPlant:
 
     def _integrate_to(self, t: float) -> None:
         phys = self.physics
+        s = phys.state
         h = self.params.substep_s
         heat = self.faults.board_heat_c_per_s * h
         m_probe = self.params.probe_mass_kg
-        while phys.state.t + h <= t + 1e-12:
-            phys.advance(h, self._current_ref)
-            s = phys.state
-            s.board_c += heat
-            self.ft300.observe(h, s.sensor_n)
-            if self.ft300.sample_due(s.t):
-                self.ft300.take(s.t, s.contact_n, m_probe * s.accel)
-            if self.profile.status.mode == "periodic" and s.t >= self._next_periodic:
+        ft = self.ft300
+        periodic = self.profile.status.mode == "periodic"
+        # the fast loop runs up to the next event (an FT300 sample, a periodic status)
+        while phys.run_until(t, min(ft.next_sample_t, self._next_periodic) if periodic
+                             else ft.next_sample_t, self._current_ref, ft, heat,
+                             self.firmware):
+            if ft.sample_due(s.t):
+                ft.take(s.t, s.contact_n, m_probe * s.accel)
+            if periodic and s.t >= self._next_periodic:
                 self._next_periodic += self._period
                 self._queue_reply()
-        self.ft300.release(phys.state.t)
+        ft.release(s.t)
 
     def _queue_reply(self) -> None:
         f = self.faults

@@ -83,11 +83,16 @@ class Tissue:
         f = (1.0 - self._g) * fe + self.relax_n + self._lam * fe * depth_rate
         return f if f > 0.0 else 0.0
 
-    def step(self, h: float, depth: float, depth_rate: float) -> float:
-        """Advance the relaxing branch by ``h`` seconds at this indentation; the force."""
+    def decay_for(self, h: float) -> float:
+        """The relaxing branch's decay over one step of ``h`` seconds."""
         if h != self._h:  # the substep is fixed: one exp per plant, not per step
             self._h = h
             self._decay = math.exp(-h / self._tau) if self._tau > 0.0 else 0.0
+        return self._decay
+
+    def step(self, h: float, depth: float, depth_rate: float) -> float:
+        """Advance the relaxing branch by ``h`` seconds at this indentation; the force."""
+        self.decay_for(h)
         fe = self.elastic(depth)
         self.relax_n = (self.relax_n + self._g * (fe - self._elastic_prev)) * self._decay
         self._elastic_prev = fe
