@@ -5,9 +5,11 @@ No bus, no wall clock: Physics, Tissue, Platform, Ft300Model and ArmRig directly
 
 from __future__ import annotations
 
+import itertools
 import math
 import random
 import statistics
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -17,7 +19,7 @@ from qdd_appliance.plant.disturbance import Breathing, NoMotion
 from qdd_appliance.plant.faults import FaultHooks
 from qdd_appliance.plant.ft300 import Ft300Model
 from qdd_appliance.plant.params import PlantParams
-from qdd_appliance.plant.physics import Physics
+from qdd_appliance.plant.physics import Physics, PlantState
 from qdd_appliance.plant.platform import Platform, platform_motor
 from qdd_appliance.plant.tissue import PHANTOM, PORCINE, Tissue, with_tissue
 from qdd_appliance.profiles import load_profile
@@ -25,6 +27,10 @@ from qdd_appliance.profiles import load_profile
 STIFF_STOP = {"surface_m": 0.005, "start_position_m": 0.0049, "tissue_stiffness": 1e6,
               "tissue_stiffening_per_m": 0.0,
               "tissue_relax_fraction": 0.0, "platform_lead_m": 0.0, "probe_angle_deg": 90.0}
+
+
+def _const(current: float) -> Callable[[PlantState], float]:
+    return lambda s: current
 
 
 def _release_current(load_a: float, **params: float) -> float:
@@ -37,7 +43,7 @@ def _release_current(load_a: float, **params: float) -> float:
     i = load_a
     while ph.state.contact_n > f0 - 0.1 and i > -3.0:
         i -= 0.002
-        ph.advance(0.004, lambda s, i=i: i)
+        ph.advance(0.004, _const(i))
     return load_a - i
 
 
@@ -223,3 +229,81 @@ def test_the_platform_speed_is_capped_by_its_back_emf() -> None:
     no_load = p.platform_supply_v * p.platform_kv_rpm_per_v / 60 / motor.gear_ratio
     assert top < no_load * p.platform_lead_m  # rev/s x lead
     assert top > 0.5 * no_load * p.platform_lead_m
+
+
+# --- issue 13, redone: the belt's tooth jump, the FT300's USB latency timer ------------------
+
+
+def _blocked_slip(current_a: float, **params: float) -> tuple[list[float], list[float]]:
+    """A probe on a rigid stop driven past the belt's slip force: the slip offsets and the
+    belt's spring force at every substep."""
+    ph = Physics(PlantParams(**{**STIFF_STOP, "belt_damping_n_s_per_m": 0.0, **params}))
+    slips: list[float] = []
+    forces: list[float] = []
+
+    def rec(s: PlantState) -> float:
+        slips.append(s.slip_m)
+        forces.append(s.belt_n)
+        return current_a
+
+    ph.advance(1.5, rec)
+    return slips, forces
+
+
+def test_a_belt_past_its_slip_force_jumps_whole_teeth() -> None:
+    p = PlantParams()
+    assert p.belt_tooth_pitch_m == 0.002  # GT2
+    slips, forces = _blocked_slip(2.5)  # ~24 N of motor force against 15 N of grip
+    jumps = [b - a for a, b in itertools.pairwise(slips) if b != a]
+    assert len(jumps) >= 2
+    for j in jumps:
+        assert j / p.belt_tooth_pitch_m == pytest.approx(round(j / p.belt_tooth_pitch_m),
+                                                          abs=1e-9)
+    # each jump releases a tooth's worth of stretch: the force falls well below the slip force
+    after = [forces[i + 1] for i in range(len(slips) - 1) if slips[i + 1] != slips[i]]
+    k_one_span = p.belt_stiffness_n_per_m / 2
+    for f in after:
+        assert f < p.belt_slip_force_n - 0.8 * k_one_span * p.belt_tooth_pitch_m + 1.0
+
+
+def test_a_plastic_belt_slip_holds_the_slip_force() -> None:
+    p = PlantParams()
+    slips, forces = _blocked_slip(2.5, belt_tooth_pitch_m=0.0)
+    assert slips[-1] - slips[0] > 1e-3
+    assert max(forces) == pytest.approx(p.belt_slip_force_n, abs=0.3)
+    assert min(forces[len(forces) // 2:]) > p.belt_slip_force_n - 0.3  # no release
+
+
+def _deliveries(timer_s: float) -> list[tuple[float, float]]:
+    p = PlantParams(ft_noise_n=0.0, ft_usb_latency_timer_s=timer_s)
+    ft = Ft300Model(p, FaultHooks(), random.Random(1))
+    h, t = 1e-4, 0.0
+    for _ in range(20_000):  # 2 s
+        t += h
+        ft.observe(h, 1.0)
+        if ft.sample_due(t):
+            ft.take(t, 1.0, 0.0)
+    ft.release(10.0)
+    return [(s.t_measured, s.t_available) for s in ft.poll()]
+
+
+def test_the_usb_latency_timer_delivers_on_its_grid_and_bunches_samples() -> None:
+    p = PlantParams()
+    timer = 0.016  # ftdi_sio's default when low-latency mode is not set
+    got = _deliveries(timer)
+    assert len(got) == pytest.approx(200, abs=2)
+    for measured, available in got:
+        assert available / timer == pytest.approx(round(available / timer), abs=1e-6)
+        assert p.ft_latency_s - 1e-9 <= available - measured < p.ft_latency_s + timer + 1e-9
+    per_packet: dict[float, int] = {}
+    for _, available in got:
+        per_packet[round(available, 6)] = per_packet.get(round(available, 6), 0) + 1
+    assert max(per_packet.values()) == 2  # 100 Hz into 62.5 flushes a second: some carry two
+    late = [a - m for m, a in got]
+    assert statistics.fmean(late) == pytest.approx(p.ft_latency_s + timer / 2, abs=0.002)
+
+
+def test_without_the_latency_timer_each_sample_comes_after_its_frame() -> None:
+    p = PlantParams()
+    for measured, available in _deliveries(0.0):
+        assert available - measured == pytest.approx(p.ft_latency_s, abs=1e-12)

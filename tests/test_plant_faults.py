@@ -231,7 +231,9 @@ def test_ft300_rate_latency_quantum_and_noise(make_bench: MakeBench) -> None:
     assert 99 <= len(in_one_second) <= 101  # 100 Hz
     assert 205 <= len(b.forces) <= 209
     for s in b.forces:
-        assert s.t_available - s.t_measured == pytest.approx(p.ft_latency_s, abs=1e-12)
+        assert s.t_available == b.plant.ft300.available_at(s.t_measured)
+        assert -1e-12 <= s.t_available - s.t_measured - p.ft_latency_s < (
+            p.ft_usb_latency_timer_s + 1e-12)
         q = s.force_n / p.ft_quantum_n
         assert q == pytest.approx(round(q), abs=1e-6)
     values = [s.force_n for s in b.forces]

@@ -84,7 +84,19 @@ class Ft300Model:
         if f.ft_nan_samples > 0:
             f.ft_nan_samples -= 1
             value = math.nan
-        self._pending.append(ForceSample(t, t + self._p.ft_latency_s, value))
+        self._pending.append(ForceSample(t, self.available_at(t), value))
+
+    def available_at(self, t_measured: float) -> float:
+        """When the host has a sample taken at ``t_measured``: the frame's transmission
+        (``ft_latency_s``), then the USB-serial adapter's latency timer
+        (``ft_usb_latency_timer_s``): the adapter holds what it received until its timer
+        next expires (a short stream never fills its packet), so samples arrive late by
+        up to one timer period, and at times two in one packet."""
+        t = t_measured + self._p.ft_latency_s
+        timer = self._p.ft_usb_latency_timer_s
+        if timer > 0.0:
+            t = math.ceil(t / timer - 1e-9) * timer
+        return t
 
     def release(self, t: float) -> None:
         """Move samples whose latency has passed to the host-visible queue."""

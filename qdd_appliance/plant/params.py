@@ -22,6 +22,7 @@ class PlantParams:
     belt_stiffness_n_per_m: float = 2013.8
     belt_damping_n_s_per_m: float = 3.0  # assumption: zeta ~ 0.1 for the belt mode
     belt_slip_force_n: float = 15.0  # paper: belt slips above about 15 N
+    belt_tooth_pitch_m: float = 0.002  # GT2: a slip jumps whole 2 mm teeth; 0 = plastic slip
     tensioner_preload_n: float = 6.5  # each span's pretension: the slack span unloads at 2x
     frame_stiffness_n_per_m: float = 50000.0  # PLA frame between the FT300 flange and the body
     frame_damping_ratio: float = 0.03  # PLA loss factor ~0.06
@@ -79,6 +80,7 @@ class PlantParams:
     ft_rate_hz: float = 100.0
     ft_noise_n: float = 0.08  # Robotiq FT 300 datasheet: about 0.1 N in Fz
     ft_latency_s: float = 0.0085  # the 16-byte frame at 19200 baud (8.3 ms); filter apart
+    ft_usb_latency_timer_s: float = 0.001  # USB-serial latency timer (low-latency mode); 0 = none
     ft_filter_hz: float = 50.0  # internal anti-alias low-pass (first order) for 100 Hz out
     ft_quantum_n: float = 0.01
     # --- emulated firmware and timing ---------------------------------------------

@@ -93,6 +93,7 @@ class Physics:
         self._knee_n = min(2.0 * p.tensioner_preload_n, p.belt_slip_force_n)
         self._knee_m = self._knee_n / self._k1
         self._slip_m = self._knee_m + (p.belt_slip_force_n - self._knee_n) / self._k2
+        self._pitch = p.belt_tooth_pitch_m
         # the motor's electromagnetic torque constant: the paper's K_t is a calibrated
         # force per amp at the pulley under load, so it already has the gear's load loss in it
         self._kt_em = p.torque_constant_nm_per_a * (1.0 + p.gear_load_friction)
@@ -105,7 +106,7 @@ class Physics:
         # the fast loop's constants, in its order (run_until): each one computed as the
         # reference substep computes it, so the two agree bit for bit
         self._consts = (
-            self._k, self._alpha, self._slip_m, p.belt_slip_force_n, self._knee_m, self._knee_n,
+            self._k, self._alpha, self._slip_m, self._knee_m, self._knee_n,
             self._k1, self._k2, p.belt_damping_n_s_per_m, self._kt_em, self._rip, self._rip_n,
             self._b_gear, self._cog, self._cog_n, p.rotor_inertia_kg_m2,
             h / p.rotor_inertia_kg_m2, self._tau_c_gear, self._mu_load,
@@ -145,6 +146,16 @@ class Physics:
             return self._k1 * stretch
         return math.copysign(self._knee_n + self._k2 * (abs(stretch) - self._knee_m), stretch)
 
+    def tooth_jump(self, stretch: float) -> float:
+        """How far the belt slips (m, signed) at a stretch beyond the slip force: whole teeth
+        (``belt_tooth_pitch_m``) until the stretch is back below it; 0 pitch: just enough
+        (a perfectly plastic slip that holds the slip force)."""
+        over = abs(stretch) - self._slip_m
+        pitch = self._pitch
+        if pitch <= 0.0:
+            return math.copysign(over, stretch)
+        return math.copysign(math.ceil(over / pitch) * pitch, stretch)
+
     def advance(self, duration: float, current_ref: Callable[[PlantState], float]) -> None:
         """Integrate ``duration`` seconds in whole substeps (remainder carried in time)."""
         p = self.p
@@ -163,8 +174,9 @@ class Physics:
         stretch = k * s.theta - s.x - s.slip_m
         stretch_rate = k * s.omega - s.v
         if stretch > self._slip_m or stretch < -self._slip_m:
-            s.slip_m += stretch - math.copysign(self._slip_m, stretch)
-            f_spring = math.copysign(p.belt_slip_force_n, stretch)
+            jump = self.tooth_jump(stretch)
+            s.slip_m += jump
+            f_spring = self.belt_force(stretch - jump)
         else:
             f_spring = self.belt_force(stretch)
         f_belt = f_spring + p.belt_damping_n_s_per_m * stretch_rate
@@ -268,7 +280,7 @@ class Physics:
                 if t >= t_event:
                     break
             return n
-        (k, alpha_i, slip_max, f_slip, knee_m, knee_n, k1, k2, c_belt, kt_em, rip, rip_n,
+        (k, alpha_i, slip_max, knee_m, knee_n, k1, k2, c_belt, kt_em, rip, rip_n,
          b_gear, cog, cog_n, j_rotor, h_over_j, tau_c_gear, mu_load, stiction_m1, vs_motor,
          fg, travel, k_stop, c_stop, c_rail, h_over_m, m_p, rail_c, vs_rail, kf, cf, m_body,
          r_phase, amb, r_w_th, c_w_th, r_loss, r_b_th, c_b_th, surface0) = self._consts
@@ -335,8 +347,9 @@ class Physics:
             stretch = k * theta - x - slip
             stretch_rate = k * omega - v
             if stretch > slip_max or stretch < -slip_max:
-                slip += stretch - copysign(slip_max, stretch)
-                f_spring = copysign(f_slip, stretch)
+                jump = self.tooth_jump(stretch)
+                slip += jump
+                f_spring = self.belt_force(stretch - jump)
             elif -knee_m <= stretch <= knee_m:
                 f_spring = k1 * stretch
             else:
