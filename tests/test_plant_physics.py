@@ -477,19 +477,21 @@ class _Lowpass:
             self.filtered_n + (force - self.filtered_n) * self.filter_alpha(h))
 
 
-@pytest.mark.parametrize(("motion", "overrides", "held"), [
-    (Breathing(start_s=0.2), {"surface_m": 0.012}, True),
-    (Breathing(start_s=0.2), {"surface_m": 0.012}, False),
-    (Sudden(start_s=0.3), {"surface_m": 0.012, "platform_lead_m": 0.0}, True),
+@pytest.mark.parametrize(("motion", "overrides", "held", "current"), [
+    (Breathing(start_s=0.2), {"surface_m": 0.012}, True, 0.9),
+    (Breathing(start_s=0.2), {"surface_m": 0.012}, False, 0.9),
+    (Sudden(start_s=0.3), {"surface_m": 0.012, "platform_lead_m": 0.0}, True, 0.9),
     (Breathing(), {"surface_m": 0.012, "tissue_stiffening_per_m": 300.0,
                    "tissue_initial_stiffness_n_per_m": 400.0, "tissue_relax_fraction": 0.3,
-                   "frame_stiffness_n_per_m": 0.0}, True),
+                   "frame_stiffness_n_per_m": 0.0}, True, 0.9),
+    # pressed into a stiff tissue past the belt's slip force: the tooth jumps
+    (Breathing(), {"surface_m": 0.008, "tissue_stiffness": 1e6}, True, 2.5),
 ])
 def test_fast_loop_is_the_reference_substep_bit_for_bit(
-        motion: Disturbance, overrides: dict[str, float], held: bool) -> None:
+        motion: Disturbance, overrides: dict[str, float], held: bool, current: float) -> None:
     p = PlantParams(**overrides)
     ref, fast = Physics(p, motion), Physics(p, motion)
-    fw_ref, fw_fast = _HeldFirmware(0.9), _HeldFirmware(0.9)
+    fw_ref, fw_fast = _HeldFirmware(current), _HeldFirmware(current)
     lp_ref, lp_fast = _Lowpass(), _Lowpass()
     for _ in range(int(0.8 / p.substep_s)):
         ref._substep(p.substep_s, fw_ref.current_ref(ref.state))
@@ -508,3 +510,5 @@ def test_fast_loop_is_the_reference_substep_bit_for_bit(
     assert fast.tissue.relax_n == ref.tissue.relax_n
     if ref.platform is not None and fast.platform is not None:
         assert vars(fast.platform) == vars(ref.platform)
+    if current > 2.0:
+        assert fast.state.slip_m - p.gravity_n / p.belt_stiffness_n_per_m > p.belt_tooth_pitch_m
