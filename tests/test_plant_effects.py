@@ -292,10 +292,12 @@ def test_the_usb_latency_timer_delivers_on_its_grid_and_bunches_samples() -> Non
     timer = 0.016  # ftdi_sio's default when low-latency mode is not set
     got = _deliveries(timer)
     assert len(got) == pytest.approx(200, abs=2)
+    phase = got[0][1] % timer
     for measured, available in got:
-        assert available / timer == pytest.approx(round(available / timer), abs=1e-6)
+        k = (available - phase) / timer
+        assert k == pytest.approx(round(k), abs=1e-6)
         assert p.ft_latency_s - 1e-9 <= available - measured < p.ft_latency_s + timer + 1e-9
-    per_packet: dict[float, int] = {}
+    per_packet: dict[float, int] = {}  # samples per USB packet
     for _, available in got:
         per_packet[round(available, 6)] = per_packet.get(round(available, 6), 0) + 1
     assert max(per_packet.values()) == 2  # 100 Hz into 62.5 flushes a second: some carry two

@@ -32,7 +32,12 @@ class Ft300Model:
         self._faults = faults
         self._rng = rng
         self._period = 1.0 / params.ft_rate_hz
-        self._next = self._period
+        # the sensor runs on its own clock, and the USB adapter's timer on another: neither
+        # is locked to the plant's (or the host's) time, so each run starts at its own
+        # phase of both (a draw per plant, deterministic for a seed)
+        self._next = self._period * (1.0 - rng.random())
+        timer = params.ft_usb_latency_timer_s
+        self._usb_phase = timer * rng.random() if timer > 0.0 else 0.0
         self._pending: deque[ForceSample] = deque()
         self.delivered: deque[ForceSample] = deque(maxlen=4096)
         #: added to the timestamps the host sees: plant time -> the host's clock
@@ -95,7 +100,8 @@ class Ft300Model:
         t = t_measured + self._p.ft_latency_s
         timer = self._p.ft_usb_latency_timer_s
         if timer > 0.0:
-            t = math.ceil(t / timer - 1e-9) * timer
+            ph = self._usb_phase
+            t = math.ceil((t - ph) / timer - 1e-9) * timer + ph
         return t
 
     def release(self, t: float) -> None:
