@@ -309,3 +309,24 @@ def test_without_the_latency_timer_each_sample_comes_after_its_frame() -> None:
     p = PlantParams()
     for measured, available in _deliveries(0.0):
         assert available - measured == pytest.approx(p.ft_latency_s, abs=1e-12)
+
+
+def _first_samples(seed: int) -> tuple[float, float]:
+    p = PlantParams(ft_usb_latency_timer_s=0.016)
+    ft = Ft300Model(p, FaultHooks(), random.Random(seed))
+    h, t = 1e-4, 0.0
+    while not ft.sample_due(t):
+        t += h
+        ft.observe(h, 1.0)
+    ft.take(t, 1.0, 0.0)
+    return t, ft.available_at(t)
+
+
+def test_the_ft300_clocks_start_at_their_own_phase_per_seed() -> None:
+    runs = {seed: _first_samples(seed) for seed in range(1, 6)}
+    assert runs[1] == _first_samples(1)  # deterministic for a seed
+    firsts = {round(measured, 6) for measured, _ in runs.values()}
+    assert len(firsts) >= 4  # the sensor's sampling phase differs between runs
+    assert all(0.0 < m <= 0.0101 for m in firsts)  # within one 100 Hz period
+    lates = {round(available - measured, 6) for measured, available in runs.values()}
+    assert len(lates) >= 4  # and so does the adapter's timer against it
