@@ -67,10 +67,10 @@ def test_a_second_node_answering_on_the_motors_id_trips() -> None:
     """Query-reply: one status per command at most. A node echoing statuses on the
     motor's id (a second board with the same id, frames replayed onto the bus) is found
     by the driver's count against its commands, and the interlocks trip on it."""
-    from qdd_appliance.bus import BusConfig, open_bus, send_frame
-    from qdd_appliance.driver import AkMotor
-    from qdd_appliance.profiles import load_profile
+    from qdd_appliance.hardware.bus import BusConfig, open_bus, send_frame
+    from qdd_appliance.hardware.driver import AkMotor
     from qdd_appliance.protocol import encode_reply
+    from qdd_appliance.protocol.profiles import load_profile
 
     prof = load_profile(CFG.motor.profile)
     cfg = BusConfig("virtual", "surplus-test")
@@ -105,10 +105,10 @@ def test_a_remote_frame_does_not_end_the_drain() -> None:
     behind them is read in the same tick (a fuzz row found it left for the next)."""
     import can
 
-    from qdd_appliance.bus import BusConfig, open_bus, send_frame
-    from qdd_appliance.driver import AkMotor
-    from qdd_appliance.profiles import load_profile
+    from qdd_appliance.hardware.bus import BusConfig, open_bus, send_frame
+    from qdd_appliance.hardware.driver import AkMotor
     from qdd_appliance.protocol import encode_reply
+    from qdd_appliance.protocol.profiles import load_profile
 
     prof = load_profile(CFG.motor.profile)
     cfg = BusConfig("virtual", "remote-test")

@@ -11,12 +11,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from qdd_appliance import protocol
-from qdd_appliance.bus import FrameBus
 from qdd_appliance.errors import DecodeError, EncodeError
+from qdd_appliance.hardware.bus import FrameBus
 from qdd_appliance.plant.ipcbus import IpcBus, socket_pair
-from qdd_appliance.profiles import available_profiles, load_profile
 from qdd_appliance.protocol import CanFrame
 from qdd_appliance.protocol.bound import BoundCodec
+from qdd_appliance.protocol.profiles import available_profiles, load_profile
 
 PROFILES = [load_profile(n) for n in available_profiles()]
 MOTOR_ID = 0x68

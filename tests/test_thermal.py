@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import math
 
-from qdd_appliance.config import load_config
-from qdd_appliance.profiles import load_profile
+from qdd_appliance.config.app import load_config
 from qdd_appliance.protocol import MotorStatus
+from qdd_appliance.protocol.profiles import load_profile
 from qdd_appliance.safety.faults import Fault, Trip
 from qdd_appliance.safety.interlocks import Interlocks
 from qdd_appliance.safety.states import State

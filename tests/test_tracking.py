@@ -3,7 +3,7 @@ long releases (issue 15); and the fault row that shows it (controller-stuck)."""
 
 from __future__ import annotations
 
-from qdd_appliance.config import load_config
+from qdd_appliance.config.app import load_config
 from qdd_appliance.protocol import MotorStatus
 from qdd_appliance.safety.faults import Fault, Trip
 from qdd_appliance.safety.interlocks import TRACKING_SETTLE_S, Interlocks

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import can
 
 from .. import protocol
-from ..hardware.driver import AkMotor
 from ..errors import ProtocolError
+from ..hardware.driver import AkMotor
 
 #: the row's totals: frames sent over its run
 FUZZ_FRAMES = 100_000

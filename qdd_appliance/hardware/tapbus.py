@@ -17,8 +17,8 @@ from collections.abc import Callable, Sequence
 
 import can
 
+from ..protocol.frame import CanFrame
 from .bus import FrameBus, to_message
-from .protocol.frame import CanFrame
 
 
 class TappedBus(can.BusABC):

@@ -25,7 +25,12 @@ class Ft300Model:
         self._faults = faults
         self._rng = rng
         self._period = 1.0 / params.ft_rate_hz
-        self._next = self._period
+        # the sensor runs on its own clock, and the USB adapter's timer on another: neither
+        # is locked to the plant's (or the host's) time, so each run starts at its own
+        # phase of both (a draw per plant, deterministic for a seed)
+        self._next = self._period * (1.0 - rng.random())
+        timer = params.ft_usb_latency_timer_s
+        self._usb_phase = timer * rng.random() if timer > 0.0 else 0.0
         self._pending: deque[ForceSample] = deque()
         self.delivered: deque[ForceSample] = deque(maxlen=4096)
         #: added to the timestamps the host sees: plant time -> the host's clock
@@ -41,10 +46,19 @@ class Ft300Model:
         if self.filtered_n is None:
             self.filtered_n = force_n
             return
+        self.filtered_n += (force_n - self.filtered_n) * self.filter_alpha(h)
+
+    def filter_alpha(self, h: float) -> float:
+        """The internal low-pass's gain per step of ``h`` seconds."""
         if h != self._h:
             self._h = h
             self._alpha = 1.0 - math.exp(-2.0 * math.pi * self._fc * h) if self._fc > 0 else 1.0
-        self.filtered_n += (force_n - self.filtered_n) * self._alpha
+        return self._alpha
+
+    @property
+    def next_sample_t(self) -> float:
+        """When the next sample is due (plant time)."""
+        return self._next
 
     def sample_due(self, t: float) -> bool:
         return t >= self._next
@@ -68,7 +82,20 @@ class Ft300Model:
         if f.ft_nan_samples > 0:
             f.ft_nan_samples -= 1
             value = math.nan
-        self._pending.append(ForceSample(t, t + self._p.ft_latency_s, value))
+        self._pending.append(ForceSample(t, self.available_at(t), value))
+
+    def available_at(self, t_measured: float) -> float:
+        """When the host has a sample taken at ``t_measured``: the frame's transmission
+        (``ft_latency_s``), then the USB-serial adapter's latency timer
+        (``ft_usb_latency_timer_s``): the adapter holds what it received until its timer
+        next expires (a short stream never fills its packet), so samples arrive late by
+        up to one timer period, and at times two in one packet."""
+        t = t_measured + self._p.ft_latency_s
+        timer = self._p.ft_usb_latency_timer_s
+        if timer > 0.0:
+            ph = self._usb_phase
+            t = math.ceil((t - ph) / timer - 1e-9) * timer + ph
+        return t
 
     def release(self, t: float) -> None:
         """Move samples whose latency has passed to the host-visible queue."""

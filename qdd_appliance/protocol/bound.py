@@ -15,9 +15,9 @@ import struct
 from collections.abc import Callable
 
 from ..errors import DecodeError, EncodeError
-from ..profiles import FirmwareProfile
 from . import decode_reply, make_current_command
 from .frame import CanFrame
+from .profiles import FirmwareProfile
 from .scaling import INT32
 from .servo import ServoPacket, servo_id
 from .status import MotorStatus

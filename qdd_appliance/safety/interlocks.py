@@ -283,7 +283,8 @@ class Interlocks:
         probe at its end stop). Released, not cut: the force ramps down."""
         c = self.cfg
         settled = now - self._contact_since >= TRACKING_SETTLE_S
-        off = settled and not abs(force_n - setpoint_n) <= c.force_tracking_n
+        off = (settled and math.isfinite(setpoint_n)  # (no setpoint given: not judged)
+               and not abs(force_n - setpoint_n) <= c.force_tracking_n)
         if self._off_track(off, now, c.force_tracking_s):
             return Trip(Fault.FORCE_TRACKING, f"contact force {force_n:.2f} N, setpoint "
                         f"{setpoint_n:.2f} N: more than {c.force_tracking_n:g} N apart for "
