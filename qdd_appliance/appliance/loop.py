@@ -8,11 +8,13 @@ Waiting awake: in real time the scheduler sleeps until :data:`SPIN_SHARE` of the
 before the deadline, and waits the rest awake (a busy wait on the clock). A core that
 wakes from sleep runs the next tick up to twice as slowly (its caches and, on a virtual
 machine, its L1 flushed; on a Pi its clock lowered by the governor): measured on this
-project's 2-core test host, the control path's p99 fell from 214 to 129 us with the last
-0.7 ms awake (docs/benchmarks.md). The sleep before it keeps the core idle for a share of
-every period, so a SCHED_FIFO loop stays inside the kernel's real-time throttling
-(``sched_rt_runtime_us``, 95 % of each second), whose 50 ms pause a loop that never slept
-would meet. On the device, the loop's core is best reserved (``isolcpus``).
+project's 2-core test host, the control path's p99 was 167-209 us with 60 % of the
+period awake and 99-144 us with 75 % (docs/benchmarks.md). Every period still sleeps at
+least :data:`MIN_IDLE_SHARE` of itself (a tick that ran long shortens the awake part,
+not the sleep), so a SCHED_FIFO loop stays inside the kernel's real-time throttling
+(``sched_rt_runtime_us``, 95 % of each second): a loop that never slept met its 50 ms
+pause (at 85 % awake here, 0.8 % of deadlines missed). On the device, the loop's core is
+best reserved (``isolcpus``).
 """
 
 from __future__ import annotations
@@ -41,7 +43,9 @@ class LoopStats:
 
 
 #: the share of each period the real-time loop waits awake, before its deadline
-SPIN_SHARE = 0.6
+SPIN_SHARE = 0.75
+#: the share of each period it sleeps at least (the kernel's real-time throttling)
+MIN_IDLE_SHARE = 0.1
 
 
 class DeadlineScheduler:
@@ -51,6 +55,7 @@ class DeadlineScheduler:
         self.clock = clock
         self.period = 1.0 / rate_hz
         self._spin_s = spin_share * self.period if not clock.simulated else 0.0
+        self._idle_s = MIN_IDLE_SHARE * self.period
         self.stats = LoopStats()
         self._next = clock.now() + self.period
         self.stats._window_start = clock.now()
@@ -59,7 +64,11 @@ class DeadlineScheduler:
         """Sleep until the next deadline; returns the time the tick starts."""
         clock, deadline = self.clock, self._next
         if self._spin_s > 0.0:
-            clock.sleep_until(deadline - self._spin_s)
+            left = deadline - clock.now()
+            if left > self._spin_s + self._idle_s:
+                clock.sleep_until(deadline - self._spin_s)
+            elif left > self._idle_s:
+                clock.sleep_until(clock.now() + self._idle_s)
             now = clock.now()
             while now < deadline:
                 now = clock.now()
