@@ -156,8 +156,13 @@ def _flush(obs: Observer, result: RunResult) -> None:
 
 def _open_link(stack: ExitStack, cfg: AppConfig, say: Callable[[str], None]) -> Observer:
     """The remote link, closed when the run ends (after the loop's zero current)."""
+    from ..config.link import is_local
     from ..link.service import LinkService  # zenoh and pymavlink only when the link is on
 
+    session = cfg.link.session
+    if session.insecure and not all(is_local(ep) for ep in session.listen):
+        say(f"link: WARNING: link.insecure = true: listening on {', '.join(session.listen)} "
+            "without TLS and MAVLink signing; anyone who reaches it can arm the motor")
     service = LinkService(cfg.link.session, cfg.link.service, say=say)
     service.start()
     stack.callback(service.close)

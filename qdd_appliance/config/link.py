@@ -8,6 +8,7 @@ the MAVLink side: ids, rates, timeouts, buffer sizes, signing and the parameter 
 from __future__ import annotations
 
 import hashlib
+import ipaddress
 import math
 import re
 from dataclasses import dataclass
@@ -108,6 +109,8 @@ class LinkConfig:
     access_control_file: str | None = None
     #: zenoh timestamps on samples; the events history cache needs them.
     timestamping: bool = True
+    #: listen beyond loopback without TLS and MAVLink signing (logged loudly at start)
+    insecure: bool = False
 
     def __post_init__(self) -> None:
         validate_device(self.device)
@@ -155,6 +158,50 @@ class LinkConfig:
         if listens_tls and self.tls_cert is None:
             raise ConfigError("a tls/ or quic/ listen endpoint needs tls_cert and tls_key",
                               key="link.tls_cert")
+
+#: where the appliance listens when ``[link]`` names no endpoint: zenoh's usual port, on
+#: loopback, which every far-end tool dials by default
+DEFAULT_LISTEN = ("tcp/127.0.0.1:7447",)
+
+
+def is_local(endpoint: str) -> bool:
+    """Whether a zenoh endpoint is reachable from this host only (loopback addresses,
+    ``localhost``, Unix sockets). ``0.0.0.0`` and any name but ``localhost`` are not."""
+    proto, _, addr = endpoint.partition("/")
+    if proto.startswith("unixsock"):
+        return True
+    host = addr.split("#", 1)[0].rsplit(":", 1)[0].strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def exposure_problems(session: LinkConfig, service: LinkServiceConfig
+                      ) -> list[tuple[str, str]]:
+    """What keeps a listening appliance from being reachable beyond this host safely, as
+    (key, problem): every non-loopback listen endpoint needs TLS (``tls/`` or ``quic/``
+    with ``tls_cert`` and ``tls_key``) and MAVLink signing (``signing_key`` or
+    ``signing_key_file``), unless ``insecure = true`` says otherwise."""
+    if not session.enabled or session.insecure:
+        return []
+    exposed = [ep for ep in session.listen if not is_local(ep)]
+    if not exposed:
+        return []
+    out = []
+    plain = [ep for ep in exposed if not ep.startswith(("tls/", "quic/"))]
+    if plain:
+        out.append(("link.listen", f"{', '.join(plain)} is reachable beyond this host without "
+                    "TLS: use a tls/ endpoint with tls_cert and tls_key (configs/"
+                    "link-secure.toml), listen on 127.0.0.1, or set link.insecure = true"))
+    if service.signing_key is None and service.signing_key_file is None:
+        out.append(("link.signing_key", f"listening on {', '.join(exposed)} needs MAVLink "
+                    "signing (signing_key or signing_key_file): without it anyone who "
+                    "reaches the address can arm the motor; or set link.insecure = true"))
+    return out
+
 
 _HEX_KEY = re.compile(r"[0-9A-Fa-f]{64}")
 

@@ -16,7 +16,7 @@ from ..plant.tissue import TISSUES, with_tissue
 from ..protocol.profiles import load_profile
 from ..safety.limits import SafetyConfig, parse_safety
 from .layered import LayeredTable, Override, Problems, apply_overrides
-from .link import LinkConfig, LinkServiceConfig
+from .link import DEFAULT_LISTEN, LinkConfig, LinkServiceConfig, exposure_problems
 from .schema import (
     CONTROLLERS,
     FEEDBACKS,
@@ -242,9 +242,17 @@ def _link(t: LayeredTable) -> LinkSection:
             else:
                 values[part][f.name] = t.string(f.name, "")
     t.done()
+    session = values["session"]
+    if session.get("enabled") and session.get("mode", "peer") == "peer" and not session.get(
+            "listen"):
+        session["listen"] = DEFAULT_LISTEN  # reachable where every far-end tool dials
     before = len(t.problems)
-    return LinkSection(_validated(LinkConfig, values["session"], t, before),
-                       _validated(LinkServiceConfig, values["service"], t, before))
+    section = LinkSection(_validated(LinkConfig, session, t, before),
+                          _validated(LinkServiceConfig, values["service"], t, before))
+    if len(t.problems) == before:
+        for key, problem in exposure_problems(section.session, section.service):
+            t.report(key.removeprefix("link."), problem)
+    return section
 
 
 _D = TypeVar("_D", LinkConfig, LinkServiceConfig)
