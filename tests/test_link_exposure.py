@@ -46,7 +46,7 @@ def test_a_plain_listen_beyond_loopback_is_refused_naming_the_keys() -> None:
 def test_tls_without_signing_is_refused_and_with_it_accepted(tmp_path: Path) -> None:
     tls = ["link.listen=tls/0.0.0.0:7447", "link.tls_cert=/etc/qdd/a.pem",
            "link.tls_key=/etc/qdd/a.key"]
-    with pytest.raises(ConfigProblems, match="link.signing_key"):
+    with pytest.raises(ConfigProblems, match=r"link\.signing_key"):
         _cfg(*tls)
     cfg = _cfg(*tls, f"link.signing_key={KEY}")
     assert cfg.link.session.listen == ("tls/0.0.0.0:7447",)
