@@ -523,3 +523,22 @@ def test_signing_key_file(tmp_path: Path) -> None:
     assert LinkServiceConfig().signing() is None
     assert KEY.hex() not in repr(LinkServiceConfig(signing_key=KEY.hex()))
     assert LinkServiceConfig().operator_timeout("high-latency") == 120.0
+
+
+def test_the_last_state_is_published_before_the_session_closes(
+        make_rig: RigFactory) -> None:
+    """A listener's last HEARTBEAT is the state the appliance ended in (issue 16: it used
+    to be the last periodic beat's, ACTIVE, although the appliance had stopped)."""
+    rig = make_rig(status_rate_hz=0.2)  # a beat to start with, the next 5 s later
+    op = rig.operator
+    op.heartbeat(lambda m: m.custom_mode == qdd.QDD_STATE_STANDBY)
+    mark = op.send(qdd.MAV_CMD_QDD_ARM, rid=1)
+    assert op.ack(qdd.MAV_CMD_QDD_ARM, 1, start=mark).result == qdd.MAV_RESULT_ACCEPTED
+    mark = op.send(qdd.MAV_CMD_QDD_ESTOP, rid=2)
+    op.ack(qdd.MAV_CMD_QDD_ESTOP, 2, start=mark)
+    rig.wait_state(State.FAULT)
+    rig.running.end()
+    rig.service.close()
+    last = op.heartbeat(lambda m: m.custom_mode == qdd.QDD_STATE_FAULT, start=mark)
+    assert last.system_status in (qdd.MAV_STATE_CRITICAL, qdd.MAV_STATE_EMERGENCY)
+    assert op.messages("HEARTBEAT")[-1].custom_mode == qdd.QDD_STATE_FAULT

@@ -413,6 +413,8 @@ class LinkService:
             self._cycle(self._mono())
             for ack in self.gate.abandon():
                 self._send_ack(ack)
+            if self._app is not None:  # the last state, for whoever listens (a final
+                self._publish_status()  # STANDBY or FAULT, not the last 1 Hz beat's ACTIVE)
             self._keep_replay(self._mono(), urgent=True)
         except BaseException as exc:  # reported by flush(); the link is then lost
             self._fail(exc)
