@@ -1,0 +1,243 @@
+"""One control tick: sense, estimate, assess, decide, limit, send; then the work that the
+next ticks need but this one does not wait for. A mixin of :class:`~.core.Appliance`
+(the loop in core.py runs it): the attributes below are the appliance's.
+
+1. drain the operator's commands (commands.py);
+2. sense: the newest motor status (an implausible encoder jump is dropped), FT300
+   samples; the estimator, which runs one period behind, takes them and projects its
+   state to now;
+3. the interlocks assess everything; a trip latches FAULT (and always wins);
+4. the state decides the current (motion.py for the approach and the release, the
+   force controller in contact), and the derating interlocks limit it;
+5. after the command is on the bus: the filter's covariance and deferred FT300
+   samples, and the sensorless twin's half step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from time import perf_counter
+
+from ..control.dither import Dither
+from ..errors import BusError
+from ..estimation.kalman import Estimate
+from ..estimation.twin import SensorlessTwin
+from ..safety.faults import Fault, Trip
+from ..safety.states import ENERGISED, State
+from .commands import OperatorCommands
+from .records import ForceSource
+
+FORCE_RATE_TAU_S = 0.005  # low-pass on the estimated force's rate of change
+TRACK_TICKS = 64  # the probe's recent places, to find where it was at an FT300 sample
+
+
+class Tick(OperatorCommands):
+    force_source: ForceSource
+    marks: list[float]
+    _arm_refused: str
+    _auto_arm_until: float
+    _dither: Dither
+    _fade_from_a: float | None
+    _fault_from_a: float
+    _force_prev: float
+    _force_rate: float
+    _ft_ref: tuple[float, float]
+    _last_two_ft: list[float]
+    _link_handled: bool
+    _max_a: float
+    _new_status: bool
+    _peak_a: float
+    _r: float
+    _sent: list[float]
+    _shadow_every: int
+    _shadow_force: float
+    _track: deque[tuple[float, float]]
+    _twin_in: tuple[float, bool, bool, float, float] | None
+
+    def _sense(self, now: float, dt: float) -> Estimate:
+        try:
+            status = self.motor.poll()
+        except BusError:
+            status = None
+            self.interlocks.bus_result(False)
+        self.estimator.advance(self._sent[1], dt)  # the filter runs one period behind
+        self._new_status = status is not None
+        fresh_encoder = False
+        if status is not None:
+            x = status.position_rad * self._r
+            if self.interlocks.encoder_plausible(x):
+                self._x, self._v = x, status.velocity_rad_s * self._r
+                self.estimator.update_encoder(self._x, self._v, dt)
+                fresh_encoder = True
+        samples = self.force_source.poll()
+        # the twin steps after the command (_after_send), on what this tick read
+        self._twin_in = (dt, fresh_encoder, bool(samples), self._sent[1], self._sent[0])
+        for s in samples:
+            self.estimator.update_force(s.force_n, s.t_measured)
+            if math.isfinite(s.force_n):
+                self._last_ft_time = now
+                self._last_two_ft = [self._last_two_ft[1], s.force_n]
+                # the stopping bound starts from the smaller of the last two samples (one
+                # noisy sample alone must not trip), at the place of the newer one
+                self._ft_ref = (min(self._last_two_ft), self._position_at(s.t_measured))
+        est = self.estimator.estimate(self._sent[0], dt)
+        self._track.append((now, est.position_m))
+        f = est.force_n
+        if math.isfinite(self._force_prev) and math.isfinite(f):
+            a = dt / (FORCE_RATE_TAU_S + dt)
+            self._force_rate += a * ((f - self._force_prev) / dt - self._force_rate)
+        self._force_prev = f
+        return est
+
+    def _position_at(self, t: float) -> float:
+        """The probe's estimated place at time ``t`` (from the last TRACK_TICKS ticks; the
+        oldest known if ``t`` is older: the bound only gets more careful)."""
+        x = self._track[-1][1] if self._track else self._x
+        for ti, xi in reversed(self._track):
+            x = xi
+            if ti <= t:
+                break
+        return x
+
+    def _after_send(self) -> None:
+        """After the command is on the bus, what the next ticks need but this one does not
+        wait for: the filter's covariance and deferred FT300 samples (ForceEstimator.finish)
+        and the sensorless twin's half step."""
+        sent = self._sent  # [now, a tick ago]: the next reading's interval, the projection's
+        self.estimator.finish(sent[1], sent[0])
+        if self._shadow is not None and self._twin_in is not None:
+            self._step_shadow(self._shadow, *self._twin_in)
+            self._twin_in = None
+
+    def _step_shadow(self, shadow: SensorlessTwin, dt: float, fresh_encoder: bool,
+                     busy: bool, i_interval: float, i_now: float) -> None:
+        """The sensorless twin (estimation/twin.py), decimated: it only has to notice a
+        lying FT300 within tens of ms, so it steps at SHADOW_RATE_HZ with the mean
+        current of the interval (every 4th tick caught the dead FT300 of the fault
+        matrix after 132 ms instead of 88), its prediction on one tick and its
+        correction on the next; a tick that fuses an FT300 sample (``busy``) does neither,
+        so the costliest ticks do not add the twin's half to the filter's update.
+        ``i_interval`` is the current in force over the interval the encoder reading
+        describes, ``i_now`` the one in force since."""
+        self._shadow_q += i_interval * dt
+        self._shadow_t += dt
+        self._shadow_n += 1
+        if busy:
+            return
+        if shadow.pending:  # the second half of the step the last tick began
+            self._shadow_force = shadow.correct(dt)
+            return
+        if self._shadow_n < self._shadow_every or not fresh_encoder:
+            return
+        span = self._shadow_t
+        shadow.predict(self._shadow_q / span, span, self._x, self._v, i_now)
+        self._shadow_q = self._shadow_t = 0.0
+        self._shadow_n = 0
+
+    def tick(self, now: float, dt: float) -> float:
+        """One control period; returns the current to command. Marks the end of the
+        estimator, interlock and controller sections in :attr:`marks`."""
+        marks = self.marks
+        self._drain(now)
+        est = self._sense(now, dt)
+        self.estimate = est
+        marks[1] = perf_counter()
+        m = self.machine
+        m.context(est.force_n, est.position_m * 1000.0)
+        trip = self._assess(now, est)
+        if trip is not None and not m.faults & trip.fault:  # each cause latches once
+            self._trip(trip, now)
+        self._watch_link(now)
+        if now <= self._auto_arm_until and m.state is State.STANDBY:
+            self._auto_arm(now)
+        marks[2] = perf_counter()
+        amps = self._command(now, dt, est)
+        marks[3] = perf_counter()
+        return amps
+
+    def _command(self, now: float, dt: float, est: Estimate) -> float:
+        """What the state decides, within the derating interlocks' limits."""
+        m = self.machine
+        amps = self._decide(now, dt, est)
+        if not math.isfinite(amps):
+            self._trip(Trip(Fault.SOFTWARE, f"controller returned {amps!r}"), now)
+            amps = 0.0
+        if m.state not in ENERGISED:
+            return 0.0  # FAULT, STANDBY, BOOT: never energised
+        if m.pending is not None or self._fade_from_a is not None:
+            return amps  # a ramp down from what was last sent: already within the limits
+        if m.state is State.IN_CONTACT and self._dither.active:
+            amps += self._dither.at(now)  # before the limits: they bound the sum
+        return self.interlocks.limit_current(amps, self._max_a, position_m=est.position_m,
+                                             velocity_m_s=est.velocity_m_s,
+                                             peak_a=self._peak_a, motor_velocity_m_s=self._v,
+                                             encoder_speed_m_s=self.estimator.progress_speed())
+
+    def _assess(self, now: float, est: Estimate) -> Trip | None:
+        st = self.motor.last_status
+        pair = min(self._last_two_ft)
+        return self.interlocks.assess(
+            now, self.machine.state, status=st, status_age_s=self.motor.status_age(),
+            new_status=self._new_status, force_n=est.force_n,
+            force_rate_n_s=self._force_rate, residual_n=est.friction_residual_n,
+            ft_pair_min_n=pair, ft_age_s=now - self._last_ft_time,
+            ft_ref_n=self._ft_ref[0], ft_ref_x_m=self._ft_ref[1],
+            position_m=est.position_m, velocity_m_s=est.velocity_m_s,
+            estimator_ok=self.estimator.healthy(), missed=self._missed,
+            model_force_n=self._shadow_force, ft_latest_n=self._last_two_ft[1],
+            commanded_a=self._sent[1],  # in force when the status was measured
+            status_surplus=self.motor.status_surplus(), setpoint_n=self.setpoint_n)
+
+    def _auto_arm(self, now: float) -> None:
+        refusal = self._arm_refusal()
+        if refusal is None:
+            self._auto_arm_until = -math.inf
+            self._arm(now, "auto-armed")
+        elif refusal != self._arm_refused:
+            self._arm_refused = refusal
+            self.machine.note(now, f"auto-arm waiting: {refusal}")
+
+    def _trip(self, trip: Trip, now: float) -> None:
+        self._fault_from_a = self._sent[0]
+        self.machine.trip(trip, now)
+        self._controlling = False
+
+    def _watch_link(self, now: float) -> None:
+        if self.link_ok:
+            if self._link_handled:  # (flag arithmetic is slow: only when it changes)
+                self._link_handled = False
+                self.interlocks.warnings &= ~Fault.LINK_LOSS
+            return
+        if self._link_handled or not self.machine.energised:
+            return
+        self._link_handled = True
+        self.interlocks.warnings |= Fault.LINK_LOSS
+        policy = self.cfg.safety.link_loss_policy
+        if policy != "hold" and self.machine.state is not State.RELEASING:
+            self.machine.begin_release(now, f"operator link lost: {policy}",
+                                       retract=policy == "retract")
+            self._release_from_n = self._release_start()
+
+    def _decide(self, now: float, dt: float, est: Estimate) -> float:
+        m = self.machine
+        state = m.state
+        if m.pending is not None:  # a release-policy trip: ramp down, then FAULT
+            frac = 1.0 - (now - m.since) / max(self.cfg.safety.fault_ramp_s, 1e-9)
+            if frac <= 0.0:
+                m.latch_pending(now)
+                return 0.0
+            return self._fault_from_a * frac
+        if self._fade_from_a is not None and state is State.RELEASING:
+            frac = 1.0 - (now - m.since) / max(self.cfg.safety.stop_fade_s, 1e-9)
+            return self._fade_from_a * max(0.0, frac)
+        if state is State.ARMED:
+            return self._approach(now, dt, est)
+        if state is State.IN_CONTACT:
+            return self.controller.step(self.setpoint_n, est, dt)
+        if state is State.RELEASING:
+            return self._release(now, dt, est)
+        return 0.0
+
+
+__all__ = ["FORCE_RATE_TAU_S", "TRACK_TICKS", "Tick"]
