@@ -38,6 +38,7 @@ from ..config.app import AppConfig
 from ..errors import ConfigError, QddError
 from ..hardware.bus import open_bus
 from ..hardware.driver import AkMotor
+from ..hardware.estop import EstopInput
 from ..hardware.tapbus import TappedBus
 from ..plant.process import PlantProcess
 from ..plant.simulation import make_plant
@@ -125,7 +126,7 @@ def run_session(cfg: AppConfig, profile: FirmwareProfile, opts: RunOptions,
                 stack.callback(tap.drain, taps)  # the last frames, before the taps stop
                 observers = [*observers, _TapDrain(tap, taps)]
             motor = AkMotor(host_bus, profile, cfg.motor.motor_id, clock=clock.now)
-            app = Appliance(cfg, motor, force, clock)
+            app = Appliance(cfg, motor, force, clock, estop=_estop(stack, cfg, say))
             result.app = app
             if cfg.link.enabled:  # an operator can reset a FAULT: the run stays up for it
                 app.exit_on_fault = False
@@ -152,6 +153,23 @@ def _flush(obs: Observer, result: RunResult) -> None:
     except QddError as exc:
         if result.code == EXIT_OK:
             result.reason, result.code = f"error: {exc}", exit_code(exc)
+
+
+def _estop(stack: ExitStack, cfg: AppConfig, say: Callable[[str], None]) -> EstopInput | None:
+    """The hardware emergency stop, where ``[estop]`` enables it (the device)."""
+    if not cfg.estop.enabled:
+        return None
+    from ..hardware.estop import GpioEstop  # gpiozero only where a line is read
+
+    try:
+        estop = GpioEstop(cfg.estop.gpio)
+    except Exception as exc:  # gpiozero's errors: no such line, no GPIO on this host
+        raise ConfigError(f"cannot read GPIO {cfg.estop.gpio}: {exc}", key="estop.gpio"
+                          ) from exc
+    stack.callback(estop.close)
+    say(f"emergency stop: GPIO {cfg.estop.gpio} (normally closed to ground)"
+        + (", PRESSED" if estop.pressed else ""))
+    return estop
 
 
 def _open_link(stack: ExitStack, cfg: AppConfig, say: Callable[[str], None]) -> Observer:

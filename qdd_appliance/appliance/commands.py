@@ -18,6 +18,7 @@ from ..control.pid import ForcePid, PidGains
 from ..errors import QddError
 from ..estimation.kalman import Estimate, ForceEstimator
 from ..estimation.twin import SensorlessTwin
+from ..hardware.estop import EstopInput
 from ..protocol import make_set_origin
 from ..queues import drain
 from ..safety.interlocks import Interlocks
@@ -51,6 +52,7 @@ class OperatorCommands(Motion):
     fused: bool
     interlocks: Interlocks
     link_ok: bool
+    estop_input: EstopInput | None
 
     def submit(self, command: str, value: float = math.nan, reply: Reply | None = None) -> None:
         """Queue an operator command for the next tick. ``reply`` gets the verdict on the
@@ -224,6 +226,8 @@ class OperatorCommands(Motion):
 
     def _arm_refusal(self) -> str | None:
         s = self.cfg.safety
+        if self.estop_input is not None and self.estop_input.pressed:
+            return "the emergency stop is pressed"
         if self.motor.status_age() > self.interlocks.status_timeout_s:
             return "no recent motor status"
         if not self.link_ok:
@@ -238,8 +242,11 @@ class OperatorCommands(Motion):
         return None
 
     def _still_wrong(self, now: float) -> str | None:
-        """Why a fault reset must wait (None: the cause has cleared)."""
+        """Why a fault reset must wait (None: the cause has cleared). A reset never
+        restarts motion: the appliance goes to STANDBY and waits to be armed."""
         s = self.cfg.safety
+        if self.estop_input is not None and self.estop_input.pressed:
+            return "the emergency stop is still pressed (or its line broken)"
         st = self.motor.last_status
         if self.motor.status_age() > self.interlocks.status_timeout_s or st is None:
             return "no recent motor status"

@@ -30,6 +30,7 @@ from ..estimation.kalman import Estimate, ForceEstimator
 from ..estimation.model import NominalModel
 from ..estimation.twin import SensorlessTwin, twin_every
 from ..hardware.driver import AkMotor
+from ..hardware.estop import EstopInput
 from ..safety.faults import Fault, Trip
 from ..safety.machine import SafetyMachine
 from ..safety.states import ENERGISED, State
@@ -61,8 +62,11 @@ class Appliance(Tick):
                  controller: ForceController | None = None,
                  estimator: ForceEstimator | None = None,
                  model: NominalModel | None = None,
-                 path_timer: PathTimer | None = None) -> None:
+                 path_timer: PathTimer | None = None,
+                 estop: EstopInput | None = None) -> None:
+        """``estop``: the hardware emergency stop (hardware/estop.py), read every tick."""
         self.cfg = cfg
+        self.estop_input = estop
         self.motor = motor
         self.force_source = force
         self.clock = clock

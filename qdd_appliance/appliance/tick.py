@@ -23,6 +23,7 @@ from ..control.dither import Dither
 from ..errors import BusError
 from ..estimation.kalman import Estimate
 from ..estimation.twin import SensorlessTwin
+from ..hardware.estop import EstopInput
 from ..safety.faults import Fault, Trip
 from ..safety.states import ENERGISED, State
 from .commands import OperatorCommands
@@ -33,6 +34,7 @@ TRACK_TICKS = 64  # the probe's recent places, to find where it was at an FT300 
 
 
 class Tick(OperatorCommands):
+    estop_input: EstopInput | None
     force_source: ForceSource
     marks: list[float]
     _arm_refused: str
@@ -140,6 +142,9 @@ class Tick(OperatorCommands):
         estimator, interlock and controller sections in :attr:`marks`."""
         marks = self.marks
         self._drain(now)
+        es = self.estop_input
+        if es is not None and es.pressed:  # before anything is decided: this tick is zero
+            self._hardware_stop(now)
         est = self._sense(now, dt)
         self.estimate = est
         marks[1] = perf_counter()
@@ -197,6 +202,11 @@ class Tick(OperatorCommands):
         elif refusal != self._arm_refused:
             self._arm_refused = refusal
             self.machine.note(now, f"auto-arm waiting: {refusal}")
+
+    def _hardware_stop(self, now: float) -> None:
+        if not self.machine.faults & Fault.ESTOP:  # latched once; reset while pressed: no
+            self._trip(Trip(Fault.ESTOP, "hardware emergency stop pressed (or its line "
+                            "broken)"), now)
 
     def _trip(self, trip: Trip, now: float) -> None:
         self._fault_from_a = self._sent[0]

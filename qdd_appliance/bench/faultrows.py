@@ -183,6 +183,19 @@ def _fuzz_tick(rig: Rig, now: float) -> None:
     fz.burst()
 
 
+def _hardware_estop(rig: Rig) -> None:
+    """The e-stop's contact opens (pressed) on a GPIO line of gpiozero's mock factory."""
+    from gpiozero.pins.mock import MockFactory
+
+    from ..hardware.estop import GpioEstop
+
+    factory = MockFactory()
+    line = GpioEstop(17, pin_factory=factory)
+    factory.pin(17).drive_low()  # wired and closed: not pressed
+    rig.app.estop_input = line
+    factory.pin(17).drive_high()  # pressed
+
+
 def _nothing(rig: Rig) -> None:
     """The fault is in the motion profile or the clock, not a hook."""
 
@@ -259,6 +272,8 @@ def _procedure_rows(s: SafetyConfig, rate: float, profile: FirmwareProfile) -> l
         Row("link-loss", _link_loss, State.STANDBY, bound_periods=2,
             note=f"policy {s.link_loss_policy}"),
         Row("emergency-stop", _estop, State.FAULT, Fault.ESTOP, 2),
+        Row("hardware-estop", _hardware_estop, State.FAULT, Fault.ESTOP, 1,
+            note="GPIO line (mock pins): zero current in the next period"),
         Row("sigterm", _sigterm, State.STANDBY, bound_periods=s.stop_fade_s * rate + 2,
             note="fade-out, then zero"),
         Row("sigkill-then-safe-stop", _nothing, State.IN_CONTACT, kind="kill",

@@ -100,6 +100,14 @@ class Ft300Config:
 
 
 @dataclass(frozen=True, slots=True)
+class EstopConfig:
+    """A hardware emergency stop on a GPIO line (device only; hardware/estop.py)."""
+
+    enabled: bool = False
+    gpio: int = 17  # BCM number of the line the normally-closed contact pulls to ground
+
+
+@dataclass(frozen=True, slots=True)
 class LinkSection:
     """``[link]``: the zenoh side (endpoints, profile, TLS) and the MAVLink side (ids,
     rates, timeouts, signing, the parameter store) of the remote link."""
@@ -126,6 +134,7 @@ class AppConfig:
     link: LinkSection = field(default_factory=LinkSection)
     #: The overrides applied over the file, as ``origin: key=value`` (for logs and records).
     overrides: tuple[str, ...] = ()
+    estop: EstopConfig = field(default_factory=EstopConfig)
 
 
 #: The gains' upper bounds (the appliance's run-time GAIN_MAX: a typo must not make a
@@ -134,5 +143,5 @@ GAIN_BOUNDS = {"kp": 5.0, "ki": 200.0, "kd": 0.5}
 
 
 __all__ = ["CONTROLLERS", "FEEDBACKS", "GAIN_BOUNDS", "AppConfig", "ControlConfig", "Controller",
-           "Feedback", "Ft300Config", "GeometryConfig", "LinkSection", "ModelConfig",
+           "EstopConfig", "Feedback", "Ft300Config", "GeometryConfig", "LinkSection", "ModelConfig",
            "MotorConfig", "SimConfig"]

@@ -24,6 +24,7 @@ from .schema import (
     AppConfig,
     ControlConfig,
     Controller,
+    EstopConfig,
     Feedback,
     Ft300Config,
     GeometryConfig,
@@ -51,11 +52,12 @@ def collect(data: Mapping[str, Any], *, source: str, overrides: Sequence[Overrid
     ft300 = _ft300(root.table("ft300", optional=True))
     safety = parse_safety(root.table("safety", optional=True), travel_m=geometry.travel_m)
     link = _link(root.table("link", optional=True))
+    estop = _estop(root.table("estop", optional=True))
     root.done()
     _cross_check(root, bus, motor, sim, control, ft300, safety)
     applied = tuple(f"{o.origin}: {o.key}={o.text}" for o in overrides)
     cfg = AppConfig(source, bus, motor, geometry, sim, control, model, ft300, safety, link,
-                    applied)
+                    applied, estop)
     return cfg, list(problems.items)
 
 
@@ -172,6 +174,14 @@ def _model(t: LayeredTable) -> ModelConfig:
     )
     t.done()
     return model
+
+
+def _estop(t: LayeredTable) -> EstopConfig:
+    d = EstopConfig()
+    e = EstopConfig(enabled=t.boolean("enabled", d.enabled),
+                    gpio=t.integer("gpio", d.gpio, min=0, max=27))  # the Pi's BCM 0..27
+    t.done()
+    return e
 
 
 def _ft300(t: LayeredTable) -> Ft300Config:
