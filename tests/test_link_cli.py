@@ -12,6 +12,7 @@ from click.testing import CliRunner, Result
 
 from qdd_appliance.cli import linkopts as lo
 from qdd_appliance.cli.link import link_cli, register
+from qdd_appliance.config.link import LinkConfig
 
 from .delayproxy import free_port
 from .linkfake import FakeAppliance, Loopback, fake_appliance, loopback
@@ -168,3 +169,46 @@ def test_exit_codes_are_distinct() -> None:
     codes = [lo.EXIT_OK, lo.EXIT_USAGE, lo.EXIT_LINK, lo.EXIT_REFUSED, lo.EXIT_FAILED,
              lo.EXIT_NO_ANSWER]
     assert len(set(codes)) == len(codes)
+
+
+def test_tls_and_login_options_reach_the_link_config(tmp_path: Path) -> None:
+    secret = tmp_path / "pw"
+    secret.write_text("s3cret\n")
+    kw = {"mode": "client", "profile": "normal", "connect": ("tls/127.0.0.1:7447",),
+          "signing_key": None, "operator_name": None, "system_id": 1,
+          "tls_root_ca": "ca.pem", "tls_cert": "op.pem", "tls_key": "op.key",
+          "tls_no_verify_name": True, "user": "nurse", "password_file": str(secret)}
+    cfg = lo.options(kw).link_config()
+    assert (cfg.tls_root_ca, cfg.tls_cert, cfg.tls_key) == ("ca.pem", "op.pem", "op.key")
+    assert cfg.tls_mtls and not cfg.tls_verify_name
+    assert (cfg.user, cfg.password) == ("nurse", "s3cret")
+
+
+def test_monitor_reaches_a_tls_appliance_with_its_ca(tmp_path: Path) -> None:
+    """The far-end tools reach the secure config: a TLS listener (the appliance's side,
+    as configs/link-secure.toml has it) answers a monitor given the CA; without it, or
+    with another CA, the monitor never gets through."""
+    from qdd_appliance.link.session import open_session
+
+    from .certs import OPENSSL, make_ca, make_leaf
+
+    if OPENSSL is None:
+        pytest.skip("the openssl CLI is not installed")
+    ca, other = make_ca(tmp_path, "qdd-ca"), make_ca(tmp_path, "other-ca")
+    leaf = make_leaf(tmp_path, ca, "appliance")
+    ep = f"tls/127.0.0.1:{free_port()}"
+    listener = LinkConfig(listen=(ep,), tls_cert=leaf.cert, tls_key=leaf.key)
+    with open_session(listener) as s:
+        lb = Loopback(ep, s)
+        with fake_appliance(lb, "secure-1", rate_hz=10.0):
+            ok = CliRunner().invoke(link_cli, ["monitor", "--once", "--json", "--device",
+                                               "secure-1", "--connect", ep, "--mode",
+                                               "client", "--tls-root-ca", ca.cert],
+                                    catch_exceptions=False)
+            assert ok.exit_code == lo.EXIT_OK, ok.output
+            assert json.loads(ok.stdout.splitlines()[0])["device"] == "secure-1"
+            wrong = CliRunner().invoke(link_cli, ["monitor", "--once", "--device",
+                                                  "secure-1", "--connect", ep, "--mode",
+                                                  "client", "--tls-root-ca", other.cert],
+                                       catch_exceptions=False)
+            assert wrong.exit_code in (lo.EXIT_LINK, lo.EXIT_NO_ANSWER), wrong.output

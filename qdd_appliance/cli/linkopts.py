@@ -45,10 +45,22 @@ class LinkOptions:
     signing_key: str | None
     name: str | None
     system_id: int = 1
+    tls_root_ca: str | None = None
+    tls_cert: str | None = None
+    tls_key: str | None = None
+    tls_verify_name: bool = True
+    user: str | None = None
+    password: str | None = None
 
     def link_config(self) -> LinkConfig:
+        """The operator's session: the same TLS, login and signing settings as the
+        appliance's secure config (configs/link-secure.toml) reaches."""
         return LinkConfig(enabled=True, mode=self.mode,
-                          connect=self.connect or (DEFAULT_CONNECT,), profile=self.profile)
+                          connect=self.connect or (DEFAULT_CONNECT,), profile=self.profile,
+                          tls_root_ca=self.tls_root_ca, tls_cert=self.tls_cert,
+                          tls_key=self.tls_key, tls_mtls=self.tls_cert is not None,
+                          tls_verify_name=self.tls_verify_name, user=self.user,
+                          password=self.password)
 
 
 def fail(message: str, code: int) -> NoReturn:
@@ -58,6 +70,22 @@ def fail(message: str, code: int) -> NoReturn:
 
 def link_options(f: Any) -> Any:
     """The shared option group of every link command."""
+    f = click.option("--password-file", type=click.Path(exists=True, dir_okay=False),
+                     help="File holding the zenoh login's password (with --user); never "
+                          "on the command line.")(f)
+    f = click.option("--user", help="zenoh login user name (the appliance's "
+                                    "link.auth_dictionary_file admits it).")(f)
+    f = click.option("--tls-no-verify-name", is_flag=True,
+                     help="Accept any certificate of --tls-root-ca, whatever host it names "
+                          "(e.g. dialling a bare IP not in the certificate).")(f)
+    f = click.option("--tls-key", type=click.Path(exists=True, dir_okay=False),
+                     help="This operator's private key (PEM), with --tls-cert.")(f)
+    f = click.option("--tls-cert", type=click.Path(exists=True, dir_okay=False),
+                     help="This operator's certificate (PEM) for mutual TLS, signed by the "
+                          "CA the appliance's link.tls_root_ca names.")(f)
+    f = click.option("--tls-root-ca", type=click.Path(exists=True, dir_okay=False),
+                     help="The CA (PEM) that signed the appliance's certificate: needed to "
+                          "dial a tls/ endpoint.")(f)
     f = click.option("--name", "operator_name",
                      help="Operator name, for the presence token qdd/operator/NAME/presence "
                           "(default: per command).")(f)
@@ -80,8 +108,17 @@ def link_options(f: Any) -> Any:
 def options(kw: dict[str, Any]) -> LinkOptions:
     mode: Mode = kw.pop("mode")
     profile: Profile = kw.pop("profile")
+    password_file = kw.pop("password_file")
+    password = None
+    if password_file is not None:
+        with open(password_file, encoding="utf-8") as fh:
+            password = fh.read().strip()
     return LinkOptions(tuple(kw.pop("connect")), mode, profile,
-                       kw.pop("signing_key"), kw.pop("operator_name"), kw.pop("system_id"))
+                       kw.pop("signing_key"), kw.pop("operator_name"), kw.pop("system_id"),
+                       tls_root_ca=kw.pop("tls_root_ca"), tls_cert=kw.pop("tls_cert"),
+                       tls_key=kw.pop("tls_key"),
+                       tls_verify_name=not kw.pop("tls_no_verify_name"),
+                       user=kw.pop("user"), password=password)
 
 
 def open_operator(opts: LinkOptions, *, passive: bool, name: str = "") -> Operator:
