@@ -404,7 +404,7 @@ def test_garbage_bursts_are_skipped_with_resync(e2e: tuple[Ft300Emulator, Ft300]
         emu.inject_garbage(n)
         assert pump(ft, garbage_sent(target))
     assert pump(ft, lambda: ft.counters.frames_good >= 20)
-    emu.paused = True
+    emu.pause()
     drain(ft, emu)
     assert ft.counters.frames_good == len(emu.sent_fz) == emu.counters.frames_sent
     assert ft.counters.bytes_discarded >= 242 + len(START_REPLY)
@@ -416,7 +416,7 @@ def test_pause_is_stalled_then_invalid_then_streaming_again(
     ft.start_streaming()
     assert pump(ft, lambda: ft.counters.frames_good >= 5)
     assert ft.stream_state(time.monotonic()) == "streaming"
-    emu.paused = True
+    emu.pause()
     seen: list[str] = []
 
     def state_is(want: str) -> Callable[[], bool]:

@@ -11,7 +11,7 @@ of 0xFF bytes stops it.
 Fault knobs, safe to change while it runs: ``corrupt_fraction`` (that share of
 frames get one byte flipped, so their CRC fails), ``inject_garbage(n)`` (a burst
 of random bytes before the next frame), ``garbage_only`` (random bytes instead of
-frames) and ``paused`` (silence).
+frames) and ``pause()`` (silence, after the frame in flight is counted).
 
 There is no baud-rate pacing on a pty: a frame arrives at once. The period is
 kept against absolute deadlines on the clock, which must be real monotonic time.
@@ -81,6 +81,7 @@ class Ft300Emulator:
         self.streaming = False
         self._garbage = bytearray()
         self._lock = threading.Lock()
+        self._ticking = threading.Lock()  # held for a whole tick: pause() waits for it
         self._rx = bytearray()
         self._next = 0.0
         self._stop = threading.Event()
@@ -171,7 +172,17 @@ class Ft300Emulator:
         self.streaming = True
         self._next = self._clock()
 
+    def pause(self) -> None:
+        """Go silent, after the frame in flight (if any) is written and counted: from
+        the return on, the counters and ``sent_fz`` stand still."""
+        with self._ticking:
+            self.paused = True
+
     def _tick(self) -> None:
+        with self._ticking:
+            self._tick_unlocked()
+
+    def _tick_unlocked(self) -> None:
         now = self._clock()
         self._next += self.period
         if self._next <= now:  # fell behind: resynchronise, no burst
