@@ -72,7 +72,7 @@ def test_setpoint_ramp_limit() -> None:
     pid.start(0.0, 5.0, est(0.0))
     for _ in range(100):  # 0.1 s at 10 N/s: the working setpoint has moved 1 N
         pid.step(15.0, est(0.0), 0.001)
-    assert pid._sp == pytest.approx(1.0, abs=0.011)
+    assert pid.working_setpoint_n == pytest.approx(1.0, abs=0.011)
 
 
 def test_derivative_is_on_the_measurement_not_the_setpoint() -> None:
@@ -147,10 +147,10 @@ def test_model_gains_follow_the_tissue_schedule_and_the_setpoint() -> None:
     ctl = ModelInformed.default(model, limit=6.0, force_n=15.0)
     assert ctl.pid.gains == at15
     ctl.retarget(5.0)  # a new setpoint moves along the schedule, bumplessly
-    assert ctl.pid._pending == g
+    assert ctl.pid.next_gains == g
     own = ModelInformed.default(model, limit=6.0, force_n=15.0, gains=PidGains(1, 2, 0))
     own.retarget(5.0)  # the operator's own gains stay
-    assert own.pid.gains == PidGains(1, 2, 0) and own.pid._pending is None
+    assert own.pid.gains == PidGains(1, 2, 0) == own.pid.next_gains
 
 
 def test_model_feedforward_surface_speed_is_bounded() -> None:

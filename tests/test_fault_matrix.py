@@ -83,8 +83,8 @@ def test_random_fault_sequences_never_energise_fault_or_standby(
                     plant.faults.ft_spike_n, plant.faults.ft_spike_samples = 25.0, 3
                 else:
                     setattr(plant.faults, name, value)
-            if app.state in (State.FAULT, State.STANDBY) and app._sent[0] != 0.0:
-                hot.append((now, app.state.name, app._sent[0]))
+            if app.state in (State.FAULT, State.STANDBY) and app.sent_a != 0.0:
+                hot.append((now, app.state.name, app.sent_a))
             if now > t0 + 1.6:
                 stop.set()
 

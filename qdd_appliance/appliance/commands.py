@@ -113,7 +113,7 @@ class OperatorCommands(Motion):
             return Verdict.no(f"{key}: the {self.controller.name} controller has fixed gains")
         if not 0.0 <= value <= GAIN_MAX[key]:
             return Verdict.no(f"{key}: must be within 0 .. {GAIN_MAX[key]:g}, got {value:g}")
-        g = pid._pending or pid.gains
+        g = pid.next_gains
         name = key.removeprefix("control.")
         pid.set_gains(PidGains(**{**{"kp": g.kp, "ki": g.ki, "kd": g.kd}, name: value}))
         if isinstance(self.controller, ModelInformed):

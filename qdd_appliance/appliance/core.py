@@ -146,6 +146,11 @@ class Appliance(Tick):
         return self.machine.state
 
     @property
+    def sent_a(self) -> float:
+        """The current last sent to the motor (A)."""
+        return self._sent[0]
+
+    @property
     def phase(self) -> str:
         return self.machine.state.name.lower()
 

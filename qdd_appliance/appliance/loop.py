@@ -33,6 +33,10 @@ class LoopStats:
     _window_start: float = 0.0
     _window_ticks: int = 0
 
+    def begin(self, now: float) -> None:
+        """The first rate window starts ``now``."""
+        self._window_start, self._window_ticks = now, 0
+
     def count(self, now: float, window_s: float = 1.0) -> None:
         self.ticks += 1
         self._window_ticks += 1
@@ -58,7 +62,7 @@ class DeadlineScheduler:
         self._idle_s = MIN_IDLE_SHARE * self.period
         self.stats = LoopStats()
         self._next = clock.now() + self.period
-        self.stats._window_start = clock.now()
+        self.stats.begin(clock.now())
 
     def wait(self) -> float:
         """Sleep until the next deadline; returns the time the tick starts."""

@@ -122,7 +122,7 @@ def _loop_row(rig: Rig, row: Row) -> Result:
         f = plant.state.contact_n
         peak[0] = max(peak[0], f)
         over[0] += f > limit
-        if app.state in (State.FAULT, State.STANDBY) and app._sent[0]:
+        if app.state in (State.FAULT, State.STANDBY) and app.sent_a:
             hot[0] += 1
         if now >= rig.t_inject + row.after_s and rig.state_at_end is None:
             rig.state_at_end = app.state

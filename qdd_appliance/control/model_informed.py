@@ -82,4 +82,4 @@ class ModelInformed:
 
     def step(self, setpoint_n: float, est: Estimate, dt: float) -> float:
         fb = self.pid.step(setpoint_n, est, dt)
-        return clamp(self.feedforward(self.pid._sp, est) + fb, self.pid.limit)
+        return clamp(self.feedforward(self.pid.working_setpoint_n, est) + fb, self.pid.limit)

@@ -57,6 +57,16 @@ class ForcePid:
         self._last_meas = meas
         self._d = 0.0
 
+    @property
+    def working_setpoint_n(self) -> float:
+        """The ramped setpoint the loop works to now (nan before the first step)."""
+        return self._sp
+
+    @property
+    def next_gains(self) -> PidGains:
+        """The gains from the next step on: a pending set's, else the ones in force."""
+        return self._pending or self.gains
+
     def set_gains(self, gains: PidGains) -> None:
         """Bumpless: applied at the next step, with the integrator rebalanced."""
         self._pending = gains
