@@ -25,6 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 from .. import protocol
+from ..clock import MonotonicClock
 from ..config.app import AppConfig
 from ..control.dither import MIN_SAMPLES_PER_PERIOD
 from ..estimation.model import NominalModel
@@ -35,7 +36,7 @@ from ..plant.ipcbus import IpcBus, socket_pair
 from ..protocol import MotorStatus
 from ..protocol.profiles import FirmwareProfile
 from ..safety.states import State
-from .loop import SPIN_SHARE
+from .loop import SPIN_SHARE, DeadlineScheduler
 from .wiring import build_controller, build_estimator, build_interlocks
 
 BUDGET_SHARE = 0.5  # the control path's p99 may take this share of the period
@@ -144,18 +145,12 @@ def time_control_path(cfg: AppConfig, profile: FirmwareProfile, model: NominalMo
     gc.disable()
     times = []
     pc = time.perf_counter
-    awake = SPIN_SHARE * period_s  # the loop waits the end of each period awake (loop.py)
+    sched = DeadlineScheduler(MonotonicClock(), 1.0 / period_s, spin_share=SPIN_SHARE)
     try:
-        deadline = pc()
         for k in range(warmup + ticks):
             rig.before(k)
-            deadline += period_s
-            wait = deadline - awake - pc()
-            if wait > 0:
-                time.sleep(wait)
+            sched.wait()  # asleep, then awake to the deadline, as the loop waits
             t0 = pc()
-            while t0 < deadline:
-                t0 = pc()
             rig.tick(k)
             if k >= warmup:
                 times.append(pc() - t0)

@@ -535,12 +535,7 @@ class ForceEstimator:
              m51, _, _, pos_var, force_var, v_p, kv0, kv1, vp_p, kp0, kp1, u1, u2,
              regime_p) = self._proj
             v_post = v_p + kv0 * y0 + kv1 * y1
-            # the regime at the corrected speed (as _regime): the prepared one, or not fast
-            a = v_post if v_post >= 0.0 else -v_post
-            t = self.tuning
-            regime = (STICKING if a < t.stick_speed_m_s else
-                      self._regime(v_post) if a > t.fast_speed_m_s else SLIDING)
-            if regime == regime_p:
+            if self._regime(v_post) == regime_p:  # at the corrected speed: as prepared
                 m = self.model  # its gear_friction and rail_friction, inlined
                 vp_post = vp_p + kp0 * y0 + kp1 * y1
                 d1 = m.gear_coulomb_n * tanh(v_post / m.friction_velocity_m_s) - u1

@@ -18,7 +18,7 @@ from collections.abc import Callable, Sequence
 import can
 
 from ..protocol.frame import CanFrame
-from .bus import FrameBus, to_message
+from .bus import FrameBus, from_message, to_message
 
 
 class TappedBus(can.BusABC):
@@ -53,7 +53,7 @@ class TappedBus(can.BusABC):
                 if not (msg.is_error_frame or msg.is_remote_frame):
                     break
                 self._frames.put((msg, True, self._clock()))
-            frame = CanFrame(int(msg.arbitration_id), bytes(msg.data), bool(msg.is_extended_id))
+            frame = from_message(msg)
             self._frames.put((frame, True, self._clock()))
             return frame, float(msg.timestamp)
         got = fb.recv_frame_nowait()

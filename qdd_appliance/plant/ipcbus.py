@@ -34,6 +34,7 @@ import time
 import can
 import can.typechecking
 
+from ..hardware.bus import recv_frame
 from ..protocol.frame import CanFrame
 
 #: timestamp (s, f64), arbitration id (u32), flags (u8), dlc (u8), data (8 bytes, padded)
@@ -170,8 +171,8 @@ class IpcBus(can.BusABC):
     def recv_frame_nowait(self) -> tuple[CanFrame, float] | None:
         """The next data frame waiting and its timestamp, or None (never blocks). Error
         and remote frames are skipped, as :func:`~qdd_appliance.bus.recv_frame` does."""
-        if self._filters:
-            return self._frame_of(self.recv(0.0))
+        if self._filters:  # python-can's filtering: its generic receive
+            return recv_frame(self, 0.0)
         self._check_open()
         while True:
             record = self._record()
@@ -180,13 +181,6 @@ class IpcBus(can.BusABC):
             timestamp, arbitration_id, flags, _, data = fields(record)
             if not flags & (FLAG_REMOTE | FLAG_ERROR):
                 return CanFrame(arbitration_id, data, bool(flags & FLAG_EXTENDED)), timestamp
-
-    @staticmethod
-    def _frame_of(msg: can.Message | None) -> tuple[CanFrame, float] | None:
-        if msg is None or msg.is_error_frame or msg.is_remote_frame:
-            return None
-        return (CanFrame(int(msg.arbitration_id), bytes(msg.data), bool(msg.is_extended_id)),
-                float(msg.timestamp))
 
     def send_frame_nowait(self, frame: CanFrame) -> None:
         """Send ``frame``; if the socket's buffer is full, wait for room as ``send`` does

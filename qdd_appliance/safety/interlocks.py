@@ -141,7 +141,6 @@ class Interlocks:
         self._current_off = _Held()  # the reported current far from the command
         self._in_contact = _Held()
         self._off_track = _Held()  # the force far from its setpoint
-        self._contact_since = math.inf  # since when IN_CONTACT (tracking's settle)
         self._glitches = 0
         self._last_x: float | None = None
         self._frozen_key: tuple[float, float, float, float] | None = None
@@ -189,12 +188,7 @@ class Interlocks:
         """The first interlock that trips this tick, or None. Updates :attr:`derate`."""
         c = self.cfg
         energised = state in ENERGISED
-        if state is State.IN_CONTACT:
-            if self._contact_since == math.inf:
-                self._contact_since = now
-        elif self._contact_since != math.inf:
-            self._contact_since = math.inf
-            self._off_track(False, now, 0.0)
+        self._in_contact(state is State.IN_CONTACT, now, 0.0)  # since when in contact
         if self.bus_errors >= c.bus_error_limit:
             return Trip(Fault.BUS_ERROR, f"{self.bus_errors} commands in a row failed to send",
                         self.bus_errors)
@@ -282,7 +276,7 @@ class Interlocks:
         controller is not holding what it was asked (a wrong model, a lost surface, a
         probe at its end stop). Released, not cut: the force ramps down."""
         c = self.cfg
-        settled = now - self._contact_since >= TRACKING_SETTLE_S
+        settled = now - self._in_contact.since >= TRACKING_SETTLE_S
         off = (settled and math.isfinite(setpoint_n)  # (no setpoint given: not judged)
                and not abs(force_n - setpoint_n) <= c.force_tracking_n)
         if self._off_track(off, now, c.force_tracking_s):
