@@ -196,6 +196,10 @@ class Operator:
         with self._cond:
             return [m for _, m in self.got if m.get_type() == kind]
 
+    def on_key(self, key: str) -> list[Msg]:
+        with self._cond:
+            return [m for k, m in self.got if k == key]
+
 
 # -- the rig --------------------------------------------------------------------------------
 
@@ -541,4 +545,5 @@ def test_the_last_state_is_published_before_the_session_closes(
     rig.service.close()
     last = op.heartbeat(lambda m: m.custom_mode == qdd.QDD_STATE_FAULT, start=mark)
     assert last.system_status in (qdd.MAV_STATE_CRITICAL, qdd.MAV_STATE_EMERGENCY)
-    assert op.messages("HEARTBEAT")[-1].custom_mode == qdd.QDD_STATE_FAULT
+    beats = op.on_key(op.keys.telemetry("HEARTBEAT"))  # the device's, not the operator's
+    assert beats[-1].custom_mode == qdd.QDD_STATE_FAULT
