@@ -184,3 +184,39 @@ def bench_link(config_path: str, as_json: bool, seconds: float, commands: int) -
                                **result}, indent=1))
     else:
         click.echo(table(result))
+
+
+@bench.command("soak")
+@_config_option
+@click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
+@click.option("--hours", type=click.FloatRange(0.0, 24.0, min_open=True), default=1.0,
+              show_default=True, help="Simulated hours (lockstep: about 5x faster here).")
+@click.option("--seed", type=int, default=1, show_default=True,
+              help="Seeds the plant and the script (what happens when).")
+@click.option("--fault-every", "fault_every_s", type=click.FloatRange(1.0, 3600.0),
+              default=180.0, show_default=True,
+              help="Mean simulated seconds between injected faults.")
+@click.option("--command-every", "command_every_s", type=click.FloatRange(0.1, 3600.0),
+              default=20.0, show_default=True,
+              help="Mean simulated seconds between operator commands.")
+def bench_soak(config_path: str, as_json: bool, hours: float, seed: int,
+               fault_every_s: float, command_every_s: float) -> None:
+    """A long lockstep run: breathing, setpoint changes, commands, a random fault every few
+    minutes and resets, the safety invariants checked every tick, the event log checked
+    complete at the end. Exits 1 on any violation."""
+    from ..bench.soak import run_soak, table
+
+    cfg, profile = _load(config_path)
+    seconds = hours * 3600.0
+    with click.progressbar(length=int(seconds), label="soak (simulated s)",
+                           file=sys.stderr) as bar:
+        report = run_soak(cfg, profile, seconds=seconds, seed=seed,
+                          fault_every_s=fault_every_s, command_every_s=command_every_s,
+                          progress=lambda s: bar.update(round(s)))
+    if as_json:
+        click.echo(json.dumps({"command": "qdd bench soak " + " ".join(sys.argv[3:]),
+                               **report.as_json()}, indent=1))
+    else:
+        click.echo(table(report))
+    if not report.passed:
+        sys.exit(1)
