@@ -5,6 +5,7 @@ A mixin of :class:`~.core.Appliance`: the attributes below are the appliance's."
 
 from __future__ import annotations
 
+import logging
 import math
 import queue
 from collections.abc import Callable
@@ -23,7 +24,7 @@ from ..protocol import make_set_origin
 from ..queues import drain
 from ..safety.interlocks import Interlocks
 from ..safety.limits import BOUNDS as SAFETY_BOUNDS
-from ..safety.limits import SafetyConfig
+from ..safety.limits import SafetyConfig, looser, runtime_problem, set_problems
 from ..safety.machine import Verdict
 from ..safety.states import State
 from .motion import Motion
@@ -36,11 +37,13 @@ GAIN_MAX = {f"control.{k}": v for k, v in GAIN_BOUNDS.items()}
 COMMANDS = ("arm", "disarm", "set_force", "release", "retract", "estop", "reset", "set_zero")
 
 Reply = Callable[[Verdict], None]
+log = logging.getLogger(__name__)
 
 
 class OperatorCommands(Motion):
     _commands: queue.SimpleQueue[tuple[str, float, Reply | None]]
     _params: dict[str, float]
+    _safety_at_start: SafetyConfig
     _last_ft_time: float
     _missed: int
     _shadow: SensorlessTwin | None
@@ -131,13 +134,27 @@ class OperatorCommands(Motion):
         typed: float | int = int(value) if isinstance(getattr(old, name), int) else value
         if isinstance(typed, int) and typed != value:
             return Verdict.no(f"{key}: must be a whole number, got {value:g}")
+        problem = runtime_problem(name, typed)
+        if problem:
+            return Verdict.no(f"{key}: {problem}")
         changes: dict[str, Any] = {name: typed}
         new = replace(old, **changes)
         problem = _safety_problem(new, self.cfg.geometry.travel_m, self.setpoint_n)
+        if not problem:
+            before = {p.split(" ", 1)[0] for p in set_problems(old)}
+            problem = next((p for p in set_problems(new) if p.split(" ", 1)[0] not in before),
+                           "")
         if problem:
             return Verdict.no(f"{key}: {problem}")
         self.cfg = replace(self.cfg, safety=new)
         self.interlocks.configure(new)
+        started = getattr(self._safety_at_start, name)
+        if looser(name, typed, started):
+            cause = (f"{key} LOOSENED to {typed:g} (was {started:g} at start): it protects "
+                     "less; reverted at restart unless set in the config file")
+            log.warning(cause)
+            self.machine.note(self.clock.now(), cause, float(typed))
+            return Verdict.ok(cause)
         return Verdict.ok()
 
     def _execute(self, name: str, value: float, now: float) -> Verdict:

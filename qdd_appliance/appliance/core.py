@@ -87,6 +87,7 @@ class Appliance(Tick):
         self.fused = fused_feedback(cfg)
         self.interlocks = build_interlocks(cfg, self.model, motor.profile)
         self.setpoint_n = cfg.control.force_n
+        self._safety_at_start = cfg.safety  # what a run-time loosening is measured against
         self.exit_reason = ""
         self.exit_on_fault = True  # the CLI's runs end in FAULT; a linked service stays
         self.link_ok = True  # fed by the link (issue 5); watched while energised

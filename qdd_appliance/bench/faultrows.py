@@ -45,6 +45,9 @@ class Rig:
     bus_cfg: BusConfig | None = None  # the row's bus (a third node may join it)
     fuzz: CanFuzzer | None = None
     plant_tx0: int = 0  # the plant's replies sent when the fuzz began
+    mark: float = math.nan  # a row's own moment (findingrows.py: when it reset)
+    stalls_done: bool = False
+    refused: list[str] = field(default_factory=list)  # parameter sets the appliance refused
     why: list[str] = field(default_factory=list)  # a row's own findings, for the verdict
 
 
@@ -77,7 +80,7 @@ def _hook(**values: Any) -> Inject:
     return inject
 
 
-def _runaway(rig: Rig) -> None:
+def runaway(rig: Rig) -> None:
     rig.app.controller = _Runaway(rig.app.controller)
 
 
@@ -206,7 +209,10 @@ def rows(cfg: AppConfig, profile: FirmwareProfile) -> list[Row]:
     s, rate = cfg.safety, cfg.control.rate_hz
     motor = [Row(f"motor-error-{code}", _hook(error_code=code), State.FAULT, Fault.MOTOR_ERROR,
                  3, note=name) for code, name in sorted(profile.error_codes.items()) if code]
-    return [*_bus_rows(s, rate), *motor, *_sensor_rows(s, rate), *_procedure_rows(s, rate, profile)]
+    from .findingrows import finding_rows
+
+    return [*_bus_rows(s, rate), *motor, *_sensor_rows(s, rate),
+            *_procedure_rows(s, rate, profile), *finding_rows(s, rate)]
 
 
 def _bus_rows(s: SafetyConfig, rate: float) -> list[Row]:
@@ -262,7 +268,7 @@ def _procedure_rows(s: SafetyConfig, rate: float, profile: FirmwareProfile) -> l
         Row("sudden-tissue-motion", _nothing, State.IN_CONTACT, motion="sudden", after_s=2.0,
             surface_m=0.020,
             note="paper: 20 mm in 0.25 s"),
-        Row("runaway-controller", _runaway, State.FAULT, Fault.FORCE_LIMIT | Fault.FT_DISAGREE,
+        Row("runaway-controller", runaway, State.FAULT, Fault.FORCE_LIMIT | Fault.FT_DISAGREE,
             note="full current: implausible push or the stopping bound"),
         Row("controller-stuck", _stuck, State.FAULT, Fault.FORCE_TRACKING,
             (s.force_tracking_s + 0.15) * rate, after_s=s.force_tracking_s + 2.0,
@@ -288,4 +294,4 @@ def _procedure_rows(s: SafetyConfig, rate: float, profile: FirmwareProfile) -> l
     ]
 
 
-__all__ = ["SURFACE_M", "Inject", "Rig", "Row", "rows"]
+__all__ = ["SURFACE_M", "Inject", "Rig", "Row", "rows", "runaway"]

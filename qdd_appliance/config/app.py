@@ -10,6 +10,7 @@ dotted key, or the environment variable, or ``--set``.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 from collections.abc import Callable, Mapping, Sequence
@@ -17,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
-from ..safety.limits import FORCE_LIMIT_CEILING_N
+from ..safety.limits import FORCE_LIMIT_CEILING_N, looser
 from .layered import Override, env_overrides, set_overrides
 from .schema import GAIN_BOUNDS, AppConfig
 from .sections import collect
@@ -84,7 +85,7 @@ def with_persisted(path: str | Path, *, env: Mapping[str, str] | None = None,
     for problem in store.problems:
         say(f"parameter store: {problem}")
     origin = f"{PERSISTED} {store_path}"
-    kept = [Override(key, text, origin) for key, text in pairs]
+    kept = [Override(key, text, origin) for key, text in _not_looser(cfg, pairs, say)]
     while kept:
         cfg2, problems = collect_config(path, env=env, overrides=overrides, persisted=kept)
         bad = {pr.key for pr in problems if pr.source == origin}
@@ -97,6 +98,26 @@ def with_persisted(path: str | Path, *, env: Mapping[str, str] | None = None,
                 say(f"parameter store: dropped {pr}")
         kept = [o for o in kept if o.key not in bad]
     return cfg
+
+
+def _not_looser(cfg: AppConfig, pairs: Sequence[tuple[str, str]],
+                say: Callable[[str], None]) -> list[tuple[str, str]]:
+    """The persisted pairs less every safety threshold set looser than the config file
+    has it: a loosening over the link lasts until the restart (issue 15)."""
+    out = []
+    for key, text in pairs:
+        section, _, name = key.partition(".")
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        file_value = getattr(cfg.safety, name, None) if section == "safety" else None
+        if isinstance(file_value, int | float) and looser(name, value, float(file_value)):
+            say(f"parameter store: reverted {key} = {text} to the config file's "
+                f"{file_value:g} (a loosening set over the link lasts until restart)")
+            continue
+        out.append((key, text))
+    return out
 
 
 def check_config(path: str | Path, *, env: Mapping[str, str] | None = None,

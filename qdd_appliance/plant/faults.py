@@ -5,6 +5,7 @@ Each hook is plain data the plant reads every step; set them from tests at any t
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 
 
@@ -26,6 +27,8 @@ class FaultHooks:
     freeze_status: bool = False  # status frames repeat the last values exactly
     ft_gain: float = 1.0  # the sensor's gain (0: a dead sensor that streams zeros)
     board_heat_c_per_s: float = 0.0  # extra heating of the driver board (a blocked fan)
+    status_temperature_c: float = math.nan  # a lying status: this temperature (NaN: the true)
+    status_current_a: float = math.nan  # a lying status: this current (NaN: the true)
 
     def clear(self) -> None:
         """Back to a healthy plant."""

@@ -275,6 +275,10 @@ class FirmwareEmulator:
             temperature_c=state.board_c,
             error_code=f.error_code or self.fault_code,
         )
+        if f.status_temperature_c == f.status_temperature_c:  # not NaN: a lie
+            st = st._replace(temperature_c=f.status_temperature_c)
+        if f.status_current_a == f.status_current_a:
+            st = st._replace(current_a=f.status_current_a)
         self._last_status = st
         return st
 

@@ -108,6 +108,87 @@ BOUNDS: dict[str, tuple[float | None, float | None]] = {
 }
 
 
+#: Which way each threshold loosens its protection: +1 a larger value is looser, -1 a
+#: smaller one (the thresholds absent here are actions, not protections).
+LOOSER: dict[str, int] = {
+    "force_limit_n": +1, "tissue_stiffness_max_n_per_m": -1, "force_guard_band_n": -1,
+    "force_rate_limit_n_s": +1, "force_rate_debounce_s": +1, "setpoint_margin_n": -1,
+    "force_tracking_n": +1, "force_tracking_s": +1, "travel_min_m": -1, "travel_max_m": +1,
+    "end_zone_m": -1, "end_zone_speed_m_s": +1, "velocity_limit_m_s": +1,
+    "velocity_debounce_s": +1, "encoder_jump_m": +1, "encoder_glitch_limit": +1,
+    "temp_derate_c": +1, "temp_trip_c": +1, "i2t_peak_s": +1, "status_timeout_periods": +1,
+    "frozen_status_s": +1, "bus_error_limit": +1, "ft_dropout_s": +1, "ft_disagree_n": +1,
+    "ft_disagree_s": +1, "deadline_burst": +1, "release_timeout_s": +1, "fault_ramp_s": +1,
+    "stop_fade_s": +1,
+}
+
+#: The loosest value a parameter set at run time (over the link) may give a detector: a
+#: floor under each protection that no remote operator passes, however the others are
+#: set. A person at the device may go further, to :data:`BOUNDS`, in the config file.
+#: Each sits at 1.5-4x the default: room to tune a trial, never to switch a check off
+#: (the red team's set, issue 15: a dead FT300 reached 18.96 N with these at their bounds).
+RUNTIME_LOOSEST: dict[str, float] = {
+    "force_limit_n": 15.0,  # the prototype's operating range tops out at 15 N (paper)
+    "tissue_stiffness_max_n_per_m": 1000.0,  # the calibrated phantom's stiffness at 15 N
+    "force_guard_band_n": 1.0,
+    "force_rate_limit_n_s": 800.0,
+    "force_rate_debounce_s": 0.02,
+    "force_tracking_n": 5.0,
+    "force_tracking_s": 3.0,
+    "velocity_limit_m_s": 0.35,
+    "velocity_debounce_s": 0.01,
+    "encoder_jump_m": 0.01,
+    "encoder_glitch_limit": 8,
+    "i2t_peak_s": 4.0,
+    "status_timeout_periods": 100,
+    "frozen_status_s": 0.5,
+    "bus_error_limit": 10,
+    "ft_dropout_s": 0.3,
+    "ft_disagree_n": 8.0,
+    "ft_disagree_s": 0.2,
+    "deadline_burst": 100,
+    "release_timeout_s": 5.0,
+    "fault_ramp_s": 0.5,
+    "stop_fade_s": 0.3,
+}
+
+
+def looser(key: str, value: float, than: float) -> bool:
+    """Whether ``value`` of the safety threshold ``key`` protects less than ``than``."""
+    way = LOOSER.get(key, 0)
+    return (value - than) * way > 0
+
+
+def runtime_problem(key: str, value: float) -> str:
+    """Why a run-time (link) set of ``key`` to ``value`` passes its floor ("" if not)."""
+    floor = RUNTIME_LOOSEST.get(key)
+    if floor is None or not looser(key, value, floor):
+        return ""
+    side = "at most" if LOOSER[key] > 0 else "at least"
+    return (f"set at run time it must be {side} {floor:g} (the floor under this "
+            f"protection; the config file may go further), got {value:g}")
+
+
+def set_problems(s: SafetyConfig) -> list[str]:
+    """The thresholds checked together, for a set at run time: each protection must stay
+    meaningful whatever the others are."""
+    out = []
+    if s.ft_disagree_n > s.force_limit_n / 2.0:
+        out.append(f"ft_disagree_n ({s.ft_disagree_n:g} N) must stay below half the force "
+                   f"limit ({s.force_limit_n:g} N): a dead FT300 is doubted only past it")
+    if s.force_guard_band_n >= s.force_limit_n - s.setpoint_margin_n:
+        out.append(f"force_guard_band_n ({s.force_guard_band_n:g} N) must be below the "
+                   "highest setpoint (the limit less the margin)")
+    if s.force_rate_limit_n_s * s.force_rate_debounce_s > s.force_limit_n / 4.0:
+        out.append(f"force_rate_limit_n_s x force_rate_debounce_s "
+                   f"({s.force_rate_limit_n_s * s.force_rate_debounce_s:g} N) must stay "
+                   f"below a quarter of the force limit: the rise a trip lets through")
+    if s.force_tracking_n >= s.force_limit_n - s.setpoint_margin_n:
+        out.append(f"force_tracking_n ({s.force_tracking_n:g} N) must be below the "
+                   "highest setpoint")
+    return out
+
+
 def parse_safety(t: LayeredTable, *, travel_m: float) -> SafetyConfig:
     """The ``[safety]`` table; every value inside :data:`BOUNDS`, travel inside the rail."""
     d = SafetyConfig()
@@ -142,4 +223,5 @@ def parse_safety(t: LayeredTable, *, travel_m: float) -> SafetyConfig:
 
 
 __all__ = ["BOUNDS", "FIRMWARE_DERATE_C", "FORCE_LIMIT_CEILING_N", "LINK_LOSS_POLICIES",
-           "LinkLossPolicy", "SafetyConfig", "parse_safety"]
+           "LOOSER", "RUNTIME_LOOSEST", "LinkLossPolicy", "SafetyConfig", "looser",
+           "parse_safety", "runtime_problem", "set_problems"]
