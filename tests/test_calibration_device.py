@@ -4,7 +4,6 @@ driver reading an emulator on a pty by its port name."""
 
 from __future__ import annotations
 
-import time
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -29,32 +28,38 @@ def _device_config(channel: str, *sets: str) -> Any:
         "bus.interface=virtual", f"bus.channel={channel}", *sets])
 
 
+#: what the plant is stepped by hand after its thread stops: enough for the frames still
+#: queued to arrive and the current loop to settle, far less than the firmware's 1 s
+#: command timeout (which would zero the current by itself)
+SETTLE_S = 0.01
+
+
 @contextmanager
 def _motor_plant(params: PlantParams) -> Iterator[tuple[str, VirtualPlant]]:
-    """A plant answering as motor 104 on a fresh virtual channel, in real time."""
+    """A plant answering as motor 104 on a fresh virtual channel, in real time. At the
+    block's end its thread stops, and the frames still queued for it (the command sent
+    last among them) are taken by stepping it SETTLE_S by hand: no waiting on the wall
+    clock for the thread to take them."""
     channel = f"test-{uuid.uuid4().hex}"
     bus = open_bus(BusConfig("virtual", channel))
     plant = VirtualPlant(bus, PROF, motor_id=104, params=params, seed=1)
     try:
         with RealtimePlantThread(plant):
             yield channel, plant
+        plant.advance_to(plant.now + SETTLE_S)
     finally:
         bus.shutdown()
 
 
-def _comes_to_zero(plant: VirtualPlant, timeout_s: float = 1.0) -> None:
-    """The plant thread takes the last frame a moment after it was sent: wait for it."""
-    deadline = time.monotonic() + timeout_s
-    while abs(plant.state.current_a) >= 0.05:
-        assert time.monotonic() < deadline, f"current {plant.state.current_a:+.3f} A"
-        time.sleep(0.005)
+def _at_zero(plant: VirtualPlant) -> bool:
+    return abs(plant.state.current_a) < 0.05
 
 
 def test_friction_on_the_device_path() -> None:
     p = PlantParams(surface_m=10.0)  # free, pointing down
     with _motor_plant(p) as (channel, plant):
         got = friction_from_config(_device_config(channel, "ft300.enabled=false"), PROF)
-        _comes_to_zero(plant)  # it left the motor at zero current
+    assert _at_zero(plant), plant.state.current_a  # it left the motor at zero current
     assert got["virtual_plant"] is False
     assert got["gear_coulomb_n"] == pytest.approx(p.gearbox_coulomb_n, rel=0.06)
     assert got["friction_bias_n"] == pytest.approx(-p.gravity_n, rel=0.06)
@@ -73,7 +78,7 @@ def test_force_per_amp_on_the_device_path_reads_the_ft300_driver() -> None:
             got = force_per_amp_from_config(cfg, PROF, hold_s=1.0)  # 9 s, not 23
         finally:
             emu.close()
-        _comes_to_zero(plant)
+    assert _at_zero(plant), plant.state.current_a
     assert got["virtual_plant"] is False
     assert got["force_per_amp_n_per_a"] == pytest.approx(p.force_per_amp, rel=0.03)
     assert emu.counters.start_commands == 1 and emu.counters.stop_commands == 1

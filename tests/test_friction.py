@@ -9,7 +9,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from collections.abc import Callable, Iterator
 from dataclasses import replace
 from pathlib import Path
@@ -224,7 +223,7 @@ def test_sigterm_ends_qdd_calibrate_friction_as_a_stop() -> None:
     proc = _qdd("calibrate", "friction", "--probe-free")
     assert proc.stderr is not None
     assert "Ctrl-C stops it at zero current" in proc.stderr.readline()  # handlers are in
-    time.sleep(0.5)  # the sweep under way
+    assert "friction sweep: segment 1/" in proc.stderr.readline()  # the sweep under way
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 1, err

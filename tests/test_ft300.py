@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import select
 import struct
 import time
 from collections.abc import Callable, Iterator
@@ -307,11 +308,14 @@ def test_driver_poll_of_any_bytes_raises_nothing(data: bytes) -> None:
 # --- end to end over a pty -------------------------------------------------------------
 
 WAIT_S = 3.0  # bound for every wait below; nothing asserts how long a wait took
+POLL_WAIT_S = 0.05
 
 
 def pump(ft: Ft300, until: Callable[[], bool], timeout: float = WAIT_S,
          sink: list[ForceSample] | None = None) -> bool:
-    """Poll the driver until ``until()`` holds or the timeout passes (samples go to sink)."""
+    """Poll the driver until ``until()`` holds or the timeout passes (samples go to sink),
+    waiting between polls for bytes on its port (at most POLL_WAIT_S: ``until`` may turn
+    on something else than a byte, such as the emulator's counters)."""
     end = time.monotonic() + timeout
     while True:
         got = ft.poll()
@@ -319,9 +323,10 @@ def pump(ft: Ft300, until: Callable[[], bool], timeout: float = WAIT_S,
             sink += got
         if until():
             return True
-        if time.monotonic() >= end:
+        left = end - time.monotonic()
+        if left <= 0.0:
             return False
-        time.sleep(0.002)
+        select.select([ft.port], [], [], min(left, POLL_WAIT_S))
 
 
 def drain(ft: Ft300, emu: Ft300Emulator) -> None:

@@ -66,7 +66,7 @@ elif mode == "burst":
         bus.send(can.Message(arbitration_id=0x100 + i % 0x600, data=struct.pack("<I", i),
                              is_extended_id=i % 2 == 0), timeout=5.0)
 elif mode == "quiet":
-    time.sleep(arg)
+    time.sleep(arg)  # the behaviour under test: a peer that is alive and silent
 bus.shutdown()
 """
 

@@ -9,20 +9,26 @@ import pytest
 
 from qdd_appliance.config.app import load_config
 from qdd_appliance.protocol import MotorStatus
+from qdd_appliance.safety.checks import CURRENT_MISMATCH_S
 from qdd_appliance.safety.faults import Fault, Trip
-from qdd_appliance.safety.interlocks import CURRENT_MISMATCH_S, Interlocks
+from qdd_appliance.safety.interlocks import Interlocks
+from qdd_appliance.safety.record import TickRecord
 from qdd_appliance.safety.states import State
+
+from .tickrecords import tick_record
 
 CFG = load_config("configs/sim.toml")
 
 
 def _assess(locks: Interlocks, t: float, status: MotorStatus, commanded_a: float,
             state: State = State.STANDBY) -> Trip | None:
-    return locks.assess(t, state, status=status, status_age_s=0.0, new_status=True,
-                        force_n=0.0, force_rate_n_s=0.0, residual_n=0.0,
-                        ft_pair_min_n=0.0, ft_age_s=0.0, ft_ref_n=0.0, ft_ref_x_m=0.0,
-                        position_m=0.01, velocity_m_s=0.0, estimator_ok=True, missed=0,
-                        commanded_a=commanded_a)
+    return locks.assess(_quiet(t, state, status=status, commanded_a=commanded_a)).trip
+
+
+def _quiet(t: float, state: State, **kw: object) -> TickRecord:
+    """A tick at rest, out of contact (no force anywhere)."""
+    return tick_record(t, state, force_n=0.0, ft_pair_min_n=0.0, ft_ref_n=0.0,
+                       ft_ref_x_m=0.0, position_m=0.01, **kw)
 
 
 def _status(k: int, current_a: float = 0.0, temperature_c: float = 30.0) -> MotorStatus:
@@ -86,12 +92,8 @@ def test_a_second_node_answering_on_the_motors_id_trips() -> None:
                 send_frame(other, frame)  # ...and, from the sixth, by someone else too
             st = motor.poll()
             assert st is not None
-            trip = locks.assess(k * 1e-3, State.STANDBY, status=st, status_age_s=0.0,
-                                new_status=True, force_n=0.0, force_rate_n_s=0.0,
-                                residual_n=0.0, ft_pair_min_n=0.0, ft_age_s=0.0,
-                                ft_ref_n=0.0, ft_ref_x_m=0.0, position_m=0.01,
-                                velocity_m_s=0.0, estimator_ok=True, missed=0,
-                                status_surplus=motor.status_surplus())
+            trip = locks.assess(_quiet(k * 1e-3, State.STANDBY, status=st,
+                                       status_surplus=motor.status_surplus())).trip
             assert (trip is None) == (motor.status_surplus() <= 3)
         assert trip is not None and trip.fault is Fault.MOTOR_ERROR
         assert "another node answers" in trip.cause

@@ -12,7 +12,10 @@ from qdd_appliance.safety.faults import Fault, Trip
 from qdd_appliance.safety.interlocks import Interlocks
 from qdd_appliance.safety.limits import SafetyConfig
 from qdd_appliance.safety.machine import SafetyMachine
+from qdd_appliance.safety.record import CLEAR
 from qdd_appliance.safety.states import MAV_STATE, State
+
+from .tickrecords import tick_record
 
 SIM = "configs/sim.toml"
 
@@ -96,13 +99,7 @@ def test_zero_trip_overrides_a_pending_release() -> None:
 
 
 def _assess(il: Interlocks, now: float, **kw: object) -> Trip | None:
-    args: dict[str, object] = dict(
-        status=MotorStatus(104, 0.0, 0.0, 0.5, 30.0, 0), status_age_s=0.0, new_status=True,
-        force_n=5.0, force_rate_n_s=0.0, residual_n=0.0,
-        ft_pair_min_n=5.0, ft_age_s=0.0, ft_ref_n=5.0, ft_ref_x_m=0.02, position_m=0.02,
-        velocity_m_s=0.0, estimator_ok=True, missed=0)
-    args.update(kw)
-    return il.assess(now, State.IN_CONTACT, **args)  # type: ignore[arg-type]
+    return il.assess(tick_record(now, **kw)).trip
 
 
 def test_interlocks_each_trip_with_a_reason() -> None:
@@ -132,10 +129,10 @@ def test_stopping_bound_trips_before_the_force_gets_there() -> None:
     assert trip is not None and trip.fault is Fault.FORCE_LIMIT and trip.value > 15.0
     # the same speed inward is no danger; 12 N moving out slowly is within the band: governed
     assert _assess(il, 0.0, force_n=12.0, ft_ref_n=12.0, velocity_m_s=-0.15) is None
-    assert _assess(il, 0.0, force_n=12.5, ft_ref_n=12.5, ft_pair_min_n=12.5,
-                   velocity_m_s=0.02) is None
-    assert il.push_cap_a < math.inf
-    assert il.limit_current(3.0, 6.0, position_m=0.02, velocity_m_s=0.02) == il.push_cap_a
+    rec = tick_record(0.0, force_n=12.5, ft_ref_n=12.5, ft_pair_min_n=12.5, velocity_m_s=0.02)
+    limits = il.assess(rec)
+    assert limits.trip is None and limits.push_cap_a < math.inf
+    assert il.limit_current(3.0, limits, rec, max_a=6.0) == limits.push_cap_a
 
 
 def test_current_beyond_the_limit_only_as_far_as_damping_takes_it() -> None:
@@ -145,9 +142,9 @@ def test_current_beyond_the_limit_only_as_far_as_damping_takes_it() -> None:
 
     def lim(amps: float, v: float, motor: float | None = None, enc: float | None = None
             ) -> float:
-        return il.limit_current(amps, 6.0, position_m=0.02, velocity_m_s=v, peak_a=10.0,
-                                motor_velocity_m_s=v if motor is None else motor,
-                                encoder_speed_m_s=v if enc is None else enc)
+        rec = tick_record(0.0, velocity_m_s=v, motor_velocity_m_s=v if motor is None else motor,
+                          encoder_speed_m_s=v if enc is None else enc)
+        return il.limit_current(amps, CLEAR, rec, max_a=6.0, peak_a=10.0)
 
     assert lim(9.0, 0.0) == 6.0 and lim(-9.0, 0.0) == -6.0  # standstill: the plain limit
     assert lim(9.0, 0.05) == pytest.approx(6.0 + c * 0.05 / kf)  # with the motion: c v / Kf
@@ -156,14 +153,28 @@ def test_current_beyond_the_limit_only_as_far_as_damping_takes_it() -> None:
     assert lim(20.0, 0.2) == 10.0  # never past the peak
     assert lim(9.0, 0.05, enc=0.0) == 6.0  # a frozen status: the encoder stands still
     assert lim(9.0, 0.05, motor=0.01) == pytest.approx(6.0 + c * 0.01 / kf)  # the smallest
-    assert il.limit_current(9.0, 6.0, position_m=0.02, velocity_m_s=0.05) == 6.0  # no peak
+    rec = tick_record(0.0, velocity_m_s=0.05)
+    assert il.limit_current(9.0, CLEAR, rec, max_a=6.0) == 6.0  # no peak
+
+
+def test_the_limit_takes_the_assessment_it_depends_on() -> None:
+    """The limits travel with the assessment: a later assessment of another tick does not
+    change what an earlier tick's limit gives (there is no order to get wrong)."""
+    il = Interlocks(SafetyConfig(), rate_hz=1000.0, fused=False)
+    hot = tick_record(0.0, status=MotorStatus(104, 0.0, 0.0, 0.5, 75.0, 0))
+    derated = il.assess(hot)
+    assert il.assess(tick_record(0.001)) is CLEAR  # cool again: a quiet tick allocates nothing
+    assert il.limit_current(4.0, derated, hot, max_a=6.0) == pytest.approx(3.0)
+    assert il.limit_current(4.0, CLEAR, hot, max_a=6.0) == 4.0
 
 
 def test_temperature_derates_before_it_trips() -> None:
     il = Interlocks(SafetyConfig(), rate_hz=1000.0, fused=False)
-    assert _assess(il, 0.0, status=MotorStatus(104, 0.0, 0.0, 0.5, 75.0, 0)) is None
-    assert il.derate == pytest.approx(0.5) and il.warnings & Fault.TEMP_DERATE
-    assert il.limit_current(4.0, 6.0, position_m=0.02, velocity_m_s=0.0) == pytest.approx(3.0)
+    rec = tick_record(0.0, status=MotorStatus(104, 0.0, 0.0, 0.5, 75.0, 0))
+    limits = il.assess(rec)
+    assert limits.trip is None
+    assert limits.derate == pytest.approx(0.5) and il.warnings & Fault.TEMP_DERATE
+    assert il.limit_current(4.0, limits, rec, max_a=6.0) == pytest.approx(3.0)
 
 
 def test_debounced_interlocks_need_time() -> None:

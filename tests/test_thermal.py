@@ -9,8 +9,10 @@ from qdd_appliance.protocol import MotorStatus
 from qdd_appliance.protocol.profiles import load_profile
 from qdd_appliance.safety.faults import Fault, Trip
 from qdd_appliance.safety.interlocks import Interlocks
-from qdd_appliance.safety.states import State
+from qdd_appliance.safety.record import TickRecord
 from qdd_appliance.safety.thermal import DERATE_FROM, I2t
+
+from .tickrecords import tick_record
 
 CFG = load_config("configs/sim.toml")
 PROF = load_profile(CFG.motor.profile)
@@ -38,13 +40,13 @@ def test_the_peak_current_is_allowed_for_peak_s_and_derated_before() -> None:
     assert m.cap_a() == RATED  # at the allowance, only the rated current is left
 
 
-def _assess(locks: Interlocks, t: float, current_a: float, k: int) -> Trip | None:
+def _record(t: float, current_a: float, k: int) -> TickRecord:
     st = MotorStatus(104, 0.2 + 1e-4 * k, 0.0, current_a, 30.0, 0)
-    return locks.assess(t, State.IN_CONTACT, status=st, status_age_s=0.0, new_status=True,
-                        force_n=5.0, force_rate_n_s=0.0, residual_n=0.0, ft_pair_min_n=5.0,
-                        ft_age_s=0.0, ft_ref_n=5.0, ft_ref_x_m=0.01, position_m=0.01,
-                        velocity_m_s=0.0, estimator_ok=True, missed=0,
-                        commanded_a=current_a)
+    return tick_record(t, status=st, position_m=0.01, ft_ref_x_m=0.01, commanded_a=current_a)
+
+
+def _assess(locks: Interlocks, t: float, current_a: float, k: int) -> Trip | None:
+    return locks.assess(_record(t, current_a, k)).trip
 
 
 def _locks() -> Interlocks:
@@ -59,8 +61,10 @@ def test_a_motor_held_at_the_limit_is_derated_and_never_reaches_the_trip() -> No
     amps, derated_at = 6.0, math.nan
     for k in range(60_000):
         t = k * 1e-3
-        assert _assess(locks, t, amps, k) is None
-        amps = locks.limit_current(6.0, 6.0, position_m=0.01, velocity_m_s=0.0)
+        rec = _record(t, amps, k)
+        limits = locks.assess(rec)
+        assert limits.trip is None
+        amps = locks.limit_current(6.0, limits, rec, max_a=6.0)
         if amps < 6.0 and math.isnan(derated_at):
             derated_at = t
             assert locks.warnings & Fault.TEMP_DERATE

@@ -5,9 +5,12 @@ from __future__ import annotations
 
 from qdd_appliance.config.app import load_config
 from qdd_appliance.protocol import MotorStatus
+from qdd_appliance.safety.checks import TRACKING_SETTLE_S
 from qdd_appliance.safety.faults import Fault, Trip
-from qdd_appliance.safety.interlocks import TRACKING_SETTLE_S, Interlocks
+from qdd_appliance.safety.interlocks import Interlocks
 from qdd_appliance.safety.states import State
+
+from .tickrecords import tick_record
 
 CFG = load_config("configs/sim.toml")
 S = CFG.safety
@@ -19,12 +22,9 @@ def _run(forces: list[float], setpoint_n: float = 5.0, state: State = State.IN_C
     out = []
     for k, f in enumerate(forces):
         st = MotorStatus(104, 0.2 + 1e-4 * k, 0.0, 0.5, 30.0, 0)
-        out.append(locks.assess(k * 1e-3, state, status=st, status_age_s=0.0,
-                                new_status=True, force_n=f, force_rate_n_s=0.0,
-                                residual_n=0.0, ft_pair_min_n=f, ft_age_s=0.0, ft_ref_n=f,
-                                ft_ref_x_m=0.01, position_m=0.01, velocity_m_s=0.0,
-                                estimator_ok=True, missed=0, commanded_a=0.5,
-                                setpoint_n=setpoint_n))
+        out.append(locks.assess(tick_record(
+            k * 1e-3, state, status=st, force_n=f, ft_pair_min_n=f, ft_ref_n=f,
+            ft_ref_x_m=0.01, position_m=0.01, commanded_a=0.5, setpoint_n=setpoint_n)).trip)
     return out
 
 

@@ -33,6 +33,7 @@ from ..hardware.driver import AkMotor
 from ..hardware.estop import EstopInput
 from ..safety.faults import Fault, Trip
 from ..safety.machine import SafetyMachine
+from ..safety.record import TickRecord
 from ..safety.states import ENERGISED, State
 from .commands import Reply
 from .loop import SPIN_SHARE, DeadlineScheduler, LoopStats
@@ -73,16 +74,6 @@ class Appliance(Tick):
         self.model = model or nominal_model(cfg, motor.profile)
         self.estimator = estimator or build_estimator(cfg, self.model, motor.profile)
         self.controller = controller or build_controller(cfg, self.model)
-        # fused: a sensorless twin of the estimator, so the FT300 can be doubted (being
-        # sensorless, it keeps the force's slow random walk at every speed: see
-        # ForceEstimator._regime)
-        self._shadow_every = twin_every(cfg.control.rate_hz)
-        est = self.estimator
-        self._shadow = (SensorlessTwin(self.model, est.belt, est.tuning)
-                        if cfg.control.feedback == "fused" else None)
-        self._shadow_force = math.nan
-        self._shadow_q = self._shadow_t = 0.0  # current x time, and time, since its step
-        self._shadow_n = 0
         self.machine = SafetyMachine()
         self.fused = fused_feedback(cfg)
         self.interlocks = build_interlocks(cfg, self.model, motor.profile)
@@ -91,9 +82,39 @@ class Appliance(Tick):
         self.exit_on_fault = True  # the CLI's runs end in FAULT; a linked service stays
         self.link_ok = True  # fed by the link (issue 5); watched while energised
         self.snapshot: Snapshot | None = None
+        self.record: TickRecord | None = None  # the last tick's (safety/record.py)
         self.estimate: Estimate | None = None
         self.last_loop_stats: LoopStats | None = None
         self._commands: queue.SimpleQueue[tuple[str, float, Reply | None]] = queue.SimpleQueue()
+        self.rate_choice: RateChoice | None = None  # set at boot
+        #: times the control path for the rate choice (None: ratechoice's, real time only)
+        self.path_timer = path_timer
+        self._init_shadow()
+        self._init_tick_state()
+        self._init_limits()
+        self._params = self._param_table()
+        #: perf_counter marks of the last tick's sections (TICK_SECTIONS), for profiling
+        self.marks = [0.0] * (len(TICK_SECTIONS) + 1)
+        #: the compute time (s) of the last COMPUTE_RING ticks (tick start to the end of the
+        #: deferred work), one store a tick, read as percentiles by the link's thread
+        self.compute_ring = array("d", [math.nan]) * COMPUTE_RING
+        self._ring_i = 0
+
+    def _init_shadow(self) -> None:
+        """Fused: a sensorless twin of the estimator, so the FT300 can be doubted (being
+        sensorless, it keeps the force's slow random walk at every speed: see
+        ForceEstimator._regime)."""
+        cfg, est = self.cfg, self.estimator
+        self._shadow_every = twin_every(cfg.control.rate_hz)
+        self._shadow = (SensorlessTwin(self.model, est.belt, est.tuning)
+                        if cfg.control.feedback == "fused" else None)
+        self._shadow_force = math.nan
+        self._shadow_q = self._shadow_t = 0.0  # current x time, and time, since its step
+        self._shadow_n = 0
+        self._twin_in: tuple[float, bool, bool, float, float] | None = None
+
+    def _init_tick_state(self) -> None:
+        """What the ticks carry from one to the next."""
         self._touch_time = 0.0
         self._last_two_ft = [-math.inf, -math.inf]
         self._last_ft_time = -math.inf
@@ -101,7 +122,7 @@ class Appliance(Tick):
         self._track: deque[tuple[float, float]] = deque(maxlen=TRACK_TICKS)  # (t, x)
         self._speed_ref = 0.0
         self._speed_int = 0.0
-        self._r = cfg.geometry.pulley_radius_m
+        self._r = self.cfg.geometry.pulley_radius_m
         self._sent = [0.0, 0.0]  # currents sent one and two ticks ago
         self._x = 0.0  # belt position from the last plausible status (m): the encoder
         self._v = 0.0  # its velocity (m/s at the belt)
@@ -117,27 +138,19 @@ class Appliance(Tick):
         self._auto_arm_until = -math.inf  # auto-arm keeps trying until then
         self._arm_refused = ""
         self._missed = 0
-        self._max_a = min(cfg.control.max_current_a, motor.profile.current_limit_a)
+
+    def _init_limits(self) -> None:
+        cfg, profile = self.cfg, self.motor.profile
+        self._max_a = min(cfg.control.max_current_a, profile.current_limit_a)
         # the damping headroom beyond max_current_a only with the FT300 watching: sensorless,
         # the headroom and the surface feed-forward ran the probe into the speed interlock
         # in the sudden movement (docs/benchmarks.md)
         self._peak_a = (min(max(cfg.control.transient_current_a, self._max_a),
-                            motor.profile.current_limit_a) if self.fused else self._max_a)
+                            profile.current_limit_a) if self.fused else self._max_a)
         c = cfg.control
         # sensorless: keep the gearbox sliding, so its friction is known (control/dither.py)
         self._dither = Dither(c.sensorless_dither_a if not self.fused else 0.0,
                               c.sensorless_dither_hz)
-        self._params = self._param_table()
-        self.rate_choice: RateChoice | None = None  # set at boot
-        #: times the control path for the rate choice (None: ratechoice's, real time only)
-        self.path_timer = path_timer
-        self._twin_in: tuple[float, bool, bool, float, float] | None = None
-        #: perf_counter marks of the last tick's sections (TICK_SECTIONS), for profiling
-        self.marks = [0.0] * (len(TICK_SECTIONS) + 1)
-        #: the compute time (s) of the last COMPUTE_RING ticks (tick start to the end of the
-        #: deferred work), one store a tick, read as percentiles by the link's thread
-        self.compute_ring = array("d", [math.nan]) * COMPUTE_RING
-        self._ring_i = 0
 
     # --- reading ------------------------------------------------------------------
 
@@ -313,19 +326,17 @@ class Appliance(Tick):
         self._sent = [amps, self._sent[0]]
 
     def _snap(self, now: float, amps: float, sched: DeadlineScheduler) -> None:
-        st, est = self.motor.last_status, self.estimate
+        """Observe: the snapshot of the tick's record and what was sent (records.py)."""
+        rec, stats = self.record, sched.stats
+        st = self.motor.last_status
+        est = rec.estimate if rec is not None else None
         self.snapshot = Snapshot(
-            t=now, phase=self.machine.state.name,
-            force_n=est.force_n if est else 0.0,
-            measured_force_n=est.measured_force_n if est else math.nan,
-            setpoint_n=self.setpoint_n,
-            position_mm=est.position_m * 1000.0 if est else self._x * 1000.0,
-            current_a=amps,
-            temperature_c=st.temperature_c if st else math.nan,
-            rate_hz=sched.stats.rate_hz, missed=sched.stats.missed,
-            faults=self.machine.faults.value | self.interlocks.warnings.value,
-            rate_target_hz=self.cfg.control.rate_hz,
-        )
+            now, self.machine.state.name, est.force_n if est else 0.0,
+            est.measured_force_n if est else math.nan, self.setpoint_n,
+            est.position_m * 1000.0 if est else self._x * 1000.0, amps,
+            st.temperature_c if st else math.nan, stats.rate_hz, stats.missed,
+            self.machine.faults.value | self.interlocks.warnings.value,
+            self.cfg.control.rate_hz, rec)
 
 
 __all__ = ["COMPUTE_RING", "TICK_SECTIONS", "Appliance", "ForceSource", "NoForceSensor",

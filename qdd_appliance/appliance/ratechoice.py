@@ -35,6 +35,7 @@ from ..hardware.driver import AkMotor
 from ..plant.ipcbus import IpcBus, socket_pair
 from ..protocol import MotorStatus
 from ..protocol.profiles import FirmwareProfile
+from ..safety.record import TickRecord
 from ..safety.states import State
 from .loop import SPIN_SHARE, DeadlineScheduler
 from .wiring import build_controller, build_estimator, build_interlocks
@@ -226,20 +227,14 @@ class _Rig:
         if k % 10 == 0:
             est.update_force(5.0 + 0.05 * math.sin(k), t - 0.01)
         e = est.estimate(self.amps, self.dt)
-        self.locks.assess(t, State.IN_CONTACT, status=st, status_age_s=0.0, new_status=True,
-                          force_n=e.force_n, force_rate_n_s=0.0,
-                          residual_n=e.friction_residual_n, ft_pair_min_n=5.0,
-                          ft_age_s=0.005, ft_ref_n=5.0, ft_ref_x_m=x,
-                          position_m=e.position_m, velocity_m_s=e.velocity_m_s,
-                          estimator_ok=est.healthy(), missed=0, model_force_n=5.0,
-                          ft_latest_n=5.0)
+        rec = TickRecord(t, State.IN_CONTACT, st, 0.0, True, 0, e, est.healthy(), 0.0, 5.0,
+                         5.0, 0.005, 5.0, x, 5.0, math.nan, v, v, math.nan, 0)
+        limits = self.locks.assess(rec)
         if not self.started:
             self.ctl.start(self.amps, 5.0, e)
             self.started = True
         amps = self.ctl.step(5.0, e, self.dt)
-        amps = self.locks.limit_current(amps, 6.0, position_m=e.position_m,
-                                        velocity_m_s=e.velocity_m_s, peak_a=10.0,
-                                        motor_velocity_m_s=v, encoder_speed_m_s=v)
+        amps = self.locks.limit_current(amps, limits, rec, max_a=6.0, peak_a=10.0)
         self.motor.command_current(max(-6.0, min(6.0, amps)))
         # the deferred half: the appliance does it after the command is sent
         est.finish(self.amps, self.amps)

@@ -7,6 +7,7 @@ from __future__ import annotations
 from typing import NamedTuple, Protocol
 
 from ..hardware.forcesample import ForceSample
+from ..safety.record import TickRecord
 
 
 class ForceSource(Protocol):
@@ -21,7 +22,9 @@ class NoForceSensor:
 
 
 class Snapshot(NamedTuple):
-    """What the loop shows after each tick (a named tuple: cheap to build every tick)."""
+    """What the loop shows after each tick (a named tuple: cheap to build every tick):
+    the tick's :class:`~..safety.record.TickRecord`, as the status line, telemetry and the
+    recording read it, with what was sent and the loop's rate."""
 
     t: float
     phase: str  # the state's name
@@ -35,6 +38,7 @@ class Snapshot(NamedTuple):
     missed: int
     faults: int = 0
     rate_target_hz: float = 0.0  # the rate the boot chose
+    record: TickRecord | None = None  # the tick's record, that all of the above is of
 
     def line(self) -> str:
         return (f"{self.phase:<10} F={self.force_n:6.2f} N (ft {self.measured_force_n:6.2f}, "

@@ -1,14 +1,17 @@
-"""One control tick: sense, estimate, assess, decide, limit, send; then the work that the
-next ticks need but this one does not wait for. A mixin of :class:`~.core.Appliance`
-(the loop in core.py runs it): the attributes below are the appliance's.
+"""One control tick, a pipeline over one frozen record: sense -> estimate -> assess ->
+decide -> limit -> send -> observe. A mixin of :class:`~.core.Appliance` (the loop in
+core.py runs it, and sends and observes): the attributes below are the appliance's.
 
 1. drain the operator's commands (commands.py);
 2. sense: the newest motor status (an implausible encoder jump is dropped), FT300
-   samples; the estimator, which runs one period behind, takes them and projects its
-   state to now;
-3. the interlocks assess everything; a trip latches FAULT (and always wins);
-4. the state decides the current (motion.py for the approach and the release, the
-   force controller in contact), and the derating interlocks limit it;
+   samples; estimate: the estimator, which runs one period behind, takes them and
+   projects its state to now. Both become the tick's
+   :class:`~..safety.record.TickRecord` (:attr:`record`);
+3. assess: the interlocks read the record and return an
+   :class:`~..safety.record.Assessment`; a trip latches FAULT (and always wins);
+4. decide: the state decides the current (motion.py for the approach and the release,
+   the force controller in contact); limit: the derating interlocks bound it with the
+   assessment's limits;
 5. after the command is on the bus: the filter's covariance and deferred FT300
    samples, and the sensorless twin's half step.
 """
@@ -25,6 +28,7 @@ from ..estimation.kalman import Estimate
 from ..estimation.twin import SensorlessTwin
 from ..hardware.estop import EstopInput
 from ..safety.faults import Fault, Trip
+from ..safety.record import Assessment, TickRecord
 from ..safety.states import ENERGISED, State
 from .commands import OperatorCommands
 from .records import ForceSource
@@ -56,6 +60,7 @@ class Tick(OperatorCommands):
     _shadow_force: float
     _track: deque[tuple[float, float]]
     _twin_in: tuple[float, bool, bool, float, float] | None
+    record: TickRecord | None
 
     def _sense(self, now: float, dt: float) -> Estimate:
         try:
@@ -91,6 +96,18 @@ class Tick(OperatorCommands):
             self._force_rate += a * ((f - self._force_prev) / dt - self._force_rate)
         self._force_prev = f
         return est
+
+    def _record(self, now: float, est: Estimate) -> TickRecord:
+        """The tick's record of what it sensed and estimated (built once, positionally)."""
+        motor, last_two = self.motor, self._last_two_ft
+        ft_ref = self._ft_ref
+        return TickRecord(
+            now, self.machine.state, motor.last_status, motor.status_age(),
+            self._new_status, motor.status_surplus(), est, self.estimator.healthy(),
+            self._force_rate, min(last_two), last_two[1], now - self._last_ft_time,
+            ft_ref[0], ft_ref[1], self._shadow_force,
+            self._sent[1],  # in force when the status was measured
+            self._v, self.estimator.progress_speed(), self.setpoint_n, self._missed)
 
     def _position_at(self, t: float) -> float:
         """The probe's estimated place at time ``t`` (from the last TRACK_TICKS ticks; the
@@ -138,33 +155,36 @@ class Tick(OperatorCommands):
         self._shadow_n = 0
 
     def tick(self, now: float, dt: float) -> float:
-        """One control period; returns the current to command. Marks the end of the
-        estimator, interlock and controller sections in :attr:`marks`."""
+        """One control period up to its command; returns the current to command. Marks the
+        end of the estimator, interlock and controller sections in :attr:`marks`."""
         marks = self.marks
         self._drain(now)
         es = self.estop_input
         if es is not None and es.pressed:  # before anything is decided: this tick is zero
             self._hardware_stop(now)
         est = self._sense(now, dt)
+        rec = self._record(now, est)
+        self.record = rec
         self.estimate = est
         marks[1] = perf_counter()
         m = self.machine
         m.context(est.force_n, est.position_m * 1000.0)
-        trip = self._assess(now, est)
+        verdict = self.interlocks.assess(rec)
+        trip = verdict.trip
         if trip is not None and not m.faults & trip.fault:  # each cause latches once
             self._trip(trip, now)
         self._watch_link(now)
         if now <= self._auto_arm_until and m.state is State.STANDBY:
             self._auto_arm(now)
         marks[2] = perf_counter()
-        amps = self._command(now, dt, est)
+        amps = self._command(now, dt, rec, verdict)
         marks[3] = perf_counter()
         return amps
 
-    def _command(self, now: float, dt: float, est: Estimate) -> float:
-        """What the state decides, within the derating interlocks' limits."""
+    def _command(self, now: float, dt: float, rec: TickRecord, limits: Assessment) -> float:
+        """What the state decides, within the derating interlocks' ``limits``."""
         m = self.machine
-        amps = self._decide(now, dt, est)
+        amps = self._decide(now, dt, rec.estimate)
         if not math.isfinite(amps):
             self._trip(Trip(Fault.SOFTWARE, f"controller returned {amps!r}"), now)
             amps = 0.0
@@ -174,25 +194,8 @@ class Tick(OperatorCommands):
             return amps  # a ramp down from what was last sent: already within the limits
         if m.state is State.IN_CONTACT and self._dither.active:
             amps += self._dither.at(now)  # before the limits: they bound the sum
-        return self.interlocks.limit_current(amps, self._max_a, position_m=est.position_m,
-                                             velocity_m_s=est.velocity_m_s,
-                                             peak_a=self._peak_a, motor_velocity_m_s=self._v,
-                                             encoder_speed_m_s=self.estimator.progress_speed())
-
-    def _assess(self, now: float, est: Estimate) -> Trip | None:
-        st = self.motor.last_status
-        pair = min(self._last_two_ft)
-        return self.interlocks.assess(
-            now, self.machine.state, status=st, status_age_s=self.motor.status_age(),
-            new_status=self._new_status, force_n=est.force_n,
-            force_rate_n_s=self._force_rate, residual_n=est.friction_residual_n,
-            ft_pair_min_n=pair, ft_age_s=now - self._last_ft_time,
-            ft_ref_n=self._ft_ref[0], ft_ref_x_m=self._ft_ref[1],
-            position_m=est.position_m, velocity_m_s=est.velocity_m_s,
-            estimator_ok=self.estimator.healthy(), missed=self._missed,
-            model_force_n=self._shadow_force, ft_latest_n=self._last_two_ft[1],
-            commanded_a=self._sent[1],  # in force when the status was measured
-            status_surplus=self.motor.status_surplus(), setpoint_n=self.setpoint_n)
+        return self.interlocks.limit_current(amps, limits, rec, max_a=self._max_a,
+                                             peak_a=self._peak_a)
 
     def _auto_arm(self, now: float) -> None:
         refusal = self._arm_refusal()

@@ -37,12 +37,14 @@ FREE_SURFACE_M = 10.0  # sim: the tissue moved out of reach, as "the probe is fr
 
 
 def friction_from_config(cfg: AppConfig, profile: FirmwareProfile, *,
-                         stop: Callable[[], bool] = lambda: False) -> dict[str, Any]:
+                         stop: Callable[[], bool] = lambda: False,
+                         progress: Callable[[str], None] = lambda _: None) -> dict[str, Any]:
     """Run the friction sweep on the configured motor, in real time, and fit it.
 
     With ``sim.enabled`` a virtual plant runs in this process, with nothing against
     the probe (its tissue out of reach) and no motion, in the configured pose.
-    ``stop`` is asked every tick; true ends the sweep at zero current."""
+    ``stop`` is asked every tick; true ends the sweep at zero current. ``progress``
+    hears of each segment as it starts."""
     clock = MonotonicClock()
     plan = replace(sweep_plan(cfg, profile, rate_hz=cfg.control.rate_hz),
                    status_timeout_s=STATUS_TIMEOUT_S)
@@ -52,7 +54,7 @@ def friction_from_config(cfg: AppConfig, profile: FirmwareProfile, *,
     with configured_motor(cfg, profile, clock=clock.now, plant_params=free,
                           still=True) as on:
         segments = run_sweep(on.motor, clock, plan, radius_m=cfg.geometry.pulley_radius_m,
-                             stop=stop)
+                             stop=stop, progress=progress)
     fit = fit_friction(segments, plan, force_per_amp_n=kf)
     out: dict[str, Any] = {"profile": profile.name, "motor_id": cfg.motor.motor_id,
                            "virtual_plant": cfg.sim.enabled}

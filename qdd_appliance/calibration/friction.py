@@ -106,13 +106,15 @@ def check_plan(plan: SweepPlan, *, force_per_amp_n: float, force_limit_n: float)
 
 
 def run_sweep(motor: AkMotor, clock: Clock, plan: SweepPlan, *, radius_m: float,
-              stop: Callable[[], bool] = lambda: False) -> list[Segment]:
+              stop: Callable[[], bool] = lambda: False,
+              progress: Callable[[str], None] = lambda _: None) -> list[Segment]:
     """Drive the segments and record the encoder; zero current on every way out.
 
     At each level the first segment goes towards the end with more room (on a
     device the probe may rest anywhere), the second comes back as long. ``stop``
     is asked every tick (a signal handler's flag): true ends the sweep at zero
-    current with :class:`CalibrationError`."""
+    current with :class:`CalibrationError`. ``progress`` hears of each segment as it
+    starts (``segment 3/16: +0.40 A``)."""
     dt = 1.0 / plan.rate_hz
     ticks = max(1, round(plan.segment_s * plan.rate_hz))
     mid = 0.5 * (plan.travel_min_m + plan.travel_max_m)
@@ -121,11 +123,13 @@ def run_sweep(motor: AkMotor, clock: Clock, plan: SweepPlan, *, radius_m: float,
         refuse_other_commander(motor, clock, listen_s=plan.listen_s, period_s=dt)
         x = first_status(motor, clock, period_s=dt,
                          timeout_s=10 * plan.status_timeout_s).position_rad * radius_m
+        total = 2 * len(plan.levels_a)
         for amps in plan.levels_a:
             first = 1.0 if x <= mid else -1.0
             for sign in (first, -first):
                 seg = Segment(sign * amps)
                 segments.append(seg)
+                progress(f"segment {len(segments)}/{total}: {seg.amps:+.2f} A")
                 x = _drive(motor, clock, plan, seg, ticks, dt, radius_m, x, stop)
     finally:
         motor.safe_zero()

@@ -121,7 +121,9 @@ def calibrate_friction(config_path: str, sets: tuple[str, ...], probe_free: bool
     if not probe_free:
         raise click.UsageError("--probe-free is required: the sweep drives the probe along "
                                "its travel, so nothing may touch it")
-    cfg, result = _calibration(friction_from_config, config_path, sets)
+    cfg, result = _calibration(functools.partial(
+        friction_from_config, progress=lambda line: say(f"friction sweep: {line}")),
+        config_path, sets)
     if _print_result(result, as_json):
         return
     ratio = result["friction_damping_n_s_per_m"] / result["friction_damping_nominal_n_s_per_m"]
