@@ -35,6 +35,7 @@ from .records import ForceSource
 
 FORCE_RATE_TAU_S = 0.005  # low-pass on the estimated force's rate of change
 TRACK_TICKS = 64  # the probe's recent places, to find where it was at an FT300 sample
+_new = tuple.__new__
 
 
 class Tick(OperatorCommands):
@@ -98,16 +99,17 @@ class Tick(OperatorCommands):
         return est
 
     def _record(self, now: float, est: Estimate) -> TickRecord:
-        """The tick's record of what it sensed and estimated (built once, positionally)."""
+        """The tick's record of what it sensed and estimated (built once, from a plain
+        tuple: half the cost of the named tuple's own constructor)."""
         motor, last_two = self.motor, self._last_two_ft
         ft_ref = self._ft_ref
-        return TickRecord(
+        return _new(TickRecord, (
             now, self.machine.state, motor.last_status, motor.status_age(),
             self._new_status, motor.status_surplus(), est, self.estimator.healthy(),
             self._force_rate, min(last_two), last_two[1], now - self._last_ft_time,
             ft_ref[0], ft_ref[1], self._shadow_force,
             self._sent[1],  # in force when the status was measured
-            self._v, self.estimator.progress_speed(), self.setpoint_n, self._missed)
+            self._v, self.estimator.progress_speed(), self.setpoint_n, self._missed))
 
     def _position_at(self, t: float) -> float:
         """The probe's estimated place at time ``t`` (from the last TRACK_TICKS ticks; the

@@ -31,10 +31,8 @@ it describes the state at t_{k-1}. The filter therefore runs one period behind:
 :meth:`update_encoder` corrects it, and :meth:`estimate` projects one period ahead
 with the current in force now. The controller acts on the projection.
 
-FT300 samples arrive late (about 10 ms) and asynchronously. Each is compared
-with the filter's prediction of the sensor at the time the sample was taken,
-from a short history, and the innovation is applied now. This is the standard
-lagged-innovation approximation.
+FT300 samples arrive late (about 10 ms) and asynchronously: lagged.py fuses them with
+the lagged innovation.
 
 Cost: this runs every control tick on a Pi 4 core, so the filter is written out in
 numpy on preallocated arrays (no filterpy: its predict and update copy and invert
@@ -57,7 +55,6 @@ than a quarter (a stall) propagates the covariance itself, as without the split.
 from __future__ import annotations
 
 import math
-from collections import deque
 from math import tanh
 from typing import NamedTuple
 
@@ -65,28 +62,19 @@ import numpy as np
 
 from .discrete import (
     DT_QUANTUM_S,
-    FAST,
     FC,
     N_STATES,
     PROJECTED,
-    SLIDING,
-    STICKING,
-    VF,
     VP,
-    BeltModel,
-    Discretiser,
     E,
     EstimatorTuning,
     Step,
     V,
 )
 from .discrete import P as PP
-from .model import NominalModel
-from .motion import MotionTracker
+from .filtercore import HISTORY, PROGRESS_SPAN_S, PROGRESS_TICKS
+from .lagged import LaggedFilter
 
-PROGRESS_SPAN_S = 0.010  # the encoder progress that confirms fast sliding (and headroom)
-PROGRESS_TICKS = 11  # 10 ms at 1 kHz; at slower rates the span is longer: only slower to agree
-HISTORY = 256  # the sensor predictions kept for the FT300's lagged innovation
 DIVERGED_VAR_N2 = 1e4  # a contact-force variance above this: the filter has diverged
 
 
@@ -108,192 +96,11 @@ class Estimate(NamedTuple):
     surface_velocity_m_s: float  # smooth, lead-compensated (see motion.py)
 
 
-class ForceEstimator:
-    """The filter (see the module). :attr:`x` (8x1) and :attr:`P` (8x8) are updated in
+class ForceEstimator(LaggedFilter):
+    """The filter (see the module): its state, covariance and linear algebra in
+    filtercore.py, the FT300's lagged innovation in lagged.py, the timing, the split
+    phase and the outputs here. :attr:`x` (8x1) and :attr:`P` (8x8) are updated in
     place; read them, never rebind them."""
-
-    def __init__(self, model: NominalModel, *, belt_stiffness_n_per_m: float = 2013.8,
-                 belt_damping_n_s_per_m: float = 2.0, rail_viscous_n_s_per_m: float = 2.0,
-                 current_tau_s: float = 2e-4, speed_filter_tau_s: float = 5e-4,
-                 tuning: EstimatorTuning | None = None, fused: bool = True) -> None:
-        self.model = model
-        self.tuning = t = tuning or EstimatorTuning()
-        self.belt = BeltModel(belt_stiffness_n_per_m, belt_damping_n_s_per_m,
-                              rail_viscous_n_s_per_m, current_tau_s, speed_filter_tau_s)
-        self.k_belt, self.c_belt = belt_stiffness_n_per_m, belt_damping_n_s_per_m
-        self._fused = fused
-        self._gravity_n = model.gravity_n
-        self.discrete = Discretiser(model, self.belt, t, fused=fused)
-        self._iv = VF if speed_filter_tau_s > 0 else V  # the status speed's state
-        self._r_pos, self._r_vel = t.position_noise_m ** 2, t.velocity_noise_m_s ** 2
-        self._r_ft = t.ft_noise_n ** 2
-        h = np.zeros(N_STATES)  # the FT300 reads the belt side: Fb
-        h[E], h[V], h[VP] = self.k_belt, self.c_belt, -self.c_belt
-        self._h = h
-        self._h_col = h.reshape(-1, 1).copy()
-        self._ph1 = np.zeros((N_STATES, 1))
-        # [x; u] in one buffer, so one product with [f | bd] predicts the state
-        self._z = np.zeros((N_STATES + 3, 1))
-        self.x = self._z[:N_STATES]
-        self._u = self._z[N_STATES:]
-        self.P = np.eye(N_STATES)
-        self._xf = self.x.reshape(-1)  # flat views, for scalar reads
-        self._tx = np.zeros((N_STATES, 1))
-        self._tp = np.zeros((N_STATES, N_STATES))
-        self._ph = np.zeros((N_STATES, 2))
-        self._enc_idx = np.array([PP, self._iv])  # the states the encoder measures
-        self._k = np.zeros((N_STATES, 2))
-        self._si = np.zeros((2, 2))
-        self._y = np.zeros((2, 1))
-        self._k1 = np.zeros((N_STATES, 1))
-        self._x6 = np.zeros((len(PROJECTED), 1))
-        self._pp = np.eye(N_STATES)  # split phase: the next tick's predicted covariance
-        self._period_key: int | None = None  # split phase: the nominal step, quantised
-        self._ahead: int | None = None  # the regime _pp and the gain were prepared for
-        self._prepped = False  # this tick's covariance came from _pp, the gain is ready
-        self._pending_p = False  # the state is corrected; the covariance waits for finish()
-        self._deferred: list[tuple[float, float]] = []  # FT300 samples for finish()
-        # split phase, the state's side (finish() prepares, the next tick only reads):
-        self._xnext = np.zeros((N_STATES, 1))  # the next tick's predicted state
-        self._next_a = math.nan  # the current that prediction assumed over its interval
-        self._zp = np.zeros((N_STATES + 3, 1))  # [predicted x; the projection's inputs]
-        self._b6 = np.zeros((len(PROJECTED), 1))  # the projection of the prediction
-        self._m6 = np.zeros((len(PROJECTED), 2))  # the projection's response to y
-        self._proj: tuple[float, ...] = ()  # b6, m6, the variances ... as floats (_prepare)
-        self._cols: tuple[float, ...] = ()  # the projection's response to the friction inputs
-        self._proj_a = math.nan  # the current the prepared projection assumed
-        self._fast = False  # this tick runs on what finish() prepared
-        self._y0 = self._y1 = 0.0  # this tick's encoder innovation (position, speed)
-        self._pending_x = False  # the state's correction waits for finish()
-        self._ok = True  # the prepared state and covariance are finite
-        self._last_fc = 0.0  # the last estimate's contact force
-        self._history: deque[tuple[float, float, float]] = deque(maxlen=HISTORY)
-        self.t = 0.0
-        self.initialised = False
-        self.measured_force_n = math.nan
-        self.measured_force_t = -math.inf
-        self.ft_rejected = 0
-        self._stretch0 = 0.0
-        self._fc_prev = math.nan
-        self._fc_rate = 0.0
-        self.motion = MotionTracker(bandwidth_hz=t.motion_bandwidth_hz, lead=t.motion_lead)
-        self._gated_in_row = 0
-        self._positions: deque[tuple[float, float]] = deque(maxlen=PROGRESS_TICKS)  # (t, x)
-
-    @property
-    def fused(self) -> bool:
-        return self._fused
-
-    @fused.setter
-    def fused(self, value: bool) -> None:
-        if value != self._fused:
-            self._fused = value
-            self.discrete = Discretiser(self.model, self.belt, self.tuning, fused=value)
-
-    def prepare(self, period_s: float) -> int:
-        """Compute the matrices a loop of ``period_s`` needs, before it runs."""
-        return self.discrete.prepare(period_s)
-
-    def restart(self, t: float) -> None:
-        """Forget everything; the next encoder reading initialises the filter at ``t``."""
-        self.t, self.initialised = t, False
-        self._ahead, self._prepped, self._pending_p = None, False, False
-        self._fast = self._pending_x = False
-        self._next_a = self._proj_a = math.nan
-        self._deferred.clear()
-        self._history.clear()
-        self._positions.clear()
-        self._fc_prev, self._fc_rate = math.nan, 0.0
-
-    def reset(self, t: float, position_m: float, velocity_m_s: float = 0.0) -> None:
-        """Start at rest in equilibrium: the belt carries the probe's weight, no contact."""
-        g = self.model.gravity_n
-        self.x[:] = 0.0
-        self.x[PP, 0], self.x[V, 0], self.x[VF, 0] = position_m, velocity_m_s, velocity_m_s
-        self.x[E, 0] = -g / self.k_belt
-        self._stretch0 = -g / self.k_belt  # the probe sits where the encoder says, at start
-        self.P[:] = np.diag([1e-8, 1e-6, (1.0 / self.k_belt) ** 2, 1e-4, 1.0, 4.0, 0.01, 1e-6])
-        self.t = t
-        self.initialised = True
-        self._ahead, self._prepped, self._pending_p = None, False, False
-        self._fast = self._pending_x = False
-        self._next_a = self._proj_a = math.nan
-        self._history.clear()
-        self._positions.clear()
-
-    # --- model ----------------------------------------------------------------------
-
-    def _regime(self, v: float) -> int:
-        """Sliding, maybe stuck, or sliding fast (friction known for sure). Fast
-        needs the encoder's own progress to agree: a frozen status that repeats a speed
-        while its position stands still must not make the contact force jumpy. And only
-        when fused: without the FT300 nothing anchors a faster-moving force, and the
-        sensorless mode's dither swings the rotor's speed past the threshold anyway
-        (sensorless at 10 N: 0.94 N estimator RMSE with it, 0.21 N without)."""
-        a = abs(v)
-        t = self.tuning
-        if a < t.stick_speed_m_s:
-            return STICKING
-        if (self._fused and a > t.fast_speed_m_s
-                and self.progress_speed() * math.copysign(1.0, v) > t.fast_speed_m_s / 2):
-            return FAST
-        return SLIDING
-
-    def _set_input(self, current_a: float, v: float, vp: float) -> None:
-        m, u = self.model, self._u
-        u[0, 0] = current_a
-        u[1, 0] = m.gear_friction(v)
-        u[2, 0] = self._gravity_n - m.rail_friction(vp)
-
-    # --- the filter's linear algebra (the reference overrides these three) -------------
-
-    def _predict(self, s: Step) -> None:
-        """x = f x + bd u; P = f P f^T + q (u already set)."""
-        s.g.dot(self._z, out=self._tx)
-        self.x[:] = self._tx
-        s.f.dot(self.P, out=self._tp)
-        self._tp.dot(s.ft, out=self.P)
-        self.P += s.q
-
-    def _correct_encoder(self, position_m: float, velocity_m_s: float) -> None:
-        """The Kalman update with the encoder's position and speed (a 2x2 innovation,
-        inverted in scalars); P symmetric by construction, K P H^T being so."""
-        self._encoder_gain(self.P)
-        self._correct_state(position_m, velocity_m_s)
-        self._k.dot(self._ph.T, out=self._tp)
-        self.P -= self._tp
-
-    def _correct_ft(self, y: float) -> None:
-        """A scalar update with an FT300 innovation ``y`` (the lagged one): k = P h / s,
-        x += k y, P -= k (P h)^T (the optimal gain's form, symmetric by construction)."""
-        ph = self._ph1
-        self.P.dot(self._h_col, out=ph)
-        s_now = float(np.dot(self._h, ph[:, 0])) + self._r_ft
-        k = self._k1
-        np.multiply(ph, 1.0 / s_now, out=k)
-        np.multiply(k, y, out=self._tx)
-        self.x += self._tx
-        k.dot(ph.T, out=self._tp)
-        self.P -= self._tp
-
-    def _encoder_gain(self, p: np.ndarray) -> None:
-        """The encoder's gain K (into _k) and P H^T (into _ph) for covariance ``p``."""
-        iv = self._iv
-        pp, pv, vv = p.item(PP, PP), p.item(PP, iv), p.item(iv, iv)
-        s00, s11 = pp + self._r_pos, vv + self._r_vel
-        det = s00 * s11 - pv * pv
-        si = self._si
-        si[0, 0], si[0, 1], si[1, 0], si[1, 1] = s11 / det, -pv / det, -pv / det, s00 / det
-        p.take(self._enc_idx, axis=1, out=self._ph)
-        self._ph.dot(si, out=self._k)
-
-    def _correct_state(self, position_m: float, velocity_m_s: float) -> None:
-        """x += K (z - H x) with the gain already in _k."""
-        x, y = self._xf, self._y
-        y[0, 0] = position_m - x.item(PP)
-        y[1, 0] = velocity_m_s - x.item(self._iv)
-        self._k.dot(y, out=self._tx)
-        self.x += self._tx
 
     # --- split phase ------------------------------------------------------------------
 
@@ -447,80 +254,6 @@ class ForceEstimator:
         self._set_input(current_a, xf.item(V), xf.item(VP))
         return float(np.dot(s.g[FC], self._z[:, 0]))
 
-    def progress_speed(self) -> float:
-        """How fast the encoder's position has actually moved over the last ~10 ms (m/s):
-        slow and coarse, but a frozen status cannot fake it. Zero after a restart until
-        half the span is known."""
-        if len(self._positions) < 2:
-            return 0.0
-        (t0, x0), (t1, x1) = self._positions[0], self._positions[-1]
-        return (x1 - x0) / (t1 - t0) if t1 - t0 >= PROGRESS_SPAN_S / 2 else 0.0
-
-    def update_force(self, force_n: float, t_measured: float) -> bool:
-        """Fuse one FT300 sample taken at ``t_measured`` (in the split phase: the latest
-        sample is known at once, and fused by :meth:`finish`). False if refused."""
-        if not math.isfinite(force_n):
-            self.ft_rejected += 1
-            return False
-        self.measured_force_n, self.measured_force_t = force_n, t_measured
-        if not (self._fused and self.initialised):
-            return False
-        if self._period_key is not None:
-            self._deferred.append((force_n, t_measured))
-            return True
-        return self._fuse_force(force_n, t_measured)
-
-    def _fuse_force(self, force_n: float, t_measured: float) -> bool:
-        """The FT300 sample's lagged innovation, gated (see the module)."""
-        m = self.model
-        z = force_n - m.gravity_n + m.rail_friction(self._xf.item(VP))
-        fb_then, var_then = self._belt_force_at(t_measured)
-        y = z - fb_then
-        s = var_then + self._r_ft
-        if y * y > self.tuning.innovation_gate ** 2 * s:
-            self._gated_in_row += 1
-            if self._gated_in_row < self.tuning.gate_resync:
-                self.ft_rejected += 1
-                return False
-            # consistent outliers: the filter was wrong; re-open its contact-force variance
-            self.P[FC, FC] = max(float(self.P[FC, FC]), min(y * y, 400.0))
-        self._gated_in_row = 0
-        self._correct_ft(y)
-        self._record()
-        return True
-
-    def _belt_force_at(self, t: float) -> tuple[float, float]:
-        for ts, fb, var in reversed(self._history):
-            if ts <= t + 1e-9:
-                return fb, var
-        if self._history:
-            _, fb, var = self._history[0]
-            return fb, var
-        return self._sensor_prediction()
-
-    def _sensor_prediction(self) -> tuple[float, float]:
-        """The FT300's belt-side force h x and its variance h P h^T, in scalars (h has
-        three terms: k_b on the stretch, c_b on the motor and -c_b on the probe speed)."""
-        x, p, kb, cb = self._xf, self.P, self.k_belt, self.c_belt
-        fb = kb * x.item(E) + cb * (x.item(V) - x.item(VP))
-        dv = p.item(V, V) + p.item(VP, VP) - 2.0 * p.item(V, VP)
-        var = (kb * kb * p.item(E, E) + cb * cb * dv
-               + 2.0 * kb * cb * (p.item(E, V) - p.item(E, VP)))
-        return fb, var
-
-    def _record(self) -> None:
-        """The sensor prediction now, for the FT300's lagged innovation: once per instant
-        (after the encoder's correction, or at the estimate if none came), and only when
-        fused (nothing else reads it)."""
-        if not self._fused:
-            return
-        entry = (self.t, *self._sensor_prediction())
-        hist = self._history
-        if hist and hist[-1][0] == self.t:
-            hist[-1] = entry  # the same instant, corrected: the newer belief replaces it
-        else:
-            hist.append(entry)
-
     # --- outputs --------------------------------------------------------------------
 
     def estimate(self, current_a: float, dt: float) -> Estimate:
@@ -606,5 +339,5 @@ class ForceEstimator:
         return (math.isfinite(sum(self._xf.tolist()) + sum(self.P.diagonal().tolist()))
                 and self.P.item(FC, FC) < DIVERGED_VAR_N2)
 
-
-__all__ = ["DT_QUANTUM_S", "N_STATES", "Estimate", "EstimatorTuning", "ForceEstimator"]
+__all__ = ["DT_QUANTUM_S", "HISTORY", "N_STATES", "PROGRESS_SPAN_S", "PROGRESS_TICKS",
+           "Estimate", "EstimatorTuning", "ForceEstimator"]
