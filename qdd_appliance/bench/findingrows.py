@@ -132,7 +132,7 @@ def _set_zero_watch(rig: Rig, now: float) -> None:
 
 
 def finding_rows(s: SafetyConfig, rate: float) -> list[Row]:
-    from ..safety.interlocks import CURRENT_MISMATCH_S
+    from ..safety.checks import CURRENT_MISMATCH_S
 
     return [
         Row("reset-after-deadline-burst", _stall_then_reset, State.STANDBY, after_s=4.0,
