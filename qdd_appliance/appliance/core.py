@@ -337,7 +337,7 @@ class Appliance(Tick):
             est.position_m * 1000.0 if est else self._x * 1000.0, amps,
             st.temperature_c if st else math.nan, stats.rate_hz, stats.missed,
             self.machine.faults.value | self.interlocks.warnings.value,
-            self.cfg.control.rate_hz, rec)
+            self.cfg.control.rate_hz, rec, self.interlocks.active_limit)
 
 
 __all__ = ["COMPUTE_RING", "TICK_SECTIONS", "Appliance", "ForceSource", "NoForceSensor",

@@ -7,6 +7,7 @@ from __future__ import annotations
 from typing import NamedTuple, Protocol
 
 from ..hardware.forcesample import ForceSample
+from ..safety.faults import Limit
 from ..safety.record import TickRecord
 
 
@@ -39,12 +40,15 @@ class Snapshot(NamedTuple):
     faults: int = 0
     rate_target_hz: float = 0.0  # the rate the boot chose
     record: TickRecord | None = None  # the tick's record, that all of the above is of
+    active_limit: int = 0  # safety.faults.Limit: which limit shaped the command sent
 
     def line(self) -> str:
+        limit = f"  limit={Limit(self.active_limit).name}" if self.active_limit else ""
         return (f"{self.phase:<10} F={self.force_n:6.2f} N (ft {self.measured_force_n:6.2f}, "
                 f"set {self.setpoint_n:5.2f})  x={self.position_mm:6.2f} mm  "
                 f"I={self.current_a:+6.3f} A  T={self.temperature_c:5.1f} C  "
-                f"loop={self.rate_hz:6.1f}/{self.rate_target_hz:g} Hz  missed={self.missed}")
+                f"loop={self.rate_hz:6.1f}/{self.rate_target_hz:g} Hz  missed={self.missed}"
+                f"{limit}")
 
 
 __all__ = ["ForceSource", "NoForceSensor", "Snapshot"]

@@ -27,7 +27,7 @@ from ..errors import BusError
 from ..estimation.kalman import Estimate
 from ..estimation.twin import SensorlessTwin
 from ..hardware.estop import EstopInput
-from ..safety.faults import Fault, Trip
+from ..safety.faults import Fault, Limit, Trip
 from ..safety.record import Assessment, TickRecord
 from ..safety.states import ENERGISED, State
 from .commands import OperatorCommands
@@ -186,6 +186,7 @@ class Tick(OperatorCommands):
     def _command(self, now: float, dt: float, rec: TickRecord, limits: Assessment) -> float:
         """What the state decides, within the derating interlocks' ``limits``."""
         m = self.machine
+        self.interlocks.active_limit = Limit.NONE  # until limit_current says otherwise
         amps = self._decide(now, dt, rec.estimate)
         if not math.isfinite(amps):
             self._trip(Trip(Fault.SOFTWARE, f"controller returned {amps!r}"), now)

@@ -38,6 +38,19 @@ class Fault(enum.IntFlag):
     FORCE_TRACKING = 1 << 19  # in contact, the force far from its setpoint for too long
 
 
+class Limit(enum.IntEnum):
+    """Which limit shaped this tick's current command (moteus's "limit" code): stable
+    numbers, documented in docs/safety.md; carried in the snapshot, the status line,
+    the recording and the telemetry. The first that bound, in the order checked."""
+
+    NONE = 0  # the controller's command went out as it was
+    CURRENT = 1  # control.max_current_a (or its damping headroom) clamped it
+    TEMP_DERATE = 2  # the board's temperature derates the current limit
+    I2T = 3  # the winding's i2t cap
+    PUSH_CAP = 4  # the stopping bound governs outward push near the force limit
+    END_ZONE = 5  # near the outer soft limit and moving out: no outward push
+
+
 @dataclass(frozen=True, slots=True)
 class Trip:
     """An interlock's verdict that the appliance must leave service."""
@@ -53,4 +66,4 @@ def fault_names(flags: int) -> list[str]:
     return [f.name for f in Fault if f and f.name and flags & f]
 
 
-__all__ = ["Action", "Fault", "Trip", "fault_names"]
+__all__ = ["Action", "Fault", "Limit", "Trip", "fault_names"]

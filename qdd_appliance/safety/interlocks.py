@@ -55,7 +55,7 @@ from .checks import (
     Checks,
     Held,
 )
-from .faults import Fault, Trip
+from .faults import Fault, Limit, Trip
 from .limits import SafetyConfig
 from .record import CLEAR, Assessment, TickRecord
 from .states import ENERGISED, State
@@ -73,6 +73,7 @@ class Interlocks(Checks):
         self.force_per_amp = force_per_amp
         self.damping_n_s_per_m = damping_n_s_per_m
         self.push_cap_a = math.inf  # the stopping bound's governor (see the module)
+        self.active_limit = Limit.NONE  # which limit shaped the last command (limit_current)
         self.moving_mass_kg = moving_mass_kg
         self.rate_hz = rate_hz  # the configured (highest) rate: the periods' unit
         self.run_rate_hz = rate_hz  # the rate the loop runs at (set_rate)
@@ -263,18 +264,21 @@ class Interlocks(Checks):
                        rec.encoder_speed_m_s * sign)
             if same > 0.0:
                 cap = min(peak_a, max_a + self.damping_n_s_per_m * same / self.force_per_amp)
-        cap = min(cap * limits.derate, limits.i2t_cap_a)
+        active = Limit.NONE
+        derated = cap * limits.derate
+        cap = min(derated, limits.i2t_cap_a)
         push_cap = limits.push_cap_a
         if amps > push_cap and velocity_m_s > 0.0:
-            amps = push_cap
-        if amps > cap:
-            amps = cap
-        elif amps < -cap:
-            amps = -cap
+            amps, active = push_cap, Limit.PUSH_CAP
+        if amps > cap or amps < -cap:
+            amps = math.copysign(cap, amps)
+            active = (Limit.I2T if cap < derated else
+                      Limit.TEMP_DERATE if limits.derate < 1.0 else Limit.CURRENT)
         c = self.cfg
         if (amps > 0.0 and est.position_m > c.travel_max_m - c.end_zone_m
                 and velocity_m_s > c.end_zone_speed_m_s):
-            amps = 0.0
+            amps, active = 0.0, Limit.END_ZONE
+        self.active_limit = active
         return amps
 
 
