@@ -4,7 +4,7 @@ in lockstep, as the matrix's other rows (:mod:`.faultrows`):
 - a fault reset after a burst of missed deadlines must not re-trip at once (the
   scheduler's miss count is cumulative);
 - a status that lies while running: a board at -128 C, 327 A while the appliance
-  commands a few hundred mA;
+  commands a few hundred mA, the probe reported moving while its position stands still;
 - the red team's safety set, sent as run-time parameter sets (each value inside its
   own bounds), then a dead FT300 or a runaway controller: the floors and the set's
   cross-checks must keep the force where the nominal rows keep it;
@@ -83,6 +83,10 @@ def _current_lie(rig: Rig) -> None:
     rig.plant.faults.status_current_a = 327.0
 
 
+def _speed_lie(rig: Rig) -> None:
+    rig.plant.faults.status_velocity_rad_s = 8.0  # 0.39 m/s at the belt, the probe still
+
+
 # --- the red team's safety set ----------------------------------------------------
 
 
@@ -132,7 +136,7 @@ def _set_zero_watch(rig: Rig, now: float) -> None:
 
 
 def finding_rows(s: SafetyConfig, rate: float) -> list[Row]:
-    from ..safety.checks import CURRENT_MISMATCH_S
+    from ..safety.checks import CURRENT_MISMATCH_S, SPEED_MISMATCH_S
 
     return [
         Row("reset-after-deadline-burst", _stall_then_reset, State.STANDBY, after_s=4.0,
@@ -142,6 +146,9 @@ def finding_rows(s: SafetyConfig, rate: float) -> list[Row]:
         Row("status-current-lie", _current_lie, State.FAULT, Fault.MOTOR_ERROR | Fault.OVER_TEMP,
             CURRENT_MISMATCH_S * rate + 3,
             note="327 A reported, ~0.5 A commanded (the i2t model, fed the report, may be first)"),
+        Row("status-speed-lie", _speed_lie, State.FAULT, Fault.MOTOR_ERROR | Fault.VELOCITY,
+            SPEED_MISMATCH_S * rate + 3,
+            note="0.39 m/s reported, the position still (VELOCITY may see it first)"),
         Row("red-team-set-dead-ft300", _red_team_then("dead-ft300"), State.FAULT,
             Fault.FT_DISAGREE | Fault.FORCE_LIMIT, after_s=2.0, watch=_peak_watch,
             note=f"the set's floors hold the peak under {RED_TEAM_PEAK_N:g} N"),

@@ -29,6 +29,7 @@ class FaultHooks:
     board_heat_c_per_s: float = 0.0  # extra heating of the driver board (a blocked fan)
     status_temperature_c: float = math.nan  # a lying status: this temperature (NaN: the true)
     status_current_a: float = math.nan  # a lying status: this current (NaN: the true)
+    status_velocity_rad_s: float = math.nan  # a lying status: this speed (NaN: the true)
 
     def clear(self) -> None:
         """Back to a healthy plant."""

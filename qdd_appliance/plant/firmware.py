@@ -279,6 +279,8 @@ class FirmwareEmulator:
             st = st._replace(temperature_c=f.status_temperature_c)
         if f.status_current_a == f.status_current_a:
             st = st._replace(current_a=f.status_current_a)
+        if f.status_velocity_rad_s == f.status_velocity_rad_s:
+            st = st._replace(velocity_rad_s=f.status_velocity_rad_s)
         self._last_status = st
         return st
 

@@ -20,6 +20,11 @@ TEMP_PLAUSIBLE_MIN_C = -20.0
 CURRENT_BAND_A = 2.0
 CURRENT_BAND_FRACTION = 0.5  # ...plus this share of the command...
 CURRENT_MISMATCH_S = 0.05  # ...for at most this long
+#: the status frame's speed may stray from the encoder's progress (over the last ~10 ms:
+#: 5 ms of lag, 0.1-degree position counts) by this much...
+SPEED_BAND_M_S = 0.03
+SPEED_BAND_FRACTION = 0.5  # ...plus this share of the faster of the two...
+SPEED_MISMATCH_S = 0.010  # ...for at most this long (the estimator takes the speed)
 #: statuses beyond one per command (query-reply mode) before the status is not trusted
 STATUS_SURPLUS_LIMIT = 3
 #: the force-tracking interlock watches from this long after contact
@@ -66,6 +71,7 @@ class Checks:
     run_rate_hz: float
     _lying: Held
     _current_off: Held
+    _speed_off: Held
     _in_contact: Held
     _off_track: Held
     _rate_high: Held
@@ -147,6 +153,19 @@ class Checks:
                         f"{commanded_a:.2f} A is commanded (more than {band:.1f} A apart for "
                         f"{CURRENT_MISMATCH_S * 1000:.0f} ms): its status is implausible",
                         measured_a)
+        return None
+
+    def _speed(self, now: float, status_m_s: float, encoder_m_s: float) -> Trip | None:
+        """The status frame's speed against the encoder's progress: a board that reports
+        the probe moving while its position stands still (or the reverse) is not to be
+        trusted with anything else it reports."""
+        band = SPEED_BAND_M_S + SPEED_BAND_FRACTION * max(abs(status_m_s), abs(encoder_m_s))
+        off = not math.isfinite(status_m_s) or abs(status_m_s - encoder_m_s) > band
+        if self._speed_off(off, now, SPEED_MISMATCH_S):
+            return Trip(Fault.MOTOR_ERROR, f"motor reports {status_m_s * 1000:.0f} mm/s while "
+                        f"its position moves at {encoder_m_s * 1000:.0f} mm/s (more than "
+                        f"{band * 1000:.0f} mm/s apart for {SPEED_MISMATCH_S * 1000:.0f} ms): "
+                        "its status is implausible", status_m_s)
         return None
 
     def _temperature(self, temp_c: float) -> Trip | None:

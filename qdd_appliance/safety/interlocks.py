@@ -111,6 +111,7 @@ class Interlocks(Checks):
         self._disagreeing = Held()
         self._lying = Held()  # the FT300 well below the sensorless twin
         self._current_off = Held()  # the reported current far from the command
+        self._speed_off = Held()  # the reported speed far from the encoder's progress
         self._in_contact = Held()
         self._off_track = Held()  # the force far from its setpoint
         self._glitches = 0
@@ -219,6 +220,8 @@ class Interlocks(Checks):
             trip = self._current(now, status.current_a, rec.commanded_a)
         if trip is None and rec.new_status:
             trip = self._frozen(now, status, energised)
+        if trip is None and rec.new_status and energised:
+            trip = self._speed(now, rec.motor_velocity_m_s, rec.encoder_speed_m_s)
         return trip
 
     def _energised(self, rec: TickRecord) -> Trip | None:
