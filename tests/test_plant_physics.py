@@ -494,7 +494,7 @@ def test_fast_loop_is_the_reference_substep_bit_for_bit(
     fw_ref, fw_fast = _HeldFirmware(current), _HeldFirmware(current)
     lp_ref, lp_fast = _Lowpass(), _Lowpass()
     for _ in range(int(0.8 / p.substep_s)):
-        ref._substep(p.substep_s, fw_ref.current_ref(ref.state))
+        ref.substep(p.substep_s, fw_ref.current_ref(ref.state))
         ref.state.board_c += 1e-4
         lp_ref.observe(p.substep_s, ref.state.sensor_n)
     t, event = 0.0, 0.0

@@ -14,10 +14,12 @@ The stage sits on a finite mount stiffness in series with the tissue.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from functools import lru_cache
 
 from ..protocol.profiles import MotorConstants, load_profile
 from .params import PlantParams
+from .tissue import Tissue
 
 PLATFORM_PROFILE = "ak80-9-servo"
 GRAVITY = 9.81
@@ -57,7 +59,7 @@ class Platform:
         # start at rest holding the stage: the integrator carries the weight
         self.integral = self._stage_n * self._m_per_rad / self._kt_out / self._ki
         self.current_a = 0.0
-        self._ref_prev = reference0
+        self.ref_prev_m = reference0
         # the stage on its mount: a mass on a spring above the screw, pushed by the probe
         self._m_stage = params.platform_stage_mass_kg
         self._k_mount = params.platform_mount_stiffness_n_per_m
@@ -82,18 +84,16 @@ class Platform:
     def surface_speed_m_s(self) -> float:
         return self.omega * self._m_per_rad - self.sag_rate
 
-    def consts(self, h: float) -> tuple[float, ...]:
-        """The constants of :meth:`step` for a step of ``h``, in physics.run_until's order."""
-        return (self._m_per_rad, h * self._m_per_rad, self._kp, self._kd, self._ki, self._limit,
-                self._ke, self._gear, self._supply, self._r, self._stage_n, self._loss,
-                self._drag, self._kt_out, self._j_out, self._k_mount, self._c_mount,
-                self._m_stage)
+    @property
+    def tracking_error_m(self) -> float:
+        """The last reference less the screw's lift."""
+        return self.ref_prev_m - self.phi * self._m_per_rad
 
     def step(self, h: float, reference_m: float, contact_n: float) -> None:
         """Advance ``h`` seconds; ``contact_n`` is the probe's push on the tissue (down)."""
         ref = reference_m / self._m_per_rad
-        ref_rate = (reference_m - self._ref_prev) / (h * self._m_per_rad)
-        self._ref_prev = reference_m
+        ref_rate = (reference_m - self.ref_prev_m) / (h * self._m_per_rad)
+        self.ref_prev_m = reference_m
         err = ref - self.phi
         self.integral += err * h
         i = self._kp * err + self._kd * (ref_rate - self.omega) + self._ki * self.integral
@@ -122,3 +122,63 @@ class Platform:
                - self._c_mount * self.sag_rate) / self._m_stage
         self.sag_rate += h * acc
         self.sag_m += h * self.sag_rate
+
+    def stepper(self, h: float, surface0_m: float, tissue: Tissue) -> tuple[
+            Callable[[float, float, float], float], Callable[[float], None], Callable[[], float]]:
+        """:meth:`step` and the tissue it carries (:meth:`.tissue.Tissue.step`) for the fast
+        loop, on copies of their states: ``contact(reference, x, v)`` advances both by ``h``
+        (the same operations, bit for bit) and returns the tissue's force on a probe tip at
+        ``x`` moving at ``v``; ``load(contact now)`` takes the copies, ``store()`` writes
+        them back and returns where the surface is."""
+        mpr, kp, kd, ki, lim, ke, supply, r, gear, stage_n, loss, drag, kt, j, k_m, c_m, m_s = (
+            self._m_per_rad, self._kp, self._kd, self._ki, self._limit, self._ke, self._supply,
+            self._r, self._gear, self._stage_n, self._loss, self._drag, self._kt_out,
+            self._j_out, self._k_mount, self._c_mount, self._m_stage)
+        t_k, t_n, t_b, t_k0b, t_lam, t_g, t_1mg, t_decay = tissue.law(h)
+        h_mpr, copysign, expm1, surface, pushed = h * mpr, math.copysign, math.expm1, 0.0, 0.0
+        phi = omega = integ = cur = ref0 = sag = sag_rate = relax = fe_prev = 0.0
+
+        def contact(reference_m: float, x_m: float, v_m: float) -> float:
+            nonlocal phi, omega, integ, cur, ref0, sag, sag_rate, relax, fe_prev, surface, pushed
+            err = reference_m / mpr - phi
+            integ += err * h
+            i = kp * err + kd * ((reference_m - ref0) / h_mpr - omega) + ki * integ
+            ref0 = reference_m
+            i = lim if i > lim else (-lim if i < -lim else i)
+            if i * omega > 0.0:  # driving with the motion: the back-EMF leaves less headroom
+                emf = ke * omega * gear
+                headroom = (supply - (emf if emf >= 0.0 else -emf)) / r
+                ai, headroom = (i if i >= 0.0 else -i), (headroom if headroom > 0.0 else 0.0)
+                i = copysign(ai if ai < headroom else headroom, i)
+            cur, axial = i, (stage_n + pushed) * mpr  # what the nut lifts, as a torque
+            dv = h * ((axial if axial >= 0.0 else -axial) * loss + drag) / j
+            w = omega + h * (kt * i - axial) / j
+            omega = w - dv if w > dv else (w + dv if w < -dv else 0.0)
+            phi += h * omega
+            sag_rate += h * ((pushed - k_m * sag - c_m * sag_rate) / m_s)
+            sag += h * sag_rate
+            surface = surface0_m - (phi * mpr - sag)
+            depth = x_m - surface  # the tissue on the stage
+            if depth <= 0.0:
+                relax, fe_prev, pushed = (relax + t_g * (0.0 - fe_prev)) * t_decay, 0.0, 0.0
+                return 0.0
+            fe = t_k0b * expm1(t_b * depth) if t_b > 0.0 else t_k * depth ** t_n
+            relax = (relax + t_g * (fe - fe_prev)) * t_decay
+            fe_prev = fe
+            fc = t_1mg * fe + relax + t_lam * fe * (v_m + (omega * mpr - sag_rate))
+            pushed = fc if fc > 0.0 else 0.0
+            return pushed
+
+        def load(contact_n: float) -> None:
+            nonlocal phi, omega, integ, cur, ref0, sag, sag_rate, relax, fe_prev, pushed
+            pushed, phi, omega, integ, cur, ref0, sag, sag_rate, relax, fe_prev = (
+                contact_n, self.phi, self.omega, self.integral, self.current_a, self.ref_prev_m,
+                self.sag_m, self.sag_rate, tissue.relax_n, tissue.elastic_prev_n)
+
+        def store() -> float:
+            self.phi, self.omega, self.integral, self.current_a = phi, omega, integ, cur
+            self.ref_prev_m, self.sag_m, self.sag_rate = ref0, sag, sag_rate
+            tissue.relax_n, tissue.elastic_prev_n = relax, fe_prev
+            return surface
+
+        return contact, load, store

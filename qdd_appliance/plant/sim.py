@@ -87,6 +87,9 @@ class VirtualPlant:
         phys = self.physics
         s = phys.state
         h = self.params.substep_s
+        if s.t + h > t + 1e-12:  # not a substep to take (run_until's own test)
+            self.ft300.release(s.t)
+            return
         heat = self.faults.board_heat_c_per_s * h
         m_probe = self.params.probe_mass_kg
         ft = self.ft300

@@ -58,7 +58,7 @@ class Tissue:
         self._h = 0.0
         self._decay = 1.0
         self.relax_n = 0.0  # the relaxing branch's force F_m (N)
-        self._elastic_prev = 0.0
+        self.elastic_prev_n = 0.0  # F_e at the last step (the relaxing branch's input)
 
     def elastic(self, depth: float) -> float:
         if depth <= 0.0:
@@ -94,6 +94,13 @@ class Tissue:
         """Advance the relaxing branch by ``h`` seconds at this indentation; the force."""
         self.decay_for(h)
         fe = self.elastic(depth)
-        self.relax_n = (self.relax_n + self._g * (fe - self._elastic_prev)) * self._decay
-        self._elastic_prev = fe
+        self.relax_n = (self.relax_n + self._g * (fe - self.elastic_prev_n)) * self._decay
+        self.elastic_prev_n = fe
         return self.peek(depth, depth_rate)
+
+    def law(self, h: float) -> tuple[float, ...]:
+        """The constants of :meth:`step` for a step of ``h`` (the plant's fast loop runs it
+        inlined): k, n, b, k0 / b, lambda, g, 1 - g and the relaxing branch's decay."""
+        b = self._b
+        return (self._k, self._n, b, self._k0 / b if b > 0.0 else 0.0, self._lam, self._g,
+                1.0 - self._g, self.decay_for(h))
