@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import zenoh
 
-from qdd_appliance.link import frames, keys
+from qdd_appliance.link import builders, frames, keys, texts
 from qdd_appliance.link.dialect import qdd as mav2
 from qdd_appliance.link.frames import MavCodec, Message, SigningConfig
 from qdd_appliance.link.outbox import Outbox
@@ -124,7 +124,7 @@ class FakeAppliance:
                                mav2.QDD_STATE_RELEASING)
         mav_state = mav2.MAV_STATE_ACTIVE if armed else mav2.MAV_STATE_STANDBY
         self.offer(self.keys.telemetry("HEARTBEAT"),
-                   frames.heartbeat(self.state, armed=armed, system_status=mav_state))
+                   builders.heartbeat(self.state, armed=armed, system_status=mav_state))
         t = time.monotonic()
         self.offer(self.keys.telemetry("QDD_PROBE_STATE"), mav2.MAVLink_qdd_probe_state_message(
             frames.boot_us(t), setpoint, force, 0.1, math.nan, 41.9, 0.0, 0.01, 0.2, 0.21, 25.0,
@@ -133,7 +133,7 @@ class FakeAppliance:
     def event(self, text: str, to_state: int | None = None) -> int:
         self._event_seq += 1
         to = self.state if to_state is None else to_state
-        self.offer(self.keys.events, frames.event(
+        self.offer(self.keys.events, builders.event(
             1.0, self._event_seq, from_state=self.state, to_state=to, fault_flags=0,
             cause=mav2.QDD_EVENT_CAUSE_COMMAND, text=text))
         self.state = to
@@ -176,14 +176,14 @@ class FakeAppliance:
 
     def _ack(self, msg: mav2.MAVLink_command_long_message, result: int, reason: int = 0,
              text: str = "") -> None:
-        rid = frames.decode_request_id(msg.param5)
+        rid = builders.decode_request_id(msg.param5)
         if text:
-            self.offer(self.keys.ack, frames.statustext(mav2.MAV_SEVERITY_WARNING,
+            self.offer(self.keys.ack, texts.statustext(mav2.MAV_SEVERITY_WARNING,
                                                         f"#{rid} {text}"))
         if self.drop_acks > 0 and result != mav2.MAV_RESULT_IN_PROGRESS:
             self.drop_acks -= 1
             return
-        self.offer(self.keys.ack, frames.command_ack(
+        self.offer(self.keys.ack, builders.command_ack(
             msg.command, result, target_system=msg.get_srcSystem(),
             target_component=msg.get_srcComponent(), progress=reason, result_param2=rid))
 
@@ -191,12 +191,12 @@ class FakeAppliance:
         if self.drop_commands > 0:
             self.drop_commands -= 1
             return
-        rid = frames.decode_request_id(msg.param5)
+        rid = builders.decode_request_id(msg.param5)
         if rid in self._answers:
             result, reason = self._answers[rid]
             self._ack(msg, result, reason)
             return
-        expiry = frames.decode_expiry(msg.param6, msg.param7)
+        expiry = builders.decode_expiry(msg.param6, msg.param7)
         if expiry is None or expiry < time.time():
             self._answers[rid] = (mav2.MAV_RESULT_DENIED, mav2.QDD_CMD_REASON_EXPIRED)
             self._ack(msg, mav2.MAV_RESULT_DENIED, mav2.QDD_CMD_REASON_EXPIRED,
@@ -236,7 +236,7 @@ class FakeAppliance:
             if name in self.params:
                 self.offer(self.keys.ack, self._value(name))
             else:
-                self.offer(self.keys.ack, frames.statustext(  # the appliance's words
+                self.offer(self.keys.ack, texts.statustext(  # the appliance's words
                     mav2.MAV_SEVERITY_WARNING,
                     f"unknown parameter {name!r} (index {msg.param_index})"))
         elif isinstance(msg, mav2.MAVLink_param_set_message):
@@ -247,7 +247,7 @@ class FakeAppliance:
             if p.lo <= msg.param_value <= p.hi:
                 p.value = msg.param_value
             else:
-                self.offer(self.keys.ack, frames.statustext(
+                self.offer(self.keys.ack, texts.statustext(
                     mav2.MAV_SEVERITY_WARNING,
                     f"{name} {msg.param_value:g} refused: not in [{p.lo:g}, {p.hi:g}]"))
             self.offer(self.keys.ack, self._value(name))

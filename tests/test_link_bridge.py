@@ -19,7 +19,7 @@ import pytest
 from pymavlink.dialects.v20 import common as stock
 
 from qdd_appliance.errors import LinkError
-from qdd_appliance.link import frames
+from qdd_appliance.link import builders, frames
 from qdd_appliance.link.dialect import qdd as mav2
 from qdd_appliance.link.station.bridge import UdpBridge, parse_hostport
 from qdd_appliance.link.station.operator import Operator
@@ -99,7 +99,7 @@ def test_frames_cross_both_ways_and_others_are_dropped(lb: Loopback) -> None:
         # the ground station answers: a command, a parameter request, its heartbeat,
         # a message the appliance does not take, and garbage
         mav = stock.MAVLink(None, srcSystem=255, srcComponent=230)
-        cmd = frames.command_long(mav2.MAV_CMD_QDD_ARM, target_system=1, target_component=25,
+        cmd = builders.command_long(mav2.MAV_CMD_QDD_ARM, target_system=1, target_component=25,
                                   expires_at=time.time() + 10, request_id=77)
         out = [cmd.pack(mav), mav2.MAVLink_param_request_list_message(1, 25).pack(mav),
                stock.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(mav),
@@ -124,7 +124,7 @@ def test_only_the_given_peer_is_heard(lb: Loopback) -> None:
     with fake_appliance(lb, "fenced") as app, ground_station() as gcs, \
             ground_station() as stranger, bridged(lb, app.device, gcs.getsockname()[1]) as br:
         mav = stock.MAVLink(None, srcSystem=200, srcComponent=1)
-        cmd = frames.command_long(mav2.MAV_CMD_QDD_ESTOP, target_system=1, target_component=25,
+        cmd = builders.command_long(mav2.MAV_CMD_QDD_ESTOP, target_system=1, target_component=25,
                                   expires_at=None, request_id=5)
         stranger.sendto(cmd.pack(mav), br.local_address)  # not HOST:PORT: the kernel drops it
         time.sleep(0.3)

@@ -8,16 +8,12 @@ from collections.abc import Sequence
 import pytest
 from pymavlink.dialects.v20 import common as stock
 
-from qdd_appliance.link.commands import (
-    PROGRESS_UNKNOWN,
-    Ack,
-    CommandGate,
-    Decision,
-    Step,
-    command_name,
-)
+from qdd_appliance.link.acks import PROGRESS_UNKNOWN, Ack, Decision
+from qdd_appliance.link.builders import command_long
+from qdd_appliance.link.commands import CommandGate
 from qdd_appliance.link.dialect import qdd
-from qdd_appliance.link.frames import MavCodec, command_long
+from qdd_appliance.link.frames import MavCodec
+from qdd_appliance.link.steps import Step, command_name
 from qdd_appliance.safety.machine import Verdict
 
 NOW = 1_765_000_000.0

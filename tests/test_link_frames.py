@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as stock
 
 from qdd_appliance.errors import FrameError, LinkError, QddError, SignatureError
-from qdd_appliance.link import frames
+from qdd_appliance.link import builders, frames, texts
 from qdd_appliance.link.dialect import qdd
 from qdd_appliance.link.frames import LinkCounters, MavCodec, SigningConfig
 
@@ -67,13 +67,13 @@ def _samples() -> dict[str, qdd.MAVLink_message]:
             qdd.QDD_FAULT_TEMP_DERATE | qdd.QDD_FAULT_FT_DROPOUT, 999.5, 60),
         "QDD_LOOP_STATS": qdd.MAVLink_qdd_loop_stats_message(
             frames.boot_ms(12.5), 989.0, 60, 12.5, 88.0, 410.0, 95.0, 180.0, 2000.0, 23.5, 7),
-        "QDD_HIGH_LATENCY": frames.high_latency(
+        "QDD_HIGH_LATENCY": builders.high_latency(
             3600.0, state=qdd.QDD_STATE_FAULT, fault_flags=qdd.QDD_FAULT_ESTOP,
             force_setpoint=5.0, force_mean=4.87, force_max=6.5, position_mm=41.942,
             temperature_c=36.4, events=3, last_event_seq=17,
             last_command=qdd.MAV_CMD_QDD_ESTOP, last_command_id=42,
             last_command_result=qdd.MAV_RESULT_ACCEPTED),
-        "QDD_EVENT": frames.event(
+        "QDD_EVENT": builders.event(
             7.25, 17, from_state=qdd.QDD_STATE_IN_CONTACT, to_state=qdd.QDD_STATE_FAULT,
             fault_flags=qdd.QDD_FAULT_FORCE_LIMIT, cause=qdd.QDD_EVENT_CAUSE_FAULT,
             text="force 21.3 N > limit 20 N", value=21.3, force=21.3, position=40.0),
@@ -121,31 +121,31 @@ def test_probe_state_keeps_nan_for_a_missing_ft300() -> None:
 
 
 def test_event_text_is_cut_to_50_bytes_without_splitting_a_character() -> None:
-    msg = frames.event(1.0, 1, from_state=0, to_state=1, fault_flags=0,
+    msg = builders.event(1.0, 1, from_state=0, to_state=1, fault_flags=0,
                        cause=qdd.QDD_EVENT_CAUSE_SELFTEST, text="x" + "é" * 40)
-    assert frames.text_of(msg) == "x" + "é" * 24  # the 25th "é" would need bytes 50-51
+    assert texts.text_of(msg) == "x" + "é" * 24  # the 25th "é" would need bytes 50-51
     got = MavCodec(2, 1).parse(MavCodec(1, 25).pack(msg))[0]
-    assert frames.text_of(got) == "x" + "é" * 24
+    assert texts.text_of(got) == "x" + "é" * 24
     with pytest.raises(FrameError):
-        frames.event(1.0, 1, from_state=0, to_state=9, fault_flags=0, cause=0, text="")
+        builders.event(1.0, 1, from_state=0, to_state=9, fault_flags=0, cause=0, text="")
     with pytest.raises(FrameError):
-        frames.event(1.0, 2**32, from_state=0, to_state=1, fault_flags=0, cause=0, text="")
+        builders.event(1.0, 2**32, from_state=0, to_state=1, fault_flags=0, cause=0, text="")
 
 
 def test_high_latency_saturates_instead_of_wrapping() -> None:
-    msg = frames.high_latency(
+    msg = builders.high_latency(
         1e12, state=qdd.QDD_STATE_ARMED, fault_flags=0, force_setpoint=1000.0,
         force_mean=-1000.0, force_max=math.nan, position_mm=-5.0, temperature_c=300.0,
         events=70_000, last_event_seq=0)
     got = MavCodec(2, 1).parse(MavCodec(1, 25).pack(msg))[0]
     assert (got.force_setpoint, got.force_mean, got.force_max) == (32767, -32767, -32768)
     assert (got.position, got.temperature, got.events) == (0, 127, 65535)
-    hot = frames.high_latency(0.0, state=1, fault_flags=0, force_setpoint=5.004,
+    hot = builders.high_latency(0.0, state=1, fault_flags=0, force_setpoint=5.004,
                               force_mean=0, force_max=0, position_mm=100.0,
                               temperature_c=-300.0, events=-1, last_event_seq=0)
     assert (hot.force_setpoint, hot.position, hot.temperature, hot.events) == (500, 65534,
                                                                                -127, 0)
-    assert frames.high_latency(0.0, state=1, fault_flags=0, force_setpoint=0, force_mean=0,
+    assert builders.high_latency(0.0, state=1, fault_flags=0, force_setpoint=0, force_mean=0,
                                force_max=0, position_mm=math.nan, temperature_c=math.nan,
                                events=0, last_event_seq=0).temperature == -128
 
@@ -170,7 +170,7 @@ def stock_parse(data: bytes, key: bytes | None = None) -> list[stock.MAVLink_mes
 
 def test_stock_pymavlink_reads_heartbeat() -> None:
     codec = MavCodec(7, 25)
-    armed = stock_parse(codec.pack(frames.heartbeat(
+    armed = stock_parse(codec.pack(builders.heartbeat(
         qdd.QDD_STATE_IN_CONTACT, armed=True, system_status=qdd.MAV_STATE_ACTIVE)))[0]
     assert armed.get_type() == "HEARTBEAT"
     assert (armed.get_srcSystem(), armed.get_srcComponent()) == (7, 25)
@@ -180,22 +180,22 @@ def test_stock_pymavlink_reads_heartbeat() -> None:
                                | stock.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
     assert armed.custom_mode == 3 and armed.system_status == stock.MAV_STATE_ACTIVE
     assert armed.mavlink_version == 3
-    safe = stock_parse(codec.pack(frames.heartbeat(
+    safe = stock_parse(codec.pack(builders.heartbeat(
         qdd.QDD_STATE_FAULT, armed=False, system_status=qdd.MAV_STATE_EMERGENCY)))[0]
     assert safe.base_mode == stock.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     assert (safe.custom_mode, safe.system_status) == (5, stock.MAV_STATE_EMERGENCY)
     with pytest.raises(FrameError, match="QDD_STATE"):
-        frames.heartbeat(6, armed=False, system_status=3)
+        builders.heartbeat(6, armed=False, system_status=3)
     with pytest.raises(FrameError, match="MAV_STATE"):
-        frames.heartbeat(1, armed=False, system_status=9)
+        builders.heartbeat(1, armed=False, system_status=9)
 
 
 def test_stock_pymavlink_reads_statustext_and_its_chunks() -> None:
     codec = MavCodec(1, 25)
-    one = stock_parse(codec.pack(frames.statustext(qdd.MAV_SEVERITY_WARNING, "x" * 80)))[0]
+    one = stock_parse(codec.pack(texts.statustext(qdd.MAV_SEVERITY_WARNING, "x" * 80)))[0]
     assert (one.severity, one.text, one.id, one.chunk_seq) == (4, "x" * 50, 0, 0)
     text = "force limit tripped: " + "0123456789" * 11  # 131 bytes: 3 chunks
-    chunks = frames.statustext_chunks(qdd.MAV_SEVERITY_CRITICAL, text, chunk_id=77)
+    chunks = texts.statustext_chunks(qdd.MAV_SEVERITY_CRITICAL, text, chunk_id=77)
     got = [stock_parse(codec.pack(c))[0] for c in chunks]
     assert [(m.id, m.chunk_seq) for m in got] == [(77, 0), (77, 1), (77, 2)]
     assert "".join(m.text for m in got) == text
@@ -203,25 +203,25 @@ def test_stock_pymavlink_reads_statustext_and_its_chunks() -> None:
 
 
 def test_statustext_chunks_edge_cases() -> None:
-    short = frames.statustext_chunks(6, "ok", chunk_id=1)
+    short = texts.statustext_chunks(6, "ok", chunk_id=1)
     assert [(m.id, m.chunk_seq, m.text) for m in short] == [(0, 0, "ok")]
-    exact = frames.statustext_chunks(6, "y" * 100, chunk_id=2)
+    exact = texts.statustext_chunks(6, "y" * 100, chunk_id=2)
     assert [len(m.text) for m in exact] == [50, 50, 0]  # an empty chunk says "the end"
-    utf = frames.statustext_chunks(6, "€" * 40, chunk_id=3)  # 120 bytes of 3-byte chars
+    utf = texts.statustext_chunks(6, "€" * 40, chunk_id=3)  # 120 bytes of 3-byte chars
     rx = MavCodec(2, 1)
     got = [rx.parse(MavCodec(1, 25).pack(m))[0] for m in utf]
-    assert "".join(frames.text_of(m) for m in got) == "€" * 40
-    assert all(len(frames.text_of(m).encode()) <= 50 for m in utf)
-    capped = frames.statustext_chunks(6, "z" * 1000, chunk_id=4, max_chunks=2)
+    assert "".join(texts.text_of(m) for m in got) == "€" * 40
+    assert all(len(texts.text_of(m).encode()) <= 50 for m in utf)
+    capped = texts.statustext_chunks(6, "z" * 1000, chunk_id=4, max_chunks=2)
     assert [len(m.text) for m in capped] == [50, 49]
     with pytest.raises(FrameError):
-        frames.statustext_chunks(6, "z" * 60, chunk_id=0)
+        texts.statustext_chunks(6, "z" * 60, chunk_id=0)
     with pytest.raises(FrameError):
-        frames.statustext(8, "bad severity")
+        texts.statustext(8, "bad severity")
 
 
 def test_stock_pymavlink_reads_command_ack_with_its_extensions() -> None:
-    ack = frames.command_ack(qdd.MAV_CMD_QDD_SET_FORCE, qdd.MAV_RESULT_DENIED,
+    ack = builders.command_ack(qdd.MAV_CMD_QDD_SET_FORCE, qdd.MAV_RESULT_DENIED,
                              progress=qdd.QDD_CMD_REASON_EXPIRED, result_param2=123456,
                              target_system=255, target_component=190)
     got = stock_parse(MavCodec(1, 25).pack(ack))[0]
@@ -230,15 +230,15 @@ def test_stock_pymavlink_reads_command_ack_with_its_extensions() -> None:
         59902, stock.MAV_RESULT_DENIED, 1, 123456)
     assert (got.target_system, got.target_component) == (255, 190)
     with pytest.raises(FrameError):
-        frames.command_ack(1, 99, target_system=1, target_component=1)
+        builders.command_ack(1, 99, target_system=1, target_component=1)
     with pytest.raises(FrameError):
-        frames.command_ack(1, 0, target_system=256, target_component=1)
+        builders.command_ack(1, 0, target_system=256, target_component=1)
 
 
 def test_stock_pymavlink_verifies_our_signature_and_we_verify_its() -> None:
     clock = FakeClock()
     app, op = signed_pair(clock, link_id=9)
-    got = stock_parse(app.pack(frames.statustext(6, "hi")), key=KEY)
+    got = stock_parse(app.pack(texts.statustext(6, "hi")), key=KEY)
     assert got and got[0].get_signed() and got[0].get_link_id() == 9
     tool = stock.MAVLink(None, srcSystem=200, srcComponent=1)
     tool.signing.secret_key, tool.signing.sign_outgoing = KEY, True
@@ -251,15 +251,15 @@ def test_stock_pymavlink_verifies_our_signature_and_we_verify_its() -> None:
 
 def test_pack_advances_seq_per_sender_and_wraps() -> None:
     codec, other = MavCodec(1, 25), MavCodec(1, 26)
-    seqs = [codec.pack(frames.statustext(6, "s"))[4] for _ in range(258)]
+    seqs = [codec.pack(texts.statustext(6, "s"))[4] for _ in range(258)]
     assert seqs[:3] == [0, 1, 2] and seqs[255:] == [255, 0, 1]
-    assert other.pack(frames.statustext(6, "s"))[4] == 0
+    assert other.pack(texts.statustext(6, "s"))[4] == 0
     assert codec.counters.sent == 258
 
 
 def test_parse_counts_sequence_gaps() -> None:
     sender, rx = MavCodec(1, 25), MavCodec(2, 1)
-    packed = [sender.pack(frames.statustext(6, str(k))) for k in range(10)]
+    packed = [sender.pack(texts.statustext(6, str(k))) for k in range(10)]
     assert len(rx.parse(b"".join(packed[:3] + packed[6:]))) == 7
     assert rx.counters.lost == 3
 
@@ -287,7 +287,7 @@ def test_codec_configuration_errors() -> None:
 
 
 def _frame(codec: MavCodec | None = None) -> bytes:
-    return (codec or MavCodec(1, 25)).pack(frames.statustext(6, "a frame"))
+    return (codec or MavCodec(1, 25)).pack(texts.statustext(6, "a frame"))
 
 
 def test_garbage_before_a_frame_does_not_swallow_it() -> None:
@@ -376,7 +376,7 @@ def test_parse_never_raises_on_mutated_signed_frames(patch: bytes, at: int) -> N
 def test_signed_frame_is_accepted_and_carries_our_clock() -> None:
     clock = FakeClock()
     app, op = signed_pair(clock, link_id=4)
-    frame = app.pack(frames.statustext(6, "signed"))
+    frame = app.pack(texts.statustext(6, "signed"))
     assert frame[2] & 0x01
     assert frame[-13] == 4
     assert int.from_bytes(frame[-12:-6], "little") == frames.signing_timestamp(T0)
@@ -394,7 +394,7 @@ def test_unsigned_frame_is_refused_when_a_key_is_set() -> None:
 def test_wrong_key_is_refused() -> None:
     clock = FakeClock()
     app, op = signed_pair(clock, key=OTHER_KEY)
-    assert op.parse(app.pack(frames.statustext(6, "x"))) == []
+    assert op.parse(app.pack(texts.statustext(6, "x"))) == []
     counts(op.counters, bad_signature=1)
 
 
@@ -402,7 +402,7 @@ def test_wrong_key_is_refused() -> None:
 def test_tampered_frame_is_refused(where: str) -> None:
     clock = FakeClock()
     app, op = signed_pair(clock)
-    frame = bytearray(app.pack(frames.statustext(6, "tamper me")))
+    frame = bytearray(app.pack(texts.statustext(6, "tamper me")))
     offset = {"payload": 11, "link_id": -13, "timestamp": -11, "signature": -1}[where]
     frame[offset] ^= 0x01
     if where == "payload":
@@ -414,9 +414,9 @@ def test_tampered_frame_is_refused(where: str) -> None:
 def test_replayed_and_reordered_frames_are_refused() -> None:
     clock = FakeClock()
     app, op = signed_pair(clock)
-    first = app.pack(frames.statustext(6, "1"))
+    first = app.pack(texts.statustext(6, "1"))
     clock.t += 0.5
-    second = app.pack(frames.statustext(6, "2"))
+    second = app.pack(texts.statustext(6, "2"))
     assert len(op.parse(first)) == 1
     assert op.parse(first) == []
     assert len(op.parse(second)) == 1
@@ -430,17 +430,17 @@ def test_streams_are_per_system_component_and_link() -> None:
     a = MavCodec(1, 25, signing=SigningConfig(KEY, link_id=1), clock=clock)
     b = MavCodec(1, 25, signing=SigningConfig(KEY, link_id=2), clock=FakeClock(T0 - 30))
     _, op = signed_pair(clock)
-    assert len(op.parse(a.pack(frames.statustext(6, "a")))) == 1
-    assert len(op.parse(b.pack(frames.statustext(6, "b")))) == 1  # older, but its own stream
+    assert len(op.parse(a.pack(texts.statustext(6, "a")))) == 1
+    assert len(op.parse(b.pack(texts.statustext(6, "b")))) == 1  # older, but its own stream
     counts(op.counters)
 
 
 def test_frames_from_a_standing_clock_stay_in_order() -> None:
     clock = FakeClock()
     app, op = signed_pair(clock)
-    burst = [app.pack(frames.statustext(6, str(k))) for k in range(5)]
+    burst = [app.pack(texts.statustext(6, str(k))) for k in range(5)]
     clock.t -= 10.0  # the clock steps back: timestamps must not
-    burst.append(app.pack(frames.statustext(6, "after the step")))
+    burst.append(app.pack(texts.statustext(6, "after the step")))
     stamps = [int.from_bytes(f[-12:-6], "little") for f in burst]
     assert stamps == sorted(set(stamps))
     assert len(op.parse(b"".join(burst))) == 6
@@ -451,16 +451,16 @@ def test_frames_from_a_standing_clock_stay_in_order() -> None:
 def test_frames_older_than_a_minute_are_refused(age_s: float, ok: bool) -> None:
     sender = MavCodec(1, 25, signing=SigningConfig(KEY), clock=FakeClock(T0 - age_s))
     _, op = signed_pair(FakeClock(T0))
-    assert len(op.parse(sender.pack(frames.statustext(6, "late")))) == int(ok)
+    assert len(op.parse(sender.pack(texts.statustext(6, "late")))) == int(ok)
     counts(op.counters, too_old=0 if ok else 1)
 
 
 def test_old_frames_are_refused_on_a_known_stream_too() -> None:
     clock = FakeClock()
     app, op = signed_pair(clock)
-    assert len(op.parse(app.pack(frames.statustext(6, "now")))) == 1
+    assert len(op.parse(app.pack(texts.statustext(6, "now")))) == 1
     clock.t += 1.0
-    held = app.pack(frames.statustext(6, "held back"))
+    held = app.pack(texts.statustext(6, "held back"))
     clock.t += 90.0
     assert op.parse(held) == []  # newer than the stream's last, but 90 s old
     counts(op.counters, too_old=1)
@@ -470,14 +470,14 @@ def test_a_forged_future_frame_does_not_lock_out_the_real_sender() -> None:
     clock = FakeClock()
     forger = MavCodec(1, 25, signing=SigningConfig(OTHER_KEY), clock=FakeClock(T0 + 86400))
     app, op = signed_pair(clock)
-    assert op.parse(forger.pack(frames.statustext(6, "forged"))) == []
-    assert len(op.parse(app.pack(frames.statustext(6, "real")))) == 1
+    assert op.parse(forger.pack(texts.statustext(6, "forged"))) == []
+    assert len(op.parse(app.pack(texts.statustext(6, "real")))) == 1
     counts(op.counters, bad_signature=1)
 
 
 def test_a_receiver_without_a_key_reads_signed_frames() -> None:
     app, _ = signed_pair(FakeClock())
-    assert len(MavCodec(2, 1).parse(app.pack(frames.statustext(6, "x")))) == 1
+    assert len(MavCodec(2, 1).parse(app.pack(texts.statustext(6, "x")))) == 1
 
 
 # -- command expiry and request id ---------------------------------------------------------
@@ -485,27 +485,27 @@ def test_a_receiver_without_a_key_reads_signed_frames() -> None:
 def test_float32_cannot_carry_unix_time_but_the_split_can() -> None:
     t = T0 + 12.3456
     assert abs(f32(t) - t) > 1.0  # why one float32 param is not enough
-    p6, p7 = frames.encode_expiry(t)
+    p6, p7 = builders.encode_expiry(t)
     assert (f32(p6), f32(p7)) == (p6, p7)
-    decoded = frames.decode_expiry(f32(p6), f32(p7))
+    decoded = builders.decode_expiry(f32(p6), f32(p7))
     assert decoded is not None and t - 1 / 256 < decoded <= t
 
 
 @settings(max_examples=500, deadline=None)
 @given(st.floats(0, 2.0**40 - 1, allow_nan=False))
 def test_expiry_round_trips_through_float32_and_never_grows(t: float) -> None:
-    p6, p7 = frames.encode_expiry(t)
+    p6, p7 = builders.encode_expiry(t)
     assert (f32(p6), f32(p7)) == (p6, p7)
-    decoded = frames.decode_expiry(p6, p7)
-    if t < frames.EXPIRY_STEP_S:  # rounds down to (0, 0), which means "no expiry"
+    decoded = builders.decode_expiry(p6, p7)
+    if t < builders.EXPIRY_STEP_S:  # rounds down to (0, 0), which means "no expiry"
         assert decoded is None
         return
-    assert decoded is not None and t - frames.EXPIRY_STEP_S < decoded <= t
+    assert decoded is not None and t - builders.EXPIRY_STEP_S < decoded <= t
 
 
 @given(st.floats(), st.floats())
 def test_decode_expiry_is_total(p6: float, p7: float) -> None:
-    got = frames.decode_expiry(p6, p7)
+    got = builders.decode_expiry(p6, p7)
     assert got is None or (math.isfinite(got) and got > 0)
 
 
@@ -513,40 +513,40 @@ def test_decode_expiry_is_total(p6: float, p7: float) -> None:
                                         (-1.0, 5.0), (1.5, 5.0), (5.0, 65536.0),
                                         (5.0, -0.5), (2.0**24, 0.0), (math.inf, 0.0)])
 def test_missing_or_malformed_expiry_decodes_to_none(p6: float, p7: float) -> None:
-    assert frames.decode_expiry(p6, p7) is None
+    assert builders.decode_expiry(p6, p7) is None
 
 
 def test_encode_expiry_refuses_nonsense() -> None:
     for bad in (math.nan, math.inf, -1.0, 2.0**40):
         with pytest.raises(FrameError):
-            frames.encode_expiry(bad)
+            builders.encode_expiry(bad)
 
 
 def test_command_long_carries_request_id_and_expiry_over_the_wire() -> None:
     clock = FakeClock()
     app, op = signed_pair(clock)
-    cmd = frames.command_long(qdd.MAV_CMD_QDD_SET_FORCE, target_system=1, target_component=25,
+    cmd = builders.command_long(qdd.MAV_CMD_QDD_SET_FORCE, target_system=1, target_component=25,
                               expires_at=T0 + 2.5, request_id=2**24 - 1, params=(7.5, math.nan))
     got = app.parse(op.pack(cmd))[0]
     assert got.get_type() == "COMMAND_LONG" and got.command == 59902
     assert got.param1 == 7.5 and math.isnan(got.param2) and got.param3 == 0.0
-    assert frames.decode_request_id(got.param5) == 2**24 - 1
-    assert frames.decode_expiry(got.param6, got.param7) == T0 + 2.5
-    estop = frames.command_long(qdd.MAV_CMD_QDD_ESTOP, target_system=1, target_component=25,
+    assert builders.decode_request_id(got.param5) == 2**24 - 1
+    assert builders.decode_expiry(got.param6, got.param7) == T0 + 2.5
+    estop = builders.command_long(qdd.MAV_CMD_QDD_ESTOP, target_system=1, target_component=25,
                                 expires_at=None)
-    assert frames.decode_expiry(estop.param6, estop.param7) is None
+    assert builders.decode_expiry(estop.param6, estop.param7) is None
     with pytest.raises(FrameError):
-        frames.command_long(59900, target_system=1, target_component=25, expires_at=T0,
+        builders.command_long(59900, target_system=1, target_component=25, expires_at=T0,
                             params=(1, 2, 3, 4, 5))
     with pytest.raises(FrameError):
-        frames.command_long(59900, target_system=1, target_component=25, expires_at=T0,
+        builders.command_long(59900, target_system=1, target_component=25, expires_at=T0,
                             request_id=2**24)
 
 
 @pytest.mark.parametrize(("p5", "rid"), [(0.0, 0), (1.0, 1), (2.0**24 - 1, 2**24 - 1),
                                          (2.0**24, 0), (1.5, 0), (-3.0, 0), (math.nan, 0)])
 def test_decode_request_id(p5: float, rid: int) -> None:
-    assert frames.decode_request_id(p5) == rid
+    assert builders.decode_request_id(p5) == rid
 
 
 def test_counters_rejected_sums_the_reasons() -> None:
@@ -558,20 +558,20 @@ def test_counters_rejected_sums_the_reasons() -> None:
 
 def test_the_text_joiner_reassembles_chunks_in_any_order() -> None:
     text = "é" + "reason " * 40  # 281 bytes: six chunks, one character split-safe
-    chunks = frames.statustext_chunks(4, text, chunk_id=9, max_chunks=256)
+    chunks = texts.statustext_chunks(4, text, chunk_id=9, max_chunks=256)
     codec = frames.MavCodec(1, 25)
     tx = frames.MavCodec(1, 25)
     msgs = [m for c in chunks for m in codec.parse(tx.pack(c))]
-    joiner = frames.TextJoiner()
+    joiner = texts.TextJoiner()
     order = [msgs[1], msgs[0], *msgs[2:]]
     got = [joiner.add(m) for m in order]
     assert got[:-1] == [None] * (len(order) - 1) and got[-1] == text
-    assert joiner.add(codec.parse(tx.pack(frames.statustext(6, "short")))[0]) == "short"
+    assert joiner.add(codec.parse(tx.pack(texts.statustext(6, "short")))[0]) == "short"
 
 
 def test_parse_gives_up_on_a_payload_of_bad_candidates() -> None:
     tx, rx = frames.MavCodec(255, 190), frames.MavCodec(1, 25)
-    hb = tx.pack(frames.heartbeat(qdd.QDD_STATE_STANDBY, armed=False,
+    hb = tx.pack(builders.heartbeat(qdd.QDD_STATE_STANDBY, armed=False,
                                   system_status=qdd.MAV_STATE_STANDBY))
     assert rx.parse(b"\xfd" * 2048 + hb, give_up_after=16) == []  # not scanned to the end
     assert (rx.counters.bad_flags, rx.counters.garbage_bytes) == (1, 2047 + len(hb))

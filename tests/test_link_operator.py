@@ -14,11 +14,12 @@ import zenoh
 from pymavlink.dialects.v20 import common as stock_common
 
 from qdd_appliance.errors import LinkError, SignatureError
-from qdd_appliance.link import frames, keys
+from qdd_appliance.link import builders, frames, keys, texts
 from qdd_appliance.link.dialect import qdd as mav2
 from qdd_appliance.link.frames import SigningConfig
+from qdd_appliance.link.station.devicelink import load_signing_key
 from qdd_appliance.link.station.monitor import Received
-from qdd_appliance.link.station.operator import Operator, load_signing_key
+from qdd_appliance.link.station.operator import Operator
 from qdd_appliance.link.station.requests import UnknownParam, command_params, float32
 from qdd_appliance.link.station.view import Views
 
@@ -67,8 +68,8 @@ def test_a_command_is_acked_with_its_request_id_and_expiry(app: FakeAppliance,
     assert 0 < res.rtt_s < 2.0 and not res.in_progress
     (sent,) = app.seen.commands
     assert sent.command == mav2.MAV_CMD_QDD_ARM and sent.confirmation == 0
-    assert frames.decode_request_id(sent.param5) == res.request_id
-    expiry = frames.decode_expiry(sent.param6, sent.param7)
+    assert builders.decode_request_id(sent.param5) == res.request_id
+    expiry = builders.decode_expiry(sent.param6, sent.param7)
     assert expiry is not None and t0 + 9.9 < expiry <= time.time() + 10.0
     assert (sent.get_srcSystem(), sent.get_srcComponent()) == (255, 190)
     assert app.seen.executed == [(mav2.MAV_CMD_QDD_ARM, res.request_id, 0.0)]
@@ -247,7 +248,7 @@ def test_a_late_monitor_gets_the_event_history(app: FakeAppliance, op: Operator)
             if r is not None and r.name == "QDD_EVENT":
                 events.append(r)
     assert [e.msg.seq for e in events] == [1, 2]  # type: ignore[attr-defined]
-    assert events[1].kind == "events" and frames.text_of(events[1].msg) == "contact at 0.6 N"
+    assert events[1].kind == "events" and texts.text_of(events[1].msg) == "contact at 0.6 N"
     views = Views()
     for e in events:
         views.update(e)
@@ -333,7 +334,7 @@ def test_the_view_shows_a_long_event_text_whole() -> None:
     text = "operator link lost: no operator heartbeat for 5.2 s, and more words after it"
     tx, rx = frames.MavCodec(1, 25), frames.MavCodec(255, 190)
     views = Views()
-    for chunk in frames.statustext_chunks(4, text, chunk_id=3):
+    for chunk in texts.statustext_chunks(4, text, chunk_id=3):
         (msg,) = rx.parse(tx.pack(chunk))
         view = views.update(Received("bed-2", "events", "qdd/bed-2/events", msg, 0.0))
     assert view.last_event == text

@@ -20,9 +20,10 @@ import pytest
 
 from qdd_appliance.config.link import LinkServiceConfig
 from qdd_appliance.link import keys
+from qdd_appliance.link.builders import command_long
 from qdd_appliance.link.commands import CommandGate
 from qdd_appliance.link.dialect import qdd
-from qdd_appliance.link.frames import MavCodec, SigningConfig, command_long
+from qdd_appliance.link.frames import MavCodec, SigningConfig
 from qdd_appliance.link.replay import ReplayStore
 from qdd_appliance.link.session import LinkConfig
 from qdd_appliance.link.station.operator import Operator as RealOperator

@@ -29,8 +29,9 @@ from pymavlink.dialects.v20 import common as stock
 from qdd_appliance.appliance.core import Appliance
 from qdd_appliance.errors import ConfigError
 from qdd_appliance.link import keys
+from qdd_appliance.link.builders import command_long
 from qdd_appliance.link.dialect import qdd
-from qdd_appliance.link.frames import MavCodec, SigningConfig, command_long, device_key
+from qdd_appliance.link.frames import MavCodec, SigningConfig, device_key
 from qdd_appliance.link.service import LinkService, LinkServiceConfig
 from qdd_appliance.link.session import LinkConfig, open_session
 from qdd_appliance.safety.states import State

@@ -18,7 +18,8 @@ import click
 from ..config.link import LinkConfig, Mode, Profile
 from ..errors import ConfigError, LinkError, SignatureError
 from ..link.session import LinkSessionError
-from ..link.station.operator import Operator, load_signing_key
+from ..link.station.devicelink import load_signing_key
+from ..link.station.operator import Operator
 
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 

@@ -2,28 +2,8 @@
 
 Pure code; time (Unix seconds, the clock the expiry is written in) is passed in.
 
-Which commands (``MAV_CMD``):
-
-=============================  ==========================================================
-``MAV_CMD_QDD_ARM``            ``arm``; param1 > 0 first sets the force (``set_force``),
-                               then arms only if that was accepted; 0 or NaN keeps it
-``MAV_CMD_QDD_DISARM``         ``disarm``
-``MAV_CMD_QDD_SET_FORCE``      ``set_force`` param1 N (finite, > 0; the ceiling is the
-                               appliance's); param2 (ramp) is ignored: the setpoint steps
-``MAV_CMD_QDD_RELEASE``        ``release``
-``MAV_CMD_QDD_RETRACT``        ``retract``
-``MAV_CMD_QDD_ESTOP``          ``estop``: never expires, needs nothing else
-``MAV_CMD_QDD_RESET_FAULT``    ``reset``
-``MAV_CMD_QDD_SET_ZERO``       ``set_zero`` for param1 = 2 (position); 1 (force tare) is
-                               not supported here: DENIED, QDD_CMD_REASON_RANGE
-``MAV_CMD_COMPONENT_ARM_DISARM``  stock: param1 1 ``arm``, 0 ``disarm`` (param2's
-                               "force" code is ignored: no check is ever bypassed)
-``MAV_CMD_DO_FLIGHTTERMINATION``  stock: param1 > 0.5 ``estop`` (MAVLink's "stop the
-                               actuators now, irreversibly"), like QDD_ESTOP
-=============================  ==========================================================
-
-Anything else is ``MAV_RESULT_UNSUPPORTED``. Params 5-7 are ours for every command,
-stock ones included (common.xml leaves them empty for both): request id and expiry.
+Which commands, and what each asks of the appliance: :mod:`.steps`; the answers
+(:class:`~.acks.Ack`, :class:`~.acks.Decision`): :mod:`.acks`.
 
 Expiry: ``decode_expiry(param6, param7)``; missing or malformed, or further ahead
 than ``max_ahead_s`` -> DENIED, ``QDD_CMD_REASON_NO_EXPIRY``; past when it arrives ->
@@ -61,107 +41,21 @@ reason text of every refusal (and any note on an acceptance) is for a STATUSTEXT
 
 from __future__ import annotations
 
-import math
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from ..safety.machine import Verdict
+from .acks import PROGRESS_UNKNOWN, REASON_NAMES, Ack, CommandKey, Decision, GateCounters
+from .builders import decode_expiry, decode_request_id
 from .dialect import qdd as mav2
-from .frames import command_ack, decode_expiry, decode_request_id
+from .steps import ESTOP_COMMANDS, CommandLong, Step, classify_refusal, command_name, steps_for
 
-CommandLong = mav2.MAVLink_command_long_message
-
-#: progress value of an IN_PROGRESS ack: unknown progress.
-PROGRESS_UNKNOWN = 255
 DEFAULT_MEMORY = 256
 DEFAULT_MAX_AHEAD_S = 3600.0
 DEFAULT_RETAIN_S = 600.0
 DEFAULT_PENDING_TIMEOUT_S = 2.0
 #: Answered commands are kept this long past their expiry (rounding of the expiry).
 KEEP_MARGIN_S = 1.0
-
-ESTOP_COMMANDS = frozenset({mav2.MAV_CMD_QDD_ESTOP, mav2.MAV_CMD_DO_FLIGHTTERMINATION})
-
-#: MAV_SEVERITY of the STATUSTEXT that goes with each result.
-_SEVERITY = {
-    mav2.MAV_RESULT_ACCEPTED: mav2.MAV_SEVERITY_INFO,
-    mav2.MAV_RESULT_IN_PROGRESS: mav2.MAV_SEVERITY_INFO,
-    mav2.MAV_RESULT_TEMPORARILY_REJECTED: mav2.MAV_SEVERITY_WARNING,
-    mav2.MAV_RESULT_DENIED: mav2.MAV_SEVERITY_WARNING,
-    mav2.MAV_RESULT_UNSUPPORTED: mav2.MAV_SEVERITY_WARNING,
-    mav2.MAV_RESULT_FAILED: mav2.MAV_SEVERITY_ERROR,
-}
-
-#: Names of the refusal counters, by QDD_CMD_REASON.
-REASON_NAMES = {
-    mav2.QDD_CMD_REASON_NONE: "none",
-    mav2.QDD_CMD_REASON_EXPIRED: "expired",
-    mav2.QDD_CMD_REASON_NO_EXPIRY: "no_expiry",
-    mav2.QDD_CMD_REASON_STATE: "state",
-    mav2.QDD_CMD_REASON_RANGE: "range",
-    mav2.QDD_CMD_REASON_FAULT: "fault",
-    mav2.QDD_CMD_REASON_BUSY: "busy",
-}
-
-CommandKey = tuple[int, int, int, int]  # sender sysid, sender compid, request id, command
-
-
-@dataclass(frozen=True, slots=True)
-class Step:
-    """One appliance command (:meth:`Appliance.submit`)."""
-
-    command: str
-    value: float = math.nan
-
-
-@dataclass(frozen=True, slots=True)
-class Ack:
-    """A COMMAND_ACK to send, and the text for its STATUSTEXT ("" for none)."""
-
-    command: int
-    result: int
-    reason: int  # COMMAND_ACK.progress: a QDD_CMD_REASON, or 255 while IN_PROGRESS
-    request_id: int
-    target_system: int
-    target_component: int
-    text: str = ""
-
-    @property
-    def severity(self) -> int:
-        return _SEVERITY.get(self.result, mav2.MAV_SEVERITY_WARNING)
-
-    def message(self) -> mav2.MAVLink_command_ack_message:
-        return command_ack(self.command, self.result, target_system=self.target_system,
-                           target_component=self.target_component, progress=self.reason,
-                           result_param2=self.request_id)
-
-
-@dataclass(frozen=True, slots=True)
-class Decision:
-    """What to do with a received command: answer ``ack`` now, or submit ``step`` and
-    report the loop's verdict with :meth:`CommandGate.advance` (``token``), which hands
-    out the next step of a command that has several, or the final ACK."""
-
-    ack: Ack | None = None
-    token: int = 0
-    step: Step | None = None
-
-
-@dataclass(slots=True)
-class GateCounters:
-    received: int = 0
-    not_for_us: int = 0  # addressed to another system or component: ignored
-    executed: int = 0  # handed to the appliance
-    accepted: int = 0
-    reacked: int = 0  # repeats answered with the first result
-    in_progress: int = 0  # repeats while the first copy was pending
-    overdue: int = 0  # FAILED: the loop did not answer in time
-    late: int = 0  # verdicts that came after an overdue FAILED
-    forgotten_early: int = 0  # answers dropped from memory before their expiry
-    refused: dict[str, int] = field(default_factory=dict)  # by reason
-
-    def refuse(self, reason: str) -> None:
-        self.refused[reason] = self.refused.get(reason, 0) + 1
 
 
 @dataclass(slots=True)
@@ -180,63 +74,6 @@ class _Answer:
     ack: Ack | None  # None while pending
     keep_until: float
     token: int = 0
-
-
-def command_name(command: int) -> str:
-    """``ARM`` for MAV_CMD_QDD_ARM, ``COMPONENT_ARM_DISARM`` for a stock one."""
-    entry = mav2.enums["MAV_CMD"].get(command)
-    if entry is None or command == mav2.MAV_CMD_ENUM_END:
-        return f"command {command}"
-    return entry.name.removeprefix("MAV_CMD_QDD_").removeprefix("MAV_CMD_")
-
-
-def classify_refusal(step: Step, reason: str) -> tuple[int, int]:
-    """(MAV_RESULT, QDD_CMD_REASON) for the loop's refusal of ``step``."""
-    if "failed" in reason:
-        return mav2.MAV_RESULT_FAILED, mav2.QDD_CMD_REASON_NONE
-    if step.command == "set_force":
-        return mav2.MAV_RESULT_DENIED, mav2.QDD_CMD_REASON_RANGE
-    if step.command == "reset" and reason.startswith("cause not cleared"):
-        return mav2.MAV_RESULT_DENIED, mav2.QDD_CMD_REASON_FAULT
-    return mav2.MAV_RESULT_DENIED, mav2.QDD_CMD_REASON_STATE
-
-
-def _steps_for(msg: CommandLong) -> tuple[tuple[Step, ...], str]:
-    """The appliance steps for a command, or ``()`` and why not ("unsupported" or a
-    range problem)."""
-    cmd, p1 = int(msg.command), float(msg.param1)
-    simple = {
-        mav2.MAV_CMD_QDD_DISARM: "disarm", mav2.MAV_CMD_QDD_RELEASE: "release",
-        mav2.MAV_CMD_QDD_RETRACT: "retract", mav2.MAV_CMD_QDD_ESTOP: "estop",
-        mav2.MAV_CMD_QDD_RESET_FAULT: "reset",
-    }
-    if cmd in simple:
-        return (Step(simple[cmd]),), ""
-    if cmd == mav2.MAV_CMD_QDD_ARM:
-        if math.isnan(p1) or p1 == 0.0:
-            return (Step("arm"),), ""
-        if not (math.isfinite(p1) and p1 > 0.0):
-            return (), f"force {p1:g} N is not a positive number"
-        return (Step("set_force", p1), Step("arm")), ""
-    if cmd == mav2.MAV_CMD_QDD_SET_FORCE:
-        if not (math.isfinite(p1) and p1 > 0.0):
-            return (), f"force {p1:g} N is not a positive number"
-        return (Step("set_force", p1),), ""
-    if cmd == mav2.MAV_CMD_QDD_SET_ZERO:
-        if p1 == mav2.QDD_ZERO_TARGET_POSITION:
-            return (Step("set_zero"),), ""
-        if p1 == mav2.QDD_ZERO_TARGET_FORCE:
-            return (), "force tare is not supported; target 2 (position) is"
-        return (), f"target {p1:g} is not 2 (position)"
-    if cmd == mav2.MAV_CMD_COMPONENT_ARM_DISARM:
-        if p1 in (0.0, 1.0):
-            return (Step("arm" if p1 == 1.0 else "disarm"),), ""
-        return (), f"param1 {p1:g} is neither 1 (arm) nor 0 (disarm)"
-    if cmd == mav2.MAV_CMD_DO_FLIGHTTERMINATION:
-        if p1 > 0.5:
-            return (Step("estop"),), ""
-        return (), f"param1 {p1:g}: termination needs > 0.5"
-    return (), "unsupported"
 
 
 class CommandGate:
@@ -285,7 +122,7 @@ class CommandGate:
                                   cmd) if rid else None
         if key is not None and key in self._answers:
             return Decision(ack=self._repeat(self._answers[key], template))
-        steps, problem = _steps_for(msg)
+        steps, problem = steps_for(msg)
         if problem == "unsupported":
             return self._refuse(key, template, mav2.MAV_RESULT_UNSUPPORTED,
                                 mav2.QDD_CMD_REASON_NONE, "unsupported", now, now)
@@ -456,6 +293,4 @@ class CommandGate:
             self.counters.forgotten_early += 1
 
 
-__all__ = ["ESTOP_COMMANDS", "PROGRESS_UNKNOWN", "REASON_NAMES", "Ack", "CommandGate",
-           "CommandKey", "Decision", "GateCounters", "Step", "classify_refusal",
-           "command_name"]
+__all__ = ["DEFAULT_MEMORY", "DEFAULT_PENDING_TIMEOUT_S", "CommandGate"]

@@ -1,4 +1,4 @@
-"""MAVLink 2 frames for the remote link: a codec, message builders, command expiry.
+"""MAVLink 2 frames for the remote link: the codec (framing, CRC, signing, counters).
 
 Pure code over bytes; time is passed in, nothing here opens a socket or reads a
 clock of its own.
@@ -16,12 +16,9 @@ clock of its own.
   signature at any other; the stream table can be saved and restored
   (:meth:`MavCodec.streams`, :meth:`MavCodec.restore_streams`) so that a restart
   does not forget it.
-- Builders for HEARTBEAT, STATUSTEXT (split into chunks when long),
-  COMMAND_ACK, COMMAND_LONG with our request id and expiry, QDD_EVENT and the
-  saturating QDD_HIGH_LATENCY.
-- :func:`encode_expiry` / :func:`decode_expiry`: a Unix time carried exactly
-  (to 1/256 s) in two float32 command parameters (the scheme is documented in
-  ``dialect/qdd.xml``).
+- The builders of the messages are in :mod:`.builders` (HEARTBEAT, COMMAND_ACK,
+  COMMAND_LONG with its expiry, QDD_EVENT, the high-latency summaries) and
+  :mod:`.texts` (STATUSTEXT, split into chunks and joined again).
 
 What pymavlink does here, and what this module adds: pymavlink (the generated
 ``dialect.qdd``) packs, computes CRCs, signs outgoing frames and decodes
@@ -42,7 +39,7 @@ import hashlib
 import hmac
 import math
 import struct
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 
 from ..config.link import DEFAULT_MAX_AGE_S, SigningConfig, device_key
@@ -56,24 +53,11 @@ SIGNING_EPOCH_UNIX = 1_420_070_400
 #: Signing timestamps count 10 us.
 SIGNING_TICKS_PER_S = 100_000
 
-STATUSTEXT_LEN = 50
-EVENT_TEXT_LEN = 50
-
-#: The expiry's high part counts this many seconds; the low part is below it.
-EXPIRY_SPLIT_S = 65536
-#: The low part's step: 8 fractional bits keep it exact in float32.
-EXPIRY_STEP_S = 1.0 / 256.0
-_FLOAT32_INT_LIMIT = 1 << 24  # integers below this are exact in float32
-
 _MAGIC_V2 = 0xFD
 _HEADER_LEN = 10
 _CRC_LEN = 2
 _SIGNATURE_LEN = 13
 _IFLAG_SIGNED = 0x01
-
-_MAV_STATES = frozenset(range(mav2.MAV_STATE_UNINIT, mav2.MAV_STATE_FLIGHT_TERMINATION + 1))
-_QDD_STATES = frozenset(range(mav2.QDD_STATE_BOOT, mav2.QDD_STATE_FAULT + 1))
-_MAV_RESULTS = frozenset(mav2.enums["MAV_RESULT"]) - {mav2.MAV_RESULT_ENUM_END}
 
 
 # -- time ---------------------------------------------------------------------------------
@@ -305,246 +289,7 @@ class MavCodec:
         self.mav.signing.timestamp = max(self.mav.signing.timestamp, now)
 
 
-# -- builders -----------------------------------------------------------------------------
-
-def _require(ok: bool, what: str) -> None:
-    if not ok:
-        raise FrameError(what)
-
-
-def _uint(value: int, bits: int, name: str) -> int:
-    _require(isinstance(value, int) and 0 <= value < 1 << bits,
-             f"{name} {value!r} is not a uint{bits}")
-    return value
-
-
-def _utf8_prefix(text: str, limit: int) -> bytes:
-    """The longest UTF-8 encoding of a prefix of ``text`` that fits ``limit`` bytes."""
-    raw = text.encode("utf-8")
-    if len(raw) <= limit:
-        return raw
-    cut = limit
-    while cut > 0 and (raw[cut] & 0xC0) == 0x80:  # do not split a character
-        cut -= 1
-    return raw[:cut]
-
-
-def text_of(msg: Message) -> str:
-    """The ``text`` of a STATUSTEXT or QDD_EVENT as UTF-8 (pymavlink's ``.text`` is ASCII)."""
-    raw = getattr(msg, "_text_raw", None)
-    if isinstance(raw, bytes | bytearray):
-        return bytes(raw).split(b"\x00", 1)[0].decode("utf-8", errors="replace")
-    return str(getattr(msg, "text", ""))
-
-
-def heartbeat(state: int, *, armed: bool, system_status: int,
-              mav_type: int = mav2.MAV_TYPE_SERVO) -> mav2.MAVLink_heartbeat_message:
-    """HEARTBEAT for the appliance in ``state`` (a QDD_STATE value).
-
-    ``custom_mode`` is the state, ``base_mode`` has CUSTOM_MODE_ENABLED and, when
-    ``armed`` (the motor may carry current), SAFETY_ARMED; ``system_status`` is a
-    MAV_STATE. The autopilot is MAV_AUTOPILOT_INVALID (we are not a flight
-    controller); the type defaults to MAV_TYPE_SERVO, MAVLink's type for an
-    actuator component.
-    """
-    _require(state in _QDD_STATES, f"state {state!r} is not a QDD_STATE")
-    _require(system_status in _MAV_STATES, f"system_status {system_status!r} is not a MAV_STATE")
-    base_mode = mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-    if armed:
-        base_mode |= mav2.MAV_MODE_FLAG_SAFETY_ARMED
-    return mav2.MAVLink_heartbeat_message(
-        type=_uint(mav_type, 8, "mav_type"), autopilot=mav2.MAV_AUTOPILOT_INVALID,
-        base_mode=base_mode, custom_mode=state, system_status=system_status,
-        mavlink_version=3)
-
-
-def statustext(severity: int, text: str) -> mav2.MAVLink_statustext_message:
-    """One STATUSTEXT: ``text`` cut to 50 bytes of UTF-8 (never inside a character)."""
-    _require(severity in range(8), f"severity {severity!r} is not a MAV_SEVERITY")
-    return mav2.MAVLink_statustext_message(severity, _utf8_prefix(text, STATUSTEXT_LEN), 0, 0)
-
-
-def statustext_chunks(severity: int, text: str, *, chunk_id: int,
-                      max_chunks: int = 8) -> list[mav2.MAVLink_statustext_message]:
-    """STATUSTEXTs carrying ``text``: one if it fits 50 bytes, else chunks of it.
-
-    Chunks share ``id = chunk_id`` (1..65535, unique among recent long texts) and
-    count ``chunk_seq`` from 0; the last one is shorter than 50 bytes, so its
-    padding holds the null that ends the text (an empty chunk is added when the
-    text fills the last one). Text beyond ``max_chunks`` (<= 256) is cut.
-    """
-    _require(severity in range(8), f"severity {severity!r} is not a MAV_SEVERITY")
-    raw = text.encode("utf-8")
-    if len(raw) <= STATUSTEXT_LEN:
-        return [mav2.MAVLink_statustext_message(severity, raw, 0, 0)]
-    _require(1 <= chunk_id <= 0xFFFF, f"chunk_id {chunk_id!r} is not in 1..65535")
-    _require(1 <= max_chunks <= 256, f"max_chunks {max_chunks!r} is not in 1..256")
-    pieces: list[bytes] = []
-    rest = text
-    while rest and len(pieces) < max_chunks:
-        piece = _utf8_prefix(rest, STATUSTEXT_LEN)
-        if not piece:  # pragma: no cover - a character is at most 4 bytes
-            break
-        pieces.append(piece)
-        rest = rest[len(piece.decode("utf-8")):]
-    if len(pieces[-1]) == STATUSTEXT_LEN:
-        if len(pieces) < max_chunks:
-            pieces.append(b"")
-        else:
-            pieces[-1] = _utf8_prefix(pieces[-1].decode("utf-8"), STATUSTEXT_LEN - 1)
-    return [mav2.MAVLink_statustext_message(severity, p, chunk_id, k)
-            for k, p in enumerate(pieces)]
-
-
-class TextJoiner:
-    """Whole texts from received STATUSTEXTs (the receiving side of
-    :func:`statustext_chunks`). ``id`` 0 is a text of its own; chunks that share a
-    non-zero ``id`` from one sender are joined in ``chunk_seq`` order, and the text is
-    complete with the chunk shorter than 50 bytes (its padding holds the null). At
-    most ``keep`` unfinished texts are held; the oldest is dropped first."""
-
-    def __init__(self, keep: int = 16) -> None:
-        self.keep = keep
-        self._parts: dict[tuple[int, int, int], dict[int, bytes]] = {}
-
-    def add(self, msg: mav2.MAVLink_statustext_message) -> str | None:
-        """The whole text ``msg`` completes, or None while more chunks are due."""
-        raw = getattr(msg, "_text_raw", None)
-        if not isinstance(raw, bytes | bytearray):
-            raw = str(msg.text).encode("utf-8")
-        piece = bytes(raw).split(b"\x00", 1)[0]
-        chunk_id = int(getattr(msg, "id", 0) or 0)
-        if chunk_id == 0:
-            return piece.decode("utf-8", errors="replace")
-        key = (msg.get_srcSystem(), msg.get_srcComponent(), chunk_id)
-        parts = self._parts.pop(key, {})
-        parts[int(getattr(msg, "chunk_seq", 0) or 0)] = piece
-        if len(piece) >= STATUSTEXT_LEN:  # more to come
-            self._parts[key] = parts
-            while len(self._parts) > self.keep:
-                del self._parts[next(iter(self._parts))]
-            return None
-        return b"".join(parts[k] for k in sorted(parts)).decode("utf-8", errors="replace")
-
-
-def command_ack(command: int, result: int, *, target_system: int, target_component: int,
-                progress: int = 0, result_param2: int = 0) -> mav2.MAVLink_command_ack_message:
-    """COMMAND_ACK: ``result`` is a MAV_RESULT; ``progress`` a percentage when IN_PROGRESS,
-    else a QDD_CMD_REASON; ``result_param2`` echoes the command's request id."""
-    _require(result in _MAV_RESULTS, f"result {result!r} is not a MAV_RESULT")
-    _require(isinstance(result_param2, int) and -(1 << 31) <= result_param2 < 1 << 31,
-             f"result_param2 {result_param2!r} is not an int32")
-    return mav2.MAVLink_command_ack_message(
-        _uint(command, 16, "command"), result, _uint(progress, 8, "progress"), result_param2,
-        _uint(target_system, 8, "target_system"), _uint(target_component, 8, "target_component"))
-
-
-def encode_expiry(unix_s: float) -> tuple[float, float]:
-    """(param6, param7) carrying the expiry ``unix_s``, rounded down to 1/256 s.
-
-    param6 = floor(E / 65536) and param7 = E - 65536 * param6: both exact in float32.
-    """
-    _require(isinstance(unix_s, int | float) and math.isfinite(unix_s) and unix_s >= 0,
-             f"expiry {unix_s!r} is not a finite, non-negative Unix time")
-    steps = math.floor(unix_s / EXPIRY_STEP_S)
-    per_high = int(EXPIRY_SPLIT_S / EXPIRY_STEP_S)
-    high, low_steps = divmod(steps, per_high)
-    _require(high < _FLOAT32_INT_LIMIT, f"expiry {unix_s!r} is too far in the future")
-    return float(high), low_steps * EXPIRY_STEP_S
-
-
-def decode_expiry(param6: float, param7: float) -> float | None:
-    """The expiry (Unix time, s) in a command's params 6 and 7; None if absent or malformed.
-
-    Absent: both 0, or either NaN. Malformed: param6 not a whole number in
-    [0, 2^24), or param7 outside [0, 65536). Either way the command must be refused
-    (except an emergency stop).
-    """
-    if math.isnan(param6) or math.isnan(param7) or (param6 == 0 and param7 == 0):
-        return None
-    if not (math.isfinite(param6) and param6 == math.floor(param6)
-            and 0 <= param6 < _FLOAT32_INT_LIMIT):
-        return None
-    if not (math.isfinite(param7) and 0 <= param7 < EXPIRY_SPLIT_S):
-        return None
-    return param6 * EXPIRY_SPLIT_S + param7
-
-
-def decode_request_id(param5: float) -> int:
-    """A command's request id (param5): an integer 1..2^24-1, else 0 (none)."""
-    if math.isfinite(param5) and param5 == math.floor(param5) and 1 <= param5 < _FLOAT32_INT_LIMIT:
-        return int(param5)
-    return 0
-
-
-def command_long(command: int, *, target_system: int, target_component: int,
-                 expires_at: float | None, request_id: int = 0,
-                 params: Sequence[float] = (), confirmation: int = 0,
-                 ) -> mav2.MAVLink_command_long_message:
-    """COMMAND_LONG for one of our commands: ``params`` are param1..4, then the request id
-    (param5) and the expiry (params 6, 7; ``None`` sends none, which only ESTOP accepts)."""
-    _require(len(params) <= 4, f"{len(params)} params: our commands take at most 4")
-    _require(0 <= request_id < _FLOAT32_INT_LIMIT, f"request_id {request_id!r} is not in "
-             "0..16777215")
-    p = [float(v) for v in params] + [0.0] * (4 - len(params))
-    p6, p7 = (0.0, 0.0) if expires_at is None else encode_expiry(expires_at)
-    return mav2.MAVLink_command_long_message(
-        _uint(target_system, 8, "target_system"), _uint(target_component, 8, "target_component"),
-        _uint(command, 16, "command"), _uint(confirmation, 8, "confirmation"),
-        p[0], p[1], p[2], p[3], float(request_id), p6, p7)
-
-
-def event(t_s: float, seq: int, *, from_state: int, to_state: int, fault_flags: int,
-          cause: int, text: str, value: float = math.nan, force: float = math.nan,
-          position: float = math.nan) -> mav2.MAVLink_qdd_event_message:
-    """QDD_EVENT at ``t_s`` seconds since start; ``text`` cut to 50 bytes of UTF-8."""
-    _require(from_state in _QDD_STATES and to_state in _QDD_STATES,
-             f"states {from_state!r} -> {to_state!r} are not QDD_STATEs")
-    _require(cause in mav2.enums["QDD_EVENT_CAUSE"] and cause != mav2.QDD_EVENT_CAUSE_ENUM_END,
-             f"cause {cause!r} is not a QDD_EVENT_CAUSE")
-    return mav2.MAVLink_qdd_event_message(
-        boot_ms(t_s), _uint(seq, 32, "seq"), from_state, to_state,
-        _uint(fault_flags, 32, "fault_flags"), cause, value, force, position,
-        _utf8_prefix(text, EVENT_TEXT_LEN))
-
-
-def _sat(value: float, scale: float, lo: int, hi: int, invalid: int) -> int:
-    if math.isnan(value):
-        return invalid
-    scaled = value * scale
-    return lo if scaled <= lo else hi if scaled >= hi else round(scaled)
-
-
-def high_latency(t_s: float, *, state: int, fault_flags: int, force_setpoint: float,
-                 force_mean: float, force_max: float, position_mm: float,
-                 temperature_c: float, events: int, last_event_seq: int,
-                 last_command: int = 0, last_command_id: int = 0,
-                 last_command_result: int = mav2.MAV_RESULT_ACCEPTED,
-                 ) -> mav2.MAVLink_qdd_high_latency_message:
-    """QDD_HIGH_LATENCY from plain values (N, mm, C); every field saturates, NaN is 'unknown'."""
-    _require(state in _QDD_STATES, f"state {state!r} is not a QDD_STATE")
-    _require(last_command_result in _MAV_RESULTS,
-             f"last_command_result {last_command_result!r} is not a MAV_RESULT")
-    return mav2.MAVLink_qdd_high_latency_message(
-        time_boot_ms=boot_ms(t_s), state=state, fault_flags=_uint(fault_flags, 32, "fault_flags"),
-        force_setpoint=_sat(force_setpoint, 100.0, -32767, 32767, -32768),
-        force_mean=_sat(force_mean, 100.0, -32767, 32767, -32768),
-        force_max=_sat(force_max, 100.0, -32767, 32767, -32768),
-        position=_sat(position_mm, 1000.0, 0, 65534, 65535),
-        temperature=_sat(temperature_c, 1.0, -127, 127, -128),
-        events=min(max(events, 0), 0xFFFF),
-        last_event_seq=_uint(last_event_seq, 32, "last_event_seq"),
-        last_command=_uint(last_command, 16, "last_command"),
-        last_command_id=_uint(last_command_id, 32, "last_command_id"),
-        last_command_result=last_command_result)
-
-
 __all__ = [
-    "DEFAULT_MAX_AGE_S", "EXPIRY_SPLIT_S", "EXPIRY_STEP_S", "SIGNING_EPOCH_UNIX",
-    "LinkCounters", "MavCodec", "Message", "SigningConfig", "TextJoiner", "boot_ms",
-    "boot_us",
-    "command_ack", "command_long", "decode_expiry", "decode_request_id", "device_key",
-    "encode_expiry",
-    "event", "heartbeat", "high_latency", "signing_timestamp", "statustext",
-    "statustext_chunks", "text_of",
+    "DEFAULT_MAX_AGE_S", "SIGNING_EPOCH_UNIX", "LinkCounters", "MavCodec", "Message",
+    "SigningConfig", "boot_ms", "boot_us", "device_key", "signing_timestamp",
 ]

@@ -22,14 +22,20 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..config.atomicfile import temporaries, write_atomically
-from .commands import Ack, CommandKey
+from .acks import Ack, CommandKey
+from .commands import CommandGate
+from .frames import MavCodec
 
 VERSION = 1
+#: Signing timestamps alone (heartbeats) are saved at most this often; a change of the
+#: command memory is saved at once, and a new command before it is executed.
+REPLAY_SAVE_PERIOD_S = 1.0
 
 Streams = dict[tuple[int, int, int], int]
 Remembered = list[tuple[CommandKey, float, Ack | None]]
@@ -119,4 +125,55 @@ class ReplayStore:
                                    f"{exc}") from exc
 
 
-__all__ = ["Loaded", "ReplayStateError", "ReplayStore"]
+class ReplayKeeper:
+    """Restores the gate's memory and the codec's streams from ``store`` at start, and
+    saves them when they change (:meth:`keep`); ``store`` None keeps nothing."""
+
+    def __init__(self, store: ReplayStore | None, gate: CommandGate, codec: MavCodec, *,
+                 wall: Callable[[], float], say: Callable[[str], None]) -> None:
+        self.store, self.gate, self.codec = store, gate, codec
+        self._wall, self._say = wall, say
+        self._marks = (0, 0)  # (gate.changes, codec.stream_changes) last saved
+        self._saved = -math.inf
+        self.saves = self.save_errors = 0
+
+    def restore(self, signed: bool) -> None:
+        if self.store is None:
+            if signed:
+                self._say("link: the replay state is not kept (no link.replay_state_path "
+                          "or link.params_path): a restart forgets signing timestamps and "
+                          "answered commands")
+            return
+        loaded = self.store.load()
+        for problem in self.store.problems:
+            self._say(f"link: replay state: {problem}")
+        if self.store.lost:  # nothing signed before now can be told from a replay
+            self.codec.refuse_signed_before(self._wall())
+        self.codec.restore_streams(loaded.streams)
+        self.gate.restore(loaded.remembered, self._wall())
+        self._marks = (self.gate.changes, self.codec.stream_changes)
+
+    def keep(self, now: float, *, urgent: bool = False) -> None:
+        """Save the replay state if it changed: at once for the command memory (or
+        ``urgent``), at most every REPLAY_SAVE_PERIOD_S for signing timestamps alone."""
+        if self.store is None:
+            return
+        marks = (self.gate.changes, self.codec.stream_changes)
+        if marks == self._marks:
+            return
+        if (not urgent and marks[0] == self._marks[0]
+                and now - self._saved < REPLAY_SAVE_PERIOD_S):
+            return
+        self._saved = now
+        wall = self._wall()
+        try:
+            self.store.save(self.codec.streams(), self.gate.remembered(wall), saved_at=wall)
+        except ReplayStateError as exc:
+            self.save_errors += 1
+            self._say(f"link: {exc}")
+            return
+        self.saves += 1
+        self._marks = marks
+
+
+__all__ = ["REPLAY_SAVE_PERIOD_S", "Loaded", "ReplayKeeper", "ReplayStateError", "ReplayStore"]

@@ -21,8 +21,9 @@ from ..estimation.kalman import Estimate
 from ..protocol.status import MotorStatus
 from ..safety.states import Event, State
 from .attached import LoopStatsView, SnapshotView
+from .builders import event, high_latency
 from .dialect import qdd as mav2
-from .frames import boot_ms, boot_us, event, high_latency
+from .frames import boot_ms, boot_us
 
 _SENSORS = mav2.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
 

@@ -37,114 +37,33 @@ from __future__ import annotations
 
 import contextlib
 import math
-import queue
 import random
 import re
 import threading
 import time
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from types import TracebackType
 
 import zenoh
 
-from ...errors import LinkError, SignatureError
-from .. import frames, keys
+from ...errors import LinkError
+from .. import builders, keys
 from ..dialect import qdd as mav2
 from ..frames import MavCodec, Message, SigningConfig
-from ..outbox import qos_for_key
 from ..session import LinkConfig, close_session, matching, open_session, undeclare
+from .devicelink import OPERATOR_COMPONENT_ID, OPERATOR_SYSTEM_ID, DeviceLink
 from .monitor import Monitor
+from .paramclient import REASON_GRACE_S, ParamClient
 from .requests import (
     FINAL_RESULTS,
     CommandResult,
-    NoReply,
     ParamSetResult,
     ParamValue,
-    UnknownParam,
     command_params,
-    float32,
-    param_id,
     pick_texts,
-    unknown_param_text,
 )
 
-#: An operator's MAVLink ids: GCS system 255, MAV_COMP_ID_MISSIONPLANNER.
-OPERATOR_SYSTEM_ID = 255
-OPERATOR_COMPONENT_ID = mav2.MAV_COMP_ID_MISSIONPLANNER
 HEARTBEAT_PERIOD_S = 1.0
-#: After a refusal, wait this long for the STATUSTEXT that says why.
-REASON_GRACE_S = 0.3
-
-def load_signing_key(path: str | Path, *, link_id: int = 0) -> SigningConfig:
-    """A signing key from a file: 32 raw bytes, or 64 hex digits (whitespace ignored)."""
-    try:
-        raw = Path(path).read_bytes()
-    except OSError as exc:
-        raise SignatureError(f"cannot read the signing key {path}: {exc}") from exc
-    text = b"".join(raw.split())
-    if len(text) == 64:
-        with contextlib.suppress(UnicodeDecodeError, ValueError):
-            raw = bytes.fromhex(text.decode("ascii"))
-    if len(raw) != 32:
-        raise SignatureError(f"{path}: a signing key is 32 bytes or 64 hex digits, "
-                             f"not {len(raw)} bytes")
-    return SigningConfig(raw, link_id=link_id)
-
-
-class _DeviceLink:
-    """The operator's side of one device: the cmd publisher and the ack inbox."""
-
-    def __init__(self, session: zenoh.Session, device: str, tx: MavCodec) -> None:
-        k = keys.device_keys(device)
-        q = qos_for_key(k.cmd)
-        self.device = device
-        self.tx = tx  # this device's outgoing stream: its own seq
-        self.tx_lock = threading.Lock()
-        self.inbox: queue.Queue[bytes] = queue.Queue(4096)
-        self.codec = MavCodec(OPERATOR_SYSTEM_ID, OPERATOR_COMPONENT_ID)  # parse only
-        self.joiner = frames.TextJoiner()  # long STATUSTEXTs come in chunks
-        self.request_lock = threading.Lock()
-        self.target = (0, 0)  # broadcast until the appliance's ids are seen
-        self.publisher = session.declare_publisher(
-            k.cmd, encoding=zenoh.Encoding(keys.MAVLINK_ENCODING),
-            congestion_control=q.congestion_control, priority=q.priority, express=q.express)
-        self.subscriber = session.declare_subscriber(k.ack, self._on_ack)
-
-    def _on_ack(self, sample: zenoh.Sample) -> None:  # a zenoh thread: queue only
-        with contextlib.suppress(queue.Full):
-            self.inbox.put_nowait(sample.payload.to_bytes())
-
-    def drain(self) -> None:
-        """Forget replies left over from earlier requests."""
-        with contextlib.suppress(queue.Empty):
-            while True:
-                self.inbox.get_nowait()
-
-    def next(self, timeout: float) -> list[Message]:
-        """The messages of the next reply frame, or [] after ``timeout``."""
-        try:
-            payload = self.inbox.get(timeout=max(0.0, timeout))
-        except queue.Empty:
-            return []
-        msgs = self.codec.parse(payload)
-        for m in msgs:
-            self.target = (m.get_srcSystem(), m.get_srcComponent())
-        return msgs
-
-    def text(self, m: Message, texts: list[str]) -> bool:
-        """Collect ``m`` into ``texts`` if it is (the last chunk of) a STATUSTEXT; True
-        when a whole text was added."""
-        if not isinstance(m, mav2.MAVLink_statustext_message):
-            return False
-        whole = self.joiner.add(m)
-        if whole is not None:
-            texts.append(whole)
-        return whole is not None
-
-    def close(self) -> None:
-        undeclare(self.subscriber)
-        undeclare(self.publisher)
 
 
 class Operator:
@@ -172,11 +91,11 @@ class Operator:
         self._attachment = name.encode()
         self._signing = signing
         self._device_system_id = device_system_id
-        self._links: dict[str, _DeviceLink] = {}
+        self._links: dict[str, DeviceLink] = {}
         self._links_lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._param_types: dict[tuple[str, str], int] = {}
+        self._params = ParamClient(self._link, self._send, self.wait_for, monotonic)
         self.session = open_session(link)
         self._token: zenoh.LivelinessToken | None = None
         if not passive:
@@ -215,7 +134,7 @@ class Operator:
         """Start sending this device heartbeats (unless passive) and take its replies."""
         self._link(device)
 
-    def _link(self, device: str) -> _DeviceLink:
+    def _link(self, device: str) -> DeviceLink:
         with self._links_lock:
             dl = self._links.get(device)
             if dl is None:
@@ -224,7 +143,7 @@ class Operator:
                         self._signing.for_device(device, self._device_system_id)
                     tx = MavCodec(*self._ids, signing=signing,
                                   clock=self._clock if signing is not None else None)
-                    dl = self._links[device] = _DeviceLink(self.session, device, tx)
+                    dl = self._links[device] = DeviceLink(self.session, device, tx)
                 except zenoh.ZError as exc:
                     raise LinkError(f"cannot declare the keys of {device!r}: {exc}") from exc
                 if not self.passive and self._thread is None:
@@ -262,7 +181,7 @@ class Operator:
             next_t += self._period
             self._stop.wait(max(0.0, next_t - self._monotonic()))
 
-    def _send(self, dl: _DeviceLink, msg: Message) -> None:
+    def _send(self, dl: DeviceLink, msg: Message) -> None:
         with dl.tx_lock:
             frame = dl.tx.pack(msg)
             try:
@@ -297,7 +216,7 @@ class Operator:
             return self._exchange(dl, name, command, params, rid, expires_at,
                                   retries=retries, timeout=timeout)
 
-    def _exchange(self, dl: _DeviceLink, name: str, command: int, params: list[float],
+    def _exchange(self, dl: DeviceLink, name: str, command: int, params: list[float],
                   rid: int, expires_at: float, *, retries: int,
                   timeout: float) -> CommandResult:
         texts: list[str] = []
@@ -305,7 +224,7 @@ class Operator:
         in_progress = False
         attempts = 0
         for attempt in range(max(0, retries) + 1):
-            msg = frames.command_long(command, target_system=dl.target[0],
+            msg = builders.command_long(command, target_system=dl.target[0],
                                       target_component=dl.target[1], expires_at=expires_at,
                                       request_id=rid, params=params,
                                       confirmation=min(attempt, 255))
@@ -330,13 +249,13 @@ class Operator:
                              attempts, math.nan, in_progress)
 
     @staticmethod
-    def _ack_of(dl: _DeviceLink, m: Message, command: int, rid: int,
+    def _ack_of(dl: DeviceLink, m: Message, command: int, rid: int,
                 texts: list[str]) -> mav2.MAVLink_command_ack_message | None:
         if dl.text(m, texts) or not isinstance(m, mav2.MAVLink_command_ack_message):
             return None
         return m if m.command == command and m.result_param2 == rid else None
 
-    def _await_text(self, dl: _DeviceLink, rid: int, texts: list[str]) -> None:
+    def _await_text(self, dl: DeviceLink, rid: int, texts: list[str]) -> None:
         deadline = self._monotonic() + REASON_GRACE_S
         while not any(re.search(rf"#{rid}\b", t) for t in texts):
             rest = deadline - self._monotonic()
@@ -354,70 +273,13 @@ class Operator:
         ``timeout`` is the quiet time that ends a round. NoReply if none came or some
         are still missing after ``retries`` rounds.
         """
-        dl = self._link(device)
-        got: dict[int, ParamValue] = {}
-        count: int | None = None
-        with dl.request_lock:
-            self.wait_for(device, timeout)
-            dl.drain()
-            for round_no in range(max(0, retries) + 1):
-                if count is None:
-                    self._send(dl, mav2.MAVLink_param_request_list_message(*dl.target))
-                else:
-                    for i in sorted(set(range(count)) - set(got)):
-                        self._send(dl, mav2.MAVLink_param_request_read_message(
-                            *dl.target, b"", i))
-                count = self._collect(dl, got, count, timeout)
-                if count is not None and len(got) >= count:
-                    return [got[i] for i in sorted(got)]
-                if round_no == retries:
-                    break
-        if count is None:
-            raise NoReply(f"{device}: no PARAM_VALUE after {retries + 1} requests")
-        missing = sorted(set(range(count)) - set(got))
-        raise NoReply(f"{device}: parameters {missing} of {count} never arrived")
-
-    def _collect(self, dl: _DeviceLink, got: dict[int, ParamValue], count: int | None,
-                 quiet_s: float) -> int | None:
-        """Gather PARAM_VALUEs until all are in or none came for ``quiet_s``."""
-        deadline = self._monotonic() + quiet_s
-        while (rest := deadline - self._monotonic()) > 0:
-            for m in dl.next(rest):
-                if not isinstance(m, mav2.MAVLink_param_value_message):
-                    continue
-                p = self._param_of(dl.device, m)
-                count = p.count
-                if 0 <= p.index < p.count:
-                    got[p.index] = p
-                deadline = self._monotonic() + quiet_s
-            if count is not None and len(got) >= count:
-                break
-        return count
-
-    def _param_of(self, device: str, m: mav2.MAVLink_param_value_message) -> ParamValue:
-        p = ParamValue(str(m.param_id), float(m.param_value), int(m.param_type),
-                       int(m.param_index), int(m.param_count))
-        self._param_types[(device, p.name)] = p.type
-        return p
+        return self._params.list_params(device, timeout=timeout, retries=retries)
 
     def param_get(self, device: str, name: str, *, timeout: float = 1.0,
                   retries: int = 3) -> ParamValue:
         """One parameter by name; UnknownParam if the appliance says it has none by that
         name, NoReply if it does not answer."""
-        pid = param_id(name)
-        dl = self._link(device)
-        texts: list[str] = []
-        with dl.request_lock:
-            self.wait_for(device, timeout)
-            dl.drain()
-            for _ in range(max(0, retries) + 1):
-                self._send(dl, mav2.MAVLink_param_request_read_message(*dl.target, pid, -1))
-                got = self._await_value(dl, name, timeout, texts)
-                if got is not None:
-                    return got
-                self._raise_unknown(device, name, texts)
-        why = f": {texts[-1]}" if texts else ""
-        raise NoReply(f"{device}: no PARAM_VALUE for {name}{why}")
+        return self._params.get_param(device, name, timeout=timeout, retries=retries)
 
     def param_set(self, device: str, name: str, value: float, *,
                   param_type: int | None = None, timeout: float = 1.0,
@@ -427,58 +289,8 @@ class Operator:
         The type is the one the appliance reported (a get is made first if it is not
         known yet). A refusal echoes the old value; its STATUSTEXT is in ``text``.
         """
-        if not math.isfinite(value):
-            raise LinkError(f"{name}: {value!r} is not a finite number")
-        ptype = param_type if param_type is not None else \
-            self._param_types.get((device, name))
-        if ptype is None:
-            ptype = self.param_get(device, name, timeout=timeout, retries=retries).type
-        pid = param_id(name)
-        dl = self._link(device)
-        texts: list[str] = []
-        with dl.request_lock:
-            dl.drain()
-            for attempt in range(max(0, retries) + 1):
-                self._send(dl, mav2.MAVLink_param_set_message(*dl.target, pid, float(value),
-                                                              ptype))
-                got = self._await_value(dl, name, timeout, texts)
-                if got is None:
-                    self._raise_unknown(device, name, texts)
-                    continue
-                accepted = got.value == float32(value)
-                if not accepted:
-                    self._await_any_text(dl, texts)
-                return ParamSetResult(name, value, got.value, accepted,
-                                      "; ".join(texts), attempt + 1)
-        raise NoReply(f"{device}: no PARAM_VALUE echo for {name} after {retries + 1} sets")
-
-    @staticmethod
-    def _raise_unknown(device: str, name: str, texts: list[str]) -> None:
-        why = unknown_param_text(texts, name)
-        if why is not None:
-            raise UnknownParam(f"{device}: {why}")
-
-    def _await_value(self, dl: _DeviceLink, name: str, timeout: float,
-                     texts: list[str]) -> ParamValue | None:
-        """The PARAM_VALUE for ``name``; None after ``timeout``, or as soon as the
-        appliance says it has no such parameter."""
-        deadline = self._monotonic() + timeout
-        while (rest := deadline - self._monotonic()) > 0:
-            for m in dl.next(rest):
-                if dl.text(m, texts):
-                    if unknown_param_text(texts, name) is not None:
-                        return None
-                    continue
-                if isinstance(m, mav2.MAVLink_param_value_message) and \
-                        str(m.param_id) == name:
-                    return self._param_of(dl.device, m)
-        return None
-
-    def _await_any_text(self, dl: _DeviceLink, texts: list[str]) -> None:
-        deadline = self._monotonic() + REASON_GRACE_S
-        while not texts and (rest := deadline - self._monotonic()) > 0:
-            for m in dl.next(rest):
-                dl.text(m, texts)
+        return self._params.set_param(device, name, value, param_type=param_type,
+                                timeout=timeout, retries=retries)
 
 
-__all__ = ["OPERATOR_COMPONENT_ID", "OPERATOR_SYSTEM_ID", "Operator", "load_signing_key"]
+__all__ = ["HEARTBEAT_PERIOD_S", "Operator"]

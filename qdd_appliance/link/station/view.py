@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass, field
 
 from ..dialect import qdd as mav2
-from ..frames import TextJoiner, text_of
+from ..texts import TextJoiner, text_of
 from .monitor import Received
 
 _CN_INVALID = -32768

@@ -1,0 +1,124 @@
+"""The appliance's telemetry and events on their way out: :class:`TelemetryFeed`.
+
+The control loop's thread hands over (one probe-state :class:`~.telemetry.Sample`
+per period into a bounded ring, each state machine event into a bounded queue: full
+drops and counts, never waits); the service thread publishes them through a
+:class:`~.publisher.Publisher`: QDD_EVENT + STATUSTEXT on ``events``, QDD_PROBE_STATE,
+and when asked HEARTBEAT, SYS_STATUS, QDD_LOOP_STATS and the high-latency summary,
+each on ``telemetry/<MSG>``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+from ..safety.states import Event, State
+from . import telemetry
+from .acks import GateCounters
+from .attached import AttachedAppliance
+from .builders import heartbeat
+from .frames import LinkCounters
+from .keys import DeviceKeys
+from .outbox import OutboxStats
+from .publisher import Publisher
+
+
+@dataclass(frozen=True, slots=True)
+class LinkHealth:
+    """What SYS_STATUS reports besides the state: the link's own counters."""
+
+    outbox: OutboxStats
+    codec: LinkCounters
+    gate: GateCounters
+    inbox_dropped: int
+
+
+class TelemetryFeed:
+    """Hand-over from the loop (:meth:`take_sample`, :meth:`take_event`) and
+    publishing on the service thread (the ``publish_*`` methods)."""
+
+    def __init__(self, keys: DeviceKeys, *, probe_rate_hz: float, ring_capacity: int,
+                 event_capacity: int) -> None:
+        self.keys = keys
+        self.ring: deque[telemetry.Sample] = deque()
+        self.events: deque[Event] = deque()
+        self.ring_capacity, self.event_capacity = ring_capacity, event_capacity
+        self.samples_dropped = self.events_dropped = 0
+        self.t0 = 0.0
+        self.last_sample: telemetry.Sample | None = None
+        self.interval = telemetry.Interval()
+        self._period = 1.0 / probe_rate_hz
+        self._next_sample = -math.inf
+
+    # -- the control loop's thread
+
+    def take_sample(self, now: float, app: AttachedAppliance | None) -> None:
+        """At the probe-state rate (by loop time): one sample into the ring."""
+        if now < self._next_sample:
+            return
+        late = now - self._next_sample
+        self._next_sample = now + self._period if late > self._period else \
+            self._next_sample + self._period
+        snap = app.snapshot if app is not None else None
+        if app is None or snap is None:
+            return
+        if len(self.ring) >= self.ring_capacity:
+            self.samples_dropped += 1
+            return
+        self.ring.append(telemetry.Sample(snap, app.estimate, app.motor.last_status))
+
+    def take_event(self, ev: Event) -> None:
+        if len(self.events) >= self.event_capacity:
+            self.events_dropped += 1
+            return
+        self.events.append(ev)
+
+    # -- the service thread
+
+    def publish_events(self, pub: Publisher) -> None:
+        while self.events:
+            ev = self.events.popleft()
+            t = ev.t - self.t0
+            pub.offer(self.keys.events, telemetry.event_message(t, ev), "events")
+            pub.statustext(self.keys.events, telemetry.event_severity(ev),
+                           telemetry.event_text(ev), "events")
+            self.interval.add_event(ev)
+
+    def publish_samples(self, pub: Publisher) -> None:
+        key = self.keys.telemetry("QDD_PROBE_STATE")
+        while self.ring:
+            s = self.ring.popleft()
+            pub.offer(key, telemetry.probe_state(s.snapshot.t - self.t0, s), "telemetry")
+            self.interval.add_sample(s.snapshot.force_n)
+            self.last_sample = s
+
+    def publish_status(self, pub: Publisher, app: AttachedAppliance, health: LinkHealth) -> None:
+        """HEARTBEAT, SYS_STATUS and QDD_LOOP_STATS."""
+        m = app.machine
+        pub.offer(self.keys.telemetry("HEARTBEAT"),
+                  heartbeat(int(m.state), armed=m.energised, system_status=m.mav_state),
+                  "telemetry")
+        ob = health.outbox
+        drops = ob.dropped + pub.telemetry_skipped + self.samples_dropped
+        pub.offer(self.keys.telemetry("SYS_STATUS"), telemetry.sys_status(
+            healthy=m.state is not State.FAULT, drop_rate=drops / max(ob.offered + drops, 1),
+            errors_comm=health.codec.rejected() + health.inbox_dropped,
+            refused=sum(health.gate.refused.values()), telemetry_drops=drops), "telemetry")
+        pub.offer(self.keys.telemetry("QDD_LOOP_STATS"),
+                  telemetry.loop_stats(self._since_start(), app.last_loop_stats,
+                                       telemetry_drops=drops, compute_s=app.compute_ring),
+                  "telemetry")
+
+    def publish_high_latency(self, pub: Publisher, last_command: tuple[int, int, int]) -> None:
+        msg = self.interval.message(self._since_start(), self.last_sample,
+                                    last_command=last_command)
+        pub.offer(self.keys.telemetry("QDD_HIGH_LATENCY"), msg, "telemetry")
+
+    def _since_start(self) -> float:
+        s = self.last_sample
+        return (s.snapshot.t if s else self.t0) - self.t0
+
+
+__all__ = ["LinkHealth", "TelemetryFeed"]
