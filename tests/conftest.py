@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import socket
 from collections.abc import Iterator
 
 import pytest
@@ -11,6 +13,21 @@ from qdd_appliance.plant.params import PlantParams
 from .plantbench import Bench, open_bench
 
 __all__ = ["Bench", "make_bench"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+# configs/sim.toml has the link on, listening on tcp/127.0.0.1:7447: every test process
+# (each xdist worker: each imports this file; and the subprocesses it starts, which
+# inherit it) listens on a free port of its own instead (a layered override), so
+# parallel runs never contend for 7447. Set here in every process, not inherited from
+# the xdist controller. The one test of the default port (tests/test_link_default.py)
+# takes 7447 under a machine-wide lock.
+os.environ["QDD_LINK_LISTEN"] = f"tcp/127.0.0.1:{_free_port()}"
 
 
 def make_bench(profile: str = "ak60-6-servo", params: PlantParams | None = None,

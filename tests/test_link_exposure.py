@@ -23,7 +23,9 @@ def _cfg(*sets: str) -> AppConfig:
 
 def test_no_endpoint_listens_on_loopback_where_the_tools_dial() -> None:
     assert _cfg().link.session.listen == DEFAULT_LISTEN == ("tcp/127.0.0.1:7447",)
-    assert load_config(SIM, env={}).link.session.listen == ()  # off: nothing listens
+    assert load_config(SIM, env={}).link.session.listen == DEFAULT_LISTEN  # sim.toml: on
+    off = load_config(SIM, env={}, overrides=["link.enabled=false"])
+    assert off.link.session.listen == ()  # off: nothing listens
 
 
 @pytest.mark.parametrize("endpoint, local", [

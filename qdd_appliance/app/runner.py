@@ -128,8 +128,8 @@ def run_session(cfg: AppConfig, profile: FirmwareProfile, opts: RunOptions,
             motor = AkMotor(host_bus, profile, cfg.motor.motor_id, clock=clock.now)
             app = Appliance(cfg, motor, force, clock, estop=_estop(stack, cfg, say))
             result.app = app
-            if cfg.link.enabled:  # an operator can reset a FAULT: the run stays up for it
-                app.exit_on_fault = False
+            if cfg.link.enabled:  # an operator can reset a FAULT: the run may stay up for it
+                app.exit_on_fault = not cfg.link.service.hold_fault
                 observers = [*observers, _open_link(stack, cfg, say)]
             for obs in observers:
                 obs.attach(app)

@@ -218,6 +218,9 @@ class LinkServiceConfig:
     operator_timeout_s: float = 5.0  # no operator heartbeat this long: link lost (normal)
     operator_timeout_high_latency_s: float = 120.0  # the same, profile high-latency
     require_operator: bool = False  # link not ok until an operator has appeared
+    #: a FAULT holds the run at zero current for an operator's reset (true), or ends it
+    #: with exit 1 as without the link (false: the sim demo and its tests)
+    hold_fault: bool = True
     ring_capacity: int = 256  # probe-state samples between the loop and the publisher
     event_capacity: int = 1024  # state machine events waiting to be published
     outbox_capacity: int = 512  # frames waiting for zenoh
@@ -249,9 +252,10 @@ class LinkServiceConfig:
         _number_in(self, "command_timeout_s", 0.0, 600.0, low_open=True)
         _number_in(self, "max_command_ahead_s", 0.0, 86400.0, low_open=True)
         _number_in(self, "signing_max_age_s", 0.0, DEFAULT_MAX_AGE_S, low_open=True)
-        if not isinstance(self.require_operator, bool):
-            raise ConfigError(f"must be true or false, got {self.require_operator!r}",
-                              key="link.require_operator")
+        for flag in ("require_operator", "hold_fault"):
+            if not isinstance(getattr(self, flag), bool):
+                raise ConfigError(f"must be true or false, got {getattr(self, flag)!r}",
+                                  key=f"link.{flag}")
         if self.signing_key is not None and self.signing_key_file is not None:
             raise ConfigError("give signing_key or signing_key_file, not both",
                               key="link.signing_key_file")
