@@ -477,7 +477,7 @@ def _without_link_tables(toml_text: str) -> str:
     out: list[str] = []
     skipping = False
     for line in toml_text.splitlines():
-        header = line.strip()
+        header = line.split("#", 1)[0].strip()
         if header.startswith("["):
             skipping = header == "[link]" or header.startswith("[link.")
         if not skipping:

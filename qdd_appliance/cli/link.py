@@ -65,21 +65,27 @@ from .linkopts import (
               help="Watch only: no presence token, no heartbeats (always so with --once).")
 @click.option("--duration", type=click.FloatRange(0.0, None),
               help="Live: stop after this many seconds (default: until Ctrl-C).")
+@click.option("--since", "since_seq", type=click.IntRange(0, None), default=0,
+              help="The last event seq you have (a returning operator): only the events "
+                   "after it are recovered from the appliance's event log.")
 @link_options
 def monitor(devices: tuple[str, ...], once: bool, as_json: bool, wait: float, passive: bool,
-            duration: float | None, **kw: Any) -> None:
+            duration: float | None, since_seq: int, **kw: Any) -> None:
     """A live view of one or many appliances: state, force, position, faults, last event.
 
     Live, the monitor is an operator station: it declares its presence and sends
     each device it sees a 1 Hz heartbeat, which the appliance's link-loss policy
     watches (so closing the last monitor is losing the link). --once and
-    --passive only watch.
+    --passive only watch. Events missed while away (before this monitor started, or in
+    a gap on reconnect) are recovered from the appliance's event log and counted on
+    stderr.
     """
     opts = options(kw)
     passive = passive or once
     op = open_operator(opts, passive=passive, name=f"monitor-{os.getpid()}")
     try:
-        with op.monitor(list(devices)) as mon:
+        with op.monitor(list(devices), since=since_seq,
+                        say=lambda text: click.echo(text, err=True)) as mon:
             views = Views()
             if once:
                 code = _snapshot(mon.get, views, devices, wait)

@@ -225,6 +225,7 @@ class LinkServiceConfig:
     event_capacity: int = 1024  # state machine events waiting to be published
     outbox_capacity: int = 512  # frames waiting for zenoh
     events_history: int = 64  # events kept for late joiners (zenoh publisher cache)
+    event_log: int = 1024  # events the eventlog queryable answers from (the latest)
     command_memory: int = 256  # answered commands remembered (exactly-once)
     command_timeout_s: float = 2.0  # a command the loop has not answered: FAILED
     max_command_ahead_s: float = 3600.0  # expiries further ahead are refused
@@ -244,6 +245,7 @@ class LinkServiceConfig:
         for name in ("ring_capacity", "event_capacity", "outbox_capacity", "command_memory"):
             _int_in(self, name, 1, 1_000_000)
         _int_in(self, "events_history", 0, 100_000)
+        _int_in(self, "event_log", 1, 100_000)
         _number_in(self, "probe_rate_hz", 0.0, 1000.0, low_open=True)
         _number_in(self, "status_rate_hz", 0.0, 50.0, low_open=True)
         _number_in(self, "high_latency_period_s", 0.0, 3600.0)

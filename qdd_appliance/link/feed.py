@@ -19,6 +19,7 @@ from . import telemetry
 from .acks import GateCounters
 from .attached import AttachedAppliance
 from .builders import heartbeat
+from .dialect import qdd as mav2
 from .frames import LinkCounters
 from .keys import DeviceKeys
 from .outbox import OutboxStats
@@ -40,7 +41,7 @@ class TelemetryFeed:
     publishing on the service thread (the ``publish_*`` methods)."""
 
     def __init__(self, keys: DeviceKeys, *, probe_rate_hz: float, ring_capacity: int,
-                 event_capacity: int) -> None:
+                 event_capacity: int, log_capacity: int = 1024) -> None:
         self.keys = keys
         self.ring: deque[telemetry.Sample] = deque()
         self.events: deque[Event] = deque()
@@ -49,6 +50,9 @@ class TelemetryFeed:
         self.t0 = 0.0
         self.last_sample: telemetry.Sample | None = None
         self.interval = telemetry.Interval()
+        #: the latest published QDD_EVENTs (the eventlog queryable answers from them)
+        self.log: deque[mav2.MAVLink_qdd_event_message] = deque(maxlen=log_capacity)
+        self.last_fault: Event | None = None  # the last event into FAULT
         self._period = 1.0 / probe_rate_hz
         self._next_sample = -math.inf
 
@@ -80,8 +84,11 @@ class TelemetryFeed:
     def publish_events(self, pub: Publisher) -> None:
         while self.events:
             ev = self.events.popleft()
-            t = ev.t - self.t0
-            pub.offer(self.keys.events, telemetry.event_message(t, ev), "events")
+            msg = telemetry.event_message(ev.t - self.t0, ev)
+            self.log.append(msg)
+            if ev.to_state is State.FAULT and ev.from_state is not State.FAULT:
+                self.last_fault = ev
+            pub.offer(self.keys.events, msg, "events")
             pub.statustext(self.keys.events, telemetry.event_severity(ev),
                            telemetry.event_text(ev), "events")
             self.interval.add_event(ev)

@@ -12,6 +12,10 @@ For a device named ``D`` (``link.device``):
 ``qdd/D/ack``                   appliance -> operator replies (COMMAND_ACK,
                                 PARAM_VALUE)
 ``qdd/D/presence``              the appliance's liveliness token
+``qdd/D/state``                 queryable: the current state, setpoint, limits, last
+                                fault and parameter table (JSON)
+``qdd/D/eventlog``              queryable: the logged QDD_EVENTs (``?since=N``: those
+                                after seq N), for a monitor that was away
 ``qdd/operator/<name>/presence``  an operator's liveliness token
 ==============================  ===============================================
 
@@ -32,9 +36,11 @@ from ..config.link import validate_device as validate_device
 ROOT = "qdd"
 MAVLINK_ENCODING = "application/x-mavlink2"
 
-KeyKind = Literal["telemetry", "events", "cmd", "ack", "presence"]
+KeyKind = Literal["telemetry", "events", "cmd", "ack", "presence", "state", "eventlog"]
 
-_SINGLE: tuple[KeyKind, ...] = ("events", "cmd", "ack", "presence")
+QueryName = Literal["state", "eventlog"]
+
+_SINGLE: tuple[KeyKind, ...] = ("events", "cmd", "ack", "presence", "state", "eventlog")
 
 
 @dataclass(frozen=True)
@@ -75,6 +81,10 @@ class DeviceKeys:
     @property
     def presence(self) -> str:
         return f"{self.prefix}/presence"
+
+    def query(self, name: QueryName) -> str:
+        """``qdd/D/state`` or ``qdd/D/eventlog``: the appliance's queryables."""
+        return f"{self.prefix}/{name}"
 
 
 def device_keys(device: str) -> DeviceKeys:

@@ -51,6 +51,15 @@ class Publisher:
                 self.unsent[kind] = self.unsent.get(kind, 0) + 1
             return False
 
+    def pack(self, msg: Message) -> bytes | None:
+        """``msg`` as a frame of our stream (for a query's reply); None if it cannot be."""
+        with self._lock:
+            try:
+                return self.codec.pack(msg)
+            except FrameError:
+                self.unsent["unpackable"] = self.unsent.get("unpackable", 0) + 1
+                return None
+
     def statustext(self, key: str, severity: int, text: str, kind: str) -> None:
         """``text`` whole, in as many STATUSTEXT chunks as it needs (one id for all)."""
         with self._lock:

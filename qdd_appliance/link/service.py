@@ -13,24 +13,16 @@ What runs where:
   machine listener appends each event to a bounded queue (full: dropped, counted);
   command and parameter replies (the loop's verdicts) are put on a queue. Nothing
   there packs, publishes or waits;
-- zenoh's threads: the ``cmd`` callback drops a payload longer than
-  ``MAX_CMD_PAYLOAD`` (2 KiB) before reading it (counted ``oversized``), and puts
-  the others, with the operator name in the sample's attachment and the arrival
-  time, on a bounded inbox (full: dropped, counted); the presence callback puts the
-  change on a bounded queue of its own; both return at once;
-- the service thread (``qdd-link-service``, woken by the inbox or every 10 ms):
-  parses at most ``SERVE_BATCH`` payloads per cycle (:class:`~.frames.MavCodec`: a
-  configured signing key is enforced, refusals are counted in
-  :attr:`MavCodec.counters`), runs commands through the
-  :class:`~.commands.CommandGate` and parameters through the
-  :class:`~.params.ParamTable`, submits them to the appliance, turns the verdicts into
-  COMMAND_ACK / PARAM_VALUE / STATUSTEXT on ``qdd/<device>/ack``, publishes events
-  (QDD_EVENT + STATUSTEXT on ``qdd/<device>/events``), QDD_PROBE_STATE, and at
-  ``status_rate_hz`` HEARTBEAT, SYS_STATUS and QDD_LOOP_STATS, and QDD_HIGH_LATENCY
-  every ``high_latency_period_s``, each on ``qdd/<device>/telemetry/<MSG>``, all
-  through the outbox, whose own thread calls zenoh. Telemetry is offered only while
-  the outbox is below three quarters full, so events and acks find room; what is
-  skipped or refused is counted (:meth:`LinkService.stats`);
+- zenoh's threads: the ``cmd`` callback (:mod:`.inbound`) and the presence callback
+  (:mod:`.operators`) queue what arrives, bounded, and return at once;
+- the service thread (``qdd-link-service``, woken by the inbox or every 10 ms): the
+  inbox and the loop's verdicts (:mod:`.inbound`: COMMAND_ACK / PARAM_VALUE /
+  STATUSTEXT on ``ack``), the events and telemetry (:mod:`.feed`: QDD_EVENT +
+  STATUSTEXT on ``events``; QDD_PROBE_STATE, and at ``status_rate_hz`` HEARTBEAT,
+  SYS_STATUS and QDD_LOOP_STATS, QDD_HIGH_LATENCY every ``high_latency_period_s``,
+  each on ``telemetry/<MSG>``), the state and event-log queries (:mod:`.statequery`),
+  all sent through the outbox (:mod:`.publisher`), whose own thread calls zenoh; what
+  is skipped or refused is counted (:meth:`LinkService.stats`);
 - the link watch thread (``qdd-link-watch``, every 10 ms): presence changes and the
   operators' heartbeat times, and nothing else, so no inbound traffic, however
   large or slow to parse, delays the link-loss decision;
@@ -44,9 +36,9 @@ present operator (its liveliness token and its own heartbeats) is heard within
 module's link-loss policy runs while energised) and a STATUSTEXT goes out on
 ``events``. Closing the service, or a failure of its threads, is losing the link.
 
-The parts: :mod:`.feed` (telemetry and events out), :mod:`.publisher` (packing and
-the outbox), :mod:`.paramserve` (parameters), :mod:`.replay` (the replay state),
-:mod:`.commands` (the command gate).
+A HEARTBEAT goes out at :meth:`LinkService.attach` (BOOT: before the self-test) and
+at close (the final STANDBY or FAULT). Parameters: :mod:`.paramserve`; the replay
+state: :mod:`.replay`; the command gate: :mod:`.commands`.
 """
 
 from __future__ import annotations
@@ -57,7 +49,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from types import TracebackType
-from typing import Protocol
+from typing import Any, Protocol
 
 import zenoh
 
@@ -79,6 +71,7 @@ from .paramserve import ParamServer
 from .publisher import Publisher
 from .replay import ReplayKeeper, ReplayStore
 from .session import LinkConfig, open_session
+from .statequery import StateQueries, state_document
 
 SERVICE_PERIOD_S = 0.01  # the service thread runs at least this often
 WATCH_PERIOD_S = 0.01  # the link watch looks at presence and heartbeats this often
@@ -144,11 +137,13 @@ class LinkService:
         self._session: zenoh.Session | None = None
         self._outbox: Outbox | None = None
         self._pub: Publisher | None = None
+        self._queries: StateQueries | None = None
         self._declared: list[_Declared] = []
         self._started = self._closed = False
         self.feed = TelemetryFeed(self.keys, probe_rate_hz=cfg.probe_rate_hz,
                                   ring_capacity=cfg.ring_capacity,
-                                  event_capacity=cfg.event_capacity)
+                                  event_capacity=cfg.event_capacity,
+                                  log_capacity=cfg.event_log)
         self.operators = OperatorWatch(cfg.operator_timeout(link.profile),
                                        require_operator=cfg.require_operator)
         self._thread: threading.Thread | None = None
@@ -202,6 +197,8 @@ class LinkService:
         self._outbox.start()
         self._pub = Publisher(self.codec, self._outbox)
         self._in.bind(self.codec, self._pub)
+        self._queries = StateQueries(s, self.keys.query("state"), self.keys.query("eventlog"))
+        self._declared.append(self._queries)
         self._declared.append(s.declare_subscriber(self.keys.cmd, self._in.on_cmd))
         self._declared.append(s.liveliness().declare_subscriber(
             operators_presence(), self._on_presence, history=True))
@@ -221,6 +218,7 @@ class LinkService:
         self._in.serve(app, self._params)
         app.link_ok = self.link_ok
         app.machine.listeners.append(self._on_event)
+        self._publish_status()  # BOOT (the self-test has not run yet), for whoever listens
         self._thread = threading.Thread(target=self._run, name="qdd-link-service",
                                         daemon=True)
         self._watch_thread = threading.Thread(target=self._watch, name="qdd-link-watch",
@@ -347,10 +345,17 @@ class LinkService:
             self._wake.set()  # more is waiting: come back after this cycle's output
         self._in.serve_replies()
         self.feed.publish_events(self._pub)
+        if self._queries is not None and self._app is not None:
+            self._queries.serve(self._pub, self.feed, self._state_document)
         self.feed.publish_samples(self._pub)
         for ack in self.gate.overdue(self._wall(), self.cfg.command_timeout_s):
             self._in.send_ack(ack)
         self._replay.keep(now)
+
+    def _state_document(self) -> dict[str, Any]:
+        assert self._app is not None
+        return state_document(self._app, self.feed, self.table, device=self.link.device,
+                              link_ok=self.link_ok, operators=self.operators.operators)
 
     def _publish_status(self) -> None:
         assert self._app is not None and self._pub is not None and self._outbox is not None

@@ -9,6 +9,14 @@
   monitor that joins (or reconnects) late gets the events it missed;
 - ``qdd/<dev>/ack`` (optional): the replies to every operator's requests.
 
+Events are never lost to a monitor that was away: on the first message of a device,
+and whenever a QDD_EVENT's ``seq`` jumps, the monitor asks the appliance's event log
+(``qdd/<dev>/eventlog?since=N``, :mod:`~qdd_appliance.link.statequery`) for what it
+missed and delivers it first, marked :attr:`Received.recovered`; duplicates (an event
+live, from the history and from the log) are delivered once (:mod:`.eventseqs`).
+``since`` (per device) is what a returning operator already has; ``say`` is told of
+every recovery ("recovered N events ...").
+
 zenoh callbacks only stamp the receive time and queue the raw frame (bounded;
 a full queue drops the newest and counts it); the consumer decodes with stock
 pymavlink and the project dialect (:class:`~qdd_appliance.link.frames.MavCodec`,
@@ -24,8 +32,8 @@ import contextlib
 import queue
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, replace
 from types import TracebackType
 from typing import Protocol
 
@@ -34,10 +42,13 @@ import zenoh.ext
 
 from ...errors import LinkError
 from .. import keys
+from ..dialect import qdd as mav2
 from ..frames import LinkCounters, MavCodec, Message
+from .eventseqs import EventSeqs
 
 #: The source ids the monitor's own (parse-only) codecs carry; never sent.
 _PARSE_ONLY_IDS = (255, 190)
+RECOVERY_TIMEOUT_S = 2.0  # an event-log query waits this long for the appliance
 
 
 class _Declared(Protocol):
@@ -53,6 +64,7 @@ class Received:
     key: str
     msg: Message
     t: float  # monotonic receive time (s)
+    recovered: bool = False  # from the appliance's event log: missed while away
 
     @property
     def name(self) -> str:
@@ -68,6 +80,8 @@ class MonitorStats:
     queue_dropped: int
     messages: int
     rejected: int  # frames the codecs refused (bad CRC, unknown id, ...)
+    recovered: int = 0  # events filled in from the appliance's event log
+    duplicates: int = 0  # events delivered already, dropped
 
 
 class Monitor:
@@ -78,11 +92,17 @@ class Monitor:
 
     def __init__(self, session: zenoh.Session, devices: Sequence[str] = (), *,
                  history: bool = True, acks: bool = False, capacity: int = 8192,
-                 monotonic: Callable[[], float] = time.monotonic) -> None:
+                 monotonic: Callable[[], float] = time.monotonic,
+                 since: Mapping[str, int] | int | None = None,
+                 say: Callable[[str], None] = lambda _: None) -> None:
         if capacity < 1:
             raise LinkError(f"monitor capacity must be at least 1, not {capacity}")
         names = [keys.validate_device(d) for d in devices] or ["*"]
         self._monotonic = monotonic
+        self._session, self._history, self._say = session, history, say
+        self._seqs = EventSeqs(since)
+        self._joined: set[str] = set()
+        self.recovered = self.duplicates = 0
         self._queue: queue.Queue[tuple[str, bytes, float]] = queue.Queue(capacity)
         self._codecs: dict[str, MavCodec] = {}
         self._lock = threading.Lock()  # the counters below are bumped on zenoh threads
@@ -134,7 +154,7 @@ class Monitor:
                 key, payload, t = self._queue.get(timeout=rest)
             except queue.Empty:
                 return None
-            self._pending.extend(self._decode(key, payload, t))
+            self._pending.extend(self._deliverable(self._decode(key, payload, t)))
         self._messages += 1
         return self._pending.pop(0)
 
@@ -155,12 +175,58 @@ class Monitor:
             codec = self._codecs[device] = MavCodec(*_PARSE_ONLY_IDS)
         return [Received(device, kind, key, m, t) for m in codec.parse(payload)]
 
+    def _deliverable(self, got: list[Received]) -> list[Received]:
+        """``got`` without duplicate events, after what the event log fills in before it."""
+        out: list[Received] = []
+        for r in got:
+            if r.device not in self._joined:
+                self._joined.add(r.device)
+                if self._history:
+                    out.extend(self._recover(r.device, "missed before this monitor joined"))
+            if r.name != "QDD_EVENT":
+                out.append(r)
+                continue
+            seq = _seq(r)
+            if seq == 1 and getattr(r.msg, "from_state", -1) == mav2.QDD_STATE_BOOT:  # anew
+                self._seqs.restart(r.device)
+            elif self._history and self._seqs.is_gap(r.device, seq):
+                out.extend(self._recover(r.device, "missed in a gap", before=seq))
+            if self._seqs.deliver(r.device, seq):
+                out.append(r)
+            else:
+                self.duplicates += 1
+        return out
+
+    def _recover(self, device: str, why: str, before: int | None = None) -> list[Received]:
+        """The events after the highest delivered, from the appliance's event log."""
+        since = self._seqs.high(device)
+        log = keys.device_keys(device).query("eventlog")
+        try:
+            replies = self._session.get(f"{log}?since={since}", timeout=RECOVERY_TIMEOUT_S)
+            frames = [(str(rep.ok.key_expr), rep.ok.payload.to_bytes())
+                      for rep in replies if rep.ok is not None]
+        except zenoh.ZError:
+            return []
+        now = self._monotonic()
+        out = [replace(r, kind="events", recovered=True) for key, payload in frames
+               for r in self._decode(key, payload, now) if r.name == "QDD_EVENT"
+               and (before is None or _seq(r) < before)]
+        out = [r for r in sorted(out, key=lambda r: _seq(r))
+               if self._seqs.deliver(device, _seq(r))]
+        if out:
+            self.recovered += len(out)
+            first, last = _seq(out[0]), _seq(out[-1])
+            self._say(f"{device}: recovered {len(out)} event{'s' if len(out) > 1 else ''} "
+                      f"(seq {first}..{last}) {why}")
+        return out
+
     def stats(self) -> MonitorStats:
         counters = [c.counters for c in self._codecs.values()] or [LinkCounters()]
         with self._lock:
             frames, dropped = self._frames, self._dropped
         return MonitorStats(frames, dropped, self._messages,
-                            sum(c.rejected() for c in counters))
+                            sum(c.rejected() for c in counters), self.recovered,
+                            self.duplicates)
 
     def close(self) -> None:
         """Undeclare every subscriber; do it before closing the session (zenoh's close
@@ -177,6 +243,10 @@ class Monitor:
     def __exit__(self, exc_type: type[BaseException] | None,
                  exc: BaseException | None, tb: TracebackType | None) -> None:
         self.close()
+
+
+def _seq(r: Received) -> int:
+    return int(getattr(r.msg, "seq", 0))
 
 
 __all__ = ["Monitor", "MonitorStats", "Received"]

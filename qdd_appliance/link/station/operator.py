@@ -41,7 +41,7 @@ import random
 import re
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from types import TracebackType
 
 import zenoh
@@ -192,10 +192,12 @@ class Operator:
     # -- monitoring
 
     def monitor(self, devices: Sequence[str] = (), *, history: bool = True,
-                acks: bool = False) -> Monitor:
-        """Decoded telemetry and events of ``devices`` (empty: all), with event history."""
+                acks: bool = False, since: Mapping[str, int] | int | None = None,
+                say: Callable[[str], None] = lambda _: None) -> Monitor:
+        """Decoded telemetry and events of ``devices`` (empty: all), with event history
+        and the events missed while away (:class:`Monitor`)."""
         return Monitor(self.session, devices, history=history, acks=acks,
-                       monotonic=self._monotonic)
+                       monotonic=self._monotonic, since=since, say=say)
 
     # -- commands
 
