@@ -119,9 +119,10 @@ class TelemetryFeed:
                   "telemetry")
 
     def publish_high_latency(self, pub: Publisher, last_command: tuple[int, int, int]) -> None:
-        msg = self.interval.message(self._since_start(), self.last_sample,
-                                    last_command=last_command)
+        msg, hl2 = self.interval.messages(self._since_start(), self.last_sample,
+                                          last_command=last_command)
         pub.offer(self.keys.telemetry("QDD_HIGH_LATENCY"), msg, "telemetry")
+        pub.offer(self.keys.telemetry("HIGH_LATENCY2"), hl2, "telemetry")
 
     def _since_start(self) -> float:
         s = self.last_sample

@@ -6,7 +6,7 @@
   :func:`sys_status` (SYS_STATUS);
 - :func:`event_cause`, :func:`event_message` and :func:`event_severity`: a state
   machine :class:`~..safety.states.Event` as QDD_EVENT and its STATUSTEXT;
-- :class:`Interval`: the running summary QDD_HIGH_LATENCY reports.
+- :class:`Interval`: the running summary QDD_HIGH_LATENCY and HIGH_LATENCY2 report.
 
 ``t_s`` arguments are seconds since the appliance started (``time_boot_*`` fields).
 """
@@ -24,6 +24,7 @@ from .attached import LoopStatsView, SnapshotView
 from .builders import event, high_latency
 from .dialect import qdd as mav2
 from .frames import boot_ms, boot_us
+from .highlatency2 import high_latency2
 
 _SENSORS = mav2.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
 
@@ -163,22 +164,30 @@ class Interval:
         self.events += 1
         self.last_event_seq = (ev.seq + 1) & 0xFFFFFFFF
 
-    def message(self, t_s: float, last: Sample | None, *, last_command: tuple[int, int, int]
-                ) -> mav2.MAVLink_qdd_high_latency_message:
-        """The summary, then a fresh interval (``last_event_seq`` is kept)."""
+    def messages(self, t_s: float, last: Sample | None, *,
+                 last_command: tuple[int, int, int]
+                 ) -> tuple[mav2.MAVLink_qdd_high_latency_message,
+                            mav2.MAVLink_high_latency2_message]:
+        """QDD_HIGH_LATENCY and HIGH_LATENCY2 of the interval, then a fresh interval
+        (``last_event_seq`` is kept)."""
         snap = last.snapshot if last is not None else None
         cmd, rid, result = last_command
+        state = state_of(snap.phase) if snap else int(State.BOOT)
+        faults = (snap.faults & 0xFFFFFFFF) if snap else 0
+        setpoint = snap.setpoint_n if snap else math.nan
+        mean = self.force_sum / self.force_n if self.force_n else math.nan
+        temperature = snap.temperature_c if snap else math.nan
         msg = high_latency(
-            t_s, state=state_of(snap.phase) if snap else int(State.BOOT),
-            fault_flags=(snap.faults & 0xFFFFFFFF) if snap else 0,
-            force_setpoint=snap.setpoint_n if snap else math.nan,
-            force_mean=self.force_sum / self.force_n if self.force_n else math.nan,
+            t_s, state=state, fault_flags=faults, force_setpoint=setpoint, force_mean=mean,
             force_max=self.force_max, position_mm=snap.position_mm if snap else math.nan,
-            temperature_c=snap.temperature_c if snap else math.nan, events=self.events,
+            temperature_c=temperature, events=self.events,
             last_event_seq=self.last_event_seq, last_command=cmd, last_command_id=rid,
             last_command_result=result)
+        hl2 = high_latency2(t_s, state=state, faults=faults, force_setpoint=setpoint,
+                            force_mean=mean, force_max=self.force_max,
+                            temperature_c=temperature)
         self.force_sum, self.force_n, self.force_max, self.events = 0.0, 0, math.nan, 0
-        return msg
+        return msg, hl2
 
 
 __all__ = ["Interval", "Sample", "event_cause", "event_message", "event_severity",
