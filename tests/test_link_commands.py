@@ -24,12 +24,12 @@ APP_RX = MavCodec(*US)
 
 def cmd(command: int, params: Sequence[float] = (), *, rid: int = 1,
         expires_at: float | None = NOW + 30.0, confirmation: int = 0,
-        sender: MavCodec = OP, target: tuple[int, int] = US
-        ) -> qdd.MAVLink_command_long_message:
+        sender: MavCodec = OP, target: tuple[int, int] = US,
+        not_before: float | None = None) -> qdd.MAVLink_command_long_message:
     """A COMMAND_LONG as the appliance receives it: packed by ``sender``, parsed."""
     msg = command_long(command, target_system=target[0], target_component=target[1],
                        expires_at=expires_at, request_id=rid, params=params,
-                       confirmation=confirmation)
+                       confirmation=confirmation, not_before=not_before)
     (got,) = APP_RX.parse(sender.pack(msg))
     assert isinstance(got, qdd.MAVLink_command_long_message)
     return got
@@ -293,3 +293,69 @@ def test_command_names() -> None:
     assert command_name(qdd.MAV_CMD_QDD_RESET_FAULT) == "RESET_FAULT"
     assert command_name(qdd.MAV_CMD_COMPONENT_ARM_DISARM) == "COMPONENT_ARM_DISARM"
     assert command_name(12345) == "command 12345"
+
+
+# -- time tags: held until their time, superseded by a newer one of their kind -----------
+
+def test_a_time_tagged_command_waits_in_progress_and_runs_at_its_time() -> None:
+    g = gate()
+    d = g.receive(cmd(qdd.MAV_CMD_QDD_SET_FORCE, (6.0,), rid=7, expires_at=NOW + 120,
+                      not_before=NOW + 40), NOW)
+    ack = ack_of(d)
+    assert (ack.result, ack.reason, ack.request_id) == (
+        qdd.MAV_RESULT_IN_PROGRESS, PROGRESS_UNKNOWN, 7)
+    assert d is not None and d.step is None and d.token
+    assert g.due(NOW + 39.9) == [] and g.overdue(NOW + 39.9) == []  # waiting is not late
+    again = g.receive(cmd(qdd.MAV_CMD_QDD_SET_FORCE, (6.0,), rid=7, expires_at=NOW + 120,
+                          not_before=NOW + 40, confirmation=1), NOW + 5)
+    assert ack_of(again).result == qdd.MAV_RESULT_IN_PROGRESS  # a retry: the same one
+    (token, step), = g.due(NOW + 40.0)
+    assert token == d.token and step == Step("set_force", 6.0)
+    final = g.advance(token, Verdict(True), NOW + 40.01)
+    assert isinstance(final, Ack) and final.result == qdd.MAV_RESULT_ACCEPTED
+    assert g.counters.queued == 1 and g.counters.executed == 1
+
+
+def test_a_newer_command_of_its_kind_supersedes_a_waiting_one() -> None:
+    g = gate()
+    old = g.receive(cmd(qdd.MAV_CMD_QDD_SET_FORCE, (8.0,), rid=1, expires_at=NOW + 120,
+                        not_before=NOW + 60), NOW)
+    assert ack_of(old).result == qdd.MAV_RESULT_IN_PROGRESS
+    new = g.receive(cmd(qdd.MAV_CMD_QDD_SET_FORCE, (6.0,), rid=2), NOW + 30)
+    assert new is not None and new.step == Step("set_force", 6.0)  # runs at once
+    (gone,) = new.superseded
+    assert (gone.result, gone.reason, gone.request_id) == (
+        qdd.MAV_RESULT_DENIED, qdd.QDD_CMD_REASON_SUPERSEDED, 1)
+    assert gone.text == "SET_FORCE #1 refused: superseded by SET_FORCE #2"
+    assert g.due(NOW + 61) == []  # the superseded one never runs
+    copy = g.receive(cmd(qdd.MAV_CMD_QDD_SET_FORCE, (8.0,), rid=1, expires_at=NOW + 120,
+                         not_before=NOW + 60, confirmation=2), NOW + 31)
+    assert ack_of(copy) == gone  # exactly once: a late copy gets the same answer
+    assert g.counters.superseded == 1 and g.counters.refused.get("superseded") is None
+
+
+def test_arming_and_disarming_are_one_kind_and_an_estop_cancels_every_waiting_one() -> None:
+    g = gate()
+    arm = g.receive(cmd(qdd.MAV_CMD_QDD_ARM, rid=1, not_before=NOW + 20), NOW)
+    reset = g.receive(cmd(qdd.MAV_CMD_QDD_RESET_FAULT, rid=2, not_before=NOW + 20), NOW)
+    assert ack_of(arm).result == ack_of(reset).result == qdd.MAV_RESULT_IN_PROGRESS
+    disarm = g.receive(cmd(qdd.MAV_CMD_QDD_DISARM, rid=3, not_before=NOW + 25), NOW + 1)
+    assert disarm is not None and [a.request_id for a in disarm.superseded] == [1]
+    stop = g.receive(cmd(qdd.MAV_CMD_QDD_ESTOP, rid=4, expires_at=None), NOW + 2)
+    assert stop is not None and stop.step == Step("estop")
+    assert sorted(a.request_id for a in stop.superseded) == [2, 3]
+    assert {a.text.rsplit(": ", 1)[1] for a in stop.superseded} == {
+        "cancelled by an emergency stop"}
+    assert g.due(NOW + 30) == []
+
+
+def test_a_malformed_time_tag_or_one_past_the_expiry_is_refused() -> None:
+    g = gate()
+    late = ack_of(g.receive(cmd(qdd.MAV_CMD_QDD_RELEASE, rid=1, expires_at=NOW + 10,
+                                not_before=NOW + 20), NOW))
+    assert (late.result, late.reason) == (qdd.MAV_RESULT_DENIED, qdd.QDD_CMD_REASON_RANGE)
+    assert "could never run" in late.text
+    bad = cmd(qdd.MAV_CMD_QDD_RELEASE, rid=2)
+    bad.param3, bad.param4 = 1.5, 0.0  # not a whole high part
+    refused = ack_of(g.receive(bad, NOW))
+    assert refused.reason == qdd.QDD_CMD_REASON_RANGE and "malformed" in refused.text

@@ -31,6 +31,7 @@ REASON_NAMES = {
     mav2.QDD_CMD_REASON_RANGE: "range",
     mav2.QDD_CMD_REASON_FAULT: "fault",
     mav2.QDD_CMD_REASON_BUSY: "busy",
+    mav2.QDD_CMD_REASON_SUPERSEDED: "superseded",
 }
 
 CommandKey = tuple[int, int, int, int]  # sender sysid, sender compid, request id, command
@@ -67,6 +68,8 @@ class Decision:
     ack: Ack | None = None
     token: int = 0
     step: Step | None = None
+    #: waiting commands this one superseded (DENIED, SUPERSEDED), to be answered first
+    superseded: tuple[Ack, ...] = ()
 
 
 @dataclass(slots=True)
@@ -80,6 +83,8 @@ class GateCounters:
     overdue: int = 0  # FAILED: the loop did not answer in time
     late: int = 0  # verdicts that came after an overdue FAILED
     forgotten_early: int = 0  # answers dropped from memory before their expiry
+    queued: int = 0  # time-tagged: held until their time
+    superseded: int = 0  # queued ones cancelled by a newer one of their kind (or an e-stop)
     refused: dict[str, int] = field(default_factory=dict)  # by reason
 
     def refuse(self, reason: str) -> None:

@@ -126,13 +126,17 @@ def decode_request_id(param5: float) -> int:
 def command_long(command: int, *, target_system: int, target_component: int,
                  expires_at: float | None, request_id: int = 0,
                  params: Sequence[float] = (), confirmation: int = 0,
-                 ) -> mav2.MAVLink_command_long_message:
+                 not_before: float | None = None) -> mav2.MAVLink_command_long_message:
     """COMMAND_LONG for one of our commands: ``params`` are param1..4, then the request id
-    (param5) and the expiry (params 6, 7; ``None`` sends none, which only ESTOP accepts)."""
-    require(len(params) <= 4, f"{len(params)} params: our commands take at most 4")
+    (param5) and the expiry (params 6, 7; ``None`` sends none, which only ESTOP accepts);
+    ``not_before`` (a time tag, Unix s) goes in params 3 and 4, encoded as the expiry."""
+    require(len(params) <= (2 if not_before is not None else 4),
+            f"{len(params)} params: our commands take at most 4, 2 with a time tag")
     require(0 <= request_id < _FLOAT32_INT_LIMIT, f"request_id {request_id!r} is not in "
-             "0..16777215")
+            "0..16777215")
     p = [float(v) for v in params] + [0.0] * (4 - len(params))
+    if not_before is not None:
+        p[2], p[3] = encode_expiry(not_before)
     p6, p7 = (0.0, 0.0) if expires_at is None else encode_expiry(expires_at)
     return mav2.MAVLink_command_long_message(
         uint(target_system, 8, "target_system"), uint(target_component, 8, "target_component"),

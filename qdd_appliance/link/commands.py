@@ -10,6 +10,17 @@ than ``max_ahead_s`` -> DENIED, ``QDD_CMD_REASON_NO_EXPIRY``; past when it arriv
 DENIED, ``QDD_CMD_REASON_EXPIRED`` (the STATUSTEXT says "expired"). Emergency stops
 (QDD_ESTOP, DO_FLIGHTTERMINATION) are executed regardless.
 
+Time tags (params 3, 4, encoded as the expiry; not for an emergency stop): a command
+whose "not before" time is still ahead waits in the gate, answered IN_PROGRESS, and
+is handed to the appliance at that time (:meth:`CommandGate.due`); its final ACK
+follows the loop's verdict. A newer command of the same kind
+(:func:`~.steps.command_kind`: arming and disarming are one) received while it waits
+supersedes it: the waiting one is answered DENIED, ``QDD_CMD_REASON_SUPERSEDED``
+(common.xml here has no MAV_RESULT_CANCELLED), and never runs; an emergency stop
+cancels every waiting command. A tag past the expiry, or a malformed one, is DENIED
+(RANGE). Over a 20-60 s link the operator's latest intent
+wins and nothing stale runs.
+
 Exactly once: a command with a request id (param5) is keyed by ``(sender sysid,
 sender compid, request id, command)``; ``confirmation`` is not part of the key, so a
 retry is the same command. A repeat of an answered command gets the *same* ACK again
@@ -41,14 +52,23 @@ reason text of every refusal (and any note on an acceptance) is for a STATUSTEXT
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from ..safety.machine import Verdict
 from .acks import PROGRESS_UNKNOWN, REASON_NAMES, Ack, CommandKey, Decision, GateCounters
 from .builders import decode_expiry, decode_request_id
 from .dialect import qdd as mav2
-from .steps import ESTOP_COMMANDS, CommandLong, Step, classify_refusal, command_name, steps_for
+from .steps import (
+    ESTOP_COMMANDS,
+    CommandLong,
+    Step,
+    classify_refusal,
+    command_kind,
+    command_name,
+    steps_for,
+)
 
 DEFAULT_MEMORY = 256
 DEFAULT_MAX_AHEAD_S = 3600.0
@@ -67,6 +87,8 @@ class _Pending:
     received: float
     next_step: int = 1
     overdue: bool = False
+    due: float | None = None  # time-tagged and waiting until then (Unix s); None: handed over
+    kind: int = 0  # steps.command_kind
 
 
 @dataclass(slots=True)
@@ -139,7 +161,58 @@ class CommandGate:
             self.counters.refuse("busy")  # not remembered: a later copy may run
             return Decision(ack=self._ack(template, mav2.MAV_RESULT_TEMPORARILY_REJECTED,
                                           mav2.QDD_CMD_REASON_BUSY, "too many commands pending"))
-        return self._admit(key, template, steps, keep, now)
+        tag, bad = self._time_tag(msg, cmd, expiry)
+        if bad:
+            return self._refuse(key, template, mav2.MAV_RESULT_DENIED,
+                                mav2.QDD_CMD_REASON_RANGE, bad, now, keep)
+        superseded = self._supersede(None if cmd in ESTOP_COMMANDS else command_kind(cmd),
+                                     template, now)
+        decision = self._admit(key, template, steps, keep, now,
+                               due=tag if tag is not None and tag > now else None)
+        return replace(decision, superseded=superseded)
+
+    @staticmethod
+    def _time_tag(msg: CommandLong, cmd: int, expiry: float | None
+                  ) -> tuple[float | None, str]:
+        """(the "not before" time or None, "" or why it is refused)."""
+        p3, p4 = float(msg.param3), float(msg.param4)
+        if cmd in ESTOP_COMMANDS or math.isnan(p3) or math.isnan(p4) or (p3 == p4 == 0):
+            return None, ""
+        tag = decode_expiry(p3, p4)
+        if tag is None:
+            return None, f"time tag (params 3, 4: {p3:g}, {p4:g}) is malformed"
+        if expiry is not None and tag >= expiry:
+            return None, "time tag at or after the expiry: it could never run"
+        return tag, ""
+
+    def _supersede(self, kind: int | None, by: Ack, now: float) -> tuple[Ack, ...]:
+        """DENIED (SUPERSEDED) for every waiting command of ``kind`` (None: every one)."""
+        rid = f" #{by.request_id}" if by.request_id else ""
+        why = "cancelled by an emergency stop" if kind is None else \
+            f"superseded by {command_name(by.command)}{rid}"
+        out = []
+        for token, p in list(self._pending.items()):
+            if p.due is None or (kind is not None and p.kind != kind):
+                continue
+            del self._pending[token]
+            self.counters.superseded += 1
+            ack = self._ack(p.template, mav2.MAV_RESULT_DENIED,
+                            mav2.QDD_CMD_REASON_SUPERSEDED, why)
+            if p.key is not None:
+                self._answers[p.key] = _Answer(ack, p.keep_until)
+                self.changes += 1
+            out.append(ack)
+        return tuple(out)
+
+    def due(self, now: float) -> list[tuple[int, Step]]:
+        """The time-tagged commands whose time has come: (token, first step) to submit."""
+        out = []
+        for token, p in self._pending.items():
+            if p.due is not None and p.due <= now:
+                p.due, p.received = None, now  # the loop's timeout runs from now
+                self.counters.executed += 1
+                out.append((token, p.steps[0]))
+        return out
 
     def _check_expiry(self, msg: CommandLong, cmd: int, now: float) -> tuple[float | None, str]:
         """(the expiry, "" or why the command must not run)."""
@@ -172,11 +245,19 @@ class CommandGate:
         return Decision(ack=ack)
 
     def _admit(self, key: CommandKey | None, template: Ack, steps: tuple[Step, ...],
-               keep: float, now: float) -> Decision:
+               keep: float, now: float, *, due: float | None = None) -> Decision:
         self._token += 1
         token = self._token
-        self._pending[token] = _Pending(key, template, steps, keep + KEEP_MARGIN_S, now)
+        self._pending[token] = _Pending(key, template, steps, keep + KEEP_MARGIN_S, now,
+                                        due=due, kind=command_kind(template.command))
         self._remember(key, _Answer(None, keep + KEEP_MARGIN_S, token), now)
+        if due is not None:  # waits for its time: "being executed, a final ACK follows"
+            self.counters.queued += 1
+            return Decision(ack=Ack(template.command, mav2.MAV_RESULT_IN_PROGRESS,
+                                    PROGRESS_UNKNOWN, template.request_id,
+                                    template.target_system, template.target_component,
+                                    f"{command_name(template.command)} waits for its time "
+                                    f"tag ({due - now:.1f} s)"), token=token)
         self.counters.executed += 1
         return Decision(token=token, step=steps[0])
 
@@ -217,7 +298,7 @@ class CommandGate:
         (each once; a verdict that still comes is answered truthfully, marked late)."""
         out: list[Ack] = []
         for p in self._pending.values():
-            if not p.overdue and now - p.received > timeout_s:
+            if p.due is None and not p.overdue and now - p.received > timeout_s:
                 p.overdue = True
                 self.counters.overdue += 1
                 self.counters.refuse("failed")

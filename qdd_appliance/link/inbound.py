@@ -139,6 +139,10 @@ class Inbound:
         decision = self.gate.receive(msg, self._wall())
         if decision is None:
             return
+        for ack in decision.superseded:  # waiting ones it replaces: never run
+            self.send_ack(ack)
+        if decision.superseded or (decision.ack is not None and decision.token):
+            self.replay.keep(self._mono(), urgent=True)  # remembered before it is answered
         if decision.ack is not None:
             self.send_ack(decision.ack)
         elif decision.step is not None:
@@ -154,6 +158,11 @@ class Inbound:
             wake()  # answer now, not at the service thread's next 10 ms cycle
 
         self.app.submit(step.command, step.value, reply=reply)
+
+    def release_due(self) -> None:
+        """Hand the time-tagged commands whose time has come to the appliance."""
+        for token, step in self.gate.due(self._wall()):
+            self._submit(token, step)
 
     def send_ack(self, ack: Ack) -> None:
         assert self.pub is not None

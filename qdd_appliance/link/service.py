@@ -343,6 +343,7 @@ class LinkService:
         assert self._pub is not None
         if self._in.serve_inbox():
             self._wake.set()  # more is waiting: come back after this cycle's output
+        self._in.release_due()
         self._in.serve_replies()
         self.feed.publish_events(self._pub)
         if self._queries is not None and self._app is not None:

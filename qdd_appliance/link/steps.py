@@ -34,6 +34,15 @@ from .dialect import qdd as mav2
 CommandLong = mav2.MAVLink_command_long_message
 
 ESTOP_COMMANDS = frozenset({mav2.MAV_CMD_QDD_ESTOP, mav2.MAV_CMD_DO_FLIGHTTERMINATION})
+#: Commands of one kind supersede each other while time-tagged and waiting: arming and
+#: disarming are one intent; every other command is a kind of its own.
+_ARMING = frozenset({mav2.MAV_CMD_QDD_ARM, mav2.MAV_CMD_QDD_DISARM,
+                     mav2.MAV_CMD_COMPONENT_ARM_DISARM})
+
+
+def command_kind(command: int) -> int:
+    """The kind of ``command`` (a MAV_CMD standing for it) for superseding."""
+    return mav2.MAV_CMD_QDD_ARM if command in _ARMING else command
 
 
 @dataclass(frozen=True, slots=True)
@@ -101,5 +110,5 @@ def steps_for(msg: CommandLong) -> tuple[tuple[Step, ...], str]:
     return (), "unsupported"
 
 
-__all__ = ["ESTOP_COMMANDS", "CommandLong", "Step", "classify_refusal", "command_name",
-           "steps_for"]
+__all__ = ["ESTOP_COMMANDS", "CommandLong", "Step", "classify_refusal", "command_kind",
+           "command_name", "steps_for"]

@@ -464,8 +464,10 @@ QDD_CMD_REASON_FAULT = 5
 enums["QDD_CMD_REASON"][5] = EnumEntry("QDD_CMD_REASON_FAULT", """A fault is latched, or its condition persists (for RESET_FAULT).""")
 QDD_CMD_REASON_BUSY = 6
 enums["QDD_CMD_REASON"][6] = EnumEntry("QDD_CMD_REASON_BUSY", """The same command is still in progress.""")
-QDD_CMD_REASON_ENUM_END = 7
-enums["QDD_CMD_REASON"][7] = EnumEntry("QDD_CMD_REASON_ENUM_END", """""")
+QDD_CMD_REASON_SUPERSEDED = 7
+enums["QDD_CMD_REASON"][7] = EnumEntry("QDD_CMD_REASON_SUPERSEDED", """A time-tagged command waiting for its time was superseded by a newer command of the same kind (MAV_RESULT_DENIED), or cancelled by an emergency stop; it never runs.""")
+QDD_CMD_REASON_ENUM_END = 8
+enums["QDD_CMD_REASON"][8] = EnumEntry("QDD_CMD_REASON_ENUM_END", """""")
 
 # QDD_ZERO_TARGET
 enums["QDD_ZERO_TARGET"] = Enum()
@@ -2752,8 +2754,10 @@ enums["MAV_CMD"][59900] = EnumEntry("MAV_CMD_QDD_ARM", """STANDBY to ARMED: ener
 enums["MAV_CMD"][59900].param[1] = """Force setpoint to hold once in contact. NaN: keep the present setpoint."""
 enums["MAV_CMD"][59900].label[1] = """Force"""
 enums["MAV_CMD"][59900].param[2] = """Reserved (0)"""
-enums["MAV_CMD"][59900].param[3] = """Reserved (0)"""
-enums["MAV_CMD"][59900].param[4] = """Reserved (0)"""
+enums["MAV_CMD"][59900].param[3] = """Time tag: floor(T / 65536), T = not before, Unix time (s); 0 with param4 0: at once. A command waits for T (acked IN_PROGRESS), and a newer one of its kind supersedes it."""
+enums["MAV_CMD"][59900].label[3] = """Not before high"""
+enums["MAV_CMD"][59900].param[4] = """T - 65536 * param3, in [0, 65536), multiple of 1/256 s."""
+enums["MAV_CMD"][59900].label[4] = """Not before low"""
 enums["MAV_CMD"][59900].param[5] = """Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2."""
 enums["MAV_CMD"][59900].label[5] = """Request id"""
 enums["MAV_CMD"][59900].param[6] = """floor(E / 65536), E = expiry, Unix time (s)."""
@@ -2764,8 +2768,10 @@ MAV_CMD_QDD_DISARM = 59901
 enums["MAV_CMD"][59901] = EnumEntry("MAV_CMD_QDD_DISARM", """Zero current at once and go to STANDBY (from ARMED, IN_CONTACT or RELEASING).""")
 enums["MAV_CMD"][59901].param[1] = """Reserved (0)"""
 enums["MAV_CMD"][59901].param[2] = """Reserved (0)"""
-enums["MAV_CMD"][59901].param[3] = """Reserved (0)"""
-enums["MAV_CMD"][59901].param[4] = """Reserved (0)"""
+enums["MAV_CMD"][59901].param[3] = """Time tag: floor(T / 65536), T = not before, Unix time (s); 0 with param4 0: at once. A command waits for T (acked IN_PROGRESS), and a newer one of its kind supersedes it."""
+enums["MAV_CMD"][59901].label[3] = """Not before high"""
+enums["MAV_CMD"][59901].param[4] = """T - 65536 * param3, in [0, 65536), multiple of 1/256 s."""
+enums["MAV_CMD"][59901].label[4] = """Not before low"""
 enums["MAV_CMD"][59901].param[5] = """Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2."""
 enums["MAV_CMD"][59901].label[5] = """Request id"""
 enums["MAV_CMD"][59901].param[6] = """floor(E / 65536), E = expiry, Unix time (s)."""
@@ -2778,8 +2784,10 @@ enums["MAV_CMD"][59902].param[1] = """New force setpoint; outside the configured
 enums["MAV_CMD"][59902].label[1] = """Force"""
 enums["MAV_CMD"][59902].param[2] = """Time to ramp to the new setpoint. NaN: the configured default."""
 enums["MAV_CMD"][59902].label[2] = """Ramp"""
-enums["MAV_CMD"][59902].param[3] = """Reserved (0)"""
-enums["MAV_CMD"][59902].param[4] = """Reserved (0)"""
+enums["MAV_CMD"][59902].param[3] = """Time tag: floor(T / 65536), T = not before, Unix time (s); 0 with param4 0: at once. A command waits for T (acked IN_PROGRESS), and a newer one of its kind supersedes it."""
+enums["MAV_CMD"][59902].label[3] = """Not before high"""
+enums["MAV_CMD"][59902].param[4] = """T - 65536 * param3, in [0, 65536), multiple of 1/256 s."""
+enums["MAV_CMD"][59902].label[4] = """Not before low"""
 enums["MAV_CMD"][59902].param[5] = """Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2."""
 enums["MAV_CMD"][59902].label[5] = """Request id"""
 enums["MAV_CMD"][59902].param[6] = """floor(E / 65536), E = expiry, Unix time (s)."""
@@ -2790,8 +2798,10 @@ MAV_CMD_QDD_RELEASE = 59903
 enums["MAV_CMD"][59903] = EnumEntry("MAV_CMD_QDD_RELEASE", """Ramp the force down to zero (RELEASING), then STANDBY. The probe stays where the tissue pushes it.""")
 enums["MAV_CMD"][59903].param[1] = """Reserved (0)"""
 enums["MAV_CMD"][59903].param[2] = """Reserved (0)"""
-enums["MAV_CMD"][59903].param[3] = """Reserved (0)"""
-enums["MAV_CMD"][59903].param[4] = """Reserved (0)"""
+enums["MAV_CMD"][59903].param[3] = """Time tag: floor(T / 65536), T = not before, Unix time (s); 0 with param4 0: at once. A command waits for T (acked IN_PROGRESS), and a newer one of its kind supersedes it."""
+enums["MAV_CMD"][59903].label[3] = """Not before high"""
+enums["MAV_CMD"][59903].param[4] = """T - 65536 * param3, in [0, 65536), multiple of 1/256 s."""
+enums["MAV_CMD"][59903].label[4] = """Not before low"""
 enums["MAV_CMD"][59903].param[5] = """Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2."""
 enums["MAV_CMD"][59903].label[5] = """Request id"""
 enums["MAV_CMD"][59903].param[6] = """floor(E / 65536), E = expiry, Unix time (s)."""
@@ -2802,8 +2812,10 @@ MAV_CMD_QDD_RETRACT = 59904
 enums["MAV_CMD"][59904] = EnumEntry("MAV_CMD_QDD_RETRACT", """Release as MAV_CMD_QDD_RELEASE, then move the probe to the retracted end of travel, then STANDBY.""")
 enums["MAV_CMD"][59904].param[1] = """Reserved (0)"""
 enums["MAV_CMD"][59904].param[2] = """Reserved (0)"""
-enums["MAV_CMD"][59904].param[3] = """Reserved (0)"""
-enums["MAV_CMD"][59904].param[4] = """Reserved (0)"""
+enums["MAV_CMD"][59904].param[3] = """Time tag: floor(T / 65536), T = not before, Unix time (s); 0 with param4 0: at once. A command waits for T (acked IN_PROGRESS), and a newer one of its kind supersedes it."""
+enums["MAV_CMD"][59904].label[3] = """Not before high"""
+enums["MAV_CMD"][59904].param[4] = """T - 65536 * param3, in [0, 65536), multiple of 1/256 s."""
+enums["MAV_CMD"][59904].label[4] = """Not before low"""
 enums["MAV_CMD"][59904].param[5] = """Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2."""
 enums["MAV_CMD"][59904].label[5] = """Request id"""
 enums["MAV_CMD"][59904].param[6] = """floor(E / 65536), E = expiry, Unix time (s)."""
@@ -2814,7 +2826,7 @@ MAV_CMD_QDD_ESTOP = 59905
 enums["MAV_CMD"][59905] = EnumEntry("MAV_CMD_QDD_ESTOP", """Emergency stop: zero current at once and latch FAULT with QDD_FAULT_ESTOP. Executed even when expired or without an expiry.""")
 enums["MAV_CMD"][59905].param[1] = """Reserved (0)"""
 enums["MAV_CMD"][59905].param[2] = """Reserved (0)"""
-enums["MAV_CMD"][59905].param[3] = """Reserved (0)"""
+enums["MAV_CMD"][59905].param[3] = """Reserved (0): never time-tagged; it cancels every command waiting for its time tag"""
 enums["MAV_CMD"][59905].param[4] = """Reserved (0)"""
 enums["MAV_CMD"][59905].param[5] = """Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2."""
 enums["MAV_CMD"][59905].label[5] = """Request id"""
@@ -2826,8 +2838,10 @@ MAV_CMD_QDD_RESET_FAULT = 59906
 enums["MAV_CMD"][59906] = EnumEntry("MAV_CMD_QDD_RESET_FAULT", """FAULT to STANDBY: clear the latched faults whose conditions have gone. If one persists: DENIED, QDD_CMD_REASON_FAULT.""")
 enums["MAV_CMD"][59906].param[1] = """Reserved (0)"""
 enums["MAV_CMD"][59906].param[2] = """Reserved (0)"""
-enums["MAV_CMD"][59906].param[3] = """Reserved (0)"""
-enums["MAV_CMD"][59906].param[4] = """Reserved (0)"""
+enums["MAV_CMD"][59906].param[3] = """Time tag: floor(T / 65536), T = not before, Unix time (s); 0 with param4 0: at once. A command waits for T (acked IN_PROGRESS), and a newer one of its kind supersedes it."""
+enums["MAV_CMD"][59906].label[3] = """Not before high"""
+enums["MAV_CMD"][59906].param[4] = """T - 65536 * param3, in [0, 65536), multiple of 1/256 s."""
+enums["MAV_CMD"][59906].label[4] = """Not before low"""
 enums["MAV_CMD"][59906].param[5] = """Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2."""
 enums["MAV_CMD"][59906].label[5] = """Request id"""
 enums["MAV_CMD"][59906].param[6] = """floor(E / 65536), E = expiry, Unix time (s)."""
@@ -2839,8 +2853,10 @@ enums["MAV_CMD"][59907] = EnumEntry("MAV_CMD_QDD_SET_ZERO", """Zero the force re
 enums["MAV_CMD"][59907].param[1] = """What to zero; other values: DENIED, QDD_CMD_REASON_RANGE."""
 enums["MAV_CMD"][59907].label[1] = """Target"""
 enums["MAV_CMD"][59907].param[2] = """Reserved (0)"""
-enums["MAV_CMD"][59907].param[3] = """Reserved (0)"""
-enums["MAV_CMD"][59907].param[4] = """Reserved (0)"""
+enums["MAV_CMD"][59907].param[3] = """Time tag: floor(T / 65536), T = not before, Unix time (s); 0 with param4 0: at once. A command waits for T (acked IN_PROGRESS), and a newer one of its kind supersedes it."""
+enums["MAV_CMD"][59907].label[3] = """Not before high"""
+enums["MAV_CMD"][59907].param[4] = """T - 65536 * param3, in [0, 65536), multiple of 1/256 s."""
+enums["MAV_CMD"][59907].label[4] = """Not before low"""
 enums["MAV_CMD"][59907].param[5] = """Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2."""
 enums["MAV_CMD"][59907].label[5] = """Request id"""
 enums["MAV_CMD"][59907].param[6] = """floor(E / 65536), E = expiry, Unix time (s)."""

@@ -174,6 +174,9 @@
       <entry value="6" name="QDD_CMD_REASON_BUSY">
         <description>The same command is still in progress.</description>
       </entry>
+      <entry value="7" name="QDD_CMD_REASON_SUPERSEDED">
+        <description>A time-tagged command waiting for its time was superseded by a newer command of the same kind (MAV_RESULT_DENIED), or cancelled by an emergency stop; it never runs.</description>
+      </entry>
     </enum>
     <enum name="QDD_ZERO_TARGET">
       <description>What MAV_CMD_QDD_SET_ZERO zeroes (param1).</description>
@@ -190,8 +193,8 @@
         <description>STANDBY to ARMED: energise and approach the surface; hold the setpoint once in contact.</description>
         <param index="1" label="Force" units="N">Force setpoint to hold once in contact. NaN: keep the present setpoint.</param>
         <param index="2">Reserved (0)</param>
-        <param index="3">Reserved (0)</param>
-        <param index="4">Reserved (0)</param>
+        <param index="3" label="Not before high">Time tag: floor(T / 65536), T = not before, Unix time (s); 0 with param4 0: at once. A command waits for T (acked IN_PROGRESS), and a newer one of its kind supersedes it.</param>
+        <param index="4" label="Not before low" units="s">T - 65536 * param3, in [0, 65536), multiple of 1/256 s.</param>
         <param index="5" label="Request id">Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2.</param>
         <param index="6" label="Expiry high">floor(E / 65536), E = expiry, Unix time (s).</param>
         <param index="7" label="Expiry low" units="s">E - 65536 * param6, in [0, 65536), multiple of 1/256 s.</param>
@@ -200,8 +203,8 @@
         <description>Zero current at once and go to STANDBY (from ARMED, IN_CONTACT or RELEASING).</description>
         <param index="1">Reserved (0)</param>
         <param index="2">Reserved (0)</param>
-        <param index="3">Reserved (0)</param>
-        <param index="4">Reserved (0)</param>
+        <param index="3" label="Not before high">Time tag: floor(T / 65536), T = not before, Unix time (s); 0 with param4 0: at once. A command waits for T (acked IN_PROGRESS), and a newer one of its kind supersedes it.</param>
+        <param index="4" label="Not before low" units="s">T - 65536 * param3, in [0, 65536), multiple of 1/256 s.</param>
         <param index="5" label="Request id">Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2.</param>
         <param index="6" label="Expiry high">floor(E / 65536), E = expiry, Unix time (s).</param>
         <param index="7" label="Expiry low" units="s">E - 65536 * param6, in [0, 65536), multiple of 1/256 s.</param>
@@ -210,8 +213,8 @@
         <description>Change the force setpoint (ARMED or IN_CONTACT).</description>
         <param index="1" label="Force" units="N">New force setpoint; outside the configured range: DENIED, QDD_CMD_REASON_RANGE.</param>
         <param index="2" label="Ramp" units="s">Time to ramp to the new setpoint. NaN: the configured default.</param>
-        <param index="3">Reserved (0)</param>
-        <param index="4">Reserved (0)</param>
+        <param index="3" label="Not before high">Time tag: floor(T / 65536), T = not before, Unix time (s); 0 with param4 0: at once. A command waits for T (acked IN_PROGRESS), and a newer one of its kind supersedes it.</param>
+        <param index="4" label="Not before low" units="s">T - 65536 * param3, in [0, 65536), multiple of 1/256 s.</param>
         <param index="5" label="Request id">Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2.</param>
         <param index="6" label="Expiry high">floor(E / 65536), E = expiry, Unix time (s).</param>
         <param index="7" label="Expiry low" units="s">E - 65536 * param6, in [0, 65536), multiple of 1/256 s.</param>
@@ -220,8 +223,8 @@
         <description>Ramp the force down to zero (RELEASING), then STANDBY. The probe stays where the tissue pushes it.</description>
         <param index="1">Reserved (0)</param>
         <param index="2">Reserved (0)</param>
-        <param index="3">Reserved (0)</param>
-        <param index="4">Reserved (0)</param>
+        <param index="3" label="Not before high">Time tag: floor(T / 65536), T = not before, Unix time (s); 0 with param4 0: at once. A command waits for T (acked IN_PROGRESS), and a newer one of its kind supersedes it.</param>
+        <param index="4" label="Not before low" units="s">T - 65536 * param3, in [0, 65536), multiple of 1/256 s.</param>
         <param index="5" label="Request id">Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2.</param>
         <param index="6" label="Expiry high">floor(E / 65536), E = expiry, Unix time (s).</param>
         <param index="7" label="Expiry low" units="s">E - 65536 * param6, in [0, 65536), multiple of 1/256 s.</param>
@@ -230,8 +233,8 @@
         <description>Release as MAV_CMD_QDD_RELEASE, then move the probe to the retracted end of travel, then STANDBY.</description>
         <param index="1">Reserved (0)</param>
         <param index="2">Reserved (0)</param>
-        <param index="3">Reserved (0)</param>
-        <param index="4">Reserved (0)</param>
+        <param index="3" label="Not before high">Time tag: floor(T / 65536), T = not before, Unix time (s); 0 with param4 0: at once. A command waits for T (acked IN_PROGRESS), and a newer one of its kind supersedes it.</param>
+        <param index="4" label="Not before low" units="s">T - 65536 * param3, in [0, 65536), multiple of 1/256 s.</param>
         <param index="5" label="Request id">Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2.</param>
         <param index="6" label="Expiry high">floor(E / 65536), E = expiry, Unix time (s).</param>
         <param index="7" label="Expiry low" units="s">E - 65536 * param6, in [0, 65536), multiple of 1/256 s.</param>
@@ -240,7 +243,7 @@
         <description>Emergency stop: zero current at once and latch FAULT with QDD_FAULT_ESTOP. Executed even when expired or without an expiry.</description>
         <param index="1">Reserved (0)</param>
         <param index="2">Reserved (0)</param>
-        <param index="3">Reserved (0)</param>
+        <param index="3">Reserved (0): never time-tagged; it cancels every command waiting for its time tag</param>
         <param index="4">Reserved (0)</param>
         <param index="5" label="Request id">Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2.</param>
         <param index="6" label="Expiry high">floor(E / 65536), E = expiry, Unix time (s). Not checked for this command.</param>
@@ -250,8 +253,8 @@
         <description>FAULT to STANDBY: clear the latched faults whose conditions have gone. If one persists: DENIED, QDD_CMD_REASON_FAULT.</description>
         <param index="1">Reserved (0)</param>
         <param index="2">Reserved (0)</param>
-        <param index="3">Reserved (0)</param>
-        <param index="4">Reserved (0)</param>
+        <param index="3" label="Not before high">Time tag: floor(T / 65536), T = not before, Unix time (s); 0 with param4 0: at once. A command waits for T (acked IN_PROGRESS), and a newer one of its kind supersedes it.</param>
+        <param index="4" label="Not before low" units="s">T - 65536 * param3, in [0, 65536), multiple of 1/256 s.</param>
         <param index="5" label="Request id">Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2.</param>
         <param index="6" label="Expiry high">floor(E / 65536), E = expiry, Unix time (s).</param>
         <param index="7" label="Expiry low" units="s">E - 65536 * param6, in [0, 65536), multiple of 1/256 s.</param>
@@ -260,8 +263,8 @@
         <description>Zero the force reading or the position (STANDBY only).</description>
         <param index="1" label="Target" enum="QDD_ZERO_TARGET">What to zero; other values: DENIED, QDD_CMD_REASON_RANGE.</param>
         <param index="2">Reserved (0)</param>
-        <param index="3">Reserved (0)</param>
-        <param index="4">Reserved (0)</param>
+        <param index="3" label="Not before high">Time tag: floor(T / 65536), T = not before, Unix time (s); 0 with param4 0: at once. A command waits for T (acked IN_PROGRESS), and a newer one of its kind supersedes it.</param>
+        <param index="4" label="Not before low" units="s">T - 65536 * param3, in [0, 65536), multiple of 1/256 s.</param>
         <param index="5" label="Request id">Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2.</param>
         <param index="6" label="Expiry high">floor(E / 65536), E = expiry, Unix time (s).</param>
         <param index="7" label="Expiry low" units="s">E - 65536 * param6, in [0, 65536), multiple of 1/256 s.</param>

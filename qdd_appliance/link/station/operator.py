@@ -203,9 +203,11 @@ class Operator:
 
     def send_command(self, device: str, name: str, value: float | str | None = None, *,
                      expiry_s: float = 10.0, retries: int = 3,
-                     timeout: float = 1.0) -> CommandResult:
+                     timeout: float = 1.0, not_before: float | None = None) -> CommandResult:
         """Send a command and wait for its final ack (see the module); never raises on a
-        refusal or a missing ack: look at :attr:`CommandResult.result`."""
+        refusal or a missing ack: look at :attr:`CommandResult.result`. ``not_before``
+        (Unix s) time-tags it: the appliance holds it until then (IN_PROGRESS), and a
+        newer one of its kind supersedes it."""
         command, params = command_params(name, value)
         if not (math.isfinite(expiry_s) and expiry_s > 0):
             raise LinkError(f"expiry {expiry_s!r} s must be a positive number")
@@ -216,20 +218,21 @@ class Operator:
             rid = self._request_ids()
             expires_at = self._clock() + expiry_s
             return self._exchange(dl, name, command, params, rid, expires_at,
-                                  retries=retries, timeout=timeout)
+                                  retries=retries, timeout=timeout, not_before=not_before)
 
     def _exchange(self, dl: DeviceLink, name: str, command: int, params: list[float],
-                  rid: int, expires_at: float, *, retries: int,
-                  timeout: float) -> CommandResult:
+                  rid: int, expires_at: float, *, retries: int, timeout: float,
+                  not_before: float | None = None) -> CommandResult:
         texts: list[str] = []
         t0 = self._monotonic()
         in_progress = False
         attempts = 0
         for attempt in range(max(0, retries) + 1):
             msg = builders.command_long(command, target_system=dl.target[0],
-                                      target_component=dl.target[1], expires_at=expires_at,
-                                      request_id=rid, params=params,
-                                      confirmation=min(attempt, 255))
+                                        target_component=dl.target[1],
+                                        expires_at=expires_at, request_id=rid,
+                                        params=params, confirmation=min(attempt, 255),
+                                        not_before=not_before)
             self._send(dl, msg)
             attempts += 1
             deadline = self._monotonic() + timeout
