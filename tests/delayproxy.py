@@ -12,7 +12,11 @@ Threads: one acceptor, and per connection one reader and one writer for each
 direction. :meth:`DelayProxy.stop` shuts every socket down, which severs the
 links at once (both zenoh peers see a local TCP close, not a delayed one).
 
-:func:`free_port` picks a loopback port for a zenoh listener.
+:func:`free_port` picks a loopback port for a zenoh listener. With ``speed`` (clock
+seconds per wall second) the delay is in the units of ``clock``: a
+:class:`ScaledClock` at ``speed`` 20 makes a 30 s one-way link of 1.5 s of wall time,
+for tests of 20-60 s links in simulated time (every application clock on both sides
+must then be the same scaled clock; zenoh's own timers stay in wall time).
 
 Usage::
 
@@ -42,14 +46,30 @@ def free_port() -> int:
         return port
 
 
+class ScaledClock:
+    """Simulated time running ``speed`` times faster than the wall: :meth:`monotonic`
+    from 0, :meth:`wall` from the Unix time at creation."""
+
+    def __init__(self, speed: float) -> None:
+        self.speed = speed
+        self._m0, self._unix0 = time.monotonic(), time.time()
+
+    def monotonic(self) -> float:
+        return (time.monotonic() - self._m0) * self.speed
+
+    def wall(self) -> float:
+        return self._unix0 + self.monotonic()
+
+
 class DelayProxy:
     """Forwards ``127.0.0.1:port`` to ``127.0.0.1:target_port`` with a one-way delay."""
 
     def __init__(self, target_port: int, delay_s: float, *,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, speed: float = 1.0) -> None:
         self.target_port = target_port
         self.delay_s = delay_s
         self._clock = clock
+        self._speed = speed  # clock seconds per wall second
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._sockets: list[socket.socket] = []
@@ -131,7 +151,7 @@ class DelayProxy:
             except queue.Empty:
                 continue
             wait = release - self._clock()
-            if wait > 0 and self._stop.wait(wait):
+            if wait > 0 and self._stop.wait(wait / self._speed):
                 return
             try:
                 if not data:

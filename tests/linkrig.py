@@ -98,15 +98,20 @@ class LinkedAppliance:
 
 @contextlib.contextmanager
 def linked_appliance(*, signing_key: bytes | None = None, status_rate_hz: float = 4.0,
-                     profile: Profile = "normal",
-                     high_latency_period_s: float = 10.0) -> Iterator[LinkedAppliance]:
+                     profile: Profile = "normal", high_latency_period_s: float = 10.0,
+                     wall: Callable[[], float] = time.time,
+                     monotonic: Callable[[], float] = time.monotonic,
+                     ) -> Iterator[LinkedAppliance]:
+    """The service's ``wall`` and ``monotonic`` clocks may be a scaled (simulated) time;
+    the appliance's loop keeps its own paced lockstep time."""
     app, _clock, buses = make_appliance()
     device, endpoint = f"rig{uuid.uuid4().hex[:8]}", f"tcp/127.0.0.1:{free_port()}"
     service = LinkService(
         LinkConfig(device=device, listen=(endpoint,), profile=profile),
         LinkServiceConfig(signing_key=None if signing_key is None else signing_key.hex(),
                           status_rate_hz=status_rate_hz,
-                          high_latency_period_s=high_latency_period_s))
+                          high_latency_period_s=high_latency_period_s),
+        wall=wall, monotonic=monotonic)
     running: Running | None = None
     try:
         service.attach(app)
