@@ -218,10 +218,14 @@ class LinkServiceConfig:
     operator_timeout_s: float = 5.0  # no operator heartbeat this long: link lost (normal)
     operator_timeout_high_latency_s: float = 120.0  # the same, profile high-latency
     require_operator: bool = False  # link not ok until an operator has appeared
+    #: a FAULT holds the run at zero current for an operator's reset (true), or ends it
+    #: with exit 1 as without the link (false: the sim demo and its tests)
+    hold_fault: bool = True
     ring_capacity: int = 256  # probe-state samples between the loop and the publisher
     event_capacity: int = 1024  # state machine events waiting to be published
     outbox_capacity: int = 512  # frames waiting for zenoh
     events_history: int = 64  # events kept for late joiners (zenoh publisher cache)
+    event_log: int = 1024  # events the eventlog queryable answers from (the latest)
     command_memory: int = 256  # answered commands remembered (exactly-once)
     command_timeout_s: float = 2.0  # a command the loop has not answered: FAILED
     max_command_ahead_s: float = 3600.0  # expiries further ahead are refused
@@ -241,6 +245,7 @@ class LinkServiceConfig:
         for name in ("ring_capacity", "event_capacity", "outbox_capacity", "command_memory"):
             _int_in(self, name, 1, 1_000_000)
         _int_in(self, "events_history", 0, 100_000)
+        _int_in(self, "event_log", 1, 100_000)
         _number_in(self, "probe_rate_hz", 0.0, 1000.0, low_open=True)
         _number_in(self, "status_rate_hz", 0.0, 50.0, low_open=True)
         _number_in(self, "high_latency_period_s", 0.0, 3600.0)
@@ -249,9 +254,10 @@ class LinkServiceConfig:
         _number_in(self, "command_timeout_s", 0.0, 600.0, low_open=True)
         _number_in(self, "max_command_ahead_s", 0.0, 86400.0, low_open=True)
         _number_in(self, "signing_max_age_s", 0.0, DEFAULT_MAX_AGE_S, low_open=True)
-        if not isinstance(self.require_operator, bool):
-            raise ConfigError(f"must be true or false, got {self.require_operator!r}",
-                              key="link.require_operator")
+        for flag in ("require_operator", "hold_fault"):
+            if not isinstance(getattr(self, flag), bool):
+                raise ConfigError(f"must be true or false, got {getattr(self, flag)!r}",
+                                  key=f"link.{flag}")
         if self.signing_key is not None and self.signing_key_file is not None:
             raise ConfigError("give signing_key or signing_key_file, not both",
                               key="link.signing_key_file")
