@@ -4,6 +4,8 @@ in, and its detection bound (docs/safety.md, "The fault matrix"). :mod:`.faults`
 from __future__ import annotations
 
 import math
+import os
+import signal
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -112,7 +114,16 @@ def _estop(rig: Rig) -> None:
 
 
 def _sigterm(rig: Rig) -> None:
-    rig.stop.set()  # what the SIGTERM / SIGINT handler does
+    """A real SIGTERM to this process, taken by a handler that does what the CLI's does
+    (``stop_on_signals``: set the loop's stop event). Python runs it on the main
+    thread: the wait returns once it has."""
+    old = signal.signal(signal.SIGTERM, lambda _sig, _frame: rig.stop.set())
+    try:
+        os.kill(os.getpid(), signal.SIGTERM)
+        if not rig.stop.wait(1.0):
+            rig.why.append("the SIGTERM handler did not run")
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def _stall(rig: Rig, now: float) -> None:

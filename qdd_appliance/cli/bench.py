@@ -141,20 +141,29 @@ def bench_loop(config_path: str, sets: tuple[str, ...], as_json: bool, seconds: 
 @click.option("--only", multiple=True, metavar="ROW",
               help="Run only this row (repeatable); a wrong name lists the rows.")
 def bench_faults(config_path: str, as_json: bool, only: tuple[str, ...]) -> None:
-    """The fault-injection matrix on the plant: detection, state, peak force, pass/fail."""
+    """The fault-injection matrix on the plant: detection, state, peak force, pass/fail.
+    The link-* rows run through a real zenoh session on loopback, in wall time."""
     from ..bench.faults import rows, run_row, table
+    from ..bench.linkrows import NAMES as LINK_ROWS
+    from ..bench.linkrows import run_link_rows
 
     cfg, profile = _load(config_path)
     every = rows(cfg, profile)
-    unknown = [name for name in only if name not in {r.name for r in every}]
+    names = [*(r.name for r in every), *LINK_ROWS]
+    unknown = [name for name in only if name not in names]
     if unknown:
         raise click.BadParameter(f"no such row: {', '.join(unknown)}; the rows are: "
-                                 + ", ".join(r.name for r in every), param_hint="--only")
+                                 + ", ".join(names), param_hint="--only")
     selected = [r for r in every if not only or r.name in only]
+    linked = [n for n in LINK_ROWS if not only or n in only]
     results = []
-    with click.progressbar(selected, label="faults", file=sys.stderr) as bar:
-        for row in bar:
+    with click.progressbar(length=len(selected) + len(linked), label="faults",
+                           file=sys.stderr) as bar:
+        for row in selected:
             results.append(run_row(cfg, profile, row))
+            bar.update(1)
+        if linked:
+            results += run_link_rows(cfg, profile, only=tuple(linked), progress=bar.update)
     if as_json:
         click.echo(json.dumps({"command": "qdd bench faults " + " ".join(sys.argv[3:]),
                                "faults": [r.as_json() for r in results]}, indent=1))

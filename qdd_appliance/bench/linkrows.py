@@ -1,0 +1,355 @@
+"""Fault rows through a real zenoh session on loopback (issue 15): what reaches the
+command key of a signed link and must never act, and a real loss of the operator.
+
+One rig serves the rows, in order: the appliance on the virtual plant in lockstep,
+paced to real time on its own thread (zenoh's threads and the link service's get the
+CPU, and link loss is decided in wall time), its :class:`~..link.service.LinkService`
+listening on a free loopback port with a signing key, and an operator station
+(:class:`~..link.station.operator.Operator`, the one ``qdd cmd`` uses) with that key.
+The operator arms; once the probe holds force, each row puts its payload on the wire
+and checks that nothing acted (the setpoint, the state, the service's counters), and
+that the service still answers a good command after it:
+
+- ``link-malformed``: 200 payloads of random bytes and of good frames cut or flipped;
+- ``link-unsigned``: a well-formed set-force without a signature;
+- ``link-cross-device``: a set-force the real operator signed for another device;
+- ``link-replayed``: a signed set-force captured on the wire, sent again;
+- ``link-expired``: a set-force whose expiry has passed (the operator's clock 60 s
+  behind);
+- ``link-oversized``: one 1 MB payload;
+- ``link-loss-session``: the operator's session closes (no heartbeat, no token): the
+  link-loss policy releases, the probe ends in STANDBY at zero current.
+
+The rows' ``detected`` figures are wall-clock here (the session's timing is real).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import queue
+import random
+import socket
+import threading
+import time
+import uuid
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field, replace
+
+import can
+
+from ..app.rig import lockstep_rig
+from ..appliance.core import Appliance
+from ..config.app import AppConfig
+from ..config.link import LinkServiceConfig, SigningConfig
+from ..link import keys
+from ..link.builders import command_long
+from ..link.dialect import qdd as mav2
+from ..link.frames import MavCodec
+from ..link.service import LinkService
+from ..link.session import LinkConfig, undeclare
+from ..link.station.operator import Operator
+from ..link.station.requests import CommandResult
+from ..plant.disturbance import NoMotion
+from ..plant.sim import VirtualPlant
+from ..protocol.profiles import FirmwareProfile
+from ..safety.faults import fault_names
+from ..safety.states import State
+from .faults import Result
+
+KEY = bytes(range(32))  # the rig's signing key (a fixed test key)
+WAIT_S = 10.0  # wall seconds for a state or an answer
+SETTLE_S = 0.4  # wall seconds for a payload to have been handled
+SURFACE_M = 0.010
+TARGET_N = 5.0
+SPEED = 1.0  # simulated seconds per wall second
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class LinkRig:
+    app: Appliance
+    plant: VirtualPlant
+    service: LinkService
+    operator: Operator
+    endpoint: str
+    device: str
+    hot: list[int] = field(default_factory=lambda: [0])  # non-zero sent in FAULT/STANDBY
+    peak: list[float] = field(default_factory=lambda: [0.0])
+    errors: list[BaseException] = field(default_factory=list)
+
+    def wait(self, pred: Callable[[], bool], timeout: float = WAIT_S) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if pred():
+                return True
+            time.sleep(0.01)  # polling a state another thread changes (wall time)
+        return pred()
+
+    def put(self, payload: bytes) -> None:
+        self.operator.session.put(keys.device_keys(self.device).cmd, payload)
+
+
+def _paced(app: Appliance, rig: LinkRig, stop: threading.Event) -> threading.Thread:
+    t0 = time.monotonic()
+
+    def on_tick(t: float) -> None:
+        rig.service.on_tick(t)
+        if app.state in (State.FAULT, State.STANDBY) and app.sent_a:
+            rig.hot[0] += 1
+        rig.peak[0] = max(rig.peak[0], rig.plant.state.contact_n)
+        ahead = t / SPEED - (time.monotonic() - t0)
+        if ahead > 0.002:
+            time.sleep(ahead)  # pacing the lockstep loop to the wall
+
+    def target() -> None:
+        try:
+            app.run(stop, on_tick=on_tick)
+        except BaseException as exc:
+            rig.errors.append(exc)
+
+    thread = threading.Thread(target=target, name="linkrows-loop", daemon=True)
+    thread.start()
+    return thread
+
+
+@contextlib.contextmanager
+def link_rig(cfg: AppConfig, profile: FirmwareProfile) -> Iterator[LinkRig]:
+    cfg = replace(cfg, control=replace(cfg.control, auto_arm=False, force_n=TARGET_N),
+                  sim=replace(cfg.sim, enabled=True,
+                              params=replace(cfg.sim.params, surface_m=SURFACE_M)))
+    sim = lockstep_rig(profile, cfg.motor.motor_id, lambda bus: VirtualPlant(
+        bus, profile, motor_id=cfg.motor.motor_id, params=cfg.sim.params,
+        disturbance=NoMotion(), seed=1), prefix="linkrows")
+    buses: list[can.BusABC] = [sim.host_bus, sim.plant_bus]
+    app = Appliance(cfg, sim.motor, sim.plant.ft300, sim.clock)
+    app.exit_on_fault = False
+    device, endpoint = f"rows{uuid.uuid4().hex[:8]}", f"tcp/127.0.0.1:{free_port()}"
+    service = LinkService(LinkConfig(device=device, listen=(endpoint,)),
+                          LinkServiceConfig(signing_key=KEY.hex(), status_rate_hz=4.0))
+    stop = threading.Event()
+    thread: threading.Thread | None = None
+    op: Operator | None = None
+    try:
+        service.attach(app)
+        op = Operator(LinkConfig(connect=(endpoint,)), name="rows",
+                      signing=SigningConfig(KEY, link_id=3))
+        op.attach(device)
+        rig = LinkRig(app, sim.plant, service, op, endpoint, device)
+        thread = _paced(app, rig, stop)
+        yield rig
+    finally:
+        stop.set()
+        if thread is not None:
+            thread.join(WAIT_S)
+        if op is not None:
+            op.close()
+        service.close()
+        for bus in buses:
+            bus.shutdown()
+
+
+# --- the rows -----------------------------------------------------------------------
+
+
+@dataclass
+class Check:
+    why: list[str] = field(default_factory=list)
+
+    def that(self, ok: bool, what: str) -> None:
+        if not ok:
+            self.why.append(what)
+
+
+def _still_good(rig: LinkRig, c: Check, value: float) -> None:
+    """The service still answers a good, signed command: set-force ``value``."""
+    res = rig.operator.send_command(rig.device, "set-force", value, retries=2, timeout=2.0)
+    c.that(res.accepted, f"a good set-force {value:g} afterwards: {res.describe()}")
+
+
+def _unmoved(rig: LinkRig, c: Check, setpoint: float, executed: int) -> None:
+    app = rig.app
+    c.that(app.setpoint_n == setpoint, f"setpoint moved to {app.setpoint_n:g} N")
+    c.that(app.state is State.IN_CONTACT, f"state {app.state.name}, not IN_CONTACT")
+    c.that(rig.service.stats().gate.executed == executed,
+           f"{rig.service.stats().gate.executed - executed} commands executed")
+
+
+def _row_malformed(rig: LinkRig, c: Check) -> None:
+    rng = random.Random(15)
+    signing = SigningConfig(KEY, link_id=3).for_device(rig.device, 1)
+    good = MavCodec(255, 190, signing=signing, clock=time.time).pack(
+        _set_force(rig, 7.0, time.time() + 10.0))
+    before = rig.service.stats().codec.rejected() + rig.service.stats().codec.garbage_bytes
+    for k in range(200):
+        if k % 2:
+            payload = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 281)))
+        else:
+            flip = bytearray(good[:rng.randrange(1, len(good) + 1)])
+            i = rng.randrange(len(flip))
+            flip[i] ^= 1 << rng.randrange(8)
+            payload = bytes(flip)
+        rig.put(payload)
+    c.that(rig.wait(lambda: rig.service.stats().codec.rejected()
+                    + rig.service.stats().codec.garbage_bytes > before),
+           "nothing of the garbage was counted")
+
+
+def _set_force(rig: LinkRig, value: float, expires_at: float,
+               rid: int = 0) -> mav2.MAVLink_command_long_message:
+    return command_long(mav2.MAV_CMD_QDD_SET_FORCE, target_system=1, target_component=25,
+                        expires_at=expires_at, request_id=rid or random.randint(1, 1 << 20),
+                        params=(value,))
+
+
+def _row_unsigned(rig: LinkRig, c: Check) -> None:
+    before = rig.service.stats().codec.unsigned
+    rig.put(MavCodec(255, 190).pack(_set_force(rig, 7.0, time.time() + 10.0)))
+    c.that(rig.wait(lambda: rig.service.stats().codec.unsigned > before),
+           "the unsigned frame was not counted as unsigned")
+
+
+def _capture(rig: LinkRig, device: str, value: float, *, answered: bool) -> bytes:
+    """The frame the real operator puts on ``qdd/<device>/cmd``, taken off the wire (a
+    tap in its own session)."""
+    got: queue.Queue[bytes] = queue.Queue()
+    with Operator(LinkConfig(connect=(rig.endpoint,)), name="victim", passive=True,
+                  signing=SigningConfig(KEY, link_id=7)) as victim:
+        tap = victim.session.declare_subscriber(keys.device_keys(device).cmd,
+                                                lambda s: got.put(s.payload.to_bytes()))
+        victim.send_command(device, "set-force", value, retries=0,
+                            timeout=WAIT_S if answered else 0.5)
+        undeclare(tap)
+    return got.get(timeout=WAIT_S)
+
+
+def _row_cross_device(rig: LinkRig, c: Check) -> None:
+    frame = _capture(rig, "bed-2", 7.0, answered=False)
+    before = rig.service.stats().codec.bad_signature
+    rig.put(frame)
+    c.that(rig.wait(lambda: rig.service.stats().codec.bad_signature > before),
+           "a frame signed for bed-2 was not refused as a bad signature")
+
+
+def _row_replayed(rig: LinkRig, c: Check) -> None:
+    frame = _capture(rig, rig.device, 6.0, answered=True)
+    c.that(rig.app.setpoint_n == 6.0, f"the captured set-force 6 did not run "
+                                      f"({rig.app.setpoint_n:g} N)")
+    _still_good(rig, c, TARGET_N)  # back to the target: the replay must not move it
+    before, executed = rig.service.stats().codec.replayed, rig.service.stats().gate.executed
+    rig.put(frame)
+    c.that(rig.wait(lambda: rig.service.stats().codec.replayed > before),
+           "the replayed frame was not refused as a replay")
+    time.sleep(SETTLE_S)
+    _unmoved(rig, c, TARGET_N, executed)
+
+
+def _row_expired(rig: LinkRig, c: Check) -> None:
+    """Signed now, but its expiry passed 50 s ago (a command that sat in a queue)."""
+    signing = SigningConfig(KEY, link_id=3).for_device(rig.device, 1)
+    frame = MavCodec(255, 190, signing=signing, clock=time.time).pack(
+        _set_force(rig, 7.0, time.time() - 50.0))
+    gate = rig.service.stats().gate
+    before = sum(gate.refused.values())
+    rig.put(frame)
+    c.that(rig.wait(lambda: sum(rig.service.stats().gate.refused.values()) > before),
+           "the expired set-force was not refused")
+    refused = rig.service.stats().gate.refused
+    c.that(any("expired" in reason for reason in refused),
+           f"refused, but not as expired: {refused}")
+
+
+def _row_oversized(rig: LinkRig, c: Check) -> None:
+    before = rig.service.stats().oversized
+    rig.put(b"\xfd" * (1 << 20))
+    c.that(rig.wait(lambda: rig.service.stats().oversized > before),
+           "the 1 MB payload was not dropped as oversized")
+
+
+ROWS: tuple[tuple[str, Callable[[LinkRig, Check], None], str], ...] = (
+    ("link-malformed", _row_malformed, "200 garbage and corrupted frames"),
+    ("link-unsigned", _row_unsigned, "a set-force without a signature"),
+    ("link-cross-device", _row_cross_device, "signed for bed-2"),
+    ("link-replayed", _row_replayed, "a captured signed set-force, again"),
+    ("link-expired", _row_expired, "its expiry passed 50 s ago"),
+    ("link-oversized", _row_oversized, "one 1 MB payload"),
+)
+NAMES = (*(name for name, _, _ in ROWS), "link-loss-session")
+
+
+def _result(rig: LinkRig, name: str, c: Check, expected: State,
+            detected_s: float | None = None) -> Result:
+    app = rig.app
+    if app.state is not expected:
+        c.why.append(f"ended in {app.state.name}, expected {expected.name}")
+    if rig.hot[0]:
+        c.why.append(f"{rig.hot[0]} non-zero commands sent in FAULT or STANDBY")
+    if rig.errors:
+        c.why.append(f"the loop raised {rig.errors[0]!r}")
+    ms = None if detected_s is None else detected_s * 1000.0
+    return Result(name, not c.why, app.state.name, fault_names(app.machine.faults), None, ms,
+                  None, rig.peak[0], 0, rig.hot[0], app.motor.last_command_current_a,
+                  rig.plant.state.current_a, list(c.why))
+
+
+def _loss(rig: LinkRig) -> Result:
+    """The operator's session closes in contact: no heartbeat, no token."""
+    c = Check()
+    t0 = time.monotonic()
+    rig.operator.close()
+    c.that(rig.wait(lambda: rig.app.state is State.STANDBY, 3 * WAIT_S),
+           "not in STANDBY after the operator left")
+    took = time.monotonic() - t0
+    rig.wait(lambda: abs(rig.plant.state.current_a) < 0.05, 1.0)
+    c.that(abs(rig.plant.state.current_a) < 0.05,
+           f"motor still carries {rig.plant.state.current_a:.2f} A")
+    return _result(rig, "link-loss-session", c, State.STANDBY, took)
+
+
+def _arm(rig: LinkRig) -> CommandResult:
+    """Arm once the appliance would take it (the FT300 streams a moment after boot)."""
+    end = time.monotonic() + WAIT_S
+    while True:
+        res = rig.operator.send_command(rig.device, "arm", retries=3, timeout=2.0)
+        if res.accepted or time.monotonic() > end:
+            return res
+        time.sleep(0.2)  # refused (not ready yet): ask again
+
+
+def run_link_rows(cfg: AppConfig, profile: FirmwareProfile, *,
+                  only: tuple[str, ...] = (),
+                  progress: Callable[[int], None] | None = None) -> list[Result]:
+    """The rows above on one rig (``only``: those names; the loss row is always last)."""
+    out: list[Result] = []
+    with link_rig(cfg, profile) as rig:
+        res = _arm(rig)
+        if not (res.accepted and rig.wait(lambda: rig.app.state is State.IN_CONTACT)):
+            why = (f"no contact to start from: arm {res.describe()}, "
+                   f"{rig.app.state.name} {rig.app.machine.fault_cause}")
+            return [_result(rig, name, Check([why]), State.IN_CONTACT) for name in NAMES
+                    if not only or name in only]
+        for name, row, _note in ROWS:
+            if only and name not in only:
+                continue
+            c = Check()
+            setpoint, executed = rig.app.setpoint_n, rig.service.stats().gate.executed
+            row(rig, c)
+            time.sleep(SETTLE_S)  # whatever got through would have acted by now
+            if name != "link-replayed":
+                _unmoved(rig, c, setpoint, executed)
+            _still_good(rig, c, TARGET_N)
+            out.append(_result(rig, name, c, State.IN_CONTACT))
+            if progress is not None:
+                progress(1)
+        if not only or "link-loss-session" in only:
+            out.append(_loss(rig))
+            if progress is not None:
+                progress(1)
+    return out
+
+
+__all__ = ["NAMES", "ROWS", "link_rig", "run_link_rows"]

@@ -1,0 +1,22 @@
+"""The fault matrix's link rows (bench/linkrows.py): malformed, unsigned, cross-device,
+replayed, expired and oversized commands through a real zenoh session on loopback never
+act, and a real loss of the operator's session releases to STANDBY at zero current."""
+
+from __future__ import annotations
+
+from qdd_appliance.bench.linkrows import NAMES, run_link_rows
+from qdd_appliance.config.app import load_config
+from qdd_appliance.protocol.profiles import load_profile
+
+CFG = load_config("configs/sim.toml", env={})
+PROFILE = load_profile(CFG.motor.profile)
+
+
+def test_every_link_row_passes() -> None:
+    results = run_link_rows(CFG, PROFILE)
+    assert [r.name for r in results] == list(NAMES)
+    failed = {r.name: r.why for r in results if not r.passed}
+    assert not failed, failed
+    loss = results[-1]
+    assert loss.state == "STANDBY" and abs(loss.motor_current_a) < 0.05
+    assert all(r.energised_while_safe == 0 for r in results)
