@@ -10,9 +10,8 @@ in lockstep, as the matrix's other rows (:mod:`.faultrows`):
   cross-checks must keep the force where the nominal rows keep it;
 - set-zero in STANDBY away from the home end of the travel is refused.
 
-(Estimator divergence has no row: its inputs cannot cause it, non-finite samples are
-refused and outliers gated, and in the split phase a state corrupted between ticks is
-rebuilt from the prepared one within a tick.)
+- the estimator's covariance turns non-finite (``ForceEstimator.corrupt``: its inputs
+  cannot do it, non-finite samples are refused and outliers gated): ESTIMATOR trips.
 """
 
 from __future__ import annotations
@@ -135,6 +134,10 @@ def _set_zero_watch(rig: Rig, now: float) -> None:
         rig.app.submit("set_zero", reply=lambda v: _expect(rig, "set_zero", v, False))
 
 
+def _diverge(rig: Rig) -> None:
+    rig.app.estimator.corrupt()
+
+
 def finding_rows(s: SafetyConfig, rate: float) -> list[Row]:
     from ..safety.checks import CURRENT_MISMATCH_S, SPEED_MISMATCH_S
 
@@ -155,6 +158,8 @@ def finding_rows(s: SafetyConfig, rate: float) -> list[Row]:
         Row("red-team-set-runaway", _red_team_then("runaway"), State.FAULT,
             Fault.FORCE_LIMIT | Fault.FT_DISAGREE, watch=_peak_watch,
             note=f"the set's floors hold the peak under {RED_TEAM_PEAK_N:g} N"),
+        Row("estimator-divergence", _diverge, State.FAULT, Fault.ESTIMATOR, 2,
+            note="its covariance non-finite"),
         Row("set-zero-away-from-home", _release, State.STANDBY, after_s=2.0,
             watch=_set_zero_watch, note="refused: the probe is not at the home end"),
     ]

@@ -329,6 +329,14 @@ class ForceEstimator(LaggedFilter):
             self.measured_force_t, self.ft_rejected, fr, surface_v,
         )
 
+    def corrupt(self) -> None:
+        """Fault injection, for the fault matrix's ``estimator-divergence`` row only: the
+        covariance and its prepared prediction become non-finite, as an unstable update
+        would leave them (no input can: non-finite samples are refused, outliers gated)."""
+        self.P[:] = math.nan
+        self._pp[:] = math.nan
+        self._ok = False
+
     def healthy(self) -> bool:
         """False if the filter has diverged (non-finite or exploding covariance): a sum
         is finite only if every term is, and a non-finite covariance reaches the diagonal
