@@ -13,7 +13,9 @@ from dataclasses import fields, replace
 from typing import Any
 
 from ..config.app import GAIN_BOUNDS
+from ..config.profilefile import profile_problems
 from ..control.base import ForceController
+from ..control.forceprofile import ForceProfile
 from ..control.model_informed import ModelInformed
 from ..control.pid import ForcePid, PidGains
 from ..errors import QddError
@@ -28,10 +30,12 @@ from ..safety.limits import SafetyConfig, looser, runtime_problem, set_problems
 from ..safety.machine import Verdict
 from ..safety.states import State
 from .motion import Motion
+from .profileplayer import ProfilePlayer
 
 SET_ZERO_BAND_M = 0.003  # set zero only this close to the home end of the travel...
 SET_ZERO_SPEED_M_S = 0.001  # ...and at rest
 PARAM_PREFIX = "param:"
+PROFILE_COMMAND = "profile"  # a profile waits in the profile inbox
 #: Upper bounds for gains set at run time (a typo must not become a violent loop).
 GAIN_MAX = {f"control.{k}": v for k, v in GAIN_BOUNDS.items()}
 COMMANDS = ("arm", "disarm", "set_force", "release", "retract", "estop", "reset", "set_zero")
@@ -43,6 +47,9 @@ log = logging.getLogger(__name__)
 class OperatorCommands(Motion):
     _commands: queue.SimpleQueue[tuple[str, float, Reply | None]]
     _params: dict[str, float]
+    _profiles: queue.SimpleQueue[tuple[ForceProfile | None, Reply | None]]
+    _retarget_n: float
+    force_profile: ProfilePlayer | None
     _safety_at_start: SafetyConfig
     _last_ft_time: float
     _missed: int
@@ -62,6 +69,13 @@ class OperatorCommands(Motion):
         loop's thread and must not block. Unknown commands are refused there, too."""
         self._commands.put((command, value, reply))
 
+    def submit_profile(self, profile: ForceProfile | None, reply: Reply | None = None) -> None:
+        """Queue a force profile to play in contact (None: stop the one playing). It is
+        checked against the bounds at the next tick (config/profilefile.py) and answered
+        through ``reply``; a set-force, a release or a trip ends it."""
+        self._profiles.put((profile, reply))
+        self._commands.put((PROFILE_COMMAND, math.nan, None))
+
     def submit_param(self, key: str, value: float, reply: Reply | None = None) -> None:
         """Queue a parameter set (a dotted config key, see :meth:`parameters`) for the
         next tick. It is checked against the same bounds as configuration, applied
@@ -76,12 +90,47 @@ class OperatorCommands(Motion):
         if self._commands.empty():  # nearly every tick: no exception raised and caught
             return
         for name, value, reply in drain(self._commands):
+            if name == PROFILE_COMMAND:
+                self._load_profile(now)
+                continue
             if name.startswith(PARAM_PREFIX):
                 verdict = self._set_param(name[len(PARAM_PREFIX):], value)
             else:
                 verdict = self._execute(name, value, now)
             if reply is not None:
                 reply(verdict)
+
+    def _load_profile(self, now: float) -> None:
+        profile, reply = self._profiles.get_nowait()
+        if profile is None:
+            self.force_profile = None
+            verdict = Verdict.ok("profile stopped")
+        else:
+            problems = profile_problems(profile, self.cfg)
+            if problems:
+                verdict = Verdict.no(f"profile {profile.name or '(unnamed)'} refused: "
+                                     + "; ".join(problems))
+            elif self.machine.state not in (State.ARMED, State.IN_CONTACT, State.STANDBY):
+                verdict = Verdict.no(f"a profile needs STANDBY, ARMED or IN_CONTACT, "
+                                     f"appliance is {self.machine.state.name}")
+            else:
+                self.force_profile = ProfilePlayer(profile)
+                self.machine.note(now, f"profile {profile.name or '(unnamed)'}: "
+                                       f"{profile.duration_s:.1f} s, "
+                                       f"{profile.floor_n():.2f}-{profile.peak_n():.2f} N")
+                verdict = Verdict.ok()
+        if reply is not None:
+            reply(verdict)
+
+    def _profile_setpoint(self, now: float, est: Estimate) -> None:
+        """In contact, while a profile plays: its setpoint (the gains follow it)."""
+        player = self.force_profile
+        assert player is not None
+        sp = player.setpoint(now, est, self.cfg.safety.setpoint_max_n())
+        self.setpoint_n = sp
+        if isinstance(self.controller, ModelInformed) and abs(sp - self._retarget_n) > 0.5:
+            self._retarget_n = sp
+            self.controller.retarget(sp)
 
     def _param_table(self) -> dict[str, float]:
         s = self.cfg.safety
@@ -198,6 +247,7 @@ class OperatorCommands(Motion):
             return Verdict.no(f"force setpoint {value:g} N above {top:g} N (the limit "
                               f"{self.cfg.safety.force_limit_n:g} N less the margin)")
         self.setpoint_n = float(value)
+        self.force_profile = None  # the operator's setpoint ends a profile
         if isinstance(self.controller, ModelInformed):
             self.controller.retarget(self.setpoint_n)
         return Verdict.ok()

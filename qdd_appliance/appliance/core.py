@@ -25,6 +25,7 @@ from ..clock import Clock
 from ..config.app import AppConfig
 from ..control.base import ForceController
 from ..control.dither import Dither
+from ..control.forceprofile import ForceProfile
 from ..errors import BusError, EncodeError
 from ..estimation.kalman import Estimate, ForceEstimator
 from ..estimation.model import NominalModel
@@ -37,6 +38,7 @@ from ..safety.record import TickRecord
 from ..safety.states import ENERGISED, State
 from .commands import Reply
 from .loop import SPIN_SHARE, DeadlineScheduler, LoopStats
+from .profileplayer import ProfilePlayer
 from .ratechoice import PathTimer, RateChoice, choose_rate, time_control_path
 from .records import ForceSource, NoForceSensor, Snapshot
 from .selftest import self_test
@@ -87,6 +89,10 @@ class Appliance(Tick):
         self.estimate: Estimate | None = None
         self.last_loop_stats: LoopStats | None = None
         self._commands: queue.SimpleQueue[tuple[str, float, Reply | None]] = queue.SimpleQueue()
+        self._profiles: queue.SimpleQueue[tuple[ForceProfile | None, Reply | None]] = \
+            queue.SimpleQueue()
+        self.force_profile: ProfilePlayer | None = None  # a force profile playing
+        self._retarget_n = cfg.control.force_n
         self.rate_choice: RateChoice | None = None  # set at boot
         #: times the control path for the rate choice (None: ratechoice's, real time only)
         self.path_timer = path_timer

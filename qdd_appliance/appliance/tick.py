@@ -250,7 +250,11 @@ class Tick(OperatorCommands):
         if state is State.ARMED:
             return self._approach(now, dt, est)
         if state is State.IN_CONTACT:
+            if self.force_profile is not None:
+                self._profile_setpoint(now, est)
             return self.controller.step(self.setpoint_n, est, dt)
+        if self.force_profile is not None and state is not State.STANDBY:
+            self.force_profile = None  # a release or a trip ends it
         if state is State.RELEASING:
             return self._release(now, dt, est)
         return 0.0

@@ -52,13 +52,21 @@ def bench() -> None:
               help="Trials per case (seeds 1..N), as the paper's n = 3.")
 @click.option("--perturb", is_flag=True,
               help="Rerun the default controller on plants that differ from nominal.")
+@click.option("--profile", "profile_file", type=click.Path(dir_okay=False, exists=True),
+              help="Track this force profile (TOML or CSV, configs/profiles/) instead: "
+                   "static, or breathing with --scenario breathing or a breathing segment.")
 def bench_force(config_path: str, as_json: bool, plot_dir: str | None, scenario: str | None,
-                tissue: str, motion: str | None, trials: int, perturb: bool) -> None:
+                tissue: str, motion: str | None, trials: int, perturb: bool,
+                profile_file: str | None) -> None:
     """The paper's protocol in lockstep: the paper's PID @142.8 Hz, the arm-only baselines,
     and the appliance's default, fused and sensorless."""
     from ..bench.force import count_trials, plot, run_bench, table
     from ..bench.trial import TrialResult
 
+    if profile_file is not None:
+        _profile_bench(config_path, profile_file, as_json,
+                       None if scenario is None else scenario == "breathing")
+        return
     if scenario is None and motion is not None:
         scenario = "static" if motion == "none" else motion
     cfg, profile = _load(config_path)
@@ -88,6 +96,30 @@ def bench_force(config_path: str, as_json: bool, plot_dir: str | None, scenario:
                               indent=1))
     else:
         click.echo(table(rows))
+
+
+def _profile_bench(config_path: str, path: str, as_json: bool,
+                   breathing: bool | None) -> None:
+    """``bench force --profile``: refused profiles exit 2 with every reason."""
+    from ..bench.profilebench import run_profile
+    from ..config.profilefile import load_profile_file
+    from ..errors import ConfigError
+
+    cfg, firmware = _load(config_path)
+    try:
+        force_profile = load_profile_file(path)
+        result = run_profile(cfg, firmware, force_profile, breathing=breathing)
+    except (ConfigError, ValueError) as exc:
+        click.echo(f"error: profile {path} refused: {exc}", err=True)
+        sys.exit(2)
+    if as_json:
+        click.echo(json.dumps({"command": "qdd bench force " + " ".join(sys.argv[3:]),
+                               "profile": result.as_json()}, indent=1))
+    else:
+        r = result
+        click.echo(f"profile {r.name} ({r.scenario}, {r.duration_s:.1f} s): tracking RMSE "
+                   f"{r.rmse_n:.3f} N, max |error| {r.max_abs_err_n:.2f} N, mean error "
+                   f"{r.mean_err_n:+.3f} N, force {r.min_n:.2f}-{r.max_n:.2f} N ({r.exit})")
 
 
 @bench.command("loop")

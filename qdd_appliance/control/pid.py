@@ -23,6 +23,7 @@ class PidGains:
 
 
 SENSOR_STALE_S = 0.03  # three FT300 sample periods
+SETPOINT_RATE_N_S = 20.0  # how fast the working setpoint may move (N/s)
 
 
 @dataclass(slots=True)
@@ -30,7 +31,7 @@ class ForcePid:
     gains: PidGains
     limit: float  # |output| bound (A)
     d_filter_s: float = 0.004
-    setpoint_rate_n_s: float = 20.0  # how fast the working setpoint may move
+    setpoint_rate_n_s: float = SETPOINT_RATE_N_S
     name: str = "pid"
     feedback: str = "estimate"  # "estimate" (Kalman), "sensor" (latest FT300 sample), or
     # "mixed": P and D on the Kalman estimate (smooth), I on the FT300 (unbiased)
