@@ -28,7 +28,7 @@ def test_short_soak_holds_every_invariant() -> None:
     assert out["faults_detected"] == out["faults_total"] == out["resets"]
     assert out["verdicts"] == out["commands"] > 5
     assert out["refused"] >= 1  # the script sends commands that must be refused
-    assert out["contact_share"] > 0.5
+    assert out["contact_share"] > 0.3  # a fault every ~6 s, ~4 s to recover
     assert out["event_log_complete"] and out["events"] > 4 * out["faults_total"]
     assert out["max_true_force_n"] < 15.0
 

@@ -307,7 +307,9 @@ class Operator:
         app = self.app
         if app.state is State.IN_CONTACT:
             self.phase = "run"
-            self.next_fault = max(self.next_fault, now + self._after(self.fault_every_s))
+            if self.fault is not None:  # back from a fault (not from a pause): the next one
+                self.fault = None
+                self.next_fault = now + self._after(self.fault_every_s)
         elif now - self.t_phase > RESUME_S:
             self.report.violate(now, f"not back in contact {RESUME_S:g} s after arming "
                                      f"(state {app.state.name}: {app.machine.fault_cause})")
