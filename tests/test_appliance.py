@@ -3,21 +3,18 @@
 from __future__ import annotations
 
 import threading
-import uuid
 from dataclasses import replace
 from typing import Any
 
 import numpy as np
 import pytest
 
+from qdd_appliance.app.rig import configured_rig
 from qdd_appliance.appliance.core import Appliance
 from qdd_appliance.clock import LockstepClock
 from qdd_appliance.config.app import AppConfig, load_config
 from qdd_appliance.estimation.kalman import Estimate
-from qdd_appliance.hardware.bus import open_bus
-from qdd_appliance.hardware.driver import AkMotor
 from qdd_appliance.plant.sim import VirtualPlant
-from qdd_appliance.plant.simulation import make_plant
 from qdd_appliance.protocol.profiles import load_profile
 from qdd_appliance.safety.faults import Fault
 from qdd_appliance.safety.states import State
@@ -26,15 +23,10 @@ from qdd_appliance.safety.states import State
 def _setup(force_n: float = 5.0, motion: str = "breathing") -> tuple[
         AppConfig, Appliance, VirtualPlant, LockstepClock]:
     cfg = load_config("configs/sim.toml")
-    cfg = replace(cfg, bus=replace(cfg.bus, channel=f"app-{uuid.uuid4().hex}"),
-                  control=replace(cfg.control, force_n=force_n),
+    cfg = replace(cfg, control=replace(cfg.control, force_n=force_n),
                   sim=replace(cfg.sim, motion=motion))
-    prof = load_profile(cfg.motor.profile)
-    clock = LockstepClock()
-    plant = make_plant(cfg, open_bus(cfg.bus), prof)
-    clock.add_hook(plant.advance_to)
-    motor = AkMotor(open_bus(cfg.bus), prof, cfg.motor.motor_id, clock=clock.now)
-    return cfg, Appliance(cfg, motor, plant.ft300, clock), plant, clock
+    rig = configured_rig(cfg, load_profile(cfg.motor.profile), prefix="app")
+    return cfg, rig.appliance(cfg), rig.plant, rig.clock
 
 
 @pytest.mark.parametrize("force_n", [2.5, 5.0, 10.0])
@@ -168,17 +160,10 @@ def test_the_damping_headroom_needs_the_ft300_and_the_dither_does_not(feedback: 
     """Fused: current beyond max_current_a up to transient_current_a, as the damping takes
     it, and no dither. Sensorless: the plain limit, and the dither in contact."""
     cfg = load_config("configs/sim.toml")
-    cfg = replace(cfg, bus=replace(cfg.bus, channel=f"app-{uuid.uuid4().hex}"),
-                  control=replace(cfg.control, feedback=feedback))
-    prof = load_profile(cfg.motor.profile)
-    clock = LockstepClock()
-    bus = open_bus(cfg.bus)
-    try:
-        app = Appliance(cfg, AkMotor(bus, prof, cfg.motor.motor_id, clock=clock.now),
-                        make_plant(cfg, open_bus(cfg.bus), prof).ft300, clock)
+    cfg = replace(cfg, control=replace(cfg.control, feedback=feedback))
+    with configured_rig(cfg, load_profile(cfg.motor.profile), prefix="app") as rig:
+        app = rig.appliance(cfg)
         fused = feedback == "fused"
         assert app._max_a == 6.0
         assert app._peak_a == (10.0 if fused else 6.0)
         assert app._dither.active is not fused
-    finally:
-        bus.shutdown()

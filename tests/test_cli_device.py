@@ -5,10 +5,8 @@ from __future__ import annotations
 import json
 import os
 import socket
-import subprocess
 import sys
 import threading
-import time
 import uuid
 from dataclasses import replace
 from pathlib import Path
@@ -244,32 +242,33 @@ def notify_socket(tmp_path: Path) -> Any:
     sock.close()
 
 
-def _messages(sock: socket.socket, proc: subprocess.Popen[str], limit_s: float = 120
-              ) -> list[str]:
-    """Every datagram until the process has exited and the queue is empty (bounded)."""
-    got: list[str] = []
-    deadline = time.monotonic() + limit_s
-    while time.monotonic() < deadline:
+def _collect(sock: socket.socket, done: threading.Event, got: list[str]) -> None:
+    """Every datagram, until ``done`` is set and the socket is empty (read as they come:
+    a unix datagram queue holds only so many)."""
+    while True:
         try:
             got.append(sock.recv(4096).decode())
         except TimeoutError:
-            if proc.poll() is not None:
-                break
-    return got
+            if done.is_set():
+                return
 
 
 def test_run_notifies_systemd_ready_watchdog_stopping(notify_socket: Any) -> None:
+    """In-process (CliRunner with systemd's variables): the notifications are the point,
+    not the process."""
     sock, path = notify_socket
-    env = {**os.environ, "NOTIFY_SOCKET": path, "WATCHDOG_USEC": "100000"}
-    proc = subprocess.Popen([*QDD, "run", "--lockstep", "--duration", "3", "-q"], cwd=ROOT,
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    got: list[str] = []
+    done = threading.Event()
+    reader = threading.Thread(target=_collect, args=(sock, done, got), daemon=True)
+    reader.start()
     try:
-        got = _messages(sock, proc)
-        _, err = proc.communicate(timeout=60)
+        r = _qdd("run", "--lockstep", "--duration", "3", "-q",
+                 env={"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "100000"})
     finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 0, err
+        done.set()
+        reader.join(timeout=10.0)
+    assert not reader.is_alive()
+    assert r.returncode == 0, r.stderr
     assert got.count("READY=1") == 1
     ready = got.index("READY=1")
     assert "WATCHDOG=1" in got[ready:] and "WATCHDOG=1" not in got[:ready]

@@ -9,13 +9,10 @@ from collections.abc import Iterator
 import pytest
 from gpiozero.pins.mock import MockFactory
 
-from qdd_appliance.app.rig import lockstep_rig
-from qdd_appliance.appliance.core import Appliance
+from qdd_appliance.app.rig import configured_rig
 from qdd_appliance.bench.faults import CONTACT_WAIT_S, fault_config
 from qdd_appliance.config.app import load_config
 from qdd_appliance.hardware.estop import GpioEstop
-from qdd_appliance.plant.disturbance import NoMotion
-from qdd_appliance.plant.sim import VirtualPlant
 from qdd_appliance.protocol.profiles import load_profile
 from qdd_appliance.safety.faults import Fault
 from qdd_appliance.safety.states import ENERGISED, State
@@ -48,13 +45,11 @@ def test_pressed_in_contact_faults_at_zero_and_a_reset_waits_and_never_moves(
         factory: MockFactory) -> None:
     cfg = fault_config(load_config("configs/sim.toml", env={}))
     profile = load_profile(cfg.motor.profile)
-    rig = lockstep_rig(profile, cfg.motor.motor_id, lambda bus: VirtualPlant(
-        bus, profile, motor_id=cfg.motor.motor_id, params=cfg.sim.params,
-        disturbance=NoMotion(), seed=1), prefix="estop")
+    rig = configured_rig(cfg, profile, motion="none", seed=1, prefix="estop")
     stop = GpioEstop(LINE, pin_factory=factory)
     pin = factory.pin(LINE)
     pin.drive_low()
-    app = Appliance(cfg, rig.motor, rig.plant.ft300, rig.clock, estop=stop)
+    app = rig.appliance(cfg, estop=stop)
     period = 1.0 / cfg.control.rate_hz
     t = rig.clock.now()
 

@@ -4,20 +4,14 @@ sequences of faults never leave the motor energised in FAULT or STANDBY."""
 from __future__ import annotations
 
 import threading
-import uuid
-from dataclasses import replace
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from qdd_appliance.appliance.core import Appliance
+from qdd_appliance.app.rig import configured_rig
 from qdd_appliance.bench.faults import fault_config, rows, run_row
-from qdd_appliance.clock import LockstepClock
 from qdd_appliance.config.app import load_config
-from qdd_appliance.hardware.bus import BusConfig, open_bus
-from qdd_appliance.hardware.driver import AkMotor
-from qdd_appliance.plant.sim import VirtualPlant
 from qdd_appliance.protocol.profiles import load_profile
 from qdd_appliance.safety.states import State
 
@@ -54,16 +48,8 @@ HOOKS = st.sampled_from([
 def test_random_fault_sequences_never_energise_fault_or_standby(
         faults: list[tuple[float, tuple[str, object]]]) -> None:
     cfg = fault_config(CFG)
-    cfg = replace(cfg, bus=replace(cfg.bus, channel=f"hyp-{uuid.uuid4().hex}"))
-    bus_cfg = BusConfig("virtual", cfg.bus.channel)
-    plant_bus, host_bus = open_bus(bus_cfg), open_bus(bus_cfg)
-    try:
-        clock = LockstepClock()
-        plant = VirtualPlant(plant_bus, PROFILE, motor_id=cfg.motor.motor_id,
-                             params=cfg.sim.params, seed=3)
-        clock.add_hook(plant.advance_to)
-        app = Appliance(cfg, AkMotor(host_bus, PROFILE, cfg.motor.motor_id, clock=clock.now),
-                        plant.ft300, clock)
+    with configured_rig(cfg, PROFILE, motion="none", seed=3, prefix="hyp") as rig:
+        plant, app = rig.plant, rig.appliance(cfg)
         app.exit_on_fault = False  # keep running through faults, as a linked service does
         plan = sorted(faults, key=lambda f: f[0])
         hot: list[tuple[float, str, float]] = []
@@ -91,6 +77,3 @@ def test_random_fault_sequences_never_energise_fault_or_standby(
         app.run(stop, on_tick=on_tick)
         assert not hot, hot[:5]
         assert app.motor.last_command_current_a in (0.0, None) or app.motor.bus is None
-    finally:
-        plant_bus.shutdown()
-        host_bus.shutdown()

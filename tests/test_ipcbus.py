@@ -18,12 +18,11 @@ from pathlib import Path
 import can
 import pytest
 
-from qdd_appliance.appliance.core import Appliance
+from qdd_appliance.app.rig import appliance_on
 from qdd_appliance.clock import MonotonicClock
 from qdd_appliance.config.app import load_config
 from qdd_appliance.errors import BusError
 from qdd_appliance.hardware.bus import recv_frame, send_frame
-from qdd_appliance.hardware.driver import AkMotor
 from qdd_appliance.hardware.forcesample import ForceSample
 from qdd_appliance.plant.ipcbus import FRAME, IpcBus, decode, socket_pair
 from qdd_appliance.plant.ipcforce import ForceSender, IpcForceSource
@@ -282,8 +281,8 @@ def test_the_appliance_reaches_contact_on_a_plant_process_and_ends_at_zero() -> 
     profile = load_profile(cfg.motor.profile)
     clock = MonotonicClock()
     with PlantProcess(cfg, profile) as plant:
-        motor = AkMotor(plant.bus, profile, cfg.motor.motor_id, clock=clock.now)
-        app = Appliance(cfg, motor, plant.force, clock)
+        app = appliance_on(cfg, profile, plant.bus, clock, plant.force)
+        motor = app.motor
         reason = app.run(threading.Event(), duration_s=2.5)
     report = plant.report
     zero = make_zero_current(profile, cfg.motor.motor_id)

@@ -5,20 +5,16 @@ from __future__ import annotations
 import itertools
 import math
 import threading
-import uuid
 from dataclasses import replace
 
 import pytest
 
+from qdd_appliance.app.rig import configured_rig
 from qdd_appliance.appliance.core import Appliance
 from qdd_appliance.appliance.ratechoice import PathTiming, bare_loop_ns, choose_rate, rates
-from qdd_appliance.clock import LockstepClock
 from qdd_appliance.config.app import AppConfig, load_config
-from qdd_appliance.hardware.bus import open_bus
-from qdd_appliance.hardware.driver import AkMotor
 from qdd_appliance.link import telemetry
 from qdd_appliance.plant.sim import VirtualPlant
-from qdd_appliance.plant.simulation import make_plant
 from qdd_appliance.protocol.profiles import FirmwareProfile, load_profile
 from qdd_appliance.safety.interlocks import Interlocks
 from qdd_appliance.safety.states import State
@@ -88,19 +84,14 @@ def test_a_fault_reset_counts_only_misses_after_it() -> None:
 
 
 def _appliance(timer_p99_us: float) -> tuple[AppConfig, Appliance, VirtualPlant]:
-    cfg = replace(CFG, bus=replace(CFG.bus, channel=f"rate-{uuid.uuid4().hex}"))
-    prof = load_profile(cfg.motor.profile)
-    clock = LockstepClock()
-    plant = make_plant(cfg, open_bus(cfg.bus), prof)
-    clock.add_hook(plant.advance_to)
-    motor = AkMotor(open_bus(cfg.bus), prof, cfg.motor.motor_id, clock=clock.now)
+    cfg = CFG
+    rig = configured_rig(cfg, load_profile(cfg.motor.profile), prefix="rate")
 
     def slow_host(_cfg: AppConfig, _prof: FirmwareProfile, _model: object,
                   _period_s: float) -> PathTiming:
         return _timing(timer_p99_us)
 
-    app = Appliance(cfg, motor, plant.ft300, clock, path_timer=slow_host)
-    return cfg, app, plant
+    return cfg, rig.appliance(cfg, path_timer=slow_host), rig.plant
 
 
 def test_a_slow_host_runs_at_500_hz_within_the_limits() -> None:
@@ -150,14 +141,11 @@ def test_set_zero_is_refused_away_from_the_home_end() -> None:
     from qdd_appliance.plant.params import PlantParams
     from qdd_appliance.safety.machine import Verdict
 
-    cfg = replace(CFG, bus=replace(CFG.bus, channel=f"zero-{uuid.uuid4().hex}"),
-                  control=replace(CFG.control, auto_arm=False))
-    prof = load_profile(cfg.motor.profile)
-    clock = LockstepClock()
-    plant = make_plant(cfg, open_bus(cfg.bus), prof, PlantParams(start_position_m=0.0237))
-    clock.add_hook(plant.advance_to)
-    motor = AkMotor(open_bus(cfg.bus), prof, cfg.motor.motor_id, clock=clock.now)
-    app = Appliance(cfg, motor, plant.ft300, clock)
+    cfg = replace(CFG, control=replace(CFG.control, auto_arm=False))
+    rig = configured_rig(cfg, load_profile(cfg.motor.profile),
+                         params=PlantParams(start_position_m=0.0237), prefix="zero")
+    app = rig.appliance(cfg)
+    motor = app.motor
     verdicts: list[Verdict] = []
     sent: list[object] = []
     stop = threading.Event()

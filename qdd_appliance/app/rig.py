@@ -1,23 +1,37 @@
-"""The lockstep rig: a virtual plant and the motor's driver on a fresh virtual CAN
-channel, in simulated time. One builder for the benches and the tests' helpers, which
-each wired bus, clock, plant and motor by hand.
+"""The rig: bus, clock, plant, motor and appliance, put together in one place. The
+runner, the benches, the calibration bench and the tests' helpers build on it instead of
+wiring them by hand.
 
-The plant is built by the caller's ``plant`` function (it has the plant's parameters,
-motion and seed), on the plant's end of the channel; the rig hooks it to the clock and
-puts the driver on the other end. :meth:`LockstepRig.close` shuts both ends."""
+- :func:`lockstep_rig`: a virtual plant and the motor's driver on a fresh virtual CAN
+  channel, in simulated time. The plant is built by the caller's ``plant`` function (it
+  has the plant's parameters, motion and seed), on the plant's end of the channel; the
+  rig hooks it to the clock and puts the driver on the other end.
+- :func:`configured_rig`: the same with the configured plant (``[sim]``: its
+  parameters, motion and seed, any of them overridden).
+- :meth:`LockstepRig.appliance`: the appliance on the rig's motor and clock.
+- :func:`appliance_on`: real time and the device: the driver on a bus the caller opened
+  (the device's, or one end of a plant's), and the appliance on it.
+
+:meth:`LockstepRig.close` (or the ``with`` block) shuts both ends of the channel."""
 
 from __future__ import annotations
 
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any
 
 import can
 
-from ..clock import LockstepClock
+from ..appliance.core import Appliance
+from ..appliance.records import ForceSource
+from ..clock import Clock, LockstepClock
+from ..config.app import AppConfig
 from ..hardware.bus import BusConfig, open_bus
 from ..hardware.driver import AkMotor
+from ..plant.params import PlantParams
 from ..plant.sim import VirtualPlant
+from ..plant.simulation import make_plant
 from ..protocol.profiles import FirmwareProfile
 
 
@@ -30,9 +44,23 @@ class LockstepRig:
     plant_bus: can.BusABC
     host_bus: can.BusABC
 
+    def appliance(self, cfg: AppConfig, force: ForceSource | None = None,
+                  **parts: Any) -> Appliance:
+        """The appliance on this rig's motor and clock, reading ``force`` (default: the
+        plant's FT300). ``parts``: the Appliance's own keywords (controller, estimator,
+        model, path_timer, estop)."""
+        sensor = self.plant.ft300 if force is None else force
+        return Appliance(cfg, self.motor, sensor, self.clock, **parts)
+
     def close(self) -> None:
         self.plant_bus.shutdown()
         self.host_bus.shutdown()
+
+    def __enter__(self) -> LockstepRig:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def lockstep_rig(profile: FirmwareProfile, motor_id: int,
@@ -53,4 +81,26 @@ def lockstep_rig(profile: FirmwareProfile, motor_id: int,
     return LockstepRig(clock, sim, motor, bus_cfg, plant_bus, host_bus)
 
 
-__all__ = ["LockstepRig", "lockstep_rig"]
+def configured_rig(cfg: AppConfig, profile: FirmwareProfile, *,
+                   params: PlantParams | None = None, motion: str | None = None,
+                   seed: int | None = None, prefix: str = "rig") -> LockstepRig:
+    """The lockstep rig with the configured plant (make_plant: ``[sim]``'s parameters,
+    motion and seed; ``params``, ``motion`` and ``seed`` replace the configured ones)."""
+    s = cfg.sim
+    sim = replace(s, motion=s.motion if motion is None else motion,
+                  seed=s.seed if seed is None else seed)
+    plant_cfg = replace(cfg, sim=sim)
+    return lockstep_rig(profile, cfg.motor.motor_id,
+                        lambda bus: make_plant(plant_cfg, bus, profile, params),
+                        prefix=prefix)
+
+
+def appliance_on(cfg: AppConfig, profile: FirmwareProfile, bus: can.BusABC, clock: Clock,
+                 force: ForceSource, **parts: Any) -> Appliance:
+    """Real time and the device: the configured motor's driver on ``bus``, on ``clock``,
+    and the appliance on it (``parts`` as for :meth:`LockstepRig.appliance`)."""
+    motor = AkMotor(bus, profile, cfg.motor.motor_id, clock=clock.now)
+    return Appliance(cfg, motor, force, clock, **parts)
+
+
+__all__ = ["LockstepRig", "appliance_on", "configured_rig", "lockstep_rig"]

@@ -48,6 +48,7 @@ from ..queues import drain
 from ..safety.states import Event, State
 from .exitcodes import EXIT_OK, EXIT_TRIPPED, exit_code
 from .forcesource import device_force_source
+from .rig import appliance_on
 from .rtsched import PLANT_PRIORITY, ensure_realtime, on_cpus, realtime_priority, split_cpus
 
 SERVICE_EVERY_S = 0.2  # the main thread's period for observers and the status display
@@ -125,8 +126,9 @@ def run_session(cfg: AppConfig, profile: FirmwareProfile, opts: RunOptions,
                 host_bus = tap
                 stack.callback(tap.drain, taps)  # the last frames, before the taps stop
                 observers = [*observers, _TapDrain(tap, taps)]
-            motor = AkMotor(host_bus, profile, cfg.motor.motor_id, clock=clock.now)
-            app = Appliance(cfg, motor, force, clock, estop=_estop(stack, cfg, say))
+            app = appliance_on(cfg, profile, host_bus, clock, force,
+                               estop=_estop(stack, cfg, say))
+            motor = app.motor
             result.app = app
             if cfg.link.enabled:  # an operator can reset a FAULT: the run stays up for it
                 app.exit_on_fault = False

@@ -26,13 +26,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from ..app.rig import lockstep_rig
-from ..appliance.core import Appliance
+from ..app.rig import configured_rig
 from ..config.app import AppConfig, check_config
 from ..hardware.bus import BusConfig
 from ..hardware.safestop import safe_stop
-from ..plant.disturbance import NoMotion, Sudden
-from ..plant.sim import VirtualPlant
+from ..plant.disturbance import Sudden
 from ..protocol.profiles import FirmwareProfile
 from ..safety.faults import fault_names
 from ..safety.states import State
@@ -88,11 +86,9 @@ def run_row(cfg: AppConfig, profile: FirmwareProfile, row: Row, *, seed: int = 1
     cfg = fault_config(cfg, row.surface_m)
     if row.kind == "config":
         return _config_row(cfg, row)
-    sim = lockstep_rig(profile, cfg.motor.motor_id, lambda bus: VirtualPlant(
-        bus, profile, motor_id=cfg.motor.motor_id, params=cfg.sim.params,
-        disturbance=NoMotion(), seed=seed), prefix="faults")
+    sim = configured_rig(cfg, profile, motion="none", seed=seed, prefix="faults")
     try:
-        app = Appliance(cfg, sim.motor, sim.plant.ft300, sim.clock)
+        app = sim.appliance(cfg)
         rig = Rig(cfg, app, sim.plant, sim.clock, threading.Event(), bus_cfg=sim.bus_cfg)
         if row.kind == "kill":
             return _kill_row(rig, row, sim.bus_cfg, profile)

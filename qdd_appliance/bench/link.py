@@ -39,11 +39,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..appliance.core import Appliance
+from ..app.rig import appliance_on
 from ..clock import MonotonicClock
 from ..config.app import AppConfig
 from ..hardware.bus import open_bus
-from ..hardware.driver import AkMotor
 from ..link import frames, keys
 from ..link.dialect import qdd as mav2
 from ..link.outbox import Outbox
@@ -187,8 +186,7 @@ def command_round_trip(cfg: AppConfig, profile: FirmwareProfile, commands: int, 
     try:
         clock = MonotonicClock()
         plant = make_plant(cfg, plant_bus, profile)
-        app = Appliance(cfg, AkMotor(host_bus, profile, cfg.motor.motor_id, clock=clock.now),
-                        plant.ft300, clock)
+        app = appliance_on(cfg, profile, host_bus, clock, plant.ft300)
         app.exit_on_fault = False
         service = LinkService(LinkConfig(device=DEVICE, listen=(ep,)), LinkServiceConfig())
         service.attach(app)

@@ -30,13 +30,13 @@ from typing import Any, Literal
 import can
 import numpy as np
 
+from ..app.rig import appliance_on
 from ..app.rtsched import LOOP_PRIORITY, PLANT_PRIORITY, on_cpus, realtime_priority, split_cpus
 from ..appliance.core import TICK_SECTIONS, Appliance, ForceSource
 from ..appliance.ratechoice import bare_loop_ns
 from ..clock import MonotonicClock
 from ..config.app import AppConfig
 from ..hardware.bus import open_bus
-from ..hardware.driver import AkMotor
 from ..plant.process import PlantProcess
 from ..plant.sim import RealtimePlantThread
 from ..plant.simulation import make_plant
@@ -116,8 +116,7 @@ def _run_appliance(cfg: AppConfig, profile: FirmwareProfile, bus: can.BusABC,
     With ``[link] enabled``, the remote link runs too, as under ``qdd run``: its threads
     start on ``side_cpus`` (off the loop's CPU, like the plant)."""
     clock = MonotonicClock()
-    motor = AkMotor(bus, profile, cfg.motor.motor_id, clock=clock.now)
-    app = Appliance(cfg, motor, force, clock)
+    app = appliance_on(cfg, profile, bus, clock, force)
     ticks.marks = app.marks
     on_tick: Callable[[float], None] = ticks
     link = None

@@ -17,7 +17,7 @@ from typing import Literal
 import numpy as np
 
 from ..app.rig import lockstep_rig
-from ..appliance.core import Appliance, ForceSource, NoForceSensor
+from ..appliance.core import ForceSource, NoForceSensor
 from ..appliance.wiring import build_controller, build_estimator, nominal_model
 from ..config.app import AppConfig
 from ..config.schema import Controller, Feedback
@@ -179,15 +179,15 @@ def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case) -> TrialResu
     rig = lockstep_rig(profile, cfg.motor.motor_id, lambda bus: VirtualPlant(
         bus, profile, motor_id=cfg.motor.motor_id, params=placed(case.params, case.target_n),
         disturbance=disturbance_of(case), seed=case.seed), prefix="bench")
-    plant, motor, clock = rig.plant, rig.motor, rig.clock
+    plant = rig.plant
     try:
         model = nominal_model(cfg, profile)
         ctrl = build_controller(cfg, model, sudden=case.scenario == "sudden")
         ft: list[tuple[float, float]] = []
         sensor: ForceSource = plant.ft300 if (case.feedback == "fused"
                                               or case.controller == "paper") else NoForceSensor()
-        app = Appliance(cfg, motor, _Recorded(sensor, ft), clock, controller=ctrl,
-                        estimator=build_estimator(cfg, model, profile), model=model)
+        app = rig.appliance(cfg, _Recorded(sensor, ft), controller=ctrl,
+                            estimator=build_estimator(cfg, model, profile), model=model)
         t0, t1 = MOTION_START_S, MOTION_START_S + window_s(case)
         rows: list[tuple[float, float, float]] = []
 

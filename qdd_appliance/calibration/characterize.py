@@ -23,17 +23,14 @@ driver and read from the status frames and the FT300 model:
 from __future__ import annotations
 
 import math
-import uuid
 from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
-from ..clock import LockstepClock
+from ..app.rig import lockstep_rig
 from ..config.app import AppConfig
-from ..hardware.bus import BusConfig, open_bus
-from ..hardware.driver import AkMotor
 from ..plant.params import PlantParams
 from ..plant.physics import PlantState
 from ..plant.sim import VirtualPlant
@@ -58,13 +55,9 @@ class _Bench:
 
     def __init__(self, profile: FirmwareProfile, motor_id: int, params: PlantParams,
                  seed: int) -> None:
-        cfg = BusConfig("virtual", f"bench-{uuid.uuid4().hex}")
-        self._buses = [open_bus(cfg), open_bus(cfg)]
-        self.clock = LockstepClock()
-        self.plant = VirtualPlant(self._buses[0], profile, motor_id=motor_id, params=params,
-                                  seed=seed)
-        self.clock.add_hook(self.plant.advance_to)
-        self.motor = AkMotor(self._buses[1], profile, motor_id, clock=self.clock.now)
+        self._rig = lockstep_rig(profile, motor_id, lambda bus: VirtualPlant(
+            bus, profile, motor_id=motor_id, params=params, seed=seed), prefix="bench")
+        self.clock, self.plant, self.motor = self._rig.clock, self._rig.plant, self._rig.motor
         self.forces: list[tuple[float, float]] = []
 
     def run(self, seconds: float, current: Callable[[float], float]) -> None:
@@ -78,8 +71,7 @@ class _Bench:
 
     def close(self) -> None:
         self.motor.safe_zero()
-        for b in self._buses:
-            b.shutdown()
+        self._rig.close()
 
 
 def force_per_amp_nominal(cfg: AppConfig, profile: FirmwareProfile) -> float:
