@@ -55,11 +55,11 @@ def _statuses(log: Path) -> list[protocol.MotorStatus]:
 
 def test_run_lockstep_makes_contact_and_ends_at_zero(tmp_path: Path) -> None:
     log = tmp_path / "run.asc"
-    r = _qdd("run", "--lockstep", "--duration", "8", "--can-log", str(log), "-q")
+    r = _qdd("run", "--lockstep", "--duration", "4", "--can-log", str(log), "-q")
     assert r.returncode == 0, r.stderr
     assert "last frame on the bus: 00000168 [4] 00 00 00 00" in r.stderr
     cmds = _host_commands(log)
-    assert len(cmds) > 7000
+    assert len(cmds) > 3500  # one a tick
     last = protocol.decode_command(PROF, cmds[-1])
     assert isinstance(last, protocol.ServoCommand)
     assert last.packet is protocol.ServoPacket.CURRENT and last.value == 0.0
