@@ -44,7 +44,9 @@ def _steps(b: Bench, plan: StepPlan = PLAN, *, force_limit_n: float = 15.0,
                      belt_stiffness_n_per_m=BELT, stop=stop)
 
 
-@pytest.mark.parametrize("kt_scale", [1.0, 1.1, 0.9])
+# a motor off the nominal either side: the nominal one's slope, by the same run_steps, is
+# tests/test_cli.py's plant characterize (within 2 % of N K_t / r)
+@pytest.mark.parametrize("kt_scale", [1.1, 0.9])
 def test_the_slope_is_the_plants_force_per_amp(make: Callable[..., Bench],
                                                kt_scale: float) -> None:
     b = make(torque_constant_nm_per_a=0.078 * kt_scale)
