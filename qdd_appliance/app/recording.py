@@ -105,7 +105,8 @@ class StateRecorder:
             self.flush()
         if self._t0 is None:
             self._t0, self.t0_unix = now, time.time()
-        st, est = app.motor.last_status, app.estimate
+        rec = snap.record  # the tick's record: the status and the estimate it acted on
+        st, est = (rec.status, rec.estimate) if rec is not None else (None, None)
         nan = math.nan
         self._rows.append((
             now - self._t0, snap.phase, snap.setpoint_n,
