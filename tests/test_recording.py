@@ -152,9 +152,10 @@ def test_real_time_record_is_written_by_the_main_thread(tmp_path: Path) -> None:
 
 def _stub_app() -> Any:
     st = MotorStatus(104, 0.5, 0.1, 1.0, 30.0, 0)
-    snap = SimpleNamespace(phase="contact", setpoint_n=5.0, current_a=1.25)
     est = SimpleNamespace(force_n=4.5, measured_force_n=math.nan)
-    return SimpleNamespace(snapshot=snap, estimate=est, motor=SimpleNamespace(last_status=st),
+    record = SimpleNamespace(status=st, estimate=est)  # the tick's record (safety/record.py)
+    snap = SimpleNamespace(phase="contact", setpoint_n=5.0, current_a=1.25, record=record)
+    return SimpleNamespace(snapshot=snap,
                            cfg=SimpleNamespace(geometry=SimpleNamespace(pulley_radius_m=0.05)))
 
 
