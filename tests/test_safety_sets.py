@@ -32,7 +32,7 @@ def app() -> Iterator[Appliance]:
     rig: LockstepRig = lockstep_rig(PROFILE, CFG.motor.motor_id, lambda bus: VirtualPlant(
         bus, PROFILE, motor_id=CFG.motor.motor_id, params=CFG.sim.params), prefix="sets")
     try:
-        a = Appliance(CFG, rig.motor, rig.plant.ft300, rig.clock)
+        a = rig.appliance(CFG)
         a.boot()
         yield a
     finally:

@@ -126,7 +126,7 @@ def link_rig(cfg: AppConfig, profile: FirmwareProfile) -> Iterator[LinkRig]:
         bus, profile, motor_id=cfg.motor.motor_id, params=cfg.sim.params,
         disturbance=NoMotion(), seed=1), prefix="linkrows")
     buses: list[can.BusABC] = [sim.host_bus, sim.plant_bus]
-    app = Appliance(cfg, sim.motor, sim.plant.ft300, sim.clock)
+    app = sim.appliance(cfg)
     app.exit_on_fault = False
     device, endpoint = f"rows{uuid.uuid4().hex[:8]}", f"tcp/127.0.0.1:{free_port()}"
     service = LinkService(LinkConfig(device=device, listen=(endpoint,)),

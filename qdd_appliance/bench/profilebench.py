@@ -19,7 +19,6 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from ..app.rig import lockstep_rig
-from ..appliance.core import Appliance
 from ..config.app import AppConfig
 from ..config.profilefile import profile_problems
 from ..control.forceprofile import Breathing as BreathingSegment
@@ -69,7 +68,7 @@ def run_profile(cfg: AppConfig, firmware: FirmwareProfile, profile: ForceProfile
         bus, firmware, motor_id=cfg.motor.motor_id, params=cfg.sim.params,
         disturbance=motion, seed=seed), prefix="profile")
     try:
-        app = Appliance(cfg, sim.motor, sim.plant.ft300, sim.clock)
+        app = sim.appliance(cfg)
         verdicts: list[Verdict] = []
         app.submit_profile(profile, verdicts.append)
         errs: list[float] = []

@@ -371,7 +371,7 @@ def run_soak(cfg: AppConfig, profile: FirmwareProfile, *, seconds: float, seed: 
         estop = GpioEstop(17, pin_factory=factory)
         line = factory.pin(17)
         line.drive_low()  # wired and closed: not pressed
-        app = Appliance(cfg, sim.motor, sim.plant.ft300, sim.clock, estop=estop)
+        app = sim.appliance(cfg, estop=estop)
         app.exit_on_fault = False  # a linked service stays up in FAULT
         report = SoakReport(simulated_s=seconds)
         events: list[Event] = []
