@@ -17,6 +17,10 @@ that the service still answers a good command after it:
 - ``link-expired``: a set-force whose expiry has passed (the operator's clock 60 s
   behind);
 - ``link-oversized``: one 1 MB payload;
+- ``link-bare-tokens``: 100 presence tokens with no heartbeat behind them;
+- ``link-replayed-after-restart``: a signed set-force captured, the link service
+  restarted (its replay state in a file; the restart is a link loss: STANDBY), the copy
+  sent again;
 - ``link-loss-session``: the operator's session closes (no heartbeat, no token): the
   link-loss policy releases, the probe ends in STANDBY at zero current.
 
@@ -29,13 +33,13 @@ import contextlib
 import queue
 import random
 import socket
+import tempfile
 import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
-
-import can
+from pathlib import Path
 
 from ..app.rig import lockstep_rig
 from ..appliance.core import Appliance
@@ -46,7 +50,7 @@ from ..link.builders import command_long
 from ..link.dialect import qdd as mav2
 from ..link.frames import MavCodec
 from ..link.service import LinkService
-from ..link.session import LinkConfig, undeclare
+from ..link.session import LinkConfig, close_session, open_session, undeclare
 from ..link.station.operator import Operator
 from ..link.station.requests import CommandResult
 from ..plant.disturbance import NoMotion
@@ -75,12 +79,35 @@ class LinkRig:
     app: Appliance
     plant: VirtualPlant
     service: LinkService
-    operator: Operator
+    op: Operator | None
     endpoint: str
     device: str
+    link: LinkConfig = field(default_factory=LinkConfig)
+    service_cfg: LinkServiceConfig = field(default_factory=LinkServiceConfig)
     hot: list[int] = field(default_factory=lambda: [0])  # non-zero sent in FAULT/STANDBY
     peak: list[float] = field(default_factory=lambda: [0.0])
     errors: list[BaseException] = field(default_factory=list)
+
+    @property
+    def operator(self) -> Operator:
+        assert self.op is not None, "no operator on the rig"
+        return self.op
+
+    def join(self) -> None:
+        """The rig's operator, signing with the key, beating for the device."""
+        self.op = Operator(LinkConfig(connect=(self.endpoint,)), name="rows",
+                           signing=SigningConfig(KEY, link_id=3))
+        self.op.attach(self.device)
+
+    def restart_service(self) -> None:
+        """The link service stops (the operator leaves with it) and a new one starts for
+        the same device, with the same replay state file; the operator joins again."""
+        self.operator.close()
+        self.op = None
+        self.service.close()
+        self.service = LinkService(self.link, self.service_cfg)
+        self.service.attach(self.app)
+        self.join()
 
     def wait(self, pred: Callable[[], bool], timeout: float = WAIT_S) -> bool:
         end = time.monotonic() + timeout
@@ -125,32 +152,30 @@ def link_rig(cfg: AppConfig, profile: FirmwareProfile) -> Iterator[LinkRig]:
     sim = lockstep_rig(profile, cfg.motor.motor_id, lambda bus: VirtualPlant(
         bus, profile, motor_id=cfg.motor.motor_id, params=cfg.sim.params,
         disturbance=NoMotion(), seed=1), prefix="linkrows")
-    buses: list[can.BusABC] = [sim.host_bus, sim.plant_bus]
     app = sim.appliance(cfg)
     app.exit_on_fault = False
     device, endpoint = f"rows{uuid.uuid4().hex[:8]}", f"tcp/127.0.0.1:{free_port()}"
-    service = LinkService(LinkConfig(device=device, listen=(endpoint,)),
-                          LinkServiceConfig(signing_key=KEY.hex(), status_rate_hz=4.0))
     stop = threading.Event()
     thread: threading.Thread | None = None
-    op: Operator | None = None
-    try:
-        service.attach(app)
-        op = Operator(LinkConfig(connect=(endpoint,)), name="rows",
-                      signing=SigningConfig(KEY, link_id=3))
-        op.attach(device)
-        rig = LinkRig(app, sim.plant, service, op, endpoint, device)
-        thread = _paced(app, rig, stop)
-        yield rig
-    finally:
-        stop.set()
-        if thread is not None:
-            thread.join(WAIT_S)
-        if op is not None:
-            op.close()
-        service.close()
-        for bus in buses:
-            bus.shutdown()
+    with tempfile.TemporaryDirectory(prefix="qdd-linkrows-") as tmp:
+        link = LinkConfig(device=device, listen=(endpoint,))
+        svc_cfg = LinkServiceConfig(signing_key=KEY.hex(), status_rate_hz=4.0,
+                                    replay_state_path=str(Path(tmp) / "replay.json"))
+        rig = LinkRig(app, sim.plant, LinkService(link, svc_cfg), None, endpoint, device,
+                      link=link, service_cfg=svc_cfg)
+        try:
+            rig.service.attach(app)
+            rig.join()
+            thread = _paced(app, rig, stop)
+            yield rig
+        finally:
+            stop.set()
+            if thread is not None:
+                thread.join(WAIT_S)
+            if rig.op is not None:
+                rig.op.close()
+            rig.service.close()
+            sim.close()
 
 
 # --- the rows -----------------------------------------------------------------------
@@ -174,7 +199,8 @@ def _still_good(rig: LinkRig, c: Check, value: float) -> None:
 def _unmoved(rig: LinkRig, c: Check, setpoint: float, executed: int) -> None:
     app = rig.app
     c.that(app.setpoint_n == setpoint, f"setpoint moved to {app.setpoint_n:g} N")
-    c.that(app.state is State.IN_CONTACT, f"state {app.state.name}, not IN_CONTACT")
+    c.that(app.state is State.IN_CONTACT, f"state {app.state.name}, not IN_CONTACT"
+           + (f" ({app.machine.fault_cause})" if app.machine.fault_cause else ""))
     c.that(rig.service.stats().gate.executed == executed,
            f"{rig.service.stats().gate.executed - executed} commands executed")
 
@@ -270,6 +296,43 @@ def _row_oversized(rig: LinkRig, c: Check) -> None:
            "the 1 MB payload was not dropped as oversized")
 
 
+def _row_bare_tokens(rig: LinkRig, c: Check) -> None:
+    """100 liveliness tokens with no heartbeat behind them are no operators."""
+    session = open_session(LinkConfig(connect=(rig.endpoint,)))
+    try:
+        tokens = [session.liveliness().declare_token(keys.operator_presence(f"bare-{i}"))
+                  for i in range(100)]
+        rig.wait(lambda: rig.service.stats().tokens > 100, 2.0)
+        ops = rig.service.stats().operators
+        c.that(ops == (keys.operator_presence("rows"),),
+               f"the operators present are {ops}, not the one that beats")
+        for t in tokens:
+            undeclare(t)
+    finally:
+        close_session(session)
+
+
+def _row_replayed_after_restart(rig: LinkRig, c: Check) -> None:
+    """A signed set-force captured, the link service restarted (its replay state in a
+    file), the copy sent again: refused. The restart is a link loss: the appliance
+    releases to STANDBY, and the copy must not set a force there either."""
+    frame = _capture(rig, rig.device, 6.0, answered=True)
+    _still_good(rig, c, TARGET_N)
+    rig.restart_service()
+    c.that(rig.wait(lambda: rig.app.state is State.STANDBY),
+           f"the restart (a link loss) did not release: {rig.app.state.name}")
+    executed = rig.service.stats().gate.executed
+    rig.put(frame)
+    c.that(rig.wait(lambda: rig.service.stats().codec.replayed >= 1),
+           "the copy was not refused as a replay after the restart")
+    time.sleep(SETTLE_S)
+    c.that(rig.app.setpoint_n == TARGET_N, f"setpoint moved to {rig.app.setpoint_n:g} N")
+    c.that(rig.service.stats().gate.executed == executed, "the copy was executed")
+    res = _arm(rig)  # back in contact for the next row
+    c.that(res.accepted and rig.wait(lambda: rig.app.state is State.IN_CONTACT),
+           f"could not arm again after the restart: {res.describe()}")
+
+
 ROWS: tuple[tuple[str, Callable[[LinkRig, Check], None], str], ...] = (
     ("link-malformed", _row_malformed, "200 garbage and corrupted frames"),
     ("link-unsigned", _row_unsigned, "a set-force without a signature"),
@@ -277,6 +340,9 @@ ROWS: tuple[tuple[str, Callable[[LinkRig, Check], None], str], ...] = (
     ("link-replayed", _row_replayed, "a captured signed set-force, again"),
     ("link-expired", _row_expired, "its expiry passed 50 s ago"),
     ("link-oversized", _row_oversized, "one 1 MB payload"),
+    ("link-bare-tokens", _row_bare_tokens, "100 presences without heartbeats"),
+    ("link-replayed-after-restart", _row_replayed_after_restart,
+     "captured, the service restarted, sent again"),
 )
 NAMES = (*(name for name, _, _ in ROWS), "link-loss-session")
 
@@ -301,6 +367,7 @@ def _loss(rig: LinkRig) -> Result:
     c = Check()
     t0 = time.monotonic()
     rig.operator.close()
+    rig.op = None
     c.that(rig.wait(lambda: rig.app.state is State.STANDBY, 3 * WAIT_S),
            "not in STANDBY after the operator left")
     took = time.monotonic() - t0
@@ -339,7 +406,7 @@ def run_link_rows(cfg: AppConfig, profile: FirmwareProfile, *,
             setpoint, executed = rig.app.setpoint_n, rig.service.stats().gate.executed
             row(rig, c)
             time.sleep(SETTLE_S)  # whatever got through would have acted by now
-            if name != "link-replayed":
+            if name not in ("link-replayed", "link-replayed-after-restart"):
                 _unmoved(rig, c, setpoint, executed)
             _still_good(rig, c, TARGET_N)
             out.append(_result(rig, name, c, State.IN_CONTACT))
