@@ -37,8 +37,10 @@ def test_a_speed_the_position_does_not_show_trips_after_its_debounce() -> None:
 
 
 def test_speeds_that_agree_within_the_band_are_plausible() -> None:
-    """The encoder's progress lags the frame's speed by ~5 ms: 20 mm/s apart at 60 mm/s
-    is inside the band (30 mm/s + half the faster)."""
+    """The encoder's progress lags the frame's speed by ~5 ms and the rotor rings on the
+    belt at contact: 124 mm/s apart (-109 against 15, seen in real time) is inside the
+    band (150 mm/s + half the faster)."""
+    assert all(t is None for t in _run(-0.109, 0.015, 100))
     assert all(t is None for t in _run(0.060, 0.040, 100))
     assert all(t is None for t in _run(-0.010, 0.0, 100))
 

@@ -21,8 +21,11 @@ CURRENT_BAND_A = 2.0
 CURRENT_BAND_FRACTION = 0.5  # ...plus this share of the command...
 CURRENT_MISMATCH_S = 0.05  # ...for at most this long
 #: the status frame's speed may stray from the encoder's progress (over the last ~10 ms:
-#: 5 ms of lag, 0.1-degree position counts) by this much...
-SPEED_BAND_M_S = 0.03
+#: 5 ms of lag, 0.1-degree position counts) by this much: the rotor rings on the belt at
+#: contact (~13 Hz), which the window averages and lags (measured in real time at 250 Hz:
+#: -109 mm/s reported against 15 mm/s of progress at a contact). A plausibility check,
+#: for gross lies...
+SPEED_BAND_M_S = 0.15
 SPEED_BAND_FRACTION = 0.5  # ...plus this share of the faster of the two...
 SPEED_MISMATCH_S = 0.010  # ...for at most this long (the estimator takes the speed)
 #: statuses beyond one per command (query-reply mode) before the status is not trusted

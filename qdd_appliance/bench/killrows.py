@@ -1,0 +1,242 @@
+"""Fault rows with a real SIGKILL (issue 15): the appliance in its own process, killed
+while it holds force, and the motor left to its own timeout or to ``qdd safe-stop``.
+
+The plant runs here, in real time (:class:`~..plant.sim.RealtimePlantThread`), on a
+python-can virtual channel. The appliance runs in a child interpreter
+(:mod:`.killchild`) at 250 Hz (a loaded machine holds that), on an inter-process CAN
+bus (:mod:`~..plant.ipcbus`; the plant's bus has two ports, that one and a node on the
+channel: :class:`TwoPort`), with the FT300's samples sent over a second socket
+(:mod:`~..plant.ipcforce`). Once the child prints that it is in contact and has held
+force for half a second, it gets a real SIGKILL: no exit path of it runs. Then either nothing (the
+motor's own command timeout must zero it) or, 20 ms later, ``qdd safe-stop``'s
+function from a fresh node on the channel (systemd's ExecStopPost). The row measures,
+in wall time, how long the plant's motor current takes to reach zero.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pickle
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from dataclasses import replace
+from pathlib import Path
+from typing import IO
+
+import can
+
+from ..config.app import AppConfig
+from ..errors import QddError
+from ..hardware.bus import BusConfig, open_bus
+from ..hardware.safestop import safe_stop_confirmed
+from ..plant.disturbance import NoMotion
+from ..plant.ipcbus import IpcBus, socket_pair
+from ..plant.ipcforce import ForceSender
+from ..plant.sim import RealtimePlantThread, VirtualPlant
+from ..protocol.profiles import FirmwareProfile
+from .faults import Result
+
+NAMES = ("sigkill-real-then-safe-stop", "sigkill-real-no-safe-stop")
+CONTACT_TIMEOUT_S = 60.0  # a fresh interpreter, numpy and the boot's timing, loaded
+HOLD_S = 0.5
+SURFACE_M = 0.008
+SAFE_STOP_AFTER_S = 0.020  # systemd notices the death and starts ExecStopPost
+_CHILD = "from qdd_appliance.bench.killchild import main; main()"
+_ROOT = str(Path(__file__).resolve().parents[2])
+
+
+def kill_config(cfg: AppConfig) -> AppConfig:
+    c = replace(cfg.control, feedback="fused", rate_hz=250.0, fallback_rates_hz=(),
+                auto_arm=True, force_n=5.0)
+    link = replace(cfg.link, session=replace(cfg.link.session, enabled=False))
+    return replace(cfg, control=c, link=link,
+                   sim=replace(cfg.sim, enabled=True,
+                               params=replace(cfg.sim.params, surface_m=SURFACE_M)))
+
+
+class TwoPort(can.BusABC):
+    """The plant's bus with two ports: the child's inter-process bus and a node on the
+    virtual channel (where ``qdd safe-stop`` joins later). What the plant sends goes to
+    both; it receives from either (polled: the plant waits at most a step)."""
+
+    def __init__(self, ipc: IpcBus, node: can.BusABC) -> None:
+        self.ipc, self.node = ipc, node
+        self.channel_info = "two-port"
+        super().__init__(channel="two-port")
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        with contextlib.suppress(can.CanError):  # the child gone: the other port still
+            self.ipc.send(msg, timeout)
+        self.node.send(msg, timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        end = time.monotonic() + (timeout or 0.0)
+        while True:
+            for port in (self.ipc, self.node):
+                with contextlib.suppress(can.CanError):
+                    msg = port.recv(0.0)
+                    if msg is not None:
+                        return msg, False
+            if time.monotonic() >= end:
+                return None, False
+            time.sleep(0.0002)  # polling two ports (wall time)
+
+    def shutdown(self) -> None:
+        super().shutdown()
+
+
+def _feed(plant: VirtualPlant, runner: RealtimePlantThread, out: ForceSender,
+          stop: threading.Event) -> None:
+    """The FT300's samples to the child, every 2 ms, until it is gone."""
+    while not stop.wait(0.002):
+        with runner.lock:
+            samples = plant.ft300.poll()
+        try:
+            out.send(samples)
+        except (OSError, QddError):
+            return
+
+
+def _lines(stream: IO[str]) -> queue.SimpleQueue[str]:
+    out: queue.SimpleQueue[str] = queue.SimpleQueue()
+
+    def read() -> None:
+        for line in stream:
+            out.put(line)
+
+    threading.Thread(target=read, daemon=True).start()
+    return out
+
+
+def _wait_line(lines: queue.SimpleQueue[str], text: str, timeout_s: float) -> bool:
+    end = time.monotonic() + timeout_s
+    while (left := end - time.monotonic()) > 0:
+        try:
+            if text in lines.get(timeout=left):
+                return True
+        except queue.Empty:
+            return False
+    return False
+
+
+def run_kill_row(cfg: AppConfig, profile: FirmwareProfile, name: str) -> Result:
+    cfg = kill_config(cfg)
+    bus_cfg = BusConfig("virtual", f"kill-{uuid.uuid4().hex}")
+    node = open_bus(bus_cfg)
+    host, peer = socket_pair()
+    ipc = IpcBus(host, channel="kill-plant")
+    plant_bus = TwoPort(ipc, node)
+    plant = VirtualPlant(plant_bus, profile, motor_id=cfg.motor.motor_id,
+                         params=cfg.sim.params, disturbance=NoMotion(), seed=1)
+    runner = RealtimePlantThread(plant)
+    force_host, force_peer = socket_pair()
+    stop = threading.Event()
+    feeder = threading.Thread(target=_feed, args=(plant, runner, ForceSender(force_host), stop),
+                              daemon=True)
+    proc: subprocess.Popen[bytes] | None = None
+    why: list[str] = []
+    try:
+        runner.start()
+        feeder.start()
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+            p for p in (_ROOT, os.environ.get("PYTHONPATH")) if p)}
+        fds = (peer.fileno(), force_peer.fileno())
+        proc = subprocess.Popen([sys.executable, "-c", _CHILD, *map(str, fds)],
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, pass_fds=fds,
+                                start_new_session=True, env=env)
+        peer.close()
+        force_peer.close()
+        child = proc
+        assert child.stdin is not None and child.stdout is not None
+        with child.stdin as setup:
+            pickle.dump((cfg, profile), setup)
+        lines = _lines(open(child.stdout.fileno(), encoding="utf-8", closefd=False))  # noqa: SIM115
+        if not _wait_line(lines, "IN_CONTACT", CONTACT_TIMEOUT_S):
+            why.append("the child never reported contact: " + _ended(child, lines))
+            return _result(name, why, plant, None, profile)
+        time.sleep(HOLD_S)  # it holds force for a while (wall time: the process is real)
+        held = plant.state.current_a
+        if child.poll() is not None or abs(held) < 0.05:
+            why.append(f"not holding force before the kill ({held:.2f} A): "
+                       + _ended(child, lines))
+            return _result(name, why, plant, None, profile)
+        t_kill = time.monotonic()
+        os.kill(child.pid, signal.SIGKILL)
+        if name == "sigkill-real-then-safe-stop":
+            time.sleep(SAFE_STOP_AFTER_S)
+            res = safe_stop_confirmed(bus_cfg, profile, cfg.motor.motor_id)
+            if not res.confirmed:
+                why.append(f"safe-stop not confirmed: {res.why}")
+        limit = profile.command_timeout_ms / 1000.0 + 0.5
+        zero = _until_zero(plant, runner, t_kill, limit)
+        if zero is None:
+            why.append(f"motor still at {plant.state.current_a:.2f} A {limit:.1f} s after "
+                       "the kill")
+        return _result(name, why, plant, zero, profile)
+    finally:
+        stop.set()
+        feeder.join(2.0)
+        force_host.close()
+        if proc is not None:
+            with contextlib.suppress(ProcessLookupError):
+                proc.kill()
+            proc.wait(10.0)
+        runner.stop()
+        ipc.shutdown()
+        plant_bus.shutdown()
+        node.shutdown()
+
+
+def _ended(child: subprocess.Popen[bytes], lines: queue.SimpleQueue[str]) -> str:
+    """What the child said, and how it ended (if it has)."""
+    said = []
+    while not lines.empty():
+        said.append(lines.get().strip())
+    code = child.poll()
+    if code is None:
+        return f"alive; said {said}"
+    err = child.stderr.read().decode(errors="replace")[-400:] if child.stderr else ""
+    return f"exited {code}; said {said}; stderr {err!r}"
+
+
+def _until_zero(plant: VirtualPlant, runner: RealtimePlantThread, t_kill: float,
+                limit_s: float) -> float | None:
+    while time.monotonic() - t_kill < limit_s:
+        with runner.lock:
+            current = plant.state.current_a
+        if abs(current) < 0.01:
+            return time.monotonic() - t_kill
+        time.sleep(0.001)  # polling the plant thread's state (wall time)
+    return None
+
+
+def _result(name: str, why: list[str], plant: VirtualPlant, zero_s: float | None,
+            profile: FirmwareProfile) -> Result:
+    bound_s = (0.1 if name == "sigkill-real-then-safe-stop"
+               else profile.command_timeout_ms / 1000.0 + 0.05)
+    if zero_s is not None and zero_s > bound_s:
+        why.append(f"zero current after {zero_s * 1000:.0f} ms, bound {bound_s * 1000:.0f} ms")
+    ms = None if zero_s is None else zero_s * 1000.0
+    return Result(name, not why, "killed", [], None, ms, None, plant.state.contact_n, 0, 0,
+                  None, plant.state.current_a, list(why))
+
+
+def run_kill_rows(cfg: AppConfig, profile: FirmwareProfile, *, only: tuple[str, ...] = (),
+                  progress: object = None) -> list[Result]:
+    out = []
+    for name in NAMES:
+        if not only or name in only:
+            out.append(run_kill_row(cfg, profile, name))
+            if callable(progress):
+                progress(1)
+    return out
+
+
+__all__ = ["NAMES", "kill_config", "run_kill_row", "run_kill_rows"]
