@@ -7,6 +7,7 @@ whole module; the test that arms runs last.
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 from collections.abc import Iterator
@@ -139,6 +140,19 @@ def test_unsigned_commands_get_no_answer(rig: Rig) -> None:
         res = op.send_command(rig.device, "estop", timeout=0.3, retries=1)
     assert res.result is None and rig.app.state is State.STANDBY
     assert rig.service.stats().codec.unsigned >= before + 2
+
+
+def test_qdd_cmd_in_time_tags_the_command(rig: Rig, tmp_path: Path) -> None:
+    key = tmp_path / "link.key"
+    key.write_text(KEY.hex())
+    queued = rig.service.stats().gate.queued
+    code, out, err = _cli(rig, "cmd", rig.device, "set-force", "6.5", "--in", "0.3",
+                          "--timeout", "5", "--json", "--signing-key", str(key))
+    assert code == EXIT_OK, err
+    doc = json.loads(out)
+    assert doc["outcome"] == "ACCEPTED" and doc["in_progress"] is True  # held, then run
+    assert rig.service.stats().gate.queued == queued + 1 and rig.app.setpoint_n == 6.5
+    assert rig.op.send_command(rig.device, "set-force", 6.0, timeout=2.0).accepted
 
 
 def test_qdd_cmd_arms_and_the_heartbeat_goes_active(rig: Rig, tmp_path: Path) -> None:

@@ -181,10 +181,14 @@ _EXIT_BY_RESULT = {
 @click.option("--retries", type=click.IntRange(0, 255), default=3, show_default=True)
 @click.option("--timeout", type=click.FloatRange(0.01, 600.0), default=1.0,
               show_default=True, help="Seconds to wait for an ack before each re-send.")
+@click.option("--in", "run_in", type=click.FloatRange(0.0, 3600.0),
+              help="Time tag: the appliance runs it this many seconds after it is sent "
+                   "(it waits acked IN_PROGRESS; a newer one of its kind supersedes it). "
+                   "Must be less than --expiry; not for estop.")
 @click.option("--json", "as_json", is_flag=True, help="The result as one JSON object.")
 @link_options
 def cmd(device: str, action: str, value: str | None, expiry: float, retries: int,
-        timeout: float, as_json: bool, **kw: Any) -> None:
+        timeout: float, run_in: float | None, as_json: bool, **kw: Any) -> None:
     """Send a command (arm [N], disarm, set-force N, release, retract, estop, reset,
     set-zero [position|force]) and wait for its ack, re-sending on silence."""
     opts = options(kw)
@@ -195,7 +199,8 @@ def cmd(device: str, action: str, value: str | None, expiry: float, retries: int
     op = open_operator(opts, passive=True)  # a one-shot: no presence, no heartbeats
     try:
         res = op.send_command(device, action, value, expiry_s=expiry, retries=retries,
-                              timeout=timeout)
+                              timeout=timeout,
+                              not_before=None if run_in is None else time.time() + run_in)
     except ConfigError as exc:
         fail(str(exc), EXIT_USAGE)
     except LinkError as exc:
@@ -208,6 +213,7 @@ def cmd(device: str, action: str, value: str | None, expiry: float, retries: int
         click.echo(json.dumps({"device": device, "command": action, "outcome": res.outcome,
                                "result": res.result, "reason": res.reason, "text": res.text,
                                "request_id": res.request_id, "attempts": res.attempts,
+                               "in_progress": res.in_progress,
                                "rtt_s": None if math.isnan(res.rtt_s) else res.rtt_s}))
     if code == EXIT_OK:
         if not as_json:
