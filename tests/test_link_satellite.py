@@ -22,6 +22,7 @@ from qdd_appliance.link.dialect import qdd as mav2
 from qdd_appliance.link.session import LinkConfig
 from qdd_appliance.link.station.operator import Operator
 from qdd_appliance.link.station.requests import CommandResult
+from qdd_appliance.link.station.view import DeviceView
 
 from .delayproxy import DelayProxy, ScaledClock
 from .linkfake import wait_until
@@ -82,13 +83,20 @@ def test_a_30_s_link_forms_delivers_acks_and_never_applies_a_superseded_command(
 
 
 def _telemetry_arrives(op: Operator, device: str) -> None:
-    with op.monitor([device], history=False) as mon:
+    """A HEARTBEAT comes, and the view knows it is a link delay old (the monitor's
+    event-log query measured the round trip)."""
+    view = DeviceView(device)
+    with op.monitor([device]) as mon:
         got = None
         end = time.monotonic() + WALL_WAIT_S
-        while got is None or got.name != "HEARTBEAT":
+        while got is None or got.name != "HEARTBEAT" or math.isnan(got.delay_s):
             assert time.monotonic() < end, "no HEARTBEAT through the 30 s link"
             got = mon.get(timeout=0.5)
+            if got is not None:
+                view.update(got)
     assert got.msg.system_status == mav2.MAV_STATE_STANDBY
+    assert got.delay_s >= DELAY_S * 0.9  # half the measured round trip
+    assert view.ages(got.t)["state"] >= DELAY_S * 0.9 and view.delay_known
 
 
 def _ack_after_the_round_trip(op: Operator, device: str) -> None:

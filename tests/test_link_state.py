@@ -17,6 +17,7 @@ import zenoh
 from click.testing import CliRunner
 
 from qdd_appliance.cli.link import EXIT_OK, link_cli
+from qdd_appliance.link.builders import heartbeat, high_latency
 from qdd_appliance.link.dialect import qdd as mav2
 from qdd_appliance.link.keys import device_keys
 from qdd_appliance.link.service import LinkService
@@ -24,6 +25,7 @@ from qdd_appliance.link.session import LinkConfig
 from qdd_appliance.link.station.eventseqs import EventSeqs
 from qdd_appliance.link.station.monitor import Monitor, Received
 from qdd_appliance.link.station.operator import Operator
+from qdd_appliance.link.station.view import DeviceView
 from qdd_appliance.safety.states import Event, State
 
 from .delayproxy import free_port
@@ -173,3 +175,19 @@ def test_event_seqs_drop_duplicates_find_gaps_and_start_over() -> None:
     assert s.high("a") == 0 and s.deliver("a", 1)
     every = EventSeqs(7)
     assert every.high("b") == 7 and not every.deliver("b", 7) and every.deliver("b", 8)
+
+
+def test_the_view_shows_each_figure_s_age_with_the_link_delay() -> None:
+    beat = heartbeat(mav2.QDD_STATE_IN_CONTACT, armed=True, system_status=4)
+    summary = high_latency(9.0, state=mav2.QDD_STATE_IN_CONTACT, fault_flags=0,
+                           force_setpoint=5.0, force_mean=4.9, force_max=5.3,
+                           position_mm=20.0, temperature_c=25.0, events=0, last_event_seq=3)
+    view = DeviceView("far")
+    view.update(Received("far", "telemetry", "k", beat, t=100.0))  # no estimate yet
+    view.update(Received("far", "telemetry", "k", summary, t=101.0, delay_s=30.0))
+    assert view.ages(now=102.0) == {"state": 2.0, "values": 31.0}
+    assert view.delay_known and "(31 s old)" in view.line(now=102.0)
+    assert "old)" not in view.line(now=72.5)  # fresh enough: no age shown
+    doc = view.as_json(now=102.0)
+    assert doc["age_s"] == {"state": 2.0, "values": 31.0} and doc["age_includes_link_delay"]
+    assert "age_s" not in view.as_json()

@@ -90,7 +90,8 @@ def monitor(devices: tuple[str, ...], once: bool, as_json: bool, wait: float, pa
             if once:
                 code = _snapshot(mon.get, views, devices, wait)
                 for v in sorted(views.devices.values(), key=lambda v: v.device):
-                    click.echo(json.dumps(v.as_json()) if as_json else v.line())
+                    now = time.monotonic()
+                    click.echo(json.dumps(v.as_json(now)) if as_json else v.line(now))
                 sys.exit(code)
             for d in devices:
                 op.attach(d)
@@ -153,7 +154,8 @@ def _live(get: Callable[[float], Any], views: Views, as_json: bool, stop: thread
             continue
         next_draw += period
         shown = sorted(views.devices.values(), key=lambda v: v.device)
-        lines = [json.dumps(v.as_json()) if as_json else v.line() for v in shown]
+        now = time.monotonic()
+        lines = [json.dumps(v.as_json(now)) if as_json else v.line(now) for v in shown]
         if tty:  # redraw in place
             click.echo("\x1b[H\x1b[2J" + "\n".join(lines))
         elif lines:

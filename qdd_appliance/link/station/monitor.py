@@ -29,6 +29,7 @@ too old.
 from __future__ import annotations
 
 import contextlib
+import math
 import queue
 import threading
 import time
@@ -48,7 +49,7 @@ from .eventseqs import EventSeqs
 
 #: The source ids the monitor's own (parse-only) codecs carry; never sent.
 _PARSE_ONLY_IDS = (255, 190)
-RECOVERY_TIMEOUT_S = 2.0  # an event-log query waits this long for the appliance
+RECOVERY_TIMEOUT_S = 2.0  # an event-log query waits this long for the appliance (wall s)
 
 
 class _Declared(Protocol):
@@ -65,6 +66,9 @@ class Received:
     msg: Message
     t: float  # monotonic receive time (s)
     recovered: bool = False  # from the appliance's event log: missed while away
+    #: the estimated one-way link delay when it arrived (half the event-log query's
+    #: round trip; NaN before one was made)
+    delay_s: float = math.nan
 
     @property
     def name(self) -> str:
@@ -94,14 +98,17 @@ class Monitor:
                  history: bool = True, acks: bool = False, capacity: int = 8192,
                  monotonic: Callable[[], float] = time.monotonic,
                  since: Mapping[str, int] | int | None = None,
-                 say: Callable[[str], None] = lambda _: None) -> None:
+                 say: Callable[[str], None] = lambda _: None,
+                 query_timeout_s: float = RECOVERY_TIMEOUT_S) -> None:
         if capacity < 1:
             raise LinkError(f"monitor capacity must be at least 1, not {capacity}")
         names = [keys.validate_device(d) for d in devices] or ["*"]
         self._monotonic = monotonic
         self._session, self._history, self._say = session, history, say
+        self._query_timeout_s = query_timeout_s
         self._seqs = EventSeqs(since)
         self._joined: set[str] = set()
+        self._delay: dict[str, float] = {}  # device -> estimated one-way delay (s)
         self.recovered = self.duplicates = 0
         self._queue: queue.Queue[tuple[str, bytes, float]] = queue.Queue(capacity)
         self._codecs: dict[str, MavCodec] = {}
@@ -173,7 +180,8 @@ class Monitor:
         codec = self._codecs.get(device)
         if codec is None:
             codec = self._codecs[device] = MavCodec(*_PARSE_ONLY_IDS)
-        return [Received(device, kind, key, m, t) for m in codec.parse(payload)]
+        delay = self._delay.get(device, math.nan)
+        return [Received(device, kind, key, m, t, delay_s=delay) for m in codec.parse(payload)]
 
     def _deliverable(self, got: list[Received]) -> list[Received]:
         """``got`` without duplicate events, after what the event log fills in before it."""
@@ -201,10 +209,15 @@ class Monitor:
         """The events after the highest delivered, from the appliance's event log."""
         since = self._seqs.high(device)
         log = keys.device_keys(device).query("eventlog")
+        asked = self._monotonic()
+        frames: list[tuple[str, bytes]] = []
         try:
-            replies = self._session.get(f"{log}?since={since}", timeout=RECOVERY_TIMEOUT_S)
-            frames = [(str(rep.ok.key_expr), rep.ok.payload.to_bytes())
-                      for rep in replies if rep.ok is not None]
+            for rep in self._session.get(f"{log}?since={since}",
+                                         timeout=self._query_timeout_s):
+                if rep.ok is not None:
+                    frames.append((str(rep.ok.key_expr), rep.ok.payload.to_bytes()))
+                if len(frames) == 1:  # the first reply: one round trip
+                    self._delay[device] = (self._monotonic() - asked) / 2.0
         except zenoh.ZError:
             return []
         now = self._monotonic()

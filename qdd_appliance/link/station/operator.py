@@ -64,6 +64,8 @@ from .requests import (
 )
 
 HEARTBEAT_PERIOD_S = 1.0
+#: How long (wall s) a monitor's event-log query waits, by link profile.
+QUERY_TIMEOUT_S = {"normal": 2.0, "high-latency": 60.0}
 
 
 class Operator:
@@ -96,6 +98,7 @@ class Operator:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._params = ParamClient(self._link, self._send, self.wait_for, monotonic)
+        self._profile = link.profile
         self.session = open_session(link)
         self._token: zenoh.LivelinessToken | None = None
         if not passive:
@@ -197,7 +200,8 @@ class Operator:
         """Decoded telemetry and events of ``devices`` (empty: all), with event history
         and the events missed while away (:class:`Monitor`)."""
         return Monitor(self.session, devices, history=history, acks=acks,
-                       monotonic=self._monotonic, since=since, say=say)
+                       monotonic=self._monotonic, since=since, say=say,
+                       query_timeout_s=QUERY_TIMEOUT_S[self._profile])
 
     # -- commands
 

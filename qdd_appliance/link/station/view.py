@@ -7,6 +7,13 @@ HEARTBEAT gives the state (``custom_mode``), MAV_STATE and the armed flag;
 QDD_PROBE_STATE the values; on a high-latency link QDD_HIGH_LATENCY stands in
 for both (centinewtons and micrometres are converted); QDD_EVENT and
 STATUSTEXT on the events key are the last event.
+
+The age of each figure (:meth:`DeviceView.ages`: the state, the values, the last
+event) is the time since it was received plus the estimated one-way link delay
+(:attr:`Received.delay_s`, half the round trip of the monitor's event-log query; 0
+until one was made, which ``delay_known`` says), so on a 30 s link a value shown is
+known to be at least 30 s old. The line shows the values' age once it passes
+``STALE_S``.
 """
 
 from __future__ import annotations
@@ -46,6 +53,7 @@ def _fmt(value: float, spec: str) -> str:
 
 
 ENERGISED_STATES = (2, 3, 4)  # QDD_STATE: ARMED, IN_CONTACT, RELEASING
+STALE_S = 2.0  # the line shows the values' age beyond this
 
 
 @dataclass
@@ -70,6 +78,9 @@ class DeviceView:
     samples: int = 0  # QDD_PROBE_STATE or QDD_HIGH_LATENCY
     last_seen: float = math.nan
     counts: dict[str, int] = field(default_factory=dict)
+    #: when each figure was true, on the monitor's clock: "state", "values", "event"
+    known_at: dict[str, float] = field(default_factory=dict)
+    delay_known: bool = False
     _texts: TextJoiner = field(default_factory=TextJoiner, repr=False, compare=False)
 
     @property
@@ -81,6 +92,12 @@ class DeviceView:
         msg = r.msg
         self.last_seen = r.t
         self.counts[r.name] = self.counts.get(r.name, 0) + 1
+        if _GROUPS.get(r.name) is not None and not r.recovered and not (
+                isinstance(msg, mav2.MAVLink_heartbeat_message)
+                and msg.type == mav2.MAV_TYPE_GCS):  # an operator's beat says nothing here
+            self.delay_known = self.delay_known or not math.isnan(r.delay_s)
+            self.known_at[_GROUPS[r.name]] = r.t - (0.0 if math.isnan(r.delay_s)
+                                                    else r.delay_s)
         if isinstance(msg, mav2.MAVLink_heartbeat_message) and msg.type != mav2.MAV_TYPE_GCS:
             self.heartbeats += 1
             self.state = int(msg.custom_mode)
@@ -120,20 +137,29 @@ class DeviceView:
         self.temperature_c = math.nan if msg.temperature == _DEGC_INVALID \
             else float(msg.temperature)
 
-    def line(self) -> str:
+    def ages(self, now: float) -> dict[str, float]:
+        """Seconds since each figure was true (``now`` on the monitor's clock)."""
+        return {k: round(max(0.0, now - t), 3) for k, t in sorted(self.known_at.items())}
+
+    def line(self, now: float | None = None) -> str:
         armed = "armed" if self.armed else "safe " if self.armed is not None else "?    "
         faults = ",".join(fault_names(self.fault_flags)) or "-"
         event = f"  last: {self.last_event}" if self.last_event else ""
+        age = None if now is None else self.ages(now).get("values")
+        if age is not None and age > STALE_S:
+            event = f"  ({age:.0f} s old)" + event
         return (f"{self.device:<12} {state_name(self.state):<10} {armed} "
                 f"F={_fmt(self.force_n, '6.2f')} N (set {_fmt(self.setpoint_n, '5.2f')})  "
                 f"x={_fmt(self.position_mm, '6.2f')} mm  T={_fmt(self.temperature_c, '5.1f')} C"
                 f"  faults={faults}{event}")
 
-    def as_json(self) -> dict[str, object]:
+    def as_json(self, now: float | None = None) -> dict[str, object]:
         def num(v: float) -> float | None:
             return None if math.isnan(v) else round(v, 4)
 
-        return {
+        ages: dict[str, object] = {} if now is None else {
+            "age_s": self.ages(now), "age_includes_link_delay": self.delay_known}
+        return ages | {
             "device": self.device, "state": state_name(self.state), "state_value": self.state,
             "mav_state": self.mav_state, "armed": self.armed,
             "force_n": num(self.force_n), "force_ft_n": num(self.force_ft_n),
@@ -143,6 +169,10 @@ class DeviceView:
             "faults": fault_names(self.fault_flags), "last_event": self.last_event,
             "last_event_seq": self.last_event_seq, "messages": dict(sorted(self.counts.items())),
         }
+
+
+_GROUPS = {"HEARTBEAT": "state", "QDD_PROBE_STATE": "values", "QDD_HIGH_LATENCY": "values",
+           "QDD_EVENT": "event"}
 
 
 class Views:
