@@ -101,15 +101,24 @@ def linked_appliance(*, signing_key: bytes | None = None, status_rate_hz: float 
                      profile: Profile = "normal", high_latency_period_s: float = 10.0,
                      wall: Callable[[], float] = time.time,
                      monotonic: Callable[[], float] = time.monotonic,
+                     link: LinkConfig | None = None, system_id: int = 1,
                      ) -> Iterator[LinkedAppliance]:
     """The service's ``wall`` and ``monotonic`` clocks may be a scaled (simulated) time;
-    the appliance's loop keeps its own paced lockstep time."""
+    the appliance's loop keeps its own paced lockstep time. With ``link`` (a device
+    behind a router, say) the service uses it instead of a listener of its own, and
+    ``endpoint`` is its first connect endpoint."""
     app, _clock, buses = make_appliance()
-    device, endpoint = f"rig{uuid.uuid4().hex[:8]}", f"tcp/127.0.0.1:{free_port()}"
+    if link is None:
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        link = LinkConfig(device=f"rig{uuid.uuid4().hex[:8]}", listen=(endpoint,),
+                          profile=profile)
+    else:
+        endpoint = link.connect[0]
+    device = link.device
     service = LinkService(
-        LinkConfig(device=device, listen=(endpoint,), profile=profile),
+        link,
         LinkServiceConfig(signing_key=None if signing_key is None else signing_key.hex(),
-                          status_rate_hz=status_rate_hz,
+                          status_rate_hz=status_rate_hz, system_id=system_id,
                           high_latency_period_s=high_latency_period_s),
         wall=wall, monotonic=monotonic)
     running: Running | None = None

@@ -36,6 +36,7 @@ from ..link.station.requests import (
     command_params,
 )
 from ..link.station.view import Views
+from .fleet import fleet
 from .linkopts import (
     EXIT_CODES_HELP,
     EXIT_FAILED,
@@ -325,11 +326,11 @@ def bridge_udp(hostport: str, device: str, duration: float | None, **kw: Any) ->
         op.close()
 
 
-LINK_COMMANDS: tuple[click.Command, ...] = (monitor, cmd, param, bridge)
+LINK_COMMANDS: tuple[click.Command, ...] = (monitor, cmd, param, bridge, fleet)
 
 
 def register(group: click.Group) -> None:
-    """Add ``monitor``, ``cmd``, ``param`` and ``bridge`` to ``group`` (the ``qdd`` group)."""
+    """Add ``monitor``, ``cmd``, ``param``, ``bridge`` and ``fleet`` to ``group``."""
     for command in LINK_COMMANDS:
         group.add_command(command)
 
