@@ -106,14 +106,14 @@ def linked_appliance(*, signing_key: bytes | None = None, status_rate_hz: float 
     """The service's ``wall`` and ``monotonic`` clocks may be a scaled (simulated) time;
     the appliance's loop keeps its own paced lockstep time. With ``link`` (a device
     behind a router, say) the service uses it instead of a listener of its own, and
-    ``endpoint`` is its first connect endpoint."""
+    ``endpoint`` is its first connect (or listen) endpoint."""
     app, _clock, buses = make_appliance()
     if link is None:
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         link = LinkConfig(device=f"rig{uuid.uuid4().hex[:8]}", listen=(endpoint,),
                           profile=profile)
     else:
-        endpoint = link.connect[0]
+        endpoint = (link.connect or link.listen)[0]
     device = link.device
     service = LinkService(
         link,
