@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from qdd_appliance.bench.link import command_round_trip, table, telemetry_latency
+from qdd_appliance.bench.link import command_round_trip, fleet_latency, table, telemetry_latency
 from qdd_appliance.config.app import load_config
 from qdd_appliance.protocol.profiles import load_profile
 
@@ -28,3 +28,11 @@ def test_bench_link_round_trips_under_a_flood() -> None:
     assert "flooded" in cmd["target"]
     text = table({"telemetry": [], "command_flooded": cmd})
     assert "oversized dropped" in text and "flooded" in text
+
+
+def test_bench_link_measures_a_fleet_behind_one_router() -> None:
+    fleet = fleet_latency(100.0, 0.3, appliances=3)
+    assert fleet["appliances"] == 3 and fleet["sent"] == 90
+    assert fleet["received"] + fleet["dropped"] == 90 and fleet["received"] > 0
+    text = table({"telemetry": [], "fleet": fleet})
+    assert "fleet: 3 appliances behind one router, 100 Hz each" in text

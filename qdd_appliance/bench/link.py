@@ -20,6 +20,9 @@ read one monotonic clock.
   virtual plant, so each round trip includes the wait for the next control tick
   (the loop executes commands) and the service thread's 10 ms cycle at worst. The
   loop's missed deadlines during that run are reported too.
+- A fleet (issue 16): ``FLEET`` appliances' sessions (zenoh clients, each its own device
+  and Outbox) publish QDD_PROBE_STATE at 100 Hz each through one router session (mode
+  ``router``), and one monitor behind the router receives them all.
 - The same round trip under a flood (issue 15): meanwhile another session puts a
   1 MB payload of back-to-back heartbeats on the device's ``cmd`` key every 50 ms,
   which the service drops unread (``oversized``, reported).
@@ -29,6 +32,7 @@ Wall-clock numbers: a benchmark, never a test.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import socket
 import threading
@@ -38,6 +42,7 @@ from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import zenoh
 
 from ..appliance.core import Appliance
 from ..clock import MonotonicClock
@@ -115,6 +120,64 @@ def telemetry_latency(rate_hz: float, seconds: float) -> dict[str, Any]:
             "received": len(got), "dropped": n - len(got),
             "outbox_dropped": after.dropped - before.dropped,
             "latency_ms": _ms(got)}
+
+
+FLEET = 3
+
+
+def _router(ep: str) -> zenoh.Session:
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"router"')
+    conf.insert_json5("listen/endpoints", f'["{ep}"]')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return zenoh.open(conf)
+
+
+def fleet_latency(rate_hz: float, seconds: float, appliances: int = FLEET) -> dict[str, Any]:
+    """Telemetry latency and drops of ``appliances`` devices at ``rate_hz`` each, all
+    through one router to one monitor."""
+    ep = _free_endpoint()
+    devices = [f"{DEVICE}-{i}" for i in range(appliances)]
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(_router(ep))
+        outboxes = []
+        for _ in devices:
+            session = stack.enter_context(open_session(LinkConfig(mode="client",
+                                                                  connect=(ep,))))
+            outbox = Outbox(session)
+            outbox.start()
+            stack.callback(outbox.stop)
+            outboxes.append(outbox)
+        op = stack.enter_context(Operator(LinkConfig(mode="client", connect=(ep,)),
+                                          name="bench-fleet", passive=True))
+        mon = stack.enter_context(op.monitor(devices, history=False))
+        keys_ = [keys.device_keys(d).telemetry("QDD_PROBE_STATE") for d in devices]
+        for outbox, key in zip(outboxes, keys_, strict=True):
+            _warm_up(outbox, frames.MavCodec(1, 25), key, mon)
+        sent: list[list[float]] = [[] for _ in devices]
+        pubs = [threading.Thread(target=_publish, args=(o, frames.MavCodec(1, 25), k, rate_hz,
+                                                       seconds, sent[i]), daemon=True)
+                for i, (o, k) in enumerate(zip(outboxes, keys_, strict=True))]
+        for pub in pubs:
+            pub.start()
+        latency = _receive(mon, pubs)
+    n = sum(len(s) for s in sent)
+    got = [v for (dev, k), v in latency.items() if 0 <= k < len(sent[devices.index(dev)])]
+    return {"appliances": appliances, "rate_hz": rate_hz, "seconds": seconds, "sent": n,
+            "received": len(got), "dropped": n - len(got), "latency_ms": _ms(got)}
+
+
+def _receive(mon: Any, pubs: list[threading.Thread]) -> dict[tuple[str, int], float]:
+    latency: dict[tuple[str, int], float] = {}
+    end = math.inf
+    while time.monotonic() < end:
+        if end == math.inf and not any(p.is_alive() for p in pubs):
+            end = time.monotonic() + SETTLE_S
+        r = mon.get(0.05)
+        if r is not None and isinstance(r.msg, mav2.MAVLink_qdd_probe_state_message):
+            latency.setdefault((r.device, r.msg.missed_deadlines),
+                               r.t - r.msg.time_boot_us / 1e6)
+    return latency
 
 
 def _warm_up(outbox: Outbox, codec: frames.MavCodec, key: str, mon: Any) -> None:
@@ -251,6 +314,7 @@ def run_link_bench(cfg: AppConfig, profile: FirmwareProfile, *,
                    rates: tuple[float, ...] = (100.0, 1000.0), seconds: float = 5.0,
                    commands: int = 200) -> dict[str, Any]:
     return {"telemetry": [telemetry_latency(r, seconds) for r in rates],
+            "fleet": fleet_latency(100.0, seconds),
             "command": command_round_trip(cfg, profile, commands),
             "command_flooded": command_round_trip(cfg, profile, commands, flood=True)}
 
@@ -279,6 +343,14 @@ def table(result: dict[str, Any]) -> str:
                    [(t["rate_hz"], t["sent"], t["received"], t["dropped"], t["outbox_dropped"],
                      t["latency_ms"]["median"], t["latency_ms"]["p99"], t["latency_ms"]["max"])
                     for t in result["telemetry"]])
+    fleet = result.get("fleet")
+    if fleet:
+        lines.append(f"fleet: {fleet['appliances']} appliances behind one router, "
+                     f"{fleet['rate_hz']:g} Hz each; latency in ms")
+        lines += _rows(("sent", "received", "dropped", "median", "p99", "max"),
+                       [(fleet["sent"], fleet["received"], fleet["dropped"],
+                         fleet["latency_ms"]["median"], fleet["latency_ms"]["p99"],
+                         fleet["latency_ms"]["max"])])
     commands = [c for c in (result.get("command"), result.get("command_flooded")) if c]
     if commands:
         lines.append("command round trips; time in ms")
@@ -294,4 +366,5 @@ def table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["command_round_trip", "run_link_bench", "table", "telemetry_latency"]
+__all__ = ["command_round_trip", "fleet_latency", "run_link_bench", "table",
+           "telemetry_latency"]
