@@ -38,10 +38,10 @@ def run(lb: Loopback, *args: str) -> Result:
                               catch_exceptions=False)
 
 
-def test_register_adds_the_four_commands() -> None:
+def test_register_adds_the_link_commands() -> None:
     group = click.Group("qdd")
     register(group)
-    assert sorted(group.commands) == ["bridge", "cmd", "monitor", "param"]
+    assert sorted(group.commands) == ["bridge", "cmd", "fleet", "monitor", "param"]
     help_text = CliRunner().invoke(link_cli, ["cmd", "--help"]).output
     assert "6 no answer" in help_text and "--expiry" in help_text
 
