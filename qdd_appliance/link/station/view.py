@@ -13,7 +13,9 @@ event) is the time since it was received plus the estimated one-way link delay
 (:attr:`Received.delay_s`, half the round trip of the monitor's event-log query; 0
 until one was made, which ``delay_known`` says), so on a 30 s link a value shown is
 known to be at least 30 s old. The line shows the values' age once it passes
-``STALE_S``.
+``STALE_S``, with a prediction of the present (:mod:`.predict`: the setpoint held in
+contact, the breathing fitted to the positions), marked "predicted now"; ``as_json``
+carries it under ``predicted``, apart from the measured figures.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from dataclasses import dataclass, field
 from ..dialect import qdd as mav2
 from ..texts import TextJoiner, text_of
 from .monitor import Received
+from .predict import Prediction, Predictor
 
 _CN_INVALID = -32768
 _UM_INVALID = 65535
@@ -81,6 +84,7 @@ class DeviceView:
     #: when each figure was true, on the monitor's clock: "state", "values", "event"
     known_at: dict[str, float] = field(default_factory=dict)
     delay_known: bool = False
+    predictor: Predictor = field(default_factory=Predictor, repr=False, compare=False)
     _texts: TextJoiner = field(default_factory=TextJoiner, repr=False, compare=False)
 
     @property
@@ -105,8 +109,10 @@ class DeviceView:
             self.armed = bool(msg.base_mode & mav2.MAV_MODE_FLAG_SAFETY_ARMED)
         elif isinstance(msg, mav2.MAVLink_qdd_probe_state_message):
             self._probe(msg)
+            self._predict_from(r)
         elif isinstance(msg, mav2.MAVLink_qdd_high_latency_message):
             self._high_latency(msg)
+            self._predict_from(r)
         elif isinstance(msg, mav2.MAVLink_qdd_event_message):
             self.last_event_seq = int(msg.seq)
             self.last_event = f"#{msg.seq} {text_of(msg)}"
@@ -114,6 +120,11 @@ class DeviceView:
             whole = self._texts.add(msg)  # a long one comes in chunks
             if whole is not None:
                 self.last_event = whole
+
+    def _predict_from(self, r: Received) -> None:
+        if not r.recovered and self.state is not None:
+            known = r.t - (0.0 if math.isnan(r.delay_s) else r.delay_s)
+            self.predictor.add(known, self.state, self.setpoint_n, self.position_mm)
 
     def _probe(self, msg: mav2.MAVLink_qdd_probe_state_message) -> None:
         self.samples += 1
@@ -146,8 +157,8 @@ class DeviceView:
         faults = ",".join(fault_names(self.fault_flags)) or "-"
         event = f"  last: {self.last_event}" if self.last_event else ""
         age = None if now is None else self.ages(now).get("values")
-        if age is not None and age > STALE_S:
-            event = f"  ({age:.0f} s old)" + event
+        if now is not None and age is not None and age > STALE_S:
+            event = f"  ({age:.0f} s old){_predicted(self.predictor.predict(now))}" + event
         return (f"{self.device:<12} {state_name(self.state):<10} {armed} "
                 f"F={_fmt(self.force_n, '6.2f')} N (set {_fmt(self.setpoint_n, '5.2f')})  "
                 f"x={_fmt(self.position_mm, '6.2f')} mm  T={_fmt(self.temperature_c, '5.1f')} C"
@@ -158,7 +169,8 @@ class DeviceView:
             return None if math.isnan(v) else round(v, 4)
 
         ages: dict[str, object] = {} if now is None else {
-            "age_s": self.ages(now), "age_includes_link_delay": self.delay_known}
+            "age_s": self.ages(now), "age_includes_link_delay": self.delay_known,
+            "predicted": _predicted_json(self.predictor.predict(now))}
         return ages | {
             "device": self.device, "state": state_name(self.state), "state_value": self.state,
             "mav_state": self.mav_state, "armed": self.armed,
@@ -169,6 +181,22 @@ class DeviceView:
             "faults": fault_names(self.fault_flags), "last_event": self.last_event,
             "last_event_seq": self.last_event_seq, "messages": dict(sorted(self.counts.items())),
         }
+
+
+def _predicted(p: Prediction | None) -> str:
+    if p is None or (math.isnan(p.force_n) and math.isnan(p.position_mm)):
+        return ""
+    return (f" predicted now: F={_fmt(p.force_n, '5.2f')} N "
+            f"x={_fmt(p.position_mm, '6.2f')} mm")
+
+
+def _predicted_json(p: Prediction | None) -> dict[str, object] | None:
+    if p is None:
+        return None
+    return {"horizon_s": round(p.horizon_s, 3),
+            **{k: None if math.isnan(v) else round(v, 4) for k, v in (
+                ("force_n", p.force_n), ("position_mm", p.position_mm),
+                ("breathing_period_s", p.period_s))}}
 
 
 _GROUPS = {"HEARTBEAT": "state", "QDD_PROBE_STATE": "values", "QDD_HIGH_LATENCY": "values",
