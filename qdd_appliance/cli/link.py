@@ -36,6 +36,7 @@ from ..link.station.requests import (
     command_params,
 )
 from ..link.station.view import Views
+from .fleet import fleet
 from .linkopts import (
     EXIT_CODES_HELP,
     EXIT_FAILED,
@@ -90,7 +91,8 @@ def monitor(devices: tuple[str, ...], once: bool, as_json: bool, wait: float, pa
             if once:
                 code = _snapshot(mon.get, views, devices, wait)
                 for v in sorted(views.devices.values(), key=lambda v: v.device):
-                    click.echo(json.dumps(v.as_json()) if as_json else v.line())
+                    now = time.monotonic()
+                    click.echo(json.dumps(v.as_json(now)) if as_json else v.line(now))
                 sys.exit(code)
             for d in devices:
                 op.attach(d)
@@ -153,7 +155,8 @@ def _live(get: Callable[[float], Any], views: Views, as_json: bool, stop: thread
             continue
         next_draw += period
         shown = sorted(views.devices.values(), key=lambda v: v.device)
-        lines = [json.dumps(v.as_json()) if as_json else v.line() for v in shown]
+        now = time.monotonic()
+        lines = [json.dumps(v.as_json(now)) if as_json else v.line(now) for v in shown]
         if tty:  # redraw in place
             click.echo("\x1b[H\x1b[2J" + "\n".join(lines))
         elif lines:
@@ -181,10 +184,14 @@ _EXIT_BY_RESULT = {
 @click.option("--retries", type=click.IntRange(0, 255), default=3, show_default=True)
 @click.option("--timeout", type=click.FloatRange(0.01, 600.0), default=1.0,
               show_default=True, help="Seconds to wait for an ack before each re-send.")
+@click.option("--in", "run_in", type=click.FloatRange(0.0, 3600.0),
+              help="Time tag: the appliance runs it this many seconds after it is sent "
+                   "(it waits acked IN_PROGRESS; a newer one of its kind supersedes it). "
+                   "Must be less than --expiry; not for estop.")
 @click.option("--json", "as_json", is_flag=True, help="The result as one JSON object.")
 @link_options
 def cmd(device: str, action: str, value: str | None, expiry: float, retries: int,
-        timeout: float, as_json: bool, **kw: Any) -> None:
+        timeout: float, run_in: float | None, as_json: bool, **kw: Any) -> None:
     """Send a command (arm [N], disarm, set-force N, release, retract, estop, reset,
     set-zero [position|force]) and wait for its ack, re-sending on silence."""
     opts = options(kw)
@@ -195,7 +202,8 @@ def cmd(device: str, action: str, value: str | None, expiry: float, retries: int
     op = open_operator(opts, passive=True)  # a one-shot: no presence, no heartbeats
     try:
         res = op.send_command(device, action, value, expiry_s=expiry, retries=retries,
-                              timeout=timeout)
+                              timeout=timeout,
+                              not_before=None if run_in is None else time.time() + run_in)
     except ConfigError as exc:
         fail(str(exc), EXIT_USAGE)
     except LinkError as exc:
@@ -208,6 +216,7 @@ def cmd(device: str, action: str, value: str | None, expiry: float, retries: int
         click.echo(json.dumps({"device": device, "command": action, "outcome": res.outcome,
                                "result": res.result, "reason": res.reason, "text": res.text,
                                "request_id": res.request_id, "attempts": res.attempts,
+                               "in_progress": res.in_progress,
                                "rtt_s": None if math.isnan(res.rtt_s) else res.rtt_s}))
     if code == EXIT_OK:
         if not as_json:
@@ -317,11 +326,11 @@ def bridge_udp(hostport: str, device: str, duration: float | None, **kw: Any) ->
         op.close()
 
 
-LINK_COMMANDS: tuple[click.Command, ...] = (monitor, cmd, param, bridge)
+LINK_COMMANDS: tuple[click.Command, ...] = (monitor, cmd, param, bridge, fleet)
 
 
 def register(group: click.Group) -> None:
-    """Add ``monitor``, ``cmd``, ``param`` and ``bridge`` to ``group`` (the ``qdd`` group)."""
+    """Add ``monitor``, ``cmd``, ``param``, ``bridge`` and ``fleet`` to ``group``."""
     for command in LINK_COMMANDS:
         group.add_command(command)
 

@@ -7,6 +7,15 @@ HEARTBEAT gives the state (``custom_mode``), MAV_STATE and the armed flag;
 QDD_PROBE_STATE the values; on a high-latency link QDD_HIGH_LATENCY stands in
 for both (centinewtons and micrometres are converted); QDD_EVENT and
 STATUSTEXT on the events key are the last event.
+
+The age of each figure (:meth:`DeviceView.ages`: the state, the values, the last
+event) is the time since it was received plus the estimated one-way link delay
+(:attr:`Received.delay_s`, half the round trip of the monitor's event-log query; 0
+until one was made, which ``delay_known`` says), so on a 30 s link a value shown is
+known to be at least 30 s old. The line shows the values' age once it passes
+``STALE_S``, with a prediction of the present (:mod:`.predict`: the setpoint held in
+contact, the breathing fitted to the positions), marked "predicted now"; ``as_json``
+carries it under ``predicted``, apart from the measured figures.
 """
 
 from __future__ import annotations
@@ -17,6 +26,7 @@ from dataclasses import dataclass, field
 from ..dialect import qdd as mav2
 from ..texts import TextJoiner, text_of
 from .monitor import Received
+from .predict import Prediction, Predictor
 
 _CN_INVALID = -32768
 _UM_INVALID = 65535
@@ -46,6 +56,7 @@ def _fmt(value: float, spec: str) -> str:
 
 
 ENERGISED_STATES = (2, 3, 4)  # QDD_STATE: ARMED, IN_CONTACT, RELEASING
+STALE_S = 2.0  # the line shows the values' age beyond this
 
 
 @dataclass
@@ -70,6 +81,10 @@ class DeviceView:
     samples: int = 0  # QDD_PROBE_STATE or QDD_HIGH_LATENCY
     last_seen: float = math.nan
     counts: dict[str, int] = field(default_factory=dict)
+    #: when each figure was true, on the monitor's clock: "state", "values", "event"
+    known_at: dict[str, float] = field(default_factory=dict)
+    delay_known: bool = False
+    predictor: Predictor = field(default_factory=Predictor, repr=False, compare=False)
     _texts: TextJoiner = field(default_factory=TextJoiner, repr=False, compare=False)
 
     @property
@@ -81,6 +96,12 @@ class DeviceView:
         msg = r.msg
         self.last_seen = r.t
         self.counts[r.name] = self.counts.get(r.name, 0) + 1
+        if _GROUPS.get(r.name) is not None and not r.recovered and not (
+                isinstance(msg, mav2.MAVLink_heartbeat_message)
+                and msg.type == mav2.MAV_TYPE_GCS):  # an operator's beat says nothing here
+            self.delay_known = self.delay_known or not math.isnan(r.delay_s)
+            self.known_at[_GROUPS[r.name]] = r.t - (0.0 if math.isnan(r.delay_s)
+                                                    else r.delay_s)
         if isinstance(msg, mav2.MAVLink_heartbeat_message) and msg.type != mav2.MAV_TYPE_GCS:
             self.heartbeats += 1
             self.state = int(msg.custom_mode)
@@ -88,8 +109,10 @@ class DeviceView:
             self.armed = bool(msg.base_mode & mav2.MAV_MODE_FLAG_SAFETY_ARMED)
         elif isinstance(msg, mav2.MAVLink_qdd_probe_state_message):
             self._probe(msg)
+            self._predict_from(r)
         elif isinstance(msg, mav2.MAVLink_qdd_high_latency_message):
             self._high_latency(msg)
+            self._predict_from(r)
         elif isinstance(msg, mav2.MAVLink_qdd_event_message):
             self.last_event_seq = int(msg.seq)
             self.last_event = f"#{msg.seq} {text_of(msg)}"
@@ -97,6 +120,11 @@ class DeviceView:
             whole = self._texts.add(msg)  # a long one comes in chunks
             if whole is not None:
                 self.last_event = whole
+
+    def _predict_from(self, r: Received) -> None:
+        if not r.recovered and self.state is not None:
+            known = r.t - (0.0 if math.isnan(r.delay_s) else r.delay_s)
+            self.predictor.add(known, self.state, self.setpoint_n, self.position_mm)
 
     def _probe(self, msg: mav2.MAVLink_qdd_probe_state_message) -> None:
         self.samples += 1
@@ -120,20 +148,30 @@ class DeviceView:
         self.temperature_c = math.nan if msg.temperature == _DEGC_INVALID \
             else float(msg.temperature)
 
-    def line(self) -> str:
+    def ages(self, now: float) -> dict[str, float]:
+        """Seconds since each figure was true (``now`` on the monitor's clock)."""
+        return {k: round(max(0.0, now - t), 3) for k, t in sorted(self.known_at.items())}
+
+    def line(self, now: float | None = None) -> str:
         armed = "armed" if self.armed else "safe " if self.armed is not None else "?    "
         faults = ",".join(fault_names(self.fault_flags)) or "-"
         event = f"  last: {self.last_event}" if self.last_event else ""
+        age = None if now is None else self.ages(now).get("values")
+        if now is not None and age is not None and age > STALE_S:
+            event = f"  ({age:.0f} s old){_predicted(self.predictor.predict(now))}" + event
         return (f"{self.device:<12} {state_name(self.state):<10} {armed} "
                 f"F={_fmt(self.force_n, '6.2f')} N (set {_fmt(self.setpoint_n, '5.2f')})  "
                 f"x={_fmt(self.position_mm, '6.2f')} mm  T={_fmt(self.temperature_c, '5.1f')} C"
                 f"  faults={faults}{event}")
 
-    def as_json(self) -> dict[str, object]:
+    def as_json(self, now: float | None = None) -> dict[str, object]:
         def num(v: float) -> float | None:
             return None if math.isnan(v) else round(v, 4)
 
-        return {
+        ages: dict[str, object] = {} if now is None else {
+            "age_s": self.ages(now), "age_includes_link_delay": self.delay_known,
+            "predicted": _predicted_json(self.predictor.predict(now))}
+        return ages | {
             "device": self.device, "state": state_name(self.state), "state_value": self.state,
             "mav_state": self.mav_state, "armed": self.armed,
             "force_n": num(self.force_n), "force_ft_n": num(self.force_ft_n),
@@ -143,6 +181,26 @@ class DeviceView:
             "faults": fault_names(self.fault_flags), "last_event": self.last_event,
             "last_event_seq": self.last_event_seq, "messages": dict(sorted(self.counts.items())),
         }
+
+
+def _predicted(p: Prediction | None) -> str:
+    if p is None or (math.isnan(p.force_n) and math.isnan(p.position_mm)):
+        return ""
+    return (f" predicted now: F={_fmt(p.force_n, '5.2f')} N "
+            f"x={_fmt(p.position_mm, '6.2f')} mm")
+
+
+def _predicted_json(p: Prediction | None) -> dict[str, object] | None:
+    if p is None:
+        return None
+    return {"horizon_s": round(p.horizon_s, 3),
+            **{k: None if math.isnan(v) else round(v, 4) for k, v in (
+                ("force_n", p.force_n), ("position_mm", p.position_mm),
+                ("breathing_period_s", p.period_s))}}
+
+
+_GROUPS = {"HEARTBEAT": "state", "QDD_PROBE_STATE": "values", "QDD_HIGH_LATENCY": "values",
+           "QDD_EVENT": "event"}
 
 
 class Views:
