@@ -151,7 +151,8 @@ def bench_loop(config_path: str, sets: tuple[str, ...], as_json: bool, seconds: 
         raise click.UsageError("--plant-rt needs --plant process")
     if plant_rt is None:  # a starved plant process stalls like no motor does
         plant_rt = rt and plant_mode == "process"
-    cfg, profile = load(config_path, sets)
+    # the loop alone unless asked (sim.toml has the link on): --set link.enabled=true
+    cfg, profile = load(config_path, ("link.enabled=false", *sets))
     sys.setswitchinterval(0.0005)  # let the loop thread win the GIL within half a period
     result = run_loop_bench(cfg, profile, seconds=seconds, realtime=rt,
                             plant="thread" if plant_mode == "thread" else "process", pin=pin,
