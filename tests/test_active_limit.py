@@ -54,3 +54,16 @@ def test_the_status_line_names_an_active_limit() -> None:
                     active_limit=Limit.CURRENT)
     assert "limit=CURRENT" in snap.line()
     assert "limit=" not in snap._replace(active_limit=0).line()
+
+
+def test_the_code_reaches_the_wire() -> None:
+    """QDD_PROBE_STATE carries it (a MAVLink 2 extension field: older readers skip it)."""
+    from qdd_appliance.link.dialect import qdd as mav2
+    from qdd_appliance.link.telemetry import Sample, probe_state
+
+    snap = Snapshot(1.0, "IN_CONTACT", 5.0, 5.0, 5.0, 20.0, 6.0, 30.0, 1000.0, 0,
+                    active_limit=Limit.I2T)
+    msg = probe_state(1.0, Sample(snap, None, None))
+    mav = mav2.MAVLink(None, srcSystem=1, srcComponent=25)
+    back = mav.parse_char(msg.pack(mav))
+    assert back is not None and back.active_limit == Limit.I2T == mav2.QDD_LIMIT_I2T

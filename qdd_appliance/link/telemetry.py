@@ -62,7 +62,8 @@ def probe_state(t_s: float, s: Sample) -> mav2.MAVLink_qdd_probe_state_message:
         current=s.status.current_a if s.status is not None else math.nan,
         temperature=snap.temperature_c, state=state_of(snap.phase),
         fault_flags=snap.faults & 0xFFFFFFFF, loop_rate=snap.rate_hz,
-        missed_deadlines=min(max(snap.missed, 0), 0xFFFFFFFF))
+        missed_deadlines=min(max(snap.missed, 0), 0xFFFFFFFF),
+        active_limit=snap.active_limit & 0xFF)
 
 
 def loop_stats(t_s: float, stats: LoopStatsView | None, *, telemetry_drops: int,

@@ -377,6 +377,24 @@ enums["QDD_STATE"][5] = EnumEntry("QDD_STATE_FAULT", """Latched fault: zero curr
 QDD_STATE_ENUM_END = 6
 enums["QDD_STATE"][6] = EnumEntry("QDD_STATE_ENUM_END", """""")
 
+# QDD_LIMIT
+enums["QDD_LIMIT"] = Enum()
+enums["QDD_LIMIT"].bitmask = False
+QDD_LIMIT_NONE = 0
+enums["QDD_LIMIT"][0] = EnumEntry("QDD_LIMIT_NONE", """The controller's command went out as it was (or nothing is energised).""")
+QDD_LIMIT_CURRENT = 1
+enums["QDD_LIMIT"][1] = EnumEntry("QDD_LIMIT_CURRENT", """control.max_current_a (or its damping headroom) clamped it.""")
+QDD_LIMIT_TEMP_DERATE = 2
+enums["QDD_LIMIT"][2] = EnumEntry("QDD_LIMIT_TEMP_DERATE", """The board temperature derates the current limit.""")
+QDD_LIMIT_I2T = 3
+enums["QDD_LIMIT"][3] = EnumEntry("QDD_LIMIT_I2T", """The winding's i2t cap.""")
+QDD_LIMIT_PUSH_CAP = 4
+enums["QDD_LIMIT"][4] = EnumEntry("QDD_LIMIT_PUSH_CAP", """The stopping bound governs outward push near the force limit.""")
+QDD_LIMIT_END_ZONE = 5
+enums["QDD_LIMIT"][5] = EnumEntry("QDD_LIMIT_END_ZONE", """Near the outer soft limit and moving out: no outward push.""")
+QDD_LIMIT_ENUM_END = 6
+enums["QDD_LIMIT"][6] = EnumEntry("QDD_LIMIT_ENUM_END", """""")
+
 # QDD_FAULT_FLAGS
 enums["QDD_FAULT_FLAGS"] = Enum()
 enums["QDD_FAULT_FLAGS"].bitmask = True
@@ -6775,22 +6793,22 @@ class MAVLink_qdd_probe_state_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_QDD_PROBE_STATE
     msgname = "QDD_PROBE_STATE"
-    fieldnames = ["time_boot_us", "force_setpoint", "force", "force_std", "force_ft", "position", "velocity", "position_std", "current_cmd", "current", "temperature", "state", "fault_flags", "loop_rate", "missed_deadlines"]
-    ordered_fieldnames = ["time_boot_us", "force_setpoint", "force", "force_std", "force_ft", "position", "velocity", "position_std", "current_cmd", "current", "temperature", "fault_flags", "loop_rate", "missed_deadlines", "state"]
-    fieldtypes = ["uint64_t", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "uint8_t", "uint32_t", "float", "uint32_t"]
+    fieldnames = ["time_boot_us", "force_setpoint", "force", "force_std", "force_ft", "position", "velocity", "position_std", "current_cmd", "current", "temperature", "state", "fault_flags", "loop_rate", "missed_deadlines", "active_limit"]
+    ordered_fieldnames = ["time_boot_us", "force_setpoint", "force", "force_std", "force_ft", "position", "velocity", "position_std", "current_cmd", "current", "temperature", "fault_flags", "loop_rate", "missed_deadlines", "state", "active_limit"]
+    fieldtypes = ["uint64_t", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "uint8_t", "uint32_t", "float", "uint32_t", "uint8_t"]
     fielddisplays_by_name: Dict[str, str] = {"fault_flags": "bitmask"}
-    fieldenums_by_name: Dict[str, str] = {"state": "QDD_STATE", "fault_flags": "QDD_FAULT_FLAGS"}
+    fieldenums_by_name: Dict[str, str] = {"state": "QDD_STATE", "fault_flags": "QDD_FAULT_FLAGS", "active_limit": "QDD_LIMIT"}
     fieldunits_by_name: Dict[str, str] = {"time_boot_us": "us", "force_setpoint": "N", "force": "N", "force_std": "N", "force_ft": "N", "position": "mm", "velocity": "mm/s", "position_std": "mm", "current_cmd": "A", "current": "A", "temperature": "degC", "loop_rate": "Hz"}
-    native_format = bytearray(b"<QffffffffffIfIB")
-    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 14, 11, 12, 13]
-    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
-    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+    native_format = bytearray(b"<QffffffffffIfIBB")
+    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 14, 11, 12, 13, 15]
+    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
     crc_extra = 53
-    unpacker = struct.Struct("<QffffffffffIfIB")
+    unpacker = struct.Struct("<QffffffffffIfIBB")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, time_boot_us: int, force_setpoint: float, force: float, force_std: float, force_ft: float, position: float, velocity: float, position_std: float, current_cmd: float, current: float, temperature: float, state: int, fault_flags: int, loop_rate: float, missed_deadlines: int):
+    def __init__(self, time_boot_us: int, force_setpoint: float, force: float, force_std: float, force_ft: float, position: float, velocity: float, position_std: float, current_cmd: float, current: float, temperature: float, state: int, fault_flags: int, loop_rate: float, missed_deadlines: int, active_limit: int = 0):
         MAVLink_message.__init__(self, MAVLink_qdd_probe_state_message.id, MAVLink_qdd_probe_state_message.msgname)
         self._fieldnames = MAVLink_qdd_probe_state_message.fieldnames
         self._instance_field = MAVLink_qdd_probe_state_message.instance_field
@@ -6810,9 +6828,10 @@ class MAVLink_qdd_probe_state_message(MAVLink_message):
         self.fault_flags = fault_flags
         self.loop_rate = loop_rate
         self.missed_deadlines = missed_deadlines
+        self.active_limit = active_limit
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_boot_us, self.force_setpoint, self.force, self.force_std, self.force_ft, self.position, self.velocity, self.position_std, self.current_cmd, self.current, self.temperature, self.fault_flags, self.loop_rate, self.missed_deadlines, self.state), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_boot_us, self.force_setpoint, self.force, self.force_std, self.force_ft, self.position, self.velocity, self.position_std, self.current_cmd, self.current, self.temperature, self.fault_flags, self.loop_rate, self.missed_deadlines, self.state, self.active_limit), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -17654,7 +17673,7 @@ class MAVLink(object):
         m._header = MAVLink_header(msgId, incompat_flags, compat_flags, mlen, seq, srcSystem, srcComponent)
         return m
 
-    def qdd_probe_state_encode(self, time_boot_us: int, force_setpoint: float, force: float, force_std: float, force_ft: float, position: float, velocity: float, position_std: float, current_cmd: float, current: float, temperature: float, state: int, fault_flags: int, loop_rate: float, missed_deadlines: int) -> MAVLink_qdd_probe_state_message:
+    def qdd_probe_state_encode(self, time_boot_us: int, force_setpoint: float, force: float, force_std: float, force_ft: float, position: float, velocity: float, position_std: float, current_cmd: float, current: float, temperature: float, state: int, fault_flags: int, loop_rate: float, missed_deadlines: int, active_limit: int = 0) -> MAVLink_qdd_probe_state_message:
         """
         The probe's state, sent at about 100 Hz (a decimated view of the 1 kHz
         loop).
@@ -17674,11 +17693,12 @@ class MAVLink(object):
         fault_flags               : Fault flags latched. (type:uint32_t, values:QDD_FAULT_FLAGS)
         loop_rate                 : Achieved control loop rate. [Hz] (type:float)
         missed_deadlines          : Control loop deadlines missed since start. (type:uint32_t)
+        active_limit              : Which limit shaped the command sent. (type:uint8_t, values:QDD_LIMIT)
 
         """
-        return MAVLink_qdd_probe_state_message(time_boot_us, force_setpoint, force, force_std, force_ft, position, velocity, position_std, current_cmd, current, temperature, state, fault_flags, loop_rate, missed_deadlines)
+        return MAVLink_qdd_probe_state_message(time_boot_us, force_setpoint, force, force_std, force_ft, position, velocity, position_std, current_cmd, current, temperature, state, fault_flags, loop_rate, missed_deadlines, active_limit)
 
-    def qdd_probe_state_send(self, time_boot_us: int, force_setpoint: float, force: float, force_std: float, force_ft: float, position: float, velocity: float, position_std: float, current_cmd: float, current: float, temperature: float, state: int, fault_flags: int, loop_rate: float, missed_deadlines: int, force_mavlink1: bool = False) -> None:
+    def qdd_probe_state_send(self, time_boot_us: int, force_setpoint: float, force: float, force_std: float, force_ft: float, position: float, velocity: float, position_std: float, current_cmd: float, current: float, temperature: float, state: int, fault_flags: int, loop_rate: float, missed_deadlines: int, active_limit: int = 0, force_mavlink1: bool = False) -> None:
         """
         The probe's state, sent at about 100 Hz (a decimated view of the 1 kHz
         loop).
@@ -17698,9 +17718,10 @@ class MAVLink(object):
         fault_flags               : Fault flags latched. (type:uint32_t, values:QDD_FAULT_FLAGS)
         loop_rate                 : Achieved control loop rate. [Hz] (type:float)
         missed_deadlines          : Control loop deadlines missed since start. (type:uint32_t)
+        active_limit              : Which limit shaped the command sent. (type:uint8_t, values:QDD_LIMIT)
 
         """
-        self.send(self.qdd_probe_state_encode(time_boot_us, force_setpoint, force, force_std, force_ft, position, velocity, position_std, current_cmd, current, temperature, state, fault_flags, loop_rate, missed_deadlines), force_mavlink1=force_mavlink1)
+        self.send(self.qdd_probe_state_encode(time_boot_us, force_setpoint, force, force_std, force_ft, position, velocity, position_std, current_cmd, current, temperature, state, fault_flags, loop_rate, missed_deadlines, active_limit), force_mavlink1=force_mavlink1)
 
     def qdd_loop_stats_encode(self, time_boot_ms: int, rate: float, missed: int, jitter_median: float, jitter_p99: float, jitter_max: float, compute_median: float, compute_p99: float, can_frames: float, bus_load: float, telemetry_drops: int) -> MAVLink_qdd_loop_stats_message:
         """

@@ -58,6 +58,27 @@
         <description>Latched fault: zero current (or a release ramp to zero) until MAV_CMD_QDD_RESET_FAULT.</description>
       </entry>
     </enum>
+    <enum name="QDD_LIMIT">
+      <description>Which limit shaped the current command sent this tick (safety.faults.Limit: stable numbers).</description>
+      <entry value="0" name="QDD_LIMIT_NONE">
+        <description>The controller's command went out as it was (or nothing is energised).</description>
+      </entry>
+      <entry value="1" name="QDD_LIMIT_CURRENT">
+        <description>control.max_current_a (or its damping headroom) clamped it.</description>
+      </entry>
+      <entry value="2" name="QDD_LIMIT_TEMP_DERATE">
+        <description>The board temperature derates the current limit.</description>
+      </entry>
+      <entry value="3" name="QDD_LIMIT_I2T">
+        <description>The winding's i2t cap.</description>
+      </entry>
+      <entry value="4" name="QDD_LIMIT_PUSH_CAP">
+        <description>The stopping bound governs outward push near the force limit.</description>
+      </entry>
+      <entry value="5" name="QDD_LIMIT_END_ZONE">
+        <description>Near the outer soft limit and moving out: no outward push.</description>
+      </entry>
+    </enum>
     <enum name="QDD_FAULT_FLAGS" bitmask="true">
       <description>Fault and interlock flags. A set flag is latched until reset, except TEMP_DERATE (a derating, not a trip).</description>
       <entry value="1" name="QDD_FAULT_FORCE_LIMIT">
@@ -289,6 +310,8 @@
       <field type="uint32_t" name="fault_flags" enum="QDD_FAULT_FLAGS" display="bitmask">Fault flags latched.</field>
       <field type="float" name="loop_rate" units="Hz">Achieved control loop rate.</field>
       <field type="uint32_t" name="missed_deadlines">Control loop deadlines missed since start.</field>
+      <extensions/>
+      <field type="uint8_t" name="active_limit" enum="QDD_LIMIT">Which limit shaped the command sent.</field>
     </message>
     <message id="59901" name="QDD_LOOP_STATS">
       <description>Control loop statistics over the last interval, sent at about 1 Hz.</description>
