@@ -175,28 +175,34 @@ def bench_loop(config_path: str, sets: tuple[str, ...], as_json: bool, seconds: 
               help="Run only this row (repeatable); a wrong name lists the rows.")
 def bench_faults(config_path: str, as_json: bool, only: tuple[str, ...]) -> None:
     """The fault-injection matrix on the plant: detection, state, peak force, pass/fail.
-    The link-* rows run through a real zenoh session on loopback, in wall time."""
+    The link-* rows run through a real zenoh session on loopback, the sigkill-real-* rows
+    kill a real appliance process with SIGKILL: both in wall time."""
     from ..bench.faults import rows, run_row, table
+    from ..bench.killrows import NAMES as KILL_ROWS
+    from ..bench.killrows import run_kill_rows
     from ..bench.linkrows import NAMES as LINK_ROWS
     from ..bench.linkrows import run_link_rows
 
     cfg, profile = _load(config_path)
     every = rows(cfg, profile)
-    names = [*(r.name for r in every), *LINK_ROWS]
+    names = [*(r.name for r in every), *LINK_ROWS, *KILL_ROWS]
     unknown = [name for name in only if name not in names]
     if unknown:
         raise click.BadParameter(f"no such row: {', '.join(unknown)}; the rows are: "
                                  + ", ".join(names), param_hint="--only")
     selected = [r for r in every if not only or r.name in only]
     linked = [n for n in LINK_ROWS if not only or n in only]
+    killed = [n for n in KILL_ROWS if not only or n in only]
     results = []
-    with click.progressbar(length=len(selected) + len(linked), label="faults",
+    with click.progressbar(length=len(selected) + len(linked) + len(killed), label="faults",
                            file=sys.stderr) as bar:
         for row in selected:
             results.append(run_row(cfg, profile, row))
             bar.update(1)
         if linked:
             results += run_link_rows(cfg, profile, only=tuple(linked), progress=bar.update)
+        if killed:
+            results += run_kill_rows(cfg, profile, only=tuple(killed), progress=bar.update)
     if as_json:
         click.echo(json.dumps({"command": "qdd bench faults " + " ".join(sys.argv[3:]),
                                "faults": [r.as_json() for r in results]}, indent=1))
