@@ -83,6 +83,18 @@ class StatusTimeout(MotorError):
     code = "status-timeout"
 
 
+class TravelLimitError(MotorError):
+    """A platform target outside its soft travel limits (refused: nothing was sent)."""
+
+    code = "travel-limit"
+
+
+class PlatformFault(MotorError):
+    """The tissue platform's latched fault: it is stopped until an explicit reset."""
+
+    code = "platform-fault"
+
+
 class LinkError(QddError):
     """The remote link (MAVLink over zenoh) could not build, send or check a frame."""
 

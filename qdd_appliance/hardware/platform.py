@@ -1,0 +1,207 @@
+"""The tissue platform: an AK80-9 on a lead screw, position-commanded over the bus.
+
+The motor's own position loop moves it: servo firmware in position mode (packet 4) or
+position-velocity mode (packet 6, the profile's trapezoid), MIT firmware with a
+position-impedance command. Travel is in mm from home (taken at the current position:
+:meth:`TissuePlatform.home`), through the lead screw's pitch. Targets outside the soft
+limits are refused (:class:`~qdd_appliance.errors.TravelLimitError`), never clamped.
+A status older than the timeout, a motor error code or a bus error latches a fault:
+the motor gets zero current and nothing moves until :meth:`TissuePlatform.reset`.
+Every exit (``close``, the ``with`` block) sends zero current, faulted or not.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import can
+
+from .. import protocol
+from ..clock import Clock
+from ..errors import ConfigError, MotorError, PlatformFault, QddError, TravelLimitError
+from ..protocol import CanFrame, MitCommand, MitSpecial, MotorStatus
+from ..protocol.profiles import FirmwareProfile
+from .driver import AkMotor, first_status
+
+PlatformMode = Literal["position", "position-velocity"]
+
+
+@dataclass(frozen=True, slots=True)
+class PlatformSettings:
+    lead_mm_per_rev: float = 32.0  # the screw's lift per output revolution
+    min_mm: float = -15.0  # soft travel limits, from home
+    max_mm: float = 25.0
+    status_timeout_s: float = 0.1
+    mode: PlatformMode = "position"  # servo firmware only (MIT is always impedance)
+    speed_mm_s: float = 200.0  # position-velocity mode's speed and acceleration limits
+    accel_mm_s2: float = 4000.0
+    mit_kp_nm_per_rad: float = 60.0  # MIT firmware's position stiffness and damping
+    mit_kd_nm_s_per_rad: float = 1.5
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.lead_mm_per_rev) and self.lead_mm_per_rev > 0):
+            raise ConfigError(f"lead must be > 0 mm/rev, got {self.lead_mm_per_rev!r}",
+                              key="lead_mm_per_rev")
+        if not (math.isfinite(self.min_mm) and math.isfinite(self.max_mm)
+                and self.min_mm < 0.0 < self.max_mm):
+            raise ConfigError(f"travel limits must hold home: min_mm {self.min_mm!r} < 0 < "
+                              f"max_mm {self.max_mm!r}", key="min_mm")
+        if not self.status_timeout_s > 0:
+            raise ConfigError(f"status timeout must be > 0 s, got {self.status_timeout_s!r}",
+                              key="status_timeout_s")
+
+
+def encoder_range_rad(profile: FirmwareProfile) -> float:
+    """How far from the origin (output rad) the profile's status frame reports a position."""
+    if profile.mit is not None and profile.family == "mit-v1":
+        return min(-profile.mit.p_min, profile.mit.p_max)
+    return math.radians(32767 * profile.status.position_deg_per_lsb)
+
+
+class TissuePlatform:
+    """One platform motor on an injected bus and clock. One owner drives it."""
+
+    def __init__(self, bus: can.BusABC, profile: FirmwareProfile, motor_id: int,
+                 settings: PlatformSettings, clock: Clock) -> None:
+        if profile.family == "servo" and profile.servo is None:
+            raise ConfigError(f"profile {profile.name} has no servo scales", key="profile")
+        self.motor = AkMotor(bus, profile, motor_id, clock=clock.now)
+        self.profile = profile
+        self.settings = settings
+        self.clock = clock
+        self.home_rad: float | None = None
+        self.target_mm: float | None = None
+        self.fault: str | None = None
+        self._rad_per_mm = 2.0 * math.pi / settings.lead_mm_per_rev
+        reach = max(-settings.min_mm, settings.max_mm) * self._rad_per_mm
+        if reach >= encoder_range_rad(profile):
+            raise ConfigError(f"travel limits [{settings.min_mm:g}, {settings.max_mm:g}] mm at "
+                              f"{settings.lead_mm_per_rev:g} mm/rev pass the range the "
+                              f"{profile.name} status reports (+/-"
+                              f"{encoder_range_rad(profile):.1f} rad)", key="max_mm")
+
+    # --- units ------------------------------------------------------------------------
+
+    def position_mm(self, status: MotorStatus | None = None) -> float:
+        """The platform's position from home (mm), from ``status`` or the last one."""
+        st = status or self.motor.last_status
+        if st is None or self.home_rad is None:
+            raise MotorError("platform position unknown: not homed")
+        return (st.position_rad - self.home_rad) / self._rad_per_mm
+
+    def check_target(self, mm: float) -> float:
+        """``mm`` if inside the soft limits, else TravelLimitError (never clamped)."""
+        s = self.settings
+        if not (isinstance(mm, int | float) and math.isfinite(mm)):
+            raise TravelLimitError(f"platform target must be a finite number, got {mm!r}")
+        if not s.min_mm <= mm <= s.max_mm:
+            raise TravelLimitError(f"platform target {mm:.3f} mm is outside the soft limits "
+                                   f"[{s.min_mm:g}, {s.max_mm:g}] mm")
+        return float(mm)
+
+    # --- starting and moving ----------------------------------------------------------
+
+    def home(self, *, timeout_s: float = 2.0, period_s: float = 0.01) -> float:
+        """Take the current position as home: the firmware's origin is set there (servo:
+        set-origin, MIT: set-zero, after which the motor is silent for up to about 1.5 s),
+        then zero current until a status answers. Returns the motor's angle at home (rad,
+        about 0). Refused while a fault is latched."""
+        self._refuse_if_faulted()
+        p, mid = self.profile, self.motor.motor_id
+        try:
+            if p.family == "mit-v1":
+                self.motor.send(protocol.make_special(p, mid, MitSpecial.ENTER))
+                first_status(self.motor, self.clock, period_s=period_s, timeout_s=timeout_s)
+                self.motor.send(protocol.make_special(p, mid, MitSpecial.SET_ZERO))
+            else:
+                self.motor.send(protocol.make_set_origin(p, mid, 0))
+            self.motor.poll()  # set aside any status from before the origin moved
+            st = first_status(self.motor, self.clock, period_s=period_s, timeout_s=timeout_s)
+        except QddError as exc:
+            self._latch(f"homing: {exc}")
+            raise PlatformFault(self.fault or str(exc)) from exc
+        self.home_rad = st.position_rad
+        self.target_mm = 0.0
+        return st.position_rad
+
+    def move_to(self, mm: float) -> None:
+        """Command the motor's position loop to ``mm`` from home."""
+        self._refuse_if_faulted()
+        if self.home_rad is None:
+            raise MotorError("platform not homed: home() first")
+        target = self.check_target(mm)
+        try:
+            self.motor.send(self._position_frame(target))
+        except QddError as exc:
+            self._latch(f"command: {exc}")
+            raise PlatformFault(self.fault or str(exc)) from exc
+        self.target_mm = target
+
+    def _position_frame(self, mm: float) -> CanFrame:
+        assert self.home_rad is not None
+        rad = self.home_rad + mm * self._rad_per_mm
+        p, mid, s = self.profile, self.motor.motor_id, self.settings
+        if p.family == "mit-v1":
+            return protocol.make_mit(p, mid, MitCommand(rad, 0.0, s.mit_kp_nm_per_rad,
+                                                        s.mit_kd_nm_s_per_rad, 0.0))
+        deg = math.degrees(rad)
+        if s.mode == "position":
+            return protocol.make_position(p, mid, deg)
+        erpm = p.motor.output_rad_s_to_erpm(s.speed_mm_s * self._rad_per_mm)
+        accel = p.motor.output_rad_s_to_erpm(s.accel_mm_s2 * self._rad_per_mm)
+        return protocol.make_position_velocity(p, mid, deg, erpm, accel)
+
+    def update(self) -> MotorStatus:
+        """Drain the bus and check the last status: too old, a motor error code or a bus
+        error latches the fault (zero current sent) and raises PlatformFault."""
+        self._refuse_if_faulted()
+        try:
+            self.motor.poll()
+            return self.motor.check(self.settings.status_timeout_s)
+        except QddError as exc:
+            self._latch(str(exc))
+            raise PlatformFault(self.fault or str(exc)) from exc
+
+    # --- faults and stopping ----------------------------------------------------------
+
+    def _refuse_if_faulted(self) -> None:
+        if self.fault is not None:
+            raise PlatformFault(f"platform fault latched ({self.fault}): reset() first")
+
+    def _latch(self, reason: str) -> None:
+        if self.fault is None:
+            self.fault = reason
+        self.stop()
+
+    def stop(self) -> bool:
+        """Zero current (the motor goes limp); True if it reached the bus."""
+        self.target_mm = None
+        return self.motor.safe_zero()
+
+    def reset(self, *, timeout_s: float = 1.0, period_s: float = 0.01) -> None:
+        """Clear a latched fault once the motor answers healthy (zero current meanwhile).
+        Home is kept: the encoder counted through the fault."""
+        if self.fault is None:
+            return
+        try:
+            first_status(self.motor, self.clock, period_s=period_s, timeout_s=timeout_s)
+        except QddError as exc:
+            self.stop()
+            raise PlatformFault(f"reset refused: {exc} (fault stays latched: "
+                                f"{self.fault})") from exc
+        self.fault = None
+
+    def close(self) -> bool:
+        """Always sends zero current, faulted or not; True if it reached the bus."""
+        return self.stop()
+
+    def __enter__(self) -> TissuePlatform:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+__all__ = ["PlatformMode", "PlatformSettings", "TissuePlatform", "encoder_range_rad"]

@@ -1,0 +1,114 @@
+"""Two motor ids, one bus: each driver sees every status of its own motor and never the
+other's, under load and while the other motor times out (issue 17)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import pytest
+
+from qdd_appliance import protocol
+from qdd_appliance.errors import PlatformFault
+
+from .twomotors import EFFECTOR_ID, TwoMotors, open_two
+
+PERIOD_S = 0.001
+PLATFORMS = [("ak80-9-servo", 105), ("ak80-9-mit-v1", 2)]
+
+
+@pytest.fixture(params=PLATFORMS, ids=[p for p, _ in PLATFORMS])
+def two(request: pytest.FixtureRequest) -> Iterator[TwoMotors]:
+    profile, mid = request.param
+    rig = open_two(profile, mid)
+    try:
+        rig.platform.home(period_s=PERIOD_S)
+        rig.effector.zero()
+        rig.clock.sleep_until(rig.clock.now() + PERIOD_S)  # both plants take their frames
+        rig.effector.poll()
+        yield rig
+    finally:
+        rig.close()
+
+
+def _tick(rig: TwoMotors, k: int, *, effector: bool = True, platform: bool = True) -> None:
+    """One loop period: both commands go out together, then both drains."""
+    if effector:
+        rig.effector.command_current(0.3 * math.sin(k * 0.01))
+    if platform:
+        rig.platform.move_to(2.0 * math.sin(k * 0.005))
+    rig.clock.sleep_until(rig.clock.now() + PERIOD_S)
+    rig.effector.poll()
+    if platform:
+        rig.platform.motor.poll()
+    plat = rig.platform.motor
+    for drv, mid in ((rig.effector, EFFECTOR_ID), (plat, plat.motor_id)):
+        assert drv.last_status is None or drv.last_status.motor_id == mid
+
+
+def _own_counts_agree(rig: TwoMotors) -> None:
+    """Every status each plant put on the bus reached its own driver, and only those."""
+    assert rig.effector.counters.status == rig.effector_plant.firmware.counters.tx
+    assert rig.platform.motor.counters.status == rig.platform_plant.firmware.counters.tx
+    assert rig.effector.counters.malformed == rig.platform.motor.counters.malformed == 0
+
+
+def test_frames_stay_apart_under_load(two: TwoMotors) -> None:
+    # (an MIT motor ignores commands for a second after homing's set-zero: count from here)
+    sent0 = two.platform.motor.counters.sent, two.effector.counters.sent
+    rx0 = (two.platform_plant.firmware.counters.rx_valid,
+           two.effector_plant.firmware.counters.rx_valid)
+    for k in range(3000):  # 3 s at 1 kHz each: about 12 000 frames on the channel
+        _tick(two, k)
+    _own_counts_agree(two)
+    # both answered nearly every command, and each driver saw (and set aside) the other's
+    assert two.effector.counters.status > 2900
+    assert two.platform.motor.counters.status > 2900
+    assert two.effector.counters.foreign >= two.platform.motor.counters.status
+    assert two.platform.motor.counters.foreign >= two.effector.counters.status
+    # the platform's position is its own motor's, not the end-effector's
+    assert abs(two.platform.position_mm() - two.platform.target_mm) < 3.0  # type: ignore[operator]
+    # neither plant executed the other's commands
+    assert (two.platform_plant.firmware.counters.rx_valid - rx0[0]
+            == two.platform.motor.counters.sent - sent0[0] == 3000)
+    assert (two.effector_plant.firmware.counters.rx_valid - rx0[1]
+            == two.effector.counters.sent - sent0[1] == 3000)
+
+
+def test_platform_times_out_while_the_effector_answers(two: TwoMotors) -> None:
+    for k in range(200):
+        _tick(two, k)
+    two.platform_plant.faults.silent = True
+    before = two.platform.motor.counters.status
+    foreign_before = two.platform.motor.counters.foreign
+    timeout = two.platform.settings.status_timeout_s
+    with pytest.raises(PlatformFault, match="no status"):
+        for k in range(200, 200 + int(2 * timeout / PERIOD_S)):
+            _tick(two, k)
+            two.platform.update()
+    # the effector's statuses kept coming past the platform's driver: none taken as its own
+    assert two.platform.motor.counters.status == before
+    assert two.platform.motor.counters.foreign - foreign_before >= 50
+    assert two.platform.fault is not None
+    assert two.platform.motor.last_command == protocol.make_zero_current(
+        two.platform.profile, two.platform.motor.motor_id)
+    for k in range(400, 600):  # the effector carries on, the latched platform sends nothing
+        _tick(two, k, platform=False)
+        two.effector.check(0.01)
+    _own_counts_agree(two)
+    with pytest.raises(PlatformFault, match="reset"):
+        two.platform.move_to(1.0)
+
+
+def test_effector_times_out_while_the_platform_answers(two: TwoMotors) -> None:
+    for k in range(200):
+        _tick(two, k)
+    two.effector_plant.faults.silent = True
+    before = two.effector.counters.status
+    for k in range(200, 400):
+        _tick(two, k)
+        two.platform.update()  # the platform stays healthy throughout
+    assert two.effector.counters.status == before
+    assert two.effector.status_age() >= 0.199
+    assert two.platform.fault is None
+    _own_counts_agree(two)
