@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from typing import Literal, get_args
 
 from ..hardware.bus import BusConfig
+from ..hardware.platform import PlatformSettings
 from ..plant.params import PlantParams
 from ..safety.limits import SafetyConfig
 from .link import LinkConfig, LinkServiceConfig
@@ -108,6 +109,16 @@ class EstopConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class PlatformConfig:
+    """``[platform]``: the tissue platform's AK80-9 on the same bus (hardware/platform.py)."""
+
+    enabled: bool = False
+    motor_id: int = 105  # not the AK60-6's 104: the AK80-9 servo profile's default clashes
+    profile: str = "ak80-9-servo"
+    settings: PlatformSettings = field(default_factory=PlatformSettings)
+
+
+@dataclass(frozen=True, slots=True)
 class LinkSection:
     """``[link]``: the zenoh side (endpoints, profile, TLS) and the MAVLink side (ids,
     rates, timeouts, signing, the parameter store) of the remote link."""
@@ -135,6 +146,7 @@ class AppConfig:
     #: The overrides applied over the file, as ``origin: key=value`` (for logs and records).
     overrides: tuple[str, ...] = ()
     estop: EstopConfig = field(default_factory=EstopConfig)
+    platform: PlatformConfig = field(default_factory=PlatformConfig)
 
 
 #: The gains' upper bounds (the appliance's run-time GAIN_MAX: a typo must not make a
@@ -144,4 +156,4 @@ GAIN_BOUNDS = {"kp": 5.0, "ki": 200.0, "kd": 0.5}
 
 __all__ = ["CONTROLLERS", "FEEDBACKS", "GAIN_BOUNDS", "AppConfig", "ControlConfig", "Controller",
            "EstopConfig", "Feedback", "Ft300Config", "GeometryConfig", "LinkSection", "ModelConfig",
-           "MotorConfig", "SimConfig"]
+           "MotorConfig", "PlatformConfig", "SimConfig"]

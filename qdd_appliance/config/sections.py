@@ -17,6 +17,7 @@ from ..protocol.profiles import load_profile
 from ..safety.limits import SafetyConfig, parse_safety
 from .layered import LayeredTable, Override, Problems, apply_overrides
 from .link import DEFAULT_LISTEN, LinkConfig, LinkServiceConfig, exposure_problems
+from .platform import check_platform, read_platform
 from .schema import (
     CONTROLLERS,
     FEEDBACKS,
@@ -53,11 +54,14 @@ def collect(data: Mapping[str, Any], *, source: str, overrides: Sequence[Overrid
     safety = parse_safety(root.table("safety", optional=True), travel_m=geometry.travel_m)
     link = _link(root.table("link", optional=True))
     estop = _estop(root.table("estop", optional=True))
+    platform_table = root.table("platform", optional=True)
+    platform = read_platform(platform_table)
+    check_platform(platform_table, platform, motor)
     root.done()
     _cross_check(root, bus, motor, sim, control, ft300, safety)
     applied = tuple(f"{o.origin}: {o.key}={o.text}" for o in overrides)
     cfg = AppConfig(source, bus, motor, geometry, sim, control, model, ft300, safety, link,
-                    applied, estop)
+                    applied, estop, platform)
     return cfg, list(problems.items)
 
 

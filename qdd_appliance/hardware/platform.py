@@ -60,6 +60,37 @@ def encoder_range_rad(profile: FirmwareProfile) -> float:
     return math.radians(32767 * profile.status.position_deg_per_lsb)
 
 
+def check_reach(profile: FirmwareProfile, settings: PlatformSettings) -> None:
+    """ConfigError (at max_mm) if the travel limits pass what the status can report."""
+    reach = max(-settings.min_mm, settings.max_mm) * 2.0 * math.pi / settings.lead_mm_per_rev
+    top = encoder_range_rad(profile)
+    if reach >= top:
+        raise ConfigError(f"travel limits [{settings.min_mm:g}, {settings.max_mm:g}] mm at "
+                          f"{settings.lead_mm_per_rev:g} mm/rev pass the range the "
+                          f"{profile.name} status reports (+/-{top:.1f} rad from home)",
+                          key="max_mm")
+
+
+def bus_ids(profile: FirmwareProfile, motor_id: int) -> frozenset[tuple[bool, int]]:
+    """Every (extended, arbitration id) a motor uses: its commands and its status."""
+    ids = profile.ids
+    if profile.family == "servo":
+        cmds = {ids.command_base | (t << 8) | motor_id for t in range(7)}
+    else:
+        cmds = {ids.command_base | motor_id}
+    out = {(ids.extended, c) for c in cmds}
+    if not ids.reply_payload_motor_id:  # a shared reply id is told apart by its payload
+        out.add((ids.extended, ids.reply_id(motor_id)))
+    return frozenset(out)
+
+
+def ids_clash(a: FirmwareProfile, a_id: int, b: FirmwareProfile, b_id: int) -> bool:
+    """Would these two motors share a command or status id on one bus?"""
+    if a.ids.reply_payload_motor_id and b.ids.reply_payload_motor_id and a_id == b_id:
+        return True
+    return bool(bus_ids(a, a_id) & bus_ids(b, b_id))
+
+
 class TissuePlatform:
     """One platform motor on an injected bus and clock. One owner drives it."""
 
@@ -75,12 +106,7 @@ class TissuePlatform:
         self.target_mm: float | None = None
         self.fault: str | None = None
         self._rad_per_mm = 2.0 * math.pi / settings.lead_mm_per_rev
-        reach = max(-settings.min_mm, settings.max_mm) * self._rad_per_mm
-        if reach >= encoder_range_rad(profile):
-            raise ConfigError(f"travel limits [{settings.min_mm:g}, {settings.max_mm:g}] mm at "
-                              f"{settings.lead_mm_per_rev:g} mm/rev pass the range the "
-                              f"{profile.name} status reports (+/-"
-                              f"{encoder_range_rad(profile):.1f} rad)", key="max_mm")
+        check_reach(profile, settings)
 
     # --- units ------------------------------------------------------------------------
 
@@ -204,4 +230,5 @@ class TissuePlatform:
         self.close()
 
 
-__all__ = ["PlatformMode", "PlatformSettings", "TissuePlatform", "encoder_range_rad"]
+__all__ = ["PlatformMode", "PlatformSettings", "TissuePlatform", "bus_ids", "check_reach",
+           "encoder_range_rad", "ids_clash"]
