@@ -83,6 +83,7 @@ LAZY_COMMANDS = {
     "cmd": "qdd_appliance.cli.link:cmd",
     "param": "qdd_appliance.cli.link:param",
     "bridge": "qdd_appliance.cli.link:bridge",
+    "rig": "qdd_appliance.cli.rig:rig",
 }
 
 
