@@ -83,7 +83,7 @@ def test_moves_to_a_target_in_each_mode(profile: str, mode: str) -> None:
 
 def test_target_outside_the_soft_limits_is_refused_and_nothing_sent(rig: Rig) -> None:
     sent = rig.platform.motor.counters.sent
-    for bad in (25.01, -15.5, math.nan, math.inf):
+    for bad in (25.01, -15.5, math.nan, math.inf, True):
         with pytest.raises(TravelLimitError):
             rig.platform.move_to(bad)
     assert rig.platform.motor.counters.sent == sent
@@ -186,8 +186,9 @@ def test_silent_motor_at_home_latches() -> None:
 
 @pytest.mark.parametrize(("kw", "key"), [({"lead_mm_per_rev": 0.0}, "lead_mm_per_rev"),
                                          ({"min_mm": 1.0}, "min_mm"),
-                                         ({"status_timeout_s": 0.0}, "status_timeout_s")])
-def test_bad_settings_name_the_key(kw: dict[str, float], key: str) -> None:
+                                         ({"status_timeout_s": 0.0}, "status_timeout_s"),
+                                         ({"mode": "torque"}, "mode")])
+def test_bad_settings_name_the_key(kw: dict[str, object], key: str) -> None:
     with pytest.raises(ConfigError) as exc:
         PlatformSettings(**kw)  # type: ignore[arg-type]
     assert exc.value.key == key

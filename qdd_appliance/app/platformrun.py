@@ -75,8 +75,9 @@ def make_profile(spec: str, cycles: int) -> PositionProfile:
         raise ConfigError(f"--profile {spec!r} is neither breathing, sudden nor a CSV file",
                           key="--profile")
     csv = CsvMotion(path)  # t_s, displacement_mm: the plant's motion CSV format
-    times = csv._t
-    return PositionProfile(path.name, times[-1], cycles, lambda t: csv(t) * 1000.0)
+    # CsvMotion keeps its times to itself: its last is the cycle (a public duration on it
+    # is the plant owner's to add)
+    return PositionProfile(path.name, csv._t[-1], cycles, lambda t: csv(t) * 1000.0)
 
 
 def refusals(profile: PositionProfile, settings: PlatformSettings,

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, get_args
 
 import can
 
@@ -48,6 +48,9 @@ class PlatformSettings:
                 and self.min_mm < 0.0 < self.max_mm):
             raise ConfigError(f"travel limits must hold home: min_mm {self.min_mm!r} < 0 < "
                               f"max_mm {self.max_mm!r}", key="min_mm")
+        if self.mode not in get_args(PlatformMode):
+            raise ConfigError(f"mode must be one of {list(get_args(PlatformMode))}, got "
+                              f"{self.mode!r}", key="mode")
         if not self.status_timeout_s > 0:
             raise ConfigError(f"status timeout must be > 0 s, got {self.status_timeout_s!r}",
                               key="status_timeout_s")
@@ -120,7 +123,7 @@ class TissuePlatform:
     def check_target(self, mm: float) -> float:
         """``mm`` if inside the soft limits, else TravelLimitError (never clamped)."""
         s = self.settings
-        if not (isinstance(mm, int | float) and math.isfinite(mm)):
+        if isinstance(mm, bool) or not (isinstance(mm, int | float) and math.isfinite(mm)):
             raise TravelLimitError(f"platform target must be a finite number, got {mm!r}")
         if not s.min_mm <= mm <= s.max_mm:
             raise TravelLimitError(f"platform target {mm:.3f} mm is outside the soft limits "
