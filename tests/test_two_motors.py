@@ -10,6 +10,9 @@ import pytest
 
 from qdd_appliance import protocol
 from qdd_appliance.errors import PlatformFault
+from qdd_appliance.hardware.bus import BusConfig, open_bus, send_frame
+from qdd_appliance.protocol import CanFrame, MotorStatus
+from qdd_appliance.protocol.profiles import load_profile
 
 from .twomotors import EFFECTOR_ID, TwoMotors, open_two
 
@@ -25,7 +28,8 @@ def two(request: pytest.FixtureRequest) -> Iterator[TwoMotors]:
         rig.platform.home(period_s=PERIOD_S)
         rig.effector.zero()
         rig.clock.sleep_until(rig.clock.now() + PERIOD_S)  # both plants take their frames
-        rig.effector.poll()
+        # the effector's end queued the whole homing (an MIT set-zero: a second of it)
+        rig.effector.poll(max_frames=100_000)
         yield rig
     finally:
         rig.close()
@@ -75,6 +79,30 @@ def test_frames_stay_apart_under_load(two: TwoMotors) -> None:
             == two.effector.counters.sent - sent0[1] == 3000)
 
 
+def test_third_node_traffic_is_never_taken_as_either_status(two: TwoMotors) -> None:
+    """Statuses of the neighbouring ids (extended and standard), commands to both motors
+    from nobody's driver, on the same channel at every tick."""
+    noise = open_bus(BusConfig("virtual", two.channel))
+    prof = two.platform.profile
+    others = [protocol.encode_status(load_profile("ak60-6-servo"),
+                                     MotorStatus(mid, 9.0, 0.0, 9.0, 99.0, 0))
+              for mid in (103, 106, 107)]
+    # the next id up from the platform's reply id, all zeros (a status of motor 106, or MIT 3)
+    others.append(CanFrame(two.platform.motor.reply_id + 1, bytes(8), prof.ids.extended))
+    try:
+        for k in range(1000):
+            for frame in others:
+                send_frame(noise, frame)
+            _tick(two, k)
+            assert two.platform.motor.last_status is not None
+            assert two.platform.motor.last_status.temperature_c < 90.0  # never the noise's
+            assert two.effector.last_status is not None
+            assert two.effector.last_status.temperature_c < 90.0
+    finally:
+        noise.shutdown()
+    _own_counts_agree(two)
+
+
 def test_platform_times_out_while_the_effector_answers(two: TwoMotors) -> None:
     for k in range(200):
         _tick(two, k)
@@ -112,3 +140,20 @@ def test_effector_times_out_while_the_platform_answers(two: TwoMotors) -> None:
     assert two.effector.status_age() >= 0.199
     assert two.platform.fault is None
     _own_counts_agree(two)
+
+
+def test_a_second_node_on_the_effectors_own_id_shows_as_a_status_surplus(
+        two: TwoMotors) -> None:
+    """What the config's id-clash check prevents: a status on the driver's exact id cannot
+    be told apart, but in query-reply mode the surplus over the commands gives it away."""
+    noise = open_bus(BusConfig("virtual", two.channel))
+    forged = protocol.encode_status(load_profile("ak60-6-servo"),
+                                    MotorStatus(EFFECTOR_ID, 0.0, 0.0, 0.0, 25.0, 0))
+    try:
+        for k in range(100):
+            send_frame(noise, forged)
+            _tick(two, k)
+    finally:
+        noise.shutdown()
+    assert two.effector.status_surplus() >= 99
+    assert two.platform.motor.status_surplus() == 0

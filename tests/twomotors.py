@@ -28,6 +28,7 @@ class TwoMotors:
     effector: AkMotor
     platform: TissuePlatform
     buses: list[can.BusABC]
+    channel: str
 
     def close(self) -> None:
         self.platform.close()
@@ -49,4 +50,4 @@ def open_two(platform_profile: str = "ak80-9-servo", platform_id: int = 105,
     clock.add_hook(plat_plant.advance_to)
     effector = AkMotor(buses[2], eff_prof, EFFECTOR_ID, clock=clock.now)
     platform = TissuePlatform(buses[3], plat_prof, platform_id, settings, clock)
-    return TwoMotors(clock, eff_plant, plat_plant, effector, platform, buses)
+    return TwoMotors(clock, eff_plant, plat_plant, effector, platform, buses, cfg.channel)
