@@ -147,6 +147,19 @@ def test_motor_error_code_latches(rig: Rig) -> None:
     rig.step(1.0)
 
 
+def test_a_position_past_the_soft_limits_latches(rig: Rig) -> None:
+    """Pushed or slipped past a limit (here: the encoder reads 30 mm further on)."""
+    rig.step(20.0)
+    rig.plant.faults.encoder_offset_rad = 2 * math.pi * 30.0 / 32.0
+    with pytest.raises(PlatformFault, match="past the soft limits"):
+        for _ in range(5):
+            rig.step(20.0)
+    assert rig.platform.motor.last_command == rig.zero_frame()
+    rig.plant.faults.encoder_offset_rad = 0.0
+    rig.platform.reset()
+    rig.step(20.0)
+
+
 def test_with_block_sends_zero_on_an_exception(rig: Rig) -> None:
     with pytest.raises(RuntimeError), rig.platform:
         rig.step(2.0)

@@ -42,6 +42,7 @@ def test_overrides_reach_the_settings() -> None:
     ("platform.id=300", "platform.id"),
     ("platform.enabled=maybe", "platform.enabled"),
     ("platform.speed_mm_s=-3", "platform.speed_mm_s"),
+    ("platform.overtravel_mm=0", "platform.overtravel_mm"),
     ("platform.profile=nope", "platform.profile"),
     ("platform.travel=3", "platform.travel"),
 ])

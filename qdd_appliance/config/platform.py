@@ -32,6 +32,7 @@ def read_platform(t: LayeredTable) -> PlatformConfig:
         max_mm=t.number("max_mm", s.max_mm, min=0.0),
         status_timeout_s=t.number("status_timeout_s", s.status_timeout_s, positive=True,
                                   max=5.0),
+        overtravel_mm=t.number("overtravel_mm", s.overtravel_mm, positive=True, max=100.0),
         speed_mm_s=t.number("speed_mm_s", s.speed_mm_s, positive=True, max=2000.0),
         accel_mm_s2=t.number("accel_mm_s2", s.accel_mm_s2, positive=True, max=100000.0),
     )

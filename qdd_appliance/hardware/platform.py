@@ -34,6 +34,7 @@ class PlatformSettings:
     min_mm: float = -15.0  # soft travel limits, from home
     max_mm: float = 25.0
     status_timeout_s: float = 0.1
+    overtravel_mm: float = 3.0  # measured beyond a soft limit by this much: the fault latches
     mode: PlatformMode = "position"  # servo firmware only (MIT is always impedance)
     speed_mm_s: float = 200.0  # position-velocity mode's speed and acceleration limits
     accel_mm_s2: float = 4000.0
@@ -48,6 +49,9 @@ class PlatformSettings:
                 and self.min_mm < 0.0 < self.max_mm):
             raise ConfigError(f"travel limits must hold home: min_mm {self.min_mm!r} < 0 < "
                               f"max_mm {self.max_mm!r}", key="min_mm")
+        if not (math.isfinite(self.overtravel_mm) and self.overtravel_mm > 0):
+            raise ConfigError(f"overtravel must be > 0 mm, got {self.overtravel_mm!r}",
+                              key="overtravel_mm")
         if self.mode not in get_args(PlatformMode):
             raise ConfigError(f"mode must be one of {list(get_args(PlatformMode))}, got "
                               f"{self.mode!r}", key="mode")
@@ -183,15 +187,23 @@ class TissuePlatform:
         return protocol.make_position_velocity(p, mid, deg, erpm, accel)
 
     def update(self) -> MotorStatus:
-        """Drain the bus and check the last status: too old, a motor error code or a bus
-        error latches the fault (zero current sent) and raises PlatformFault."""
+        """Drain the bus and check the last status: too old, a motor error code, a
+        position past a soft limit by more than the overtravel, or a bus error latches the
+        fault (zero current sent) and raises PlatformFault."""
         self._refuse_if_faulted()
         try:
             self.motor.poll()
-            return self.motor.check(self.settings.status_timeout_s)
+            st = self.motor.check(self.settings.status_timeout_s)
         except QddError as exc:
             self._latch(str(exc))
             raise PlatformFault(self.fault or str(exc)) from exc
+        if self.home_rad is not None:
+            s, mm = self.settings, self.position_mm(st)
+            if not s.min_mm - s.overtravel_mm <= mm <= s.max_mm + s.overtravel_mm:
+                self._latch(f"position {mm:.2f} mm is past the soft limits [{s.min_mm:g}, "
+                            f"{s.max_mm:g}] mm by more than {s.overtravel_mm:g} mm")
+                raise PlatformFault(self.fault or "overtravel")
+        return st
 
     # --- faults and stopping ----------------------------------------------------------
 
