@@ -135,29 +135,22 @@ def test_status_timeout_latches_until_reset(rig: Rig) -> None:
     rig.step(3.0)
 
 
-def test_motor_error_code_latches(rig: Rig) -> None:
-    rig.step(1.0)
-    rig.plant.faults.error_code = 2
-    with pytest.raises(PlatformFault, match="over-current"):
+@pytest.mark.parametrize(("fault", "value", "match", "target"), [
+    ("error_code", 2, "over-current", 1.0),
+    # pushed or slipped past a limit (here: the encoder reads 30 mm further on)
+    ("encoder_offset_rad", 2 * math.pi * 30.0 / 32.0, "past the soft limits", 20.0),
+])
+def test_a_fault_latches_until_reset(rig: Rig, fault: str, value: float, match: str,
+                                     target: float) -> None:
+    rig.step(target)
+    setattr(rig.plant.faults, fault, value)
+    with pytest.raises(PlatformFault, match=match):
         for _ in range(5):
-            rig.step(1.0)
+            rig.step(target)
     assert rig.platform.motor.last_command == rig.zero_frame()
-    rig.plant.faults.error_code = 0
+    rig.plant.faults.clear()
     rig.platform.reset()
-    rig.step(1.0)
-
-
-def test_a_position_past_the_soft_limits_latches(rig: Rig) -> None:
-    """Pushed or slipped past a limit (here: the encoder reads 30 mm further on)."""
-    rig.step(20.0)
-    rig.plant.faults.encoder_offset_rad = 2 * math.pi * 30.0 / 32.0
-    with pytest.raises(PlatformFault, match="past the soft limits"):
-        for _ in range(5):
-            rig.step(20.0)
-    assert rig.platform.motor.last_command == rig.zero_frame()
-    rig.plant.faults.encoder_offset_rad = 0.0
-    rig.platform.reset()
-    rig.step(20.0)
+    rig.step(target)
 
 
 def test_with_block_sends_zero_on_an_exception(rig: Rig) -> None:
