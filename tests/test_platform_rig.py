@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import threading
+import uuid
 from pathlib import Path
 
 import pytest
@@ -12,6 +13,7 @@ from qdd_appliance import protocol
 from qdd_appliance.app.platformrun import make_profile, refusals, run_rig
 from qdd_appliance.config.app import load_config
 from qdd_appliance.errors import ConfigError
+from qdd_appliance.hardware.bus import BusConfig, open_bus, recv_frame, send_frame
 from qdd_appliance.hardware.platform import PlatformSettings
 from qdd_appliance.protocol.profiles import load_profile
 
@@ -93,3 +95,34 @@ def test_rig_run_in_real_time_beside_the_plant_thread() -> None:
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["samples"] == 750 and out["last_command"] == str(ZERO)
+
+
+def test_on_the_device_bus_rig_run_refuses_when_another_sender_commands_it() -> None:
+    """The device path (sim off, the configured bus: here a virtual channel), with another
+    sender commanding the platform's id, as a second rig run would: refused, exit 1."""
+    channel = f"dev-{uuid.uuid4().hex}"
+    other = open_bus(BusConfig("virtual", channel))
+    seen = open_bus(BusConfig("virtual", channel))
+    done = threading.Event()
+
+    def commander() -> None:
+        while not done.wait(0.005):  # pacing: a 200 Hz commander
+            send_frame(other, protocol.make_position(load_profile("ak80-9-servo"), 105, 0.0))
+
+    thread = threading.Thread(target=commander, daemon=True)
+    thread.start()
+    try:
+        r = qdd("rig", "run", "--profile", "breathing", "--set", "sim.enabled=false",
+                "--set", "platform.enabled=true", "--set", f"bus.channel={channel}")
+    finally:
+        done.set()
+        thread.join(timeout=5.0)
+    try:
+        assert r.returncode == 1, r.stderr
+        assert "another process commands motor 105" in r.stderr
+        # the refused run sent one frame only, on the way out: zero current
+        ours = [f for f in iter(lambda: recv_frame(seen, 0.0), None) if f[0] == ZERO]
+        assert len(ours) == 1
+    finally:
+        other.shutdown()
+        seen.shutdown()

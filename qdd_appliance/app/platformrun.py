@@ -8,7 +8,8 @@ period), then played: each period a position command, then the driver's status c
 the tracking error is the platform's reported position less the profile at the time
 the status is read. On a sim config a virtual AK80-9 (app.platformsim) answers on the
 platform's id, in lockstep or in real time; on the device the configured bus is used.
-Every exit leaves the platform at zero current (the driver's ``with`` block).
+It listens first and refuses if another sender commands the platform's motor. Every
+exit leaves the platform at zero current (the driver's ``with`` block).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from ..clock import Clock, LockstepClock, MonotonicClock
 from ..config.app import AppConfig
 from ..errors import ConfigError
 from ..hardware.bus import BusConfig, open_bus
+from ..hardware.driver import refuse_other_commander
 from ..hardware.platform import PlatformSettings, TissuePlatform, ids_clash
 from ..plant.disturbance import Breathing, CsvMotion, Sudden
 from ..plant.sim import RealtimePlantThread
@@ -36,6 +38,7 @@ PERIOD_S = 0.002  # the platform's command period (500 Hz; its position loop is 
 BREATHING = Breathing(amplitude_m=0.0099, cycles_per_min=14.6)
 SUDDEN_REST_S = 0.5  # at home before and after each sudden movement
 SUDDEN = Sudden(height_m=0.020, rise_s=0.25, fall_s=0.25, start_s=SUDDEN_REST_S)
+LISTEN_S = 0.1  # listened to first, sending nothing
 START_TOLERANCE_MM = 0.5  # a profile starts at home: the platform is homed where it stands
 
 
@@ -196,6 +199,8 @@ def run_rig(cfg: AppConfig, spec: str, cycles: int, *, lockstep: bool,
         raise ConfigError(f"profile {profile.name} refused (nothing moved): "
                           + "; ".join(reasons), key="--profile")
     with platform_on(cfg, lockstep=lockstep) as (platform, clock):
+        # another `qdd rig run` (or anything) commanding the platform: two would fight
+        refuse_other_commander(platform.motor, clock, listen_s=LISTEN_S, period_s=0.01)
         platform.home()
         errors, stopped = play(platform, profile, clock, stop=stop)
         platform.close()
