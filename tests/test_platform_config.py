@@ -43,6 +43,8 @@ def test_overrides_reach_the_settings() -> None:
     ("platform.enabled=maybe", "platform.enabled"),
     ("platform.speed_mm_s=-3", "platform.speed_mm_s"),
     ("platform.overtravel_mm=0", "platform.overtravel_mm"),
+    ("platform.homing=middle", "platform.homing"),
+    ("platform.home_stall_current_a=0", "platform.home_stall_current_a"),
     ("platform.profile=nope", "platform.profile"),
     ("platform.travel=3", "platform.travel"),
 ])
@@ -72,3 +74,13 @@ def test_limits_past_the_status_range_are_refused() -> None:
     # MIT V1 reports +/-12.5 rad: 63.7 mm at 32 mm/rev
     (key, text), = _problems("platform.profile=ak80-9-mit-v1", "platform.max_mm=70")
     assert key == "platform.max_mm" and "status reports" in text
+
+
+def test_homing_at_an_end_is_checked_against_the_limits_and_the_firmware() -> None:
+    assert _problems("platform.homing=low-end") == []
+    (key, text), = _problems("platform.homing=low-end", "platform.min_mm=-20")
+    assert key == "platform.min_mm" and "home_backoff_mm" in text
+    (key, text), = _problems("platform.homing=high-end")  # max_mm 25 > the 20 mm backoff
+    assert key == "platform.max_mm"
+    (key, text), = _problems("platform.homing=low-end", "platform.profile=ak80-9-mit-v1")
+    assert key == "platform.homing" and "servo firmware" in text

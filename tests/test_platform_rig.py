@@ -36,6 +36,14 @@ def test_rig_run_reports_tracking(spec: str, cycles: int, samples: int,
     assert out["last_command"] == str(ZERO)  # ends at zero current
 
 
+def test_rig_run_homes_at_the_low_end_when_configured() -> None:
+    r = qdd("rig", "run", "--profile", "breathing", "--lockstep", "--json",
+            "--set", "platform.homing=low-end", "--set", "platform.home_speed_mm_s=20")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["samples"] == 2055 and 0.0 < out["rms_mm"] < 2.0
+
+
 def test_a_csv_profile_is_played(tmp_path: Path) -> None:
     csv = tmp_path / "ramp.csv"
     csv.write_text("t_s,position_mm\n0,0\n1,5\n2,5\n3,0\n")

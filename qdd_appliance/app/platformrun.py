@@ -201,7 +201,7 @@ def run_rig(cfg: AppConfig, spec: str, cycles: int, *, lockstep: bool,
     with platform_on(cfg, lockstep=lockstep) as (platform, clock):
         # another `qdd rig run` (or anything) commanding the platform: two would fight
         refuse_other_commander(platform.motor, clock, listen_s=LISTEN_S, period_s=0.01)
-        platform.home()
+        platform.home_configured()
         errors, stopped = play(platform, profile, clock, stop=stop)
         platform.close()
         last = platform.motor.last_command

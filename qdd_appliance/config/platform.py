@@ -10,12 +10,19 @@ from __future__ import annotations
 from typing import cast, get_args
 
 from ..errors import ConfigError
-from ..hardware.platform import PlatformMode, PlatformSettings, check_reach, ids_clash
+from ..hardware.platform import (
+    Homing,
+    PlatformMode,
+    PlatformSettings,
+    check_reach,
+    ids_clash,
+)
 from ..protocol.profiles import FirmwareProfile, load_profile
 from .layered import LayeredTable
 from .schema import MotorConfig, PlatformConfig
 
 MODES: tuple[str, ...] = get_args(PlatformMode)
+HOMINGS: tuple[str, ...] = get_args(Homing)
 
 
 def read_platform(t: LayeredTable) -> PlatformConfig:
@@ -33,6 +40,15 @@ def read_platform(t: LayeredTable) -> PlatformConfig:
         status_timeout_s=t.number("status_timeout_s", s.status_timeout_s, positive=True,
                                   max=5.0),
         overtravel_mm=t.number("overtravel_mm", s.overtravel_mm, positive=True, max=100.0),
+        homing=t.string("homing", s.homing, choices=HOMINGS),
+        home_speed_mm_s=t.number("home_speed_mm_s", s.home_speed_mm_s, positive=True,
+                                 max=50.0),
+        home_stall_current_a=t.number("home_stall_current_a", s.home_stall_current_a,
+                                      positive=True, max=10.0),
+        home_backoff_mm=t.number("home_backoff_mm", s.home_backoff_mm, positive=True,
+                                 max=500.0),
+        home_max_travel_mm=t.number("home_max_travel_mm", s.home_max_travel_mm,
+                                    positive=True, max=2000.0),
         speed_mm_s=t.number("speed_mm_s", s.speed_mm_s, positive=True, max=2000.0),
         accel_mm_s2=t.number("accel_mm_s2", s.accel_mm_s2, positive=True, max=100000.0),
     )
@@ -41,6 +57,7 @@ def read_platform(t: LayeredTable) -> PlatformConfig:
         return PlatformConfig(enabled, motor_id, profile, s)
     try:
         settings = PlatformSettings(mode=cast(PlatformMode, values.pop("mode")),
+                                    homing=cast(Homing, values.pop("homing")),
                                     **values)  # type: ignore[arg-type]
     except ConfigError as exc:
         t.report(exc.key or "enabled", exc.message)
@@ -62,6 +79,7 @@ def check_platform(t: LayeredTable, platform: PlatformConfig, motor: MotorConfig
         check_reach(prof, platform.settings)
     except ConfigError as exc:
         t.report(exc.key, exc.message)
+    _check_homing(t, platform.settings, prof)
     try:
         other: FirmwareProfile = load_profile(motor.profile)
     except ConfigError:
@@ -71,4 +89,16 @@ def check_platform(t: LayeredTable, platform: PlatformConfig, motor: MotorConfig
                  f"(motor.id {motor.motor_id}, {motor.profile}): give the platform another id")
 
 
-__all__ = ["MODES", "check_platform", "read_platform"]
+def _check_homing(t: LayeredTable, s: PlatformSettings, prof: FirmwareProfile) -> None:
+    if s.homing == "here":
+        return
+    if prof.family != "servo":
+        t.report("homing", f"{s.homing}: homing at an end needs servo firmware (speed mode); "
+                 f"{prof.name} homes 'here'")
+    key, limit = ("min_mm", s.min_mm) if s.homing == "low-end" else ("max_mm", s.max_mm)
+    if abs(limit) >= s.home_backoff_mm:
+        t.report(key, f"must lie inside platform.home_backoff_mm ({s.home_backoff_mm:g} mm) "
+                 f"with homing = {s.homing!r}: the end is that far from home")
+
+
+__all__ = ["HOMINGS", "MODES", "check_platform", "read_platform"]

@@ -26,6 +26,13 @@ from ..protocol.profiles import FirmwareProfile
 from .driver import AkMotor, first_status
 
 PlatformMode = Literal["position", "position-velocity"]
+#: where home is: where the platform stands, or backed off from its low or high end
+Homing = Literal["here", "low-end", "high-end"]
+HOME_SETTLE_S = 0.3  # homing at an end: the speed loop's start, not yet a stall
+HOME_STALL_S = 0.1  # below a fifth of the homing speed this long: on the stop
+HOME_SETTLED_MM = 0.2  # home reached: this close (mm), and slower than this (mm/s)
+HOME_SETTLE_MAX_S = 3.0
+HOME_MEAN_TAU_S = 0.5  # the creep's running mean current, which a stop's push rises above
 
 
 @dataclass(frozen=True, slots=True)
@@ -38,6 +45,14 @@ class PlatformSettings:
     mode: PlatformMode = "position"  # servo firmware only (MIT is always impedance)
     speed_mm_s: float = 200.0  # position-velocity mode's speed and acceleration limits
     accel_mm_s2: float = 4000.0
+    # homing at an end (servo firmware): creep at this speed until the current rises this
+    # far above the creep's own, or a stall, says it is on the stop; the origin set
+    # there, back off to home
+    homing: Homing = "here"
+    home_speed_mm_s: float = 5.0
+    home_stall_current_a: float = 1.0
+    home_backoff_mm: float = 20.0
+    home_max_travel_mm: float = 300.0
     mit_kp_nm_per_rad: float = 60.0  # MIT firmware's position stiffness and damping
     mit_kd_nm_s_per_rad: float = 1.5
 
@@ -52,6 +67,9 @@ class PlatformSettings:
         if not (math.isfinite(self.overtravel_mm) and self.overtravel_mm > 0):
             raise ConfigError(f"overtravel must be > 0 mm, got {self.overtravel_mm!r}",
                               key="overtravel_mm")
+        if self.homing not in get_args(Homing):
+            raise ConfigError(f"homing must be one of {list(get_args(Homing))}, got "
+                              f"{self.homing!r}", key="homing")
         if self.mode not in get_args(PlatformMode):
             raise ConfigError(f"mode must be one of {list(get_args(PlatformMode))}, got "
                               f"{self.mode!r}", key="mode")
@@ -159,6 +177,96 @@ class TissuePlatform:
         self.target_mm = 0.0
         return st.position_rad
 
+    def home_configured(self) -> float:
+        """Home as ``settings.homing`` says: here, or at the low or high end."""
+        if self.settings.homing == "here":
+            self.home()
+            return 0.0
+        return self.home_at_end(-1 if self.settings.homing == "low-end" else 1)
+
+    def home_at_end(self, direction: int, *, period_s: float = 0.002) -> float:
+        """Servo firmware: creep toward the end (``direction`` -1: low, +1: high) in speed
+        mode until the current reaches ``home_stall_current_a`` or the motor stalls; zero
+        current, the firmware's origin set there, then home is ``home_backoff_mm`` back
+        from the end (moved there). A soft limit toward that end must lie inside the
+        backoff. A status timeout, an error code or no end within ``home_max_travel_mm``
+        latches the fault. Returns the end's position from the new home (mm)."""
+        self._refuse_if_faulted()
+        s, p, mid = self.settings, self.profile, self.motor.motor_id
+        if p.family != "servo":
+            raise ConfigError(f"{p.name}: homing at an end needs servo firmware (speed "
+                              "mode); home where it stands instead", key="homing")
+        if direction not in (-1, 1):
+            raise ValueError(f"direction must be -1 or +1, got {direction!r}")
+        limit = s.min_mm if direction < 0 else s.max_mm
+        if abs(limit) >= s.home_backoff_mm:
+            raise ConfigError(f"the soft limit toward that end ({limit:g} mm) must lie inside "
+                              f"the homing backoff ({s.home_backoff_mm:g} mm)", key="min_mm"
+                              if direction < 0 else "max_mm")
+        self.home_rad = None
+        start = self.home(period_s=0.01)  # a status, and an origin where it stands
+        erpm = direction * p.motor.output_rad_s_to_erpm(s.home_speed_mm_s * self._rad_per_mm)
+        self._creep_to_end(protocol.make_rpm(p, mid, erpm), start, direction, period_s)
+        self.stop()
+        self.home_rad = None
+        end_rad = self.home(period_s=0.01)  # the firmware's origin on the end
+        self.home_rad = end_rad - direction * s.home_backoff_mm * self._rad_per_mm
+        self._back_off(direction, period_s)
+        return direction * s.home_backoff_mm
+
+    def _homing_status(self, frame: CanFrame, period_s: float) -> MotorStatus:
+        """One homing period: the command, then the status (timeout and error checked)."""
+        try:
+            self.motor.send(frame)
+            self.clock.sleep_until(self.clock.now() + period_s)
+            self.motor.poll()
+            return self.motor.check(self.settings.status_timeout_s)
+        except QddError as exc:
+            self._latch(f"homing: {exc}")
+            raise PlatformFault(self.fault or str(exc)) from exc
+
+    def _creep_to_end(self, frame: CanFrame, start_rad: float, direction: int,
+                      period_s: float) -> None:
+        """Until on the stop: the current risen ``home_stall_current_a`` above its running
+        mean (the creep's own friction), at the rated current, or too slow too long."""
+        s = self.settings
+        slow_for, mean_a, t0 = 0.0, math.nan, self.clock.now()
+        alpha = period_s / HOME_MEAN_TAU_S
+        while True:
+            st = self._homing_status(frame, period_s)
+            moved_mm = direction * (st.position_rad - start_rad) / self._rad_per_mm
+            if moved_mm > s.home_max_travel_mm:
+                self._latch(f"homing: no end within {s.home_max_travel_mm:g} mm")
+                raise PlatformFault(self.fault or "homing")
+            if self.clock.now() - t0 < HOME_SETTLE_S:
+                continue
+            amps = abs(st.current_a)
+            mean_a = amps if math.isnan(mean_a) else mean_a + alpha * (amps - mean_a)
+            speed_mm_s = abs(st.velocity_rad_s) / self._rad_per_mm
+            slow_for = slow_for + period_s if speed_mm_s < 0.2 * s.home_speed_mm_s else 0.0
+            if (amps - mean_a >= s.home_stall_current_a or slow_for >= HOME_STALL_S
+                    or amps >= self.profile.motor.rated_current_a):
+                return
+
+    def _back_off(self, direction: int, period_s: float) -> None:
+        """From the end to home at the homing speed (position mode, a ramped target),
+        then held there until settled (within HOME_SETTLED_MM, or HOME_SETTLE_MAX_S)."""
+        s = self.settings
+        steps = math.ceil(s.home_backoff_mm / (s.home_speed_mm_s * period_s))
+        for k in range(steps):
+            mm = -direction * s.home_backoff_mm * (1.0 - (k + 1) / steps)
+            st = self._homing_status(self._position_frame(mm), period_s)
+        t_end = self.clock.now() + HOME_SETTLE_MAX_S
+        while self.clock.now() < t_end and not (
+                abs(self.position_mm(st)) < HOME_SETTLED_MM
+                and abs(st.velocity_rad_s) / self._rad_per_mm < HOME_SETTLED_MM):
+            st = self._homing_status(self._position_frame(0.0), period_s)
+        self.target_mm = 0.0
+        if not s.min_mm <= self.position_mm(st) <= s.max_mm:
+            self._latch(f"homing: backed off to {self.position_mm(st):.2f} mm, not within "
+                        "the soft limits")
+            raise PlatformFault(self.fault or "homing")
+
     def move_to(self, mm: float) -> None:
         """Command the motor's position loop to ``mm`` from home."""
         self._refuse_if_faulted()
@@ -245,5 +353,5 @@ class TissuePlatform:
         self.close()
 
 
-__all__ = ["PlatformMode", "PlatformSettings", "TissuePlatform", "bus_ids", "check_reach",
+__all__ = ["Homing", "PlatformMode", "PlatformSettings", "TissuePlatform", "bus_ids", "check_reach",
            "encoder_range_rad", "ids_clash"]
