@@ -2,8 +2,10 @@
 
 The motor's own position loop moves it: servo firmware in position mode (packet 4) or
 position-velocity mode (packet 6, the profile's trapezoid), MIT firmware with a
-position-impedance command. Travel is in mm from home (taken at the current position:
-:meth:`TissuePlatform.home`), through the lead screw's pitch. Targets outside the soft
+position-impedance command. Travel is in mm from home, through the lead screw's pitch:
+home is where it stands (:meth:`TissuePlatform.home`: the firmware's origin set there)
+or, on servo firmware, a backoff from an end found by creeping onto its stop in speed
+mode (:meth:`TissuePlatform.home_at_end`). Targets outside the soft
 limits are refused (:class:`~qdd_appliance.errors.TravelLimitError`), never clamped.
 A status older than the timeout, a motor error code or a bus error latches a fault:
 the motor gets zero current and nothing moves until :meth:`TissuePlatform.reset`.
