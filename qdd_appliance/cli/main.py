@@ -84,6 +84,7 @@ LAZY_COMMANDS = {
     "param": "qdd_appliance.cli.link:param",
     "bridge": "qdd_appliance.cli.link:bridge",
     "fleet": "qdd_appliance.cli.fleet:fleet",
+    "rig": "qdd_appliance.cli.rig:rig",
 }
 
 
