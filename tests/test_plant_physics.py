@@ -18,6 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from qdd_appliance.errors import ConfigError
+from qdd_appliance.plant import fastloop
 from qdd_appliance.plant.disturbance import (
     Breathing,
     CsvMotion,
@@ -512,3 +513,43 @@ def test_fast_loop_is_the_reference_substep_bit_for_bit(
         assert vars(fast.platform) == vars(ref.platform)
     if current > 2.0:
         assert fast.state.slip_m - p.gravity_n / p.belt_stiffness_n_per_m > p.belt_tooth_pitch_m
+
+
+# --- the fast loop's pieces --------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("excess", [0.2, 0.5, -0.3, 5.0, 1e-6])
+def test_the_stribeck_term_is_skipped_only_where_it_is_exactly_one(excess: float) -> None:
+    # at and beyond the skip speed the Stribeck factor rounds to exactly 1, so skipping it
+    # cannot change a bit; short of it (by a quarter) it must not
+    x = fastloop.stribeck_skip(excess)
+    for ratio in (x, x * 1.0001, x * 1.5, x * 10.0):
+        assert 1.0 + excess * math.exp(-ratio ** 2) == 1.0
+    assert 1.0 + excess * math.exp(-(0.75 * x) ** 2) != 1.0
+    assert fastloop.stribeck_skip(0.0) == 0.0
+
+
+def test_the_fast_loop_takes_up_state_the_reference_step_left() -> None:
+    # the fast loop runs on copies of the platform's and the tissue's states: a reference
+    # substep in between (a bench fixture's external force) must be picked up, so a run that
+    # alternates the two equals one that takes only reference substeps
+    p = PlantParams(surface_m=0.012)
+    motion = Breathing(start_s=0.05)
+    mixed, ref = Physics(p, motion), Physics(p, motion)
+    fw_mixed, fw_ref = _HeldFirmware(0.9), _HeldFirmware(0.9)
+    lp_mixed, lp_ref = _Lowpass(), _Lowpass()
+    h = p.substep_s
+    for k in range(1, 4001):
+        if k % 7 == 0:  # now and then a reference substep, as with a fixture attached
+            mixed.external = lambda s: 0.0
+            mixed.run_until(k * h, k * h, fw_mixed.current_ref, lp_mixed)
+            mixed.external = None
+        else:
+            mixed.run_until(k * h, k * h, fw_mixed.current_ref, lp_mixed, 0.0, fw_mixed)
+        ref.substep(h, fw_ref.current_ref(ref.state))
+        lp_ref.observe(h, ref.state.sensor_n)
+    assert astuple(mixed.state) == astuple(ref.state)
+    assert mixed.state.contact_n > 0.05
+    assert mixed.tissue.relax_n == ref.tissue.relax_n
+    assert mixed.platform is not None and ref.platform is not None
+    assert vars(mixed.platform) == vars(ref.platform)
