@@ -330,3 +330,19 @@ def test_the_ft300_clocks_start_at_their_own_phase_per_seed() -> None:
     assert all(0.0 < m <= 0.0101 for m in firsts)  # within one 100 Hz period
     lates = {round(available - measured, 6) for measured, available in runs.values()}
     assert len(lates) >= 4  # and so does the adapter's timer against it
+
+
+SOFT_STOP = {**STIFF_STOP, "tissue_stiffness": 5000.0, "tissue_exponent": 1.0,
+             "gear_load_friction": 0.0}
+
+
+def test_rail_friction_grows_with_the_contact_force() -> None:
+    # the contact force is a moment on the rail carriage, so its friction grows with it:
+    # pressing ~14.5 N (1.5 A on a soft stop, probe horizontal), the release band widens
+    # by about 2 x stiction x mu x F / K_f = 2 x 1.2 x 0.2 x 1.5 A
+    p = PlantParams(**SOFT_STOP)
+    free = _release_current(1.5, **SOFT_STOP)
+    loaded = _release_current(1.5, **{**SOFT_STOP, "rail_load_friction": 0.2})
+    expected_a = 2 * p.stiction_ratio * 0.2 * 1.5
+    assert loaded - free > 0.5 * expected_a
+    assert loaded - free < 1.5 * expected_a

@@ -481,6 +481,7 @@ class _Lowpass:
 @pytest.mark.parametrize(("motion", "overrides", "held", "current"), [
     (Breathing(start_s=0.2), {"surface_m": 0.012}, True, 0.9),
     (Breathing(start_s=0.2), {"surface_m": 0.012}, False, 0.9),
+    (Breathing(start_s=0.2), {"surface_m": 0.012, "rail_load_friction": 0.2}, True, 0.9),
     (Sudden(start_s=0.3), {"surface_m": 0.012, "platform_lead_m": 0.0}, True, 0.9),
     (Breathing(), {"surface_m": 0.012, "tissue_stiffening_per_m": 300.0,
                    "tissue_initial_stiffness_n_per_m": 400.0, "tissue_relax_fraction": 0.3,

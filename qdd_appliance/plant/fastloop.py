@@ -60,7 +60,7 @@ class Parts(NamedTuple):
     shaft: Callable[[float, float, float, float, float], float]
     disturbance: object  # the one the reference below was made for
     reference: tuple[Callable[[float], float] | None, tuple[float, float, float]]
-    rail: tuple[float, float]  # the rail's Coulomb impulse per substep, its skip speed
+    rail_skip: float  # the rail's Stribeck skip speed (m/s)
 
 
 def parts_of(ph: Physics) -> Parts:
@@ -73,7 +73,7 @@ def parts_of(ph: Physics) -> Parts:
         m1, vs = ph.p.stiction_ratio - 1.0, ph.p.stribeck_velocity_m_s
         ph.fast_parts = parts = Parts(
             contact, load, store, _shaft(ph, m1), ph.disturbance, _reference_of(ph),
-            (h / ph.p.probe_mass_kg * ph.p.rail_coulomb_n, vs * stribeck_skip(m1)))
+            vs * stribeck_skip(m1))
     return parts
 
 
@@ -210,15 +210,15 @@ def _loop(ph: Physics, limit_t: float, t_event: float,
           current_ref: Callable[[PlantState], float], fw: Firmware | None, parts: Parts,
           lowpass: tuple[float | None, float, float]) -> tuple[int, float | None, tuple[float, ...],
                                                                 float | None, float]:
-    (k, alpha_i, knee_m, k1, c_belt, fg, travel, c_rail, h_over_m, m_p, rail_c, vs_rail, m1,
-     kf, cf, m_body, r_phase, amb, r_w_th, c_w_th, r_loss, r_b_th, c_b_th) = ph.consts
+    (k, alpha_i, knee_m, k1, c_belt, fg, travel, c_rail, h_over_m, m_p, rail_c, mu_rail, vs_rail,
+     m1, kf, cf, m_body, r_phase, amb, r_w_th, c_w_th, r_loss, r_b_th, c_b_th) = ph.consts
     s, h, sin, exp = ph.state, ph.p.substep_s, math.sin, math.exp
     contact_at, shaft = parts.contact, parts.shaft
     (d_call, (br_amp, br_w, br_start)), (filt, f_alpha, heat_c) = parts.reference, lowpass
     hold, fw_vel, fw_alpha, fw_gear, fw_last, fw_timeout = _held(fw)
     (t, theta, omega, x, v, slip, i, wc, bc, body_m, body_v, body_accel, contact, f_belt, f_stop,
      accel, sensor_n) = _unpack(s)
-    (dv_rail, vs_rail_skip), n = parts.rail, 0
+    vs_rail_skip, n = parts.rail_skip, 0
     while t + h <= limit_t:
         if hold is None or (fw_timeout and t - fw_last > fw_timeout) or wc > TRIP_C or (
                 bc > DERATE_C):  # the firmware decides from here on
@@ -241,8 +241,9 @@ def _loop(ph: Physics, limit_t: float, t_event: float,
         rail_drag = c_rail * v  # the probe on the moving body, with its rail's friction
         v_free = v + h * ((f_belt - f_contact + fg + f_stop - rail_drag) / m_p - body_accel)
         speed = v if v >= 0.0 else -v
-        dv = dv_rail if speed > vs_rail_skip else h_over_m * (
-            rail_c * (1.0 + m1 * exp(-(speed / vs_rail) ** 2)))
+        coulomb = rail_c + mu_rail * f_contact  # the carriage under the contact's moment
+        dv = h_over_m * coulomb if speed > vs_rail_skip else h_over_m * (
+            coulomb * (1.0 + m1 * exp(-(speed / vs_rail) ** 2)))
         v_new = v_free - dv if v_free > dv else (v_free + dv if v_free < -dv else 0.0)
         accel = (v_new - v) / h
         if kf:  # the body on its PLA frame carries the carriage's reactions

@@ -37,6 +37,10 @@ class PlantParams:
     # --- friction (backdrive 4.1 N; backdrive torque 0.2 Nm) -------------------------
     gearbox_coulomb_n: float = 2.95  # motor + planetary stage, referred to the probe
     rail_coulomb_n: float = 0.3
+    #: the rail carriage's friction per N of contact force: the probe's axis sits off the
+    #: rail's, so the contact force is a moment on the carriage, pressing its bearings in
+    #: proportion (docs/plant-model.md: 0 = a pure axial load)
+    rail_load_friction: float = 0.0
     stiction_ratio: float = 1.2  # breakaway / Coulomb
     stribeck_velocity_m_s: float = 0.002
     gear_load_friction: float = 0.02  # planetary mesh loss (98 %): friction per N transmitted

@@ -108,7 +108,8 @@ class Physics:
         self.consts = (
             self._k, self._alpha, self._knee_m, self._k1, p.belt_damping_n_s_per_m, self._fg,
             p.travel_m, p.rail_viscous_n_s_per_m, h / p.probe_mass_kg, p.probe_mass_kg,
-            p.rail_coulomb_n, p.stribeck_velocity_m_s, p.stiction_ratio - 1.0, self._kf,
+            p.rail_coulomb_n, p.rail_load_friction, p.stribeck_velocity_m_s, p.stiction_ratio - 1.0,
+            self._kf,
             self._cf, p.body_mass_kg, p.phase_resistance_ohm, p.ambient_c,
             p.winding_thermal_resistance_k_per_w, p.winding_thermal_capacity_j_per_k,
             p.board_loss_ohm, p.board_thermal_resistance_k_per_w,
@@ -240,7 +241,8 @@ class Physics:
         if self.external is not None:
             f += self.external(s)
         v_free = s.v + h * (f / p.probe_mass_kg - s.body_accel)  # on the moving body
-        v = _friction(v_free, s.v, h / p.probe_mass_kg, p.rail_coulomb_n, p.stiction_ratio,
+        v = _friction(v_free, s.v, h / p.probe_mass_kg,
+                      p.rail_coulomb_n + p.rail_load_friction * f_contact, p.stiction_ratio,
                       p.stribeck_velocity_m_s)
         s.accel = (v - s.v) / h
         if self._kf:
