@@ -80,7 +80,7 @@ def make_profile(spec: str, cycles: int) -> PositionProfile:
     csv = CsvMotion(path)  # t_s, displacement_mm: the plant's motion CSV format
     # CsvMotion keeps its times to itself: its last is the cycle (a public duration on it
     # is the plant owner's to add)
-    return PositionProfile(path.name, csv._t[-1], cycles, lambda t: csv(t) * 1000.0)
+    return PositionProfile(path.name, csv.duration_s, cycles, lambda t: csv(t) * 1000.0)
 
 
 def refusals(profile: PositionProfile, settings: PlatformSettings,

@@ -10,16 +10,20 @@ channel: :class:`TwoPort`), with the FT300's samples sent over a second socket
 force for half a second, it gets a real SIGKILL: no exit path of it runs. Then either nothing (the
 motor's own command timeout must zero it) or, 20 ms later, ``qdd safe-stop``'s
 function from a fresh node on the channel (systemd's ExecStopPost). The row measures,
-in wall time, how long the plant's motor current takes to reach zero.
+in wall time, how long the plant's motor current takes to reach zero, and the true
+contact force's peak until then (the motor holds the last command it was sent until
+its own timeout: without the safe stop, a second of it).
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import pickle
 import queue
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -40,6 +44,7 @@ from ..plant.ipcbus import IpcBus, socket_pair
 from ..plant.ipcforce import ForceSender
 from ..plant.sim import RealtimePlantThread, VirtualPlant
 from ..protocol.profiles import FirmwareProfile
+from ..safety.limits import FORCE_LIMIT_CEILING_N
 from .faults import Result
 
 NAMES = ("sigkill-real-then-safe-stop", "sigkill-real-no-safe-stop")
@@ -53,7 +58,7 @@ _ROOT = str(Path(__file__).resolve().parents[2])
 
 def kill_config(cfg: AppConfig) -> AppConfig:
     c = replace(cfg.control, feedback="fused", rate_hz=250.0, fallback_rates_hz=(),
-                auto_arm=True, force_n=5.0)
+                auto_arm=True, force_n=10.0)  # 10 N: ~0.7 A held, clear of friction
     link = replace(cfg.link, session=replace(cfg.link.session, enabled=False))
     return replace(cfg, control=c, link=link,
                    sim=replace(cfg.sim, enabled=True,
@@ -140,46 +145,11 @@ def run_kill_row(cfg: AppConfig, profile: FirmwareProfile, name: str) -> Result:
     feeder = threading.Thread(target=_feed, args=(plant, runner, ForceSender(force_host), stop),
                               daemon=True)
     proc: subprocess.Popen[bytes] | None = None
-    why: list[str] = []
     try:
         runner.start()
         feeder.start()
-        env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-            p for p in (_ROOT, os.environ.get("PYTHONPATH")) if p)}
-        fds = (peer.fileno(), force_peer.fileno())
-        proc = subprocess.Popen([sys.executable, "-c", _CHILD, *map(str, fds)],
-                                stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, pass_fds=fds,
-                                start_new_session=True, env=env)
-        peer.close()
-        force_peer.close()
-        child = proc
-        assert child.stdin is not None and child.stdout is not None
-        with child.stdin as setup:
-            pickle.dump((cfg, profile), setup)
-        lines = _lines(open(child.stdout.fileno(), encoding="utf-8", closefd=False))  # noqa: SIM115
-        if not _wait_line(lines, "IN_CONTACT", CONTACT_TIMEOUT_S):
-            why.append("the child never reported contact: " + _ended(child, lines))
-            return _result(name, why, plant, None, profile)
-        time.sleep(HOLD_S)  # it holds force for a while (wall time: the process is real)
-        held = plant.state.current_a
-        if child.poll() is not None or abs(held) < 0.05:
-            why.append(f"not holding force before the kill ({held:.2f} A): "
-                       + _ended(child, lines))
-            return _result(name, why, plant, None, profile)
-        t_kill = time.monotonic()
-        os.kill(child.pid, signal.SIGKILL)
-        if name == "sigkill-real-then-safe-stop":
-            time.sleep(SAFE_STOP_AFTER_S)
-            res = safe_stop_confirmed(bus_cfg, profile, cfg.motor.motor_id)
-            if not res.confirmed:
-                why.append(f"safe-stop not confirmed: {res.why}")
-        limit = profile.command_timeout_ms / 1000.0 + 0.5
-        zero = _until_zero(plant, runner, t_kill, limit)
-        if zero is None:
-            why.append(f"motor still at {plant.state.current_a:.2f} A {limit:.1f} s after "
-                       "the kill")
-        return _result(name, why, plant, zero, profile)
+        proc = _spawn(cfg, profile, peer, force_peer)
+        return _kill(cfg, profile, name, proc, plant, runner, bus_cfg)
     finally:
         stop.set()
         feeder.join(2.0)
@@ -192,6 +162,63 @@ def run_kill_row(cfg: AppConfig, profile: FirmwareProfile, name: str) -> Result:
         ipc.shutdown()
         plant_bus.shutdown()
         node.shutdown()
+
+
+def _spawn(cfg: AppConfig, profile: FirmwareProfile, peer: socket.socket,
+           force_peer: socket.socket) -> subprocess.Popen[bytes]:
+    """The appliance's process, on the two sockets' other ends (closed here after)."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        p for p in (_ROOT, os.environ.get("PYTHONPATH")) if p)}
+    fds = (peer.fileno(), force_peer.fileno())
+    try:
+        proc = subprocess.Popen([sys.executable, "-c", _CHILD, *map(str, fds)],
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, pass_fds=fds,
+                                start_new_session=True, env=env)
+    finally:
+        peer.close()
+        force_peer.close()
+    assert proc.stdin is not None
+    with proc.stdin as setup:
+        pickle.dump((cfg, profile), setup)
+    return proc
+
+
+def _kill(cfg: AppConfig, profile: FirmwareProfile, name: str,
+          child: subprocess.Popen[bytes], plant: VirtualPlant, runner: RealtimePlantThread,
+          bus_cfg: BusConfig) -> Result:
+    """Wait for contact, hold, SIGKILL, (safe-stop,) and time the current to zero."""
+    why: list[str] = []
+    assert child.stdout is not None
+    lines = _lines(open(child.stdout.fileno(), encoding="utf-8", closefd=False))  # noqa: SIM115
+    if not _wait_line(lines, "IN_CONTACT", CONTACT_TIMEOUT_S):
+        why.append("the child never reported contact: " + _ended(child, lines))
+        return _result(name, why, plant, None, profile)
+    time.sleep(HOLD_S)  # it holds force for a while (wall time: the process is real)
+    held = plant.state.current_a
+    if child.poll() is not None or abs(held) < 0.1:
+        why.append(f"not holding force before the kill ({held:.2f} A): "
+                   + _ended(child, lines))
+        return _result(name, why, plant, None, profile)
+    t_kill = time.monotonic()
+    os.kill(child.pid, signal.SIGKILL)
+    if name == "sigkill-real-then-safe-stop":
+        time.sleep(SAFE_STOP_AFTER_S)
+        res = safe_stop_confirmed(bus_cfg, profile, cfg.motor.motor_id)
+        if not res.confirmed:
+            why.append(f"safe-stop not confirmed: {res.why}")
+    limit = profile.command_timeout_ms / 1000.0 + 0.5
+    peak = [plant.state.contact_n]
+    zero = _until_zero(plant, runner, t_kill, limit, peak)
+    if zero is None:
+        why.append(f"motor still at {plant.state.current_a:.2f} A {limit:.1f} s after the kill")
+    # with the safe stop nothing may pass the limit; without it the motor holds the last
+    # command for its own timeout (a second), and only the hard ceiling is a bound
+    bound_n = (cfg.safety.force_limit_n if name == "sigkill-real-then-safe-stop"
+               else FORCE_LIMIT_CEILING_N)
+    if peak[0] > bound_n:
+        why.append(f"the force reached {peak[0]:.2f} N after the kill, above {bound_n:g} N")
+    return _result(name, why, plant, zero, profile, peak[0])
 
 
 def _ended(child: subprocess.Popen[bytes], lines: queue.SimpleQueue[str]) -> str:
@@ -207,10 +234,13 @@ def _ended(child: subprocess.Popen[bytes], lines: queue.SimpleQueue[str]) -> str
 
 
 def _until_zero(plant: VirtualPlant, runner: RealtimePlantThread, t_kill: float,
-                limit_s: float) -> float | None:
+                limit_s: float, peak: list[float]) -> float | None:
+    """Seconds from the kill to zero motor current (None: not within ``limit_s``); the
+    true contact force's peak meanwhile goes into ``peak``."""
     while time.monotonic() - t_kill < limit_s:
         with runner.lock:
-            current = plant.state.current_a
+            current, force = plant.state.current_a, plant.state.contact_n
+        peak[0] = max(peak[0], force)
         if abs(current) < 0.01:
             return time.monotonic() - t_kill
         time.sleep(0.001)  # polling the plant thread's state (wall time)
@@ -218,13 +248,14 @@ def _until_zero(plant: VirtualPlant, runner: RealtimePlantThread, t_kill: float,
 
 
 def _result(name: str, why: list[str], plant: VirtualPlant, zero_s: float | None,
-            profile: FirmwareProfile) -> Result:
+            profile: FirmwareProfile, peak_n: float = math.nan) -> Result:
     bound_s = (0.1 if name == "sigkill-real-then-safe-stop"
                else profile.command_timeout_ms / 1000.0 + 0.05)
     if zero_s is not None and zero_s > bound_s:
         why.append(f"zero current after {zero_s * 1000:.0f} ms, bound {bound_s * 1000:.0f} ms")
     ms = None if zero_s is None else zero_s * 1000.0
-    return Result(name, not why, "killed", [], None, ms, None, plant.state.contact_n, 0, 0,
+    peak = plant.state.contact_n if math.isnan(peak_n) else peak_n
+    return Result(name, not why, "killed", [], None, ms, None, peak, 0, 0,
                   None, plant.state.current_a, list(why))
 
 

@@ -70,7 +70,10 @@ def fault_kinds(profile: FirmwareProfile, estop_line: Any) -> list[FaultKind]:
         FaultKind("frozen-status", Fault.STATUS_FROZEN, *_hook("freeze_status", True)),
         FaultKind("encoder-glitch-burst", Fault.TRAVEL, *_hook("encoder_glitch_frames", 8)),
         FaultKind("ft300-dropout", Fault.FT_DROPOUT, *_hook("ft_dropout", True)),
-        FaultKind("ft300-reads-zero", Fault.FT_DISAGREE, *_hook("ft_gain", 0.0)),
+        # a dead FT300: the controller pushes blind; at a high setpoint the force limit
+        # may see it before the disagreement does
+        FaultKind("ft300-reads-zero", Fault.FT_DISAGREE | Fault.FORCE_LIMIT,
+                  *_hook("ft_gain", 0.0)),
         FaultKind("ft300-spike-burst", Fault.FORCE_LIMIT, _spike_burst, _nothing),
         FaultKind("operator-estop", Fault.ESTOP, _estop, _nothing),
     ]

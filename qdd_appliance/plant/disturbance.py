@@ -104,6 +104,11 @@ class CsvMotion:
         self._t = ts
         self._d = ds
 
+    @property
+    def duration_s(self) -> float:
+        """The time of the file's last row (s): the motion holds its last value after."""
+        return self._t[-1]
+
     def __call__(self, t: float) -> float:
         ts, ds = self._t, self._d
         if t <= ts[0]:
