@@ -18,13 +18,13 @@ FIELDS = ("scenario", "target_n", "controller", "mean_n", "rmse_n", "pct_over_15
 
 def test_bench_force_json_static(tmp_path: Path) -> None:
     r = qdd("bench", "force", "--json", "--trials", "1", "--scenario", "static",
-            "--plot", str(tmp_path))
+            "--targets", "5,15", "--plot", str(tmp_path))
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     cases = out["cases"]
     assert {c["controller"] for c in cases} == {"paper", "arm-pid", "model", "model-sensorless"}
     assert {c["role"] for c in cases} == {"paper", "arm-pid", "default", "sensorless"}
-    assert {c["target_n"] for c in cases} == {2.5, 5.0, 10.0, 15.0}
+    assert {c["target_n"] for c in cases} == {5.0, 15.0}  # a low target and the highest
     for c in cases:
         assert all(k in c for k in FIELDS)
         assert c["scenario"] == "static"

@@ -137,13 +137,15 @@ def _roles(cfg: AppConfig, scenario: str, target: float, tissue: str, speed: flo
 
 
 def plan(cfg: AppConfig, *, scenario: str, trials: int, perturb: bool,
-         params: PlantParams, tissue: str = "porcine") -> Iterator[tuple[str, list[Case]]]:
-    """The cases of one run, grouped: (plant label, the trials of one case)."""
+         params: PlantParams, tissue: str = "porcine",
+         targets: tuple[float, ...] = TARGETS) -> Iterator[tuple[str, list[Case]]]:
+    """The cases of one run, grouped: (plant label, the trials of one case); ``targets``:
+    the breathing and static targets (the sudden movement and the scan have their own)."""
     seeds = range(1, trials + 1)
     tissue_params = with_tissue(params, tissue)
+    targets = (5.0,) if scenario == "sudden" else targets
     if perturb:
         default = cfg.control.controller
-        targets = (5.0,) if scenario == "sudden" else TARGETS
         for label, factors in PERTURBATIONS.items():
             pp = tissue_params.scaled(**factors)
             for t in targets:
@@ -156,7 +158,7 @@ def plan(cfg: AppConfig, *, scenario: str, trials: int, perturb: bool,
                                 tissue_params):
                 yield "nominal", cases
         return
-    for t in (5.0,) if scenario == "sudden" else TARGETS:
+    for t in targets:
         for cases in _roles(cfg, scenario, t, tissue, 0.0, seeds, tissue_params):
             yield "nominal", cases
 
@@ -164,11 +166,12 @@ def plan(cfg: AppConfig, *, scenario: str, trials: int, perturb: bool,
 def run_bench(cfg: AppConfig, profile: FirmwareProfile, *, scenario: str = "breathing",
               tissue: str = "porcine", trials: int = 3, perturb: bool = False,
               progress: Callable[[int], None] | None = None,
-              keep: list[TrialResult] | None = None) -> list[CaseSummary]:
+              keep: list[TrialResult] | None = None,
+              targets: tuple[float, ...] = TARGETS) -> list[CaseSummary]:
     params = cfg.sim.params
     out: list[CaseSummary] = []
     for label, cases in plan(cfg, scenario=scenario, trials=trials, perturb=perturb,
-                             params=params, tissue=tissue):
+                             params=params, tissue=tissue, targets=targets):
         results = []
         for case in cases:
             results.append(run_trial(cfg, profile, case))
@@ -181,9 +184,9 @@ def run_bench(cfg: AppConfig, profile: FirmwareProfile, *, scenario: str = "brea
 
 
 def count_trials(cfg: AppConfig, *, scenario: str, trials: int, perturb: bool,
-                 tissue: str = "porcine") -> int:
+                 tissue: str = "porcine", targets: tuple[float, ...] = TARGETS) -> int:
     return sum(len(c) for _, c in plan(cfg, scenario=scenario, trials=trials, perturb=perturb,
-                                       params=cfg.sim.params, tissue=tissue))
+                                       params=cfg.sim.params, tissue=tissue, targets=targets))
 
 
 def table(rows: list[CaseSummary]) -> str:

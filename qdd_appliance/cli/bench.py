@@ -52,11 +52,13 @@ def bench() -> None:
               help="Trials per case (seeds 1..N), as the paper's n = 3.")
 @click.option("--perturb", is_flag=True,
               help="Rerun the default controller on plants that differ from nominal.")
+@click.option("--targets", type=str, default="2.5,5,10,15", show_default=True,
+              help="Breathing and static targets (N, comma-separated; the paper's four).")
 @click.option("--profile", "profile_file", type=click.Path(dir_okay=False, exists=True),
               help="Track this force profile (TOML or CSV, configs/profiles/) instead: "
                    "static, or breathing with --scenario breathing or a breathing segment.")
 def bench_force(config_path: str, as_json: bool, plot_dir: str | None, scenario: str | None,
-                tissue: str, motion: str | None, trials: int, perturb: bool,
+                tissue: str, motion: str | None, trials: int, perturb: bool, targets: str,
                 profile_file: str | None) -> None:
     """The paper's protocol in lockstep: the paper's PID @142.8 Hz, the arm-only baselines,
     and the appliance's default, fused and sensorless."""
@@ -77,16 +79,17 @@ def bench_force(config_path: str, as_json: bool, plot_dir: str | None, scenario:
     else:
         scenarios = ["breathing"] if perturb else ["breathing", "sudden"]
     tissues = list(TISSUE_CHOICES) if tissue == "all" else [tissue]
+    levels = _targets(targets)
     runs = [(s, t) for t in tissues for s in scenarios]
-    total = sum(count_trials(cfg, scenario=s, trials=trials, perturb=perturb, tissue=t)
-                for s, t in runs)
+    total = sum(count_trials(cfg, scenario=s, trials=trials, perturb=perturb, tissue=t,
+                             targets=levels) for s, t in runs)
     rows = []
     kept: list[TrialResult] = []
     with click.progressbar(length=total, label="trials", file=sys.stderr) as bar:
         for s, t in runs:
             rows += run_bench(cfg, profile, scenario=s, tissue=t, trials=trials,
                               perturb=perturb, progress=bar.update,
-                              keep=kept if plot_dir else None)
+                              keep=kept if plot_dir else None, targets=levels)
     if plot_dir:
         for path in plot(kept, plot_dir):
             click.echo(f"wrote {path}", err=True)
@@ -96,6 +99,18 @@ def bench_force(config_path: str, as_json: bool, plot_dir: str | None, scenario:
                               indent=1))
     else:
         click.echo(table(rows))
+
+
+def _targets(text: str) -> tuple[float, ...]:
+    """``--targets``: positive newtons, comma-separated."""
+    try:
+        levels = tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        levels = ()
+    if not levels or not all(0.0 < v <= 20.0 for v in levels):
+        raise click.BadParameter(f"{text!r}: comma-separated forces in N, each in (0, 20]",
+                                 param_hint="--targets")
+    return levels
 
 
 def _profile_bench(config_path: str, path: str, as_json: bool,
