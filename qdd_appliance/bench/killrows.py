@@ -229,7 +229,7 @@ def _ended(child: subprocess.Popen[bytes], lines: queue.SimpleQueue[str]) -> str
     code = child.poll()
     if code is None:
         return f"alive; said {said}"
-    err = child.stderr.read().decode(errors="replace")[-400:] if child.stderr else ""
+    err = child.stderr.read().decode(errors="replace")[-1500:] if child.stderr else ""
     return f"exited {code}; said {said}; stderr {err!r}"
 
 
