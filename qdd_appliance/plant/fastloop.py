@@ -4,7 +4,7 @@ The same operations in the same order as the reference substep, on locals, with 
 firmware's held current, breathing and the FT300's low-pass inlined and the tissue's
 and the platform's steps run on copies of their state (:meth:`.tissue.Tissue.stepper`,
 :meth:`.platform.Platform.stepper`), written back when the loop stops.
-``tests/test_plant_physics.py`` holds the two to the same bits. Where a Stribeck term
+``tests/test_plant_physics_fastloop.py`` holds the two to the same bits. Where a Stribeck term
 cannot change a bit (the body moves fast enough that the stiction excess times
 e^-(v/vs)^2 is below half an ulp of 1: :func:`stribeck_skip`) it is not computed.
 """

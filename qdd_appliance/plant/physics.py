@@ -279,7 +279,7 @@ class Physics:
         Physically and numerically the same as calling :meth:`substep` (the reference)
         each substep, then adding ``heat_c`` to the board and feeding ``sensor``'s low-pass
         the flange force: the same operations in the same order, on locals
-        (``fastloop.py``; ``tests/test_plant_physics.py`` checks it bit for bit).
+        (``fastloop.py``; ``tests/test_plant_physics_fastloop.py`` checks it bit for bit).
         ``current_ref`` sees an up-to-date ``t``, ``theta``, ``omega``, ``winding_c``,
         ``board_c`` and ``current_a``; the other fields of the state are written back at
         the end only. ``firmware`` (the emulator whose ``current_ref`` this is) may offer a
