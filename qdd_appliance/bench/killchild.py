@@ -32,8 +32,12 @@ def main() -> None:
             sys.stdout.write("IN_CONTACT\n")
             sys.stdout.flush()
 
-    app.run(threading.Event(), on_tick=on_tick)
-    sys.stdout.write(f"ended: {app.exit_reason}\n")
+    try:
+        app.run(threading.Event(), on_tick=on_tick)
+    finally:
+        sys.stdout.write(f"ended: {app.exit_reason or 'without a reason'} "
+                         f"({app.state.name}: {app.machine.fault_cause})\n")
+        sys.stdout.flush()
 
 
 __all__ = ["main"]
