@@ -33,10 +33,10 @@ from qdd_appliance.link.outbox import Outbox
 from qdd_appliance.link.session import LinkConfig, open_session
 
 from .delayproxy import free_port
+from .waiting import WAIT_S, holds_within, wait_for
 
 SYSID, COMPID = 1, 25
 FORCE_MAX_N = 20.0
-WAIT_S = 10.0
 
 
 @dataclass
@@ -108,9 +108,7 @@ class FakeAppliance:
             t.join(2.0)
         self._sub.undeclare()  # type: ignore[no-untyped-call]
         self._token.undeclare()  # type: ignore[no-untyped-call]
-        deadline = time.monotonic() + 1.0
-        while self.outbox.stats().pending and time.monotonic() < deadline:
-            time.sleep(0.01)
+        holds_within(lambda: not self.outbox.stats().pending, 1.0)  # then stop it anyway
         self.outbox.stop()
 
     # -- publishing
@@ -140,10 +138,8 @@ class FakeAppliance:
         return self._event_seq
 
     def wait_published(self, timeout: float = WAIT_S) -> None:
-        deadline = time.monotonic() + timeout
-        while self.outbox.stats().pending:
-            assert time.monotonic() < deadline
-            time.sleep(0.005)
+        wait_for(lambda: not self.outbox.stats().pending, timeout,
+                 lambda: f"the outbox to publish: {self.outbox.stats()}")
 
     def _beat(self, rate_hz: float) -> None:
         while not self._stop.wait(1.0 / rate_hz):
@@ -210,7 +206,7 @@ class FakeAppliance:
         self.seen.executed.append((msg.command, rid, msg.param1))
         if msg.command == mav2.MAV_CMD_QDD_RETRACT:
             self._ack(msg, mav2.MAV_RESULT_IN_PROGRESS, 50)
-            time.sleep(0.3)
+            time.sleep(0.3)  # not a wait: the retract takes this long (the behaviour faked)
         if msg.command == mav2.MAV_CMD_QDD_ARM:
             self.state = mav2.QDD_STATE_ARMED
         self._answers[rid] = (mav2.MAV_RESULT_ACCEPTED, 0)
@@ -280,9 +276,3 @@ def fake_appliance(lb: Loopback, device: str = "bench", **kw: object) -> Iterato
     finally:
         app.close()
 
-
-def wait_until(cond: object, timeout: float = WAIT_S, what: str = "condition") -> None:
-    deadline = time.monotonic() + timeout
-    while not cond():  # type: ignore[operator]
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.01)

@@ -73,7 +73,7 @@ def run_paced(app: Appliance, buses: list[can.BusABC],
         on_tick(t)
         ahead = t / SPEED - (time.monotonic() - t0)
         if ahead > 0.002:
-            time.sleep(ahead)
+            time.sleep(ahead)  # not a wait: the pacing, SPEED simulated s per wall s
 
     running = Running(app, stop, threading.Thread(target=lambda: None), buses)
 

@@ -24,8 +24,9 @@ from qdd_appliance.link.dialect import qdd as mav2
 from qdd_appliance.link.station.bridge import UdpBridge, parse_hostport
 from qdd_appliance.link.station.operator import Operator
 
-from .linkfake import WAIT_S, FakeAppliance, Loopback, fake_appliance, loopback, wait_until
+from .linkfake import FakeAppliance, Loopback, fake_appliance, loopback
 from .linkrig import linked_appliance
+from .waiting import WAIT_S, wait_for
 
 MAVPROXY_WAIT_S = 25.0
 #: Checked headless here (1.8.75); the bound keeps CI on a release line that is known to run.
@@ -56,7 +57,7 @@ def bridged(lb: Loopback, device: str, port: int) -> Iterator[UdpBridge]:
             UdpBridge(op.session, device, "127.0.0.1", port) as br:
         # the bridge's publisher sees the appliance's command subscriber; its own
         # subscriptions reaching the appliance each test proves by a frame received
-        wait_until(br.reaches_appliance, what="the appliance's command subscriber")
+        wait_for(br.reaches_appliance, what="the appliance's command subscriber")
         yield br
 
 
@@ -111,7 +112,7 @@ def test_frames_cross_both_ways_and_others_are_dropped(lb: Loopback) -> None:
         assert (ack.command, ack.result, ack.result_param2) == (
             mav2.MAV_CMD_QDD_ARM, mav2.MAV_RESULT_ACCEPTED, 77)
         _receive(gcs, "PARAM_VALUE")
-        wait_until(lambda: app.seen.heartbeats, what="the GCS heartbeat")
+        wait_for(lambda: app.seen.heartbeats, what="the GCS heartbeat")
         assert app.seen.heartbeats[0].get_srcComponent() == 230
         assert [c.command for c in app.seen.commands] == [mav2.MAV_CMD_QDD_ARM]
         assert app.seen.commands[0].get_srcSystem() == 255  # the GCS's own ids, verbatim
@@ -126,25 +127,27 @@ def test_only_the_given_peer_is_heard(lb: Loopback) -> None:
         mav = stock.MAVLink(None, srcSystem=200, srcComponent=1)
         cmd = builders.command_long(mav2.MAV_CMD_QDD_ESTOP, target_system=1, target_component=25,
                                   expires_at=None, request_id=5)
-        stranger.sendto(cmd.pack(mav), br.local_address)  # not HOST:PORT: the kernel drops it
-        time.sleep(0.3)
+        # not HOST:PORT: no socket takes it, and the kernel answers "port unreachable",
+        # which the stranger (connected to the bridge's address) gets as a refusal
+        stranger.connect(br.local_address)
+        stranger.settimeout(WAIT_S)
+        stranger.send(cmd.pack(mav))
+        with pytest.raises(ConnectionRefusedError):
+            stranger.recv(65535)
         gcs.sendto(mav2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(mav), br.local_address)
-        wait_until(lambda: app.seen.heartbeats, what="the GCS heartbeat")
+        wait_for(lambda: app.seen.heartbeats, what="the GCS heartbeat")
         assert app.seen.commands == [] and br.stats().from_udp == 1
 
 
 def test_an_absent_ground_station_is_counted_not_fatal(lb: Loopback) -> None:
     with ground_station() as gone:
         port = gone.getsockname()[1]  # closed again: nobody listens there
-    with fake_appliance(lb, "lonely") as app, bridged(lb, app.device, port) as br:
-        def handled() -> bool:  # keeps publishing: the first may precede our subscriptions
-            app.publish_status()
-            app.wait_published()
-            time.sleep(0.05)
-            return br.stats().to_udp + br.stats().to_udp_failed >= 10
-
-        wait_until(handled, what="ten frames handled")
-        wait_until(lambda: br.stats().refused >= 1, what="a refusal counted")
+    # it keeps publishing (20 Hz): the first may precede the bridge's subscriptions
+    with fake_appliance(lb, "lonely", rate_hz=20.0) as app, \
+            bridged(lb, app.device, port) as br:
+        wait_for(lambda: br.stats().to_udp + br.stats().to_udp_failed >= 10,
+                 what="ten frames handled")
+        wait_for(lambda: br.stats().refused >= 1, what="a refusal counted")
 
 
 # -- MAVProxy ------------------------------------------------------------------
@@ -191,16 +194,17 @@ def test_mavproxy_sees_the_heartbeat_through_qdd_bridge_udp(tmp_path: Path) -> N
              "--connect", rig.endpoint, "--duration", str(MAVPROXY_WAIT_S)],
             cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             text=True)
+
+        def detected() -> bool:
+            assert bridge.poll() is None, "the bridge died:\n" + _output(bridge)
+            return any("Detected vehicle 1:25" in ln for ln in lines)
+
         try:
-            deadline = time.monotonic() + MAVPROXY_WAIT_S
-            while not any("Detected vehicle 1:25" in ln for ln in lines):
-                assert time.monotonic() < deadline, "MAVProxy never saw the heartbeat:\n" + \
-                    "".join(lines) + _output(bridge)
-                assert bridge.poll() is None, "the bridge died:\n" + _output(bridge)
-                time.sleep(0.1)
+            wait_for(detected, MAVPROXY_WAIT_S, lambda: "MAVProxy to see the heartbeat:\n"
+                     + "".join(lines) + _output(bridge))
             # and back: MAVProxy's frames (its GCS heartbeat among them) reach the service
-            wait_until(lambda: rig.service.stats().codec.accepted > 0,
-                       what="MAVProxy's frames at the appliance")
+            wait_for(lambda: rig.service.stats().codec.accepted > 0,
+                     what="MAVProxy's frames at the appliance")
         finally:
             for proc in (bridge, mavproxy):
                 proc.terminate()

@@ -51,6 +51,7 @@ class DelayedPair:
     connector: zenoh.Session
     arrivals: queue.Queue[tuple[float, float]] = field(default_factory=queue.Queue)
     formed_at: float | None = None  # seconds after the start, seen by the connector
+    formed: threading.Event = field(default_factory=threading.Event)  # set with formed_at
 
 
 @dataclass
@@ -78,6 +79,7 @@ def _traffic(scene: Scene, stop: threading.Event) -> None:
         for p in scene.pairs.values():
             if p.formed_at is None and p.connector.info.peers_zid():
                 p.formed_at = elapsed
+                p.formed.set()
             if int(elapsed * 4) % 2 == 0:
                 p.listener.put(KEY, repr(time.monotonic()).encode())
 
@@ -119,20 +121,17 @@ def scene() -> Iterator[Scene]:
         _close(stack)
 
 
-def _wait_until(scene: Scene, seconds: float) -> None:
-    remaining = scene.started + seconds - time.monotonic()
-    if remaining > 0:
-        time.sleep(remaining)
+def _left(scene: Scene, seconds: float) -> float:
+    """What is left of the first ``seconds`` after the scene started."""
+    return max(0.0, scene.started + seconds - time.monotonic())
 
 
 def test_high_latency_profile_forms_and_delivers_with_the_delay(scene: Scene) -> None:
     pair = scene.pairs["high-latency"]
-    deadline = scene.started + FORM_WITHIN_S
-    while pair.formed_at is None:
-        assert time.monotonic() < deadline, f"no session within {FORM_WITHIN_S} s"
-        time.sleep(0.1)
+    assert pair.formed.wait(_left(scene, FORM_WITHIN_S)), f"no session within {FORM_WITHIN_S} s"
+    assert pair.formed_at is not None
     assert pair.formed_at >= 2 * DELAY_S  # the handshake crossed the delayed link
-    arrived, sent = pair.arrivals.get(timeout=deadline - time.monotonic())
+    arrived, sent = pair.arrivals.get(timeout=_left(scene, FORM_WITHIN_S))
     latency = arrived - sent
     print(f"high-latency: formed at {pair.formed_at:.2f} s, latency {latency:.3f} s")
     assert DELAY_S <= latency < DELAY_S + 2.0, f"latency {latency:.2f} s"
@@ -140,8 +139,9 @@ def test_high_latency_profile_forms_and_delivers_with_the_delay(scene: Scene) ->
 
 def test_normal_profile_does_not_form_through_the_delay(scene: Scene) -> None:
     pair = scene.pairs["normal"]
-    _wait_until(scene, NEGATIVE_WINDOW_S)
-    assert pair.formed_at is None, f"a session formed at {pair.formed_at:.1f} s"
+    # bounded: what must not happen within the window
+    assert not pair.formed.wait(_left(scene, NEGATIVE_WINDOW_S)), \
+        f"a session formed at {pair.formed_at:.1f} s"
     assert pair.arrivals.empty()
     assert pair.proxy.connections >= 2  # the first attempt timed out, and it retried
     print(f"normal: no session after {NEGATIVE_WINDOW_S} s, {pair.proxy.connections} attempts")

@@ -23,7 +23,8 @@ from qdd_appliance.link.station.operator import Operator
 from qdd_appliance.link.station.requests import UnknownParam, command_params, float32
 from qdd_appliance.link.station.view import Views
 
-from .linkfake import WAIT_S, FakeAppliance, Loopback, fake_appliance, loopback, wait_until
+from .linkfake import FakeAppliance, Loopback, fake_appliance, loopback
+from .waiting import WAIT_S, never, wait_for, wait_visible
 
 KEY = bytes(range(32))
 _names = itertools.count(1)
@@ -166,16 +167,15 @@ def test_presence_token_and_1hz_gcs_heartbeat(lb: Loopback, app: FakeAppliance) 
         assert (str(put.key_expr), put.kind) == ("qdd/operator/alice/presence",
                                                  zenoh.SampleKind.PUT)
         op.attach(app.device)
-        wait_until(lambda: len(app.seen.heartbeats) >= 3, what="operator heartbeats")
+        wait_for(lambda: len(app.seen.heartbeats) >= 3, what="operator heartbeats")
         hb = app.seen.heartbeats[0]
         assert hb.type == mav2.MAV_TYPE_GCS and hb.autopilot == mav2.MAV_AUTOPILOT_INVALID
         assert (hb.get_srcSystem(), hb.get_srcComponent()) == (255, 190)
         op.close()
         gone = seen.get(timeout=WAIT_S)
         assert gone.kind == zenoh.SampleKind.DELETE
-        n = len(app.seen.heartbeats)
-        time.sleep(0.3)
-        assert len(app.seen.heartbeats) == n  # the beat stopped with the operator
+        n = len(app.seen.heartbeats)  # the beat stopped with the operator: 3 periods, none
+        never(lambda: len(app.seen.heartbeats) > n, 0.3, "a heartbeat after the close")
     finally:
         sub.undeclare()  # type: ignore[no-untyped-call]
 
@@ -188,10 +188,12 @@ def test_a_passive_operator_neither_beats_nor_shows(lb: Loopback, app: FakeAppli
         with Operator(lb.link(), name="quiet", passive=True,
                       heartbeat_period_s=0.05) as op:
             op.attach(app.device)
-            time.sleep(0.4)
+            assert op.wait_for(app.device, WAIT_S), "the appliance's cmd subscriber is not seen"
+            never(lambda: app.seen.heartbeats, 0.4, "a heartbeat of its own (8 periods)")
             assert op.send_heartbeats() == 1  # by hand, it still can
-            wait_until(lambda: len(app.seen.heartbeats) == 1, what="one heartbeat")
-            time.sleep(0.2)
+            wait_for(lambda: len(app.seen.heartbeats) == 1, what="one heartbeat")
+            never(lambda: len(app.seen.heartbeats) > 1 or not seen.empty(), 0.2,
+                  "a second heartbeat or its presence")
         assert len(app.seen.heartbeats) == 1 and seen.empty()
     finally:
         sub.undeclare()  # type: ignore[no-untyped-call]
@@ -205,8 +207,10 @@ def test_monitor_decodes_telemetry_like_stock_pymavlink(lb: Loopback, app: FakeA
     sub = op.session.declare_subscriber(app.keys.telemetry("HEARTBEAT"),
                                         lambda s: raw.put(s.payload.to_bytes()))
     with op.monitor([app.device]) as mon:
-        wait_until(lambda: True)
-        time.sleep(0.3)  # subscriptions reach the appliance
+        # the monitor's telemetry subscription reaches the appliance (raw's covers only
+        # HEARTBEAT: the probe's key is one the monitor alone takes)
+        wait_visible(lb.session, app.keys.telemetry("QDD_PROBE_STATE"),
+                     what="the monitor's telemetry subscriber")
         app.state = mav2.QDD_STATE_IN_CONTACT
         app.publish_status(force=5.1, setpoint=5.0)
         got = _collect(mon.get, {"HEARTBEAT", "QDD_PROBE_STATE"})
@@ -237,8 +241,7 @@ def test_monitor_decodes_telemetry_like_stock_pymavlink(lb: Loopback, app: FakeA
 def test_a_late_monitor_gets_the_event_history(app: FakeAppliance, op: Operator) -> None:
     app.event("armed", mav2.QDD_STATE_ARMED)
     app.event("contact at 0.6 N", mav2.QDD_STATE_IN_CONTACT)
-    app.wait_published()
-    time.sleep(0.2)
+    app.wait_published()  # put through zenoh: in the cache, and no subscriber heard them
     with op.monitor([app.device]) as mon:  # joins after both events were published
         events: list[Received] = []
         deadline = time.monotonic() + WAIT_S
@@ -258,7 +261,7 @@ def test_a_late_monitor_gets_the_event_history(app: FakeAppliance, op: Operator)
 def test_a_wildcard_monitor_sees_every_device(lb: Loopback, op: Operator) -> None:
     with fake_appliance(lb, "ward-a") as a, fake_appliance(lb, "ward-b") as b, \
             op.monitor() as mon:
-        time.sleep(0.3)
+        wait_visible(lb.session, a.keys.telemetry("HEARTBEAT"), what="the wildcard monitor")
         seen: set[str] = set()
         deadline = time.monotonic() + WAIT_S
         while seen != {"ward-a", "ward-b"}:

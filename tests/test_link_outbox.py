@@ -22,9 +22,9 @@ from qdd_appliance.link.outbox import (
     qos_for_key,
 )
 
+from .waiting import WAIT_S, wait_for, wait_visible
 from .zenohpair import connected_sessions
 
-WAIT_S = 10.0
 K = keys.device_keys("bench")
 
 
@@ -38,16 +38,6 @@ class Pair:
 def pair() -> Iterator[Pair]:
     with connected_sessions() as (a, b):
         yield Pair(a, b)
-
-
-def wait_visible(session: zenoh.Session, key: str) -> None:
-    """Until ``session`` knows of a remote subscriber on ``key``."""
-    probe = session.declare_publisher(key)
-    deadline = time.monotonic() + WAIT_S
-    while not probe.matching_status.matching:
-        assert time.monotonic() < deadline, "the subscriber never became visible"
-        time.sleep(0.02)
-    probe.undeclare()
 
 
 def test_qos_follows_the_key() -> None:
@@ -112,7 +102,7 @@ def test_publisher_thread_wakes_promptly_when_idle(pair: Pair) -> None:
     sub = pair.operator.declare_subscriber(key, lambda s: got.put(time.monotonic()))
     wait_visible(pair.appliance, key)
     with Outbox(pair.appliance) as box:
-        time.sleep(0.3)  # idle: the thread waits on its condition
+        time.sleep(0.3)  # not a wait: the thread is to be idle on its condition for a while
         t = time.monotonic()
         assert box.offer(key, b"ack")
         assert got.get(timeout=WAIT_S) - t < 0.5
@@ -167,10 +157,7 @@ def test_events_have_history_for_late_joiners(pair: Pair) -> None:
     with Outbox(pair.appliance) as box:
         for i in range(3):
             assert box.offer(K.events, f"event {i}".encode())
-        deadline = time.monotonic() + WAIT_S
-        while box.stats().published < 3:
-            assert time.monotonic() < deadline
-            time.sleep(0.01)
+        wait_for(lambda: box.stats().published >= 3, what=lambda: f"3 published: {box.stats()}")
         got: queue.Queue[bytes] = queue.Queue()
         late = zenoh.ext.declare_advanced_subscriber(
             pair.operator, K.events, lambda s: got.put(s.payload.to_bytes()),

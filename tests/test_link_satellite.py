@@ -18,15 +18,18 @@ import threading
 import time
 from collections.abc import Callable
 
+import pytest
+
 from qdd_appliance.link.dialect import qdd as mav2
 from qdd_appliance.link.session import LinkConfig
+from qdd_appliance.link.station import operator as operator_module
 from qdd_appliance.link.station.operator import Operator
 from qdd_appliance.link.station.requests import CommandResult
 from qdd_appliance.link.station.view import DeviceView
 
 from .delayproxy import DelayProxy, ScaledClock
-from .linkfake import wait_until
 from .linkrig import linked_appliance
+from .waiting import wait_for
 
 SPEED = 30.0  # simulated seconds per wall second
 DELAY_S = 30.0  # one way, simulated
@@ -39,7 +42,13 @@ def _operator(clock: ScaledClock, port: int, name: str) -> Operator:
                     name=name, clock=clock.wall, monotonic=clock.monotonic)
 
 
-def test_a_30_s_link_forms_delivers_acks_and_never_applies_a_superseded_command() -> None:
+def test_a_30_s_link_forms_delivers_acks_and_never_applies_a_superseded_command(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # the grace an operator gives a refusal's STATUSTEXT after its ack is in the
+    # operator's clock: at SPEED it would be 10 ms of wall time, too short on a busy
+    # machine for the text the service sends right after the ack (it was missed)
+    monkeypatch.setattr(operator_module, "REASON_GRACE_S",
+                        operator_module.REASON_GRACE_S * SPEED)
     sim = ScaledClock(SPEED)
     with linked_appliance(profile="high-latency", status_rate_hz=1.0, wall=sim.wall,
                           monotonic=sim.monotonic) as rig:
@@ -120,7 +129,7 @@ def _supersede(early: Operator, late: Operator, device: str, sim: ScaledClock, *
 
     sender = threading.Thread(target=send_waiting, name="early-operator")
     sender.start()
-    wait_until(held, timeout=WALL_WAIT_S, what="the appliance holding the tagged command")
+    wait_for(held, timeout=WALL_WAIT_S, what="the appliance holding the tagged command")
     results["newer"] = late.send_command(device, "set-force", 6.0, expiry_s=10 * RTT_S,
                                          retries=0, timeout=3 * RTT_S)
     sender.join(WALL_WAIT_S)

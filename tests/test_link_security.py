@@ -9,6 +9,7 @@ the background, so refusals are immediate. Certificates come from ``tests/certs.
 from __future__ import annotations
 
 import queue
+import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import fields, replace
@@ -33,12 +34,12 @@ from qdd_appliance.link.station.operator import Operator
 
 from .certs import OPENSSL, Pem, make_ca, make_leaf
 from .delayproxy import free_port
-from .linkfake import FakeAppliance, wait_until
+from .linkfake import FakeAppliance
+from .waiting import WAIT_S, never, wait_for, wait_matching
 
 REPO = Path(__file__).resolve().parent.parent
 ACL_EXAMPLE = REPO / "configs" / "link-acl.json5"
 SECURE_SNIPPET = REPO / "configs" / "link-secure.toml"
-WAIT_S = 10.0
 QUIET_S = 0.5  # how long something denied must stay away, after what was allowed came
 USERS = {"alice": "wonderland", "bob": "builder", "mallory": "evil"}  # mallory: not in the ACL
 DEVICE = "bench"
@@ -91,10 +92,8 @@ def connector(listener: LinkConfig, *, host: str = "127.0.0.1", **kw: object) ->
 
 
 def wait_peers(*sessions: zenoh.Session) -> None:
-    deadline = time.monotonic() + WAIT_S
-    while not all(s.info.peers_zid() for s in sessions):
-        assert time.monotonic() < deadline, "the sessions did not connect"
-        time.sleep(0.02)
+    wait_for(lambda: all(s.info.peers_zid() for s in sessions), WAIT_S,
+             "the sessions to connect")
 
 
 def exchange(sender: zenoh.Session, receiver: zenoh.Session) -> bytes:
@@ -103,7 +102,7 @@ def exchange(sender: zenoh.Session, receiver: zenoh.Session) -> bytes:
     sub = receiver.declare_subscriber(K.telemetry("HEARTBEAT"), got.put)
     pub = sender.declare_publisher(K.telemetry("HEARTBEAT"))
     try:
-        wait_until(lambda: matching(pub), WAIT_S, "a matching subscriber")
+        wait_matching(pub)
         pub.put(b"\xfd sample")
         return got.get(timeout=WAIT_S).payload.to_bytes()
     finally:
@@ -183,8 +182,7 @@ def test_mtls_admits_a_client_certificate_of_the_ca_only(pki: Pki) -> None:
     refused(listener, replace(good, tls_cert=pki.mallory.cert, tls_key=pki.mallory.key))
     # a peer (which retries instead of failing) without a certificate never gets in
     with open_session(listener) as a, open_session(no_cert):
-        time.sleep(1.0)
-        assert a.info.peers_zid() == []
+        never(lambda: a.info.peers_zid(), 1.0, "a peer without a certificate got in")
 
 
 # -- user / password ------------------------------------------------------------------
@@ -289,15 +287,23 @@ def acl_appliance(users_file: str, acl: Path = ACL_EXAMPLE, **kw: object) -> Lin
 
 
 class Heard:
-    """Payloads a subscriber callback appended (zenoh threads; list.append is atomic)."""
+    """Payloads a subscriber callback appended (zenoh threads), and a condition to wait on."""
 
     def __init__(self) -> None:
         self.payloads: list[bytes] = []
         self.samples: list[zenoh.Sample] = []
+        self._cond = threading.Condition()
 
     def __call__(self, sample: zenoh.Sample) -> None:
-        self.samples.append(sample)
-        self.payloads.append(sample.payload.to_bytes())
+        with self._cond:
+            self.samples.append(sample)
+            self.payloads.append(sample.payload.to_bytes())
+            self._cond.notify_all()
+
+    def wait(self, pred: Callable[[], bool], timeout: float) -> bool:
+        """Whether ``pred()`` (on what was heard) held within ``timeout`` s."""
+        with self._cond:
+            return self._cond.wait_for(pred, timeout)
 
 
 Declared = zenoh.Subscriber | zenoh.Publisher | zenoh.LivelinessToken  # type: ignore[type-arg]
@@ -328,12 +334,28 @@ class AclScene:
 
     def heartbeat_until_alice_hears(self, pub: zenoh.Publisher) -> None:
         """Publish until alice has one (the appliance's own telemetry subscriber makes
-        the publisher match before alice's subscription may have arrived)."""
+        the publisher match before alice's subscription may have arrived, so matching
+        cannot say when hers did): each put, then a short wait for her to hear it."""
         deadline = time.monotonic() + WAIT_S
-        while b"appliance: heartbeat" not in self.alice_telemetry.payloads:
-            assert time.monotonic() < deadline, "no telemetry reached alice"
+        while True:
             pub.put(b"appliance: heartbeat")
-            time.sleep(0.05)
+            if self.alice_telemetry.wait(
+                    lambda: b"appliance: heartbeat" in self.alice_telemetry.payloads, 0.05):
+                return
+            assert time.monotonic() < deadline, "no telemetry reached alice"
+
+    def denied_arrived(self) -> bool:
+        """Whether anything the example ACL denies got through: a command but alice's
+        one, telemetry but the appliance's own, any to mallory, a presence but alice's."""
+        return (self.commands.payloads[1:] != [] or bool(self.mallory_telemetry.payloads)
+                or any(p != b"appliance: heartbeat" for p in self.app_telemetry.payloads)
+                or any(str(s.key_expr) != keys.operator_presence("alice")
+                       for s in self.presence.samples))
+
+    def heard(self) -> str:
+        return (f"commands {self.commands.payloads}, appliance telemetry "
+                f"{set(self.app_telemetry.payloads)}, mallory's {self.mallory_telemetry.payloads}"
+                f", presence {[str(s.key_expr) for s in self.presence.samples]}")
 
     def close(self) -> None:
         for d in reversed(self.declared):
@@ -351,7 +373,7 @@ def acl_scene(users_file: str) -> Iterator[Callable[[Path], AclScene]]:
         for user in ("alice", "mallory"):
             sessions.append(open_session(connector(app_cfg, user=user, password=USERS[user])))
         app = sessions[-3]
-        wait_until(lambda: len(app.info.peers_zid()) == 2, WAIT_S, "two peers")
+        wait_for(lambda: len(app.info.peers_zid()) == 2, WAIT_S, "two peers")
         scenes.append(AclScene(*sessions[-3:]))
         return scenes[-1]
 
@@ -374,17 +396,18 @@ def test_the_acl_lets_operators_command_and_watch_and_denies_the_rest(
     assert isinstance(heartbeat, zenoh.Publisher)
     # allowed: alice sees the appliance's command subscriber (its egress declaration)
     # and her command arrives; the appliance's telemetry reaches her; her presence is seen
-    wait_until(lambda: matching(alice_cmd), WAIT_S, "alice's cmd matching")
+    wait_matching(alice_cmd, what="the appliance's cmd subscriber, at alice")
     alice_cmd.put(b"alice: arm")
     # denied: mallory's commands (with and without a publisher), alice's forged telemetry
     mallory_cmd.put(b"mallory: arm")
     sc.mallory.put(K.cmd, b"mallory: arm again")
     sc.alice.put(K.telemetry("HEARTBEAT"), b"alice: forged")
     sc.heartbeat_until_alice_hears(heartbeat)
-    wait_until(lambda: sc.commands.payloads == [b"alice: arm"], WAIT_S, "alice's command")
-    wait_until(lambda: [str(s.key_expr) for s in sc.presence.samples]
-               == [keys.operator_presence("alice")], WAIT_S, "alice's presence")
-    time.sleep(QUIET_S)
+    assert sc.commands.wait(lambda: sc.commands.payloads == [b"alice: arm"], WAIT_S), \
+        f"alice's command: heard {sc.commands.payloads}"
+    assert sc.presence.wait(lambda: [str(s.key_expr) for s in sc.presence.samples]
+                            == [keys.operator_presence("alice")], WAIT_S), "alice's presence"
+    never(sc.denied_arrived, QUIET_S, lambda: f"something denied arrived: {sc.heard()}")
     assert sc.commands.payloads == [b"alice: arm"]
     assert not matching(mallory_cmd)  # she never learns of the subscriber
     assert set(sc.app_telemetry.payloads) == {b"appliance: heartbeat"}  # its own only
@@ -409,7 +432,8 @@ def test_without_its_egress_subscriber_rule_commands_silently_never_arrive(
     sc.heartbeat_until_alice_hears(heartbeat)  # the rest of the policy still works
     alice_cmd.put(b"alice: arm")
     sc.alice.put(K.cmd, b"alice: arm again")
-    time.sleep(QUIET_S)
+    never(lambda: matching(alice_cmd) or sc.commands.payloads, QUIET_S,
+          "alice's command (or its subscriber) reached the appliance")
     assert not matching(alice_cmd)
     assert sc.commands.payloads == []
 

@@ -32,13 +32,14 @@ from qdd_appliance.link import keys
 from qdd_appliance.link.builders import command_long
 from qdd_appliance.link.dialect import qdd
 from qdd_appliance.link.frames import MavCodec, SigningConfig, device_key
+from qdd_appliance.link.outbox import qos_for_key
 from qdd_appliance.link.service import LinkService, LinkServiceConfig
 from qdd_appliance.link.session import LinkConfig, open_session
 from qdd_appliance.safety.states import State
 
 from .delayproxy import free_port
-from .linkfake import wait_until
 from .linkrig import Running, make_appliance, run_paced
+from .waiting import never, wait_for, wait_matching
 
 KEY = bytes(range(32))
 WAIT_S = 10.0
@@ -81,7 +82,12 @@ class Operator:
         self._parsers: dict[str, Any] = {}
         self._chunks: dict[tuple[str, int], list[str]] = {}
         self.sub = self.session.declare_subscriber(f"{self.keys.prefix}/**", self._on)
-        self.pub = self.session.declare_publisher(self.keys.cmd)
+        # the real operator's quality of service on cmd (reliable, BLOCK): with zenoh's
+        # default (DROP) a command queued behind a large payload was dropped under load
+        q = qos_for_key(self.keys.cmd)
+        self.pub = self.session.declare_publisher(
+            self.keys.cmd, congestion_control=q.congestion_control, priority=q.priority,
+            express=q.express)
         self.name = name
         self.token: zenoh.LivelinessToken | None = None
         self.present()
@@ -218,16 +224,12 @@ class Rig:
         return self.op
 
     def wait_state(self, state: State, timeout: float = WAIT_S) -> None:
-        deadline = time.monotonic() + timeout
-        while self.app.state is not state:
-            assert time.monotonic() < deadline, f"{self.app.state.name}, not {state.name}"
-            time.sleep(0.01)
+        wait_for(lambda: self.app.state is state, timeout,
+                 lambda: f"{state.name} (still {self.app.state.name})")
 
     def wait_link(self, ok: bool, timeout: float = WAIT_S) -> None:
-        deadline = time.monotonic() + timeout
-        while self.app.link_ok is not ok:
-            assert time.monotonic() < deadline, f"link_ok stayed {self.app.link_ok}"
-            time.sleep(0.01)
+        wait_for(lambda: self.app.link_ok is ok, timeout,
+                 lambda: f"link_ok {ok} (still {self.app.link_ok})")
 
 
 RigFactory = Callable[..., Rig]
@@ -254,10 +256,11 @@ def make_rig(tmp_path: Path) -> Iterator[RigFactory]:
         made.append(rig)
         if op is not None:  # both directions are up, and the service sees the operator
             op.heartbeat(lambda m: True)
-            deadline = time.monotonic() + WAIT_S
-            while not (op.pub.matching_status.matching and service.stats().operators):
-                assert time.monotonic() < deadline, "the operator was never seen"
-                time.sleep(0.02)
+            wait_matching(op.pub, what="the service's cmd subscriber")
+            wait_for(lambda: service.stats().operators, what="the service to see the operator")
+            # and it can arm: fused feedback refuses ARM until the FT300 streams (a busy
+            # machine's paced loop got there after the first ARM: "FT300 silent")
+            wait_for(functools.partial(_ft300_streaming, rig), what="an FT300 sample")
         return rig
 
     yield make
@@ -361,7 +364,8 @@ def test_an_expired_command_is_refused(make_rig: RigFactory) -> None:
     mark = op.send(qdd.MAV_CMD_QDD_ARM, rid=32, expires_in=None)
     no = op.ack(qdd.MAV_CMD_QDD_ARM, 32, start=mark)
     assert no.progress == qdd.QDD_CMD_REASON_NO_EXPIRY
-    time.sleep(0.2)
+    never(lambda: rig.app.state in (State.ARMED, State.IN_CONTACT), 0.2,
+          "a refused arm armed the appliance")
     assert rig.app.state is State.STANDBY
     assert rig.service.stats().gate.refused == {"expired": 1, "no_expiry": 1}
 
@@ -415,10 +419,7 @@ def test_parameters_list_read_set_refuse_and_persist(make_rig: RigFactory) -> No
     mark = op.mark()
     op.put(qdd.MAVLink_param_request_read_message(US[0], US[1], b"SAF_FORCE_LIM", -1))
     assert _param_value(op, "SAF_FORCE_LIM", mark).param_value == 12.5
-    deadline = time.monotonic() + WAIT_S
-    while rig.service.stats().params_saved < 1:
-        assert time.monotonic() < deadline
-        time.sleep(0.01)
+    wait_for(lambda: rig.service.stats().params_saved >= 1, what="the parameters saved")
     assert "safety.force_limit_n = 12.5\n" in rig.params_path.read_text()
     mark = op.mark()
     op.put(_param_set("SAF_NOPE", 1.0))
@@ -472,7 +473,7 @@ def test_without_operators_the_link_counts_as_ok_unless_required(
     strict = make_rig(operator=False, require_operator=True)
     for rig in (lax, strict):  # both booted, and the FT300 streaming (fused arms on it)
         rig.wait_state(State.STANDBY)
-        wait_until(functools.partial(_ft300_streaming, rig), what="an FT300 sample")
+        wait_for(functools.partial(_ft300_streaming, rig), what="an FT300 sample")
     assert lax.app.link_ok and lax.service.stats().link_ok
     assert not strict.app.link_ok
     verdicts: dict[str, list[Any]] = {"lax": [], "strict": []}

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import queue
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -22,10 +21,8 @@ from qdd_appliance.link.session import (
 )
 
 from .delayproxy import free_port
+from .waiting import WAIT_S, wait_matching
 from .zenohpair import connected_sessions
-
-WAIT_S = 10.0
-
 
 # -- keys ---------------------------------------------------------------------
 
@@ -167,13 +164,6 @@ class Pair:
 def pair() -> Iterator[Pair]:
     with connected_sessions() as (a, b):
         yield Pair(a, b)
-
-
-def wait_matching(pub: zenoh.Publisher, timeout: float = WAIT_S) -> None:
-    deadline = time.monotonic() + timeout
-    while not pub.matching_status.matching:
-        assert time.monotonic() < deadline, "the subscriber never became visible"
-        time.sleep(0.02)
 
 
 def test_two_sessions_exchange_a_mavlink_payload(pair: Pair) -> None:

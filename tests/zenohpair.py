@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import contextlib
-import time
 from collections.abc import Iterator
 
 import zenoh
@@ -12,6 +11,7 @@ import zenoh
 from qdd_appliance.link.session import LinkConfig, open_session
 
 from .delayproxy import free_port
+from .waiting import wait_for
 
 CONNECT_WITHIN_S = 10.0
 
@@ -22,8 +22,6 @@ def connected_sessions() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
     ep = f"tcp/127.0.0.1:{free_port()}"
     with open_session(LinkConfig(listen=(ep,))) as a, \
             open_session(LinkConfig(connect=(ep,))) as b:
-        deadline = time.monotonic() + CONNECT_WITHIN_S
-        while not (a.info.peers_zid() and b.info.peers_zid()):
-            assert time.monotonic() < deadline, "the two sessions did not connect"
-            time.sleep(0.02)
+        wait_for(lambda: a.info.peers_zid() and b.info.peers_zid(), CONNECT_WITHIN_S,
+                 "the two sessions to see each other as peers")
         yield a, b
