@@ -181,7 +181,9 @@ _EXIT_BY_RESULT = {
 @click.argument("value", required=False)
 @click.option("--expiry", type=click.FloatRange(0.01, 3600.0), default=10.0,
               show_default=True, help="Seconds after which the appliance must not run it.")
-@click.option("--retries", type=click.IntRange(0, 255), default=3, show_default=True)
+@click.option("--retries", type=click.IntRange(0, 255), default=3, show_default=True,
+              help="Re-sends after the first copy when no final ack comes within "
+                   "--timeout (the same request id: run once, acked again).")
 @click.option("--timeout", type=click.FloatRange(0.01, 600.0), default=1.0,
               show_default=True, help="Seconds to wait for an ack before each re-send.")
 @click.option("--in", "run_in", type=click.FloatRange(0.0, 3600.0),
@@ -235,7 +237,9 @@ def cmd(device: str, action: str, value: str | None, expiry: float, retries: int
 @click.argument("value", required=False, type=float)
 @click.option("--timeout", type=click.FloatRange(0.01, 600.0), default=1.0,
               show_default=True, help="Seconds of silence before a re-request.")
-@click.option("--retries", type=click.IntRange(0, 100), default=3, show_default=True)
+@click.option("--retries", type=click.IntRange(0, 100), default=3, show_default=True,
+              help="Re-requests after the first when --timeout passes in silence (list: "
+                   "rounds asking for the missing indices).")
 @click.option("--json", "as_json", is_flag=True, help="JSON on stdout.")
 @link_options
 def param(device: str, action: str, name: str | None, value: float | None, timeout: float,
