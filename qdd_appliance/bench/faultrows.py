@@ -67,7 +67,7 @@ class Row:
     motion: Literal["none", "sudden"] = "none"
     surface_m: float = SURFACE_M
     watch: Callable[[Rig, float], None] | None = None  # per tick, after injection
-    kind: Literal["loop", "kill", "config"] = "loop"
+    kind: Literal["loop", "kill", "config", "boot"] = "loop"
     note: str = ""
 
 

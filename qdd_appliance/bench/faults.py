@@ -86,12 +86,16 @@ def run_row(cfg: AppConfig, profile: FirmwareProfile, row: Row, *, seed: int = 1
     cfg = fault_config(cfg, row.surface_m)
     if row.kind == "config":
         return _config_row(cfg, row)
+    if row.kind == "boot":  # the self-test's checks: on, and the row's hooks before boot
+        cfg = replace(cfg, safety=replace(cfg.safety, verify_firmware_timeout=True))
     sim = configured_rig(cfg, profile, motion="none", seed=seed, prefix="faults")
     try:
         app = sim.appliance(cfg)
         rig = Rig(cfg, app, sim.plant, sim.clock, threading.Event(), bus_cfg=sim.bus_cfg)
         if row.kind == "kill":
             return _kill_row(rig, row, sim.bus_cfg, profile)
+        if row.kind == "boot":
+            return _boot_row(rig, row)
         return _loop_row(rig, row)
     finally:
         sim.close()
@@ -230,6 +234,23 @@ def _kill_row(rig: Rig, row: Row, bus_cfg: BusConfig, profile: FirmwareProfile) 
                   None if detected is None else detected * 1000.0, row.bound_periods,
                   plant.state.contact_n, 0, 0, app.motor.last_command_current_a,
                   plant.state.current_a, why)
+
+
+def _boot_row(rig: Rig, row: Row) -> Result:
+    """A fault present at power-on: the self-test must refuse to arm, naming it."""
+    row.inject(rig)
+    app, m = rig.app, rig.app.machine
+    app.boot()
+    why: list[str] = []
+    if m.state is not row.state:
+        why.append(f"boot ended in {m.state.name}, expected {row.state.name}")
+    if row.fault and not m.faults & row.fault:
+        why.append(f"{fault_names(int(row.fault))} not latched ({m.fault_cause or 'no cause'})")
+    if row.note and row.note not in m.fault_cause:
+        why.append(f"the cause does not name {row.note!r}: {m.fault_cause!r}")
+    return Result(row.name, not why, m.state.name, fault_names(m.faults), None, None, None,
+                  rig.plant.state.contact_n, 0, 0, app.motor.last_command_current_a,
+                  rig.plant.state.current_a, why)
 
 
 def _config_row(cfg: AppConfig, row: Row) -> Result:

@@ -138,6 +138,10 @@ def _diverge(rig: Rig) -> None:
     rig.app.estimator.corrupt()
 
 
+def _no_firmware_timeout(rig: Rig) -> None:
+    rig.plant.faults.no_command_timeout = True  # the motor's timeout set off in its tool
+
+
 def finding_rows(s: SafetyConfig, rate: float) -> list[Row]:
     from ..safety.checks import CURRENT_MISMATCH_S, SPEED_MISMATCH_S
 
@@ -160,6 +164,8 @@ def finding_rows(s: SafetyConfig, rate: float) -> list[Row]:
             note=f"the set's floors hold the peak under {RED_TEAM_PEAK_N:g} N"),
         Row("estimator-divergence", _diverge, State.FAULT, Fault.ESTIMATOR, 2,
             note="its covariance non-finite"),
+        Row("firmware-timeout-off", _no_firmware_timeout, State.FAULT, Fault.SELFTEST,
+            kind="boot", note="its own timeout is not the profile's"),
         Row("set-zero-away-from-home", _release, State.STANDBY, after_s=2.0,
             watch=_set_zero_watch, note="refused: the probe is not at the home end"),
     ]

@@ -30,6 +30,7 @@ class FaultHooks:
     status_temperature_c: float = math.nan  # a lying status: this temperature (NaN: the true)
     status_current_a: float = math.nan  # a lying status: this current (NaN: the true)
     status_velocity_rad_s: float = math.nan  # a lying status: this speed (NaN: the true)
+    no_command_timeout: bool = False  # the motor's own command timeout never acts (set off)
 
     def clear(self) -> None:
         """Back to a healthy plant."""

@@ -165,7 +165,8 @@ class FirmwareEmulator:
         if self.fault_code or state.winding_c > TRIP_C or state.board_c > TRIP_C:
             self._thermal(state)
         timeout = self.timeout_s
-        if timeout and state.t - self.last_command_t > timeout and self.mode != "idle":
+        if (timeout and state.t - self.last_command_t > timeout and self.mode != "idle"
+                and not self.faults.no_command_timeout):
             self.mode, self.mit = "idle", None
             self.counters.timeouts += 1
         if self.fault_code or self.faults.error_code or not self.motor_mode:

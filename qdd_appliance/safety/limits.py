@@ -64,6 +64,9 @@ class SafetyConfig:
     stop_fade_s: float = 0.1  # SIGTERM / Ctrl-C: fade-out, then zero current
     boot_timeout_s: float = 0.5  # the self-test waits this long for the motor
     require_firmware_timeout: bool = True  # refuse a profile whose motor never stops alone
+    #: at boot, check that the motor really stops alone: a small current toward home,
+    #: then silence for the profile's timeout, then the reply to a zero shows what is left
+    verify_firmware_timeout: bool = False
 
     def status_timeout_s(self, rate_hz: float) -> float:
         return self.status_timeout_periods / rate_hz
