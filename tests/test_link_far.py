@@ -1,7 +1,8 @@
-"""The whole link at 3 s one-way delay: a real appliance and LinkService behind a TCP
+"""The whole link at 1.5 s one-way delay (the 30 s link is tests/test_link_satellite.py, in
+simulated time): a real appliance and LinkService behind a TCP
 delay proxy on 127.0.0.1, an operator on the far side with the high-latency profile.
 
-The session forms (about 12 s: the handshake is two round trips), telemetry flows
+The session forms (about 6 s: the handshake is two round trips), telemetry flows
 with the delay, a command with a long enough expiry is acked after a round trip,
 and one whose expiry passes in flight is refused as expired and not executed.
 """
@@ -17,11 +18,11 @@ from qdd_appliance.safety.states import State
 from .delayproxy import DelayProxy
 from .linkrig import linked_appliance
 
-DELAY_S = 3.0
+DELAY_S = 1.5
 FORM_WITHIN_S = 45.0
 
 
-def test_far_operator_at_3_s_one_way() -> None:
+def test_far_operator_at_1_5_s_one_way() -> None:
     with linked_appliance(profile="high-latency", status_rate_hz=2.0) as rig:
         port = int(rig.endpoint.rsplit(":", 1)[1])
         proxy = DelayProxy(port, DELAY_S)
