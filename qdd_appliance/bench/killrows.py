@@ -47,7 +47,7 @@ from ..protocol.profiles import FirmwareProfile
 from ..safety.limits import FORCE_LIMIT_CEILING_N
 from .faults import Result
 
-NAMES = ("sigkill-real-then-safe-stop", "sigkill-real-no-safe-stop")
+NAMES = ("safe-stop-no-motor", "sigkill-real-then-safe-stop", "sigkill-real-no-safe-stop")
 CONTACT_TIMEOUT_S = 60.0  # a fresh interpreter, numpy and the boot's timing, loaded
 HOLD_S = 0.5
 SURFACE_M = 0.008
@@ -259,12 +259,24 @@ def _result(name: str, why: list[str], plant: VirtualPlant, zero_s: float | None
                   None, plant.state.current_a, list(why))
 
 
+def _no_motor(cfg: AppConfig, profile: FirmwareProfile) -> Result:
+    """``qdd safe-stop`` on a channel where no motor answers: not confirmed (it used to
+    report success with no sign that a motor heard it; the CLI exits 7)."""
+    bus_cfg = BusConfig("virtual", f"nomotor-{uuid.uuid4().hex}")
+    res = safe_stop_confirmed(bus_cfg, profile, cfg.motor.motor_id)
+    why = [] if not res.confirmed and res.sent > 0 else [
+        f"sent {res.sent} zero frames, confirmed {res.confirmed} with no motor on the bus"]
+    return Result("safe-stop-no-motor", not why, "refused" if not why else "confirmed", [],
+                  None, None, None, 0.0, 0, 0, 0.0, 0.0, why)
+
+
 def run_kill_rows(cfg: AppConfig, profile: FirmwareProfile, *, only: tuple[str, ...] = (),
                   progress: object = None) -> list[Result]:
     out = []
     for name in NAMES:
         if not only or name in only:
-            out.append(run_kill_row(cfg, profile, name))
+            out.append(_no_motor(cfg, profile) if name == "safe-stop-no-motor"
+                       else run_kill_row(cfg, profile, name))
             if callable(progress):
                 progress(1)
     return out

@@ -17,6 +17,8 @@ that the service still answers a good command after it:
 - ``link-expired``: a set-force signed now whose expiry passed 50 s ago;
 - ``link-oversized``: one 1 MB payload;
 - ``link-bare-tokens``: 100 presence tokens with no heartbeat behind them;
+- ``link-long-refusal``: a refused set-force's reason, longer than a STATUSTEXT, whole;
+- ``link-unknown-param``: a parameter set of a name the appliance does not have;
 - ``link-replayed-after-restart``: a signed set-force captured, the link service
   restarted (its replay state in a file; the restart is a link loss: STANDBY), the copy
   sent again;
@@ -42,7 +44,7 @@ from ..link.dialect import qdd as mav2
 from ..link.frames import MavCodec
 from ..link.session import LinkConfig, close_session, open_session, undeclare
 from ..link.station.operator import Operator
-from ..link.station.requests import CommandResult
+from ..link.station.requests import CommandResult, UnknownParam
 from ..protocol.profiles import FirmwareProfile
 from ..safety.faults import fault_names
 from ..safety.states import State
@@ -204,6 +206,27 @@ def _row_replayed_after_restart(rig: LinkRig, c: Check) -> None:
            f"could not arm again after the restart: {res.describe()}")
 
 
+def _row_long_refusal(rig: LinkRig, c: Check) -> None:
+    """A refusal's reason arrives whole (it used to be cut at 50 bytes)."""
+    before = rig.app.setpoint_n
+    res = rig.operator.send_command(rig.device, "set-force", 50.0, retries=1, timeout=2.0)
+    c.that(not res.accepted and rig.app.setpoint_n == before,
+           f"a set-force of 50 N was accepted ({rig.app.setpoint_n:g} N)")
+    c.that(len(res.text) > 50 and "above" in res.text and res.text.rstrip().endswith(")"),
+           f"the reason did not arrive whole: {res.text!r}")
+
+
+def _row_unknown_param(rig: LinkRig, c: Check) -> None:
+    """A set of a parameter the appliance does not have is refused with the reason."""
+    try:
+        res = rig.operator.param_set(rig.device, "SAF_NOPE", 1.0, timeout=2.0)
+    except UnknownParam as exc:
+        c.that("SAF_NOPE" in str(exc), f"refused without naming the parameter: {exc}")
+        return
+    c.that(not res.accepted and "SAF_NOPE" in res.text,
+           f"an unknown parameter: accepted {res.accepted}, {res.text!r}")
+
+
 ROWS: tuple[tuple[str, Callable[[LinkRig, Check], None], str], ...] = (
     ("link-malformed", _row_malformed, "200 garbage and corrupted frames"),
     ("link-unsigned", _row_unsigned, "a set-force without a signature"),
@@ -212,6 +235,8 @@ ROWS: tuple[tuple[str, Callable[[LinkRig, Check], None], str], ...] = (
     ("link-expired", _row_expired, "its expiry passed 50 s ago"),
     ("link-oversized", _row_oversized, "one 1 MB payload"),
     ("link-bare-tokens", _row_bare_tokens, "100 presences without heartbeats"),
+    ("link-long-refusal", _row_long_refusal, "its reason arrives whole"),
+    ("link-unknown-param", _row_unknown_param, "refused, named"),
     ("link-replayed-after-restart", _row_replayed_after_restart,
      "captured, the service restarted, sent again"),
 )
@@ -277,7 +302,8 @@ def run_link_rows(cfg: AppConfig, profile: FirmwareProfile, *,
             setpoint, executed = rig.app.setpoint_n, rig.service.stats().gate.executed
             row(rig, c)
             time.sleep(SETTLE_S)  # whatever got through would have acted by now
-            if name not in ("link-replayed", "link-replayed-after-restart"):
+            if name not in ("link-replayed", "link-replayed-after-restart",
+                            "link-long-refusal"):  # these check what they hand over
                 _unmoved(rig, c, setpoint, executed)
             _still_good(rig, c, TARGET_N)
             out.append(_result(rig, name, c, State.IN_CONTACT))
