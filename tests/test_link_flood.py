@@ -25,8 +25,11 @@ from qdd_appliance.link.frames import MavCodec
 from qdd_appliance.link.session import LinkConfig, open_session
 from qdd_appliance.safety.states import State
 
-from .test_link_service import Operator, RigFactory
-from .test_link_service import make_rig as make_rig  # the fixture, found by name
+from .servicehelp import (
+    Operator,
+    RigFactory,
+    make_rig_fixture,  # noqa: F401 (the make_rig fixture)
+)
 
 MB = 1 << 20
 WAIT_S = 10.0

@@ -28,8 +28,13 @@ from qdd_appliance.link.replay import ReplayStore
 from qdd_appliance.link.session import LinkConfig
 from qdd_appliance.link.station.operator import Operator as RealOperator
 
-from .test_link_service import KEY, US, Rig, RigFactory
-from .test_link_service import make_rig as make_rig  # the fixture, found by name
+from .servicehelp import (
+    KEY,
+    US,
+    Rig,
+    RigFactory,
+    make_rig_fixture,  # noqa: F401 (the make_rig fixture)
+)
 
 WAIT_S = 10.0
 
