@@ -1,30 +1,22 @@
-"""The link's security on loopback: TLS, mTLS, user/password and the shipped ACL example.
+"""The link's access control: the shipped ACL example, checked and then enforced on loopback.
 
-Real zenoh sessions on 127.0.0.1, multicast scouting off, free ports. A refused
-connector is opened in client mode, where zenoh fails at open instead of retrying in
-the background, so refusals are immediate. Certificates come from ``tests/certs.py``
-(the openssl CLI); those tests skip without it.
+Helpers and the pki and users_file fixtures: tests/securityhelp.py.
 """
 
 from __future__ import annotations
 
-import queue
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import fields, replace
 from pathlib import Path
 
 import pytest
 import zenoh
 
-from qdd_appliance.config.app import load_config
 from qdd_appliance.errors import ConfigError
 from qdd_appliance.link import keys
 from qdd_appliance.link.session import (
     LinkConfig,
-    LinkSessionError,
-    check_dictionary,
     close_session,
     matching,
     open_session,
@@ -32,226 +24,22 @@ from qdd_appliance.link.session import (
 )
 from qdd_appliance.link.station.operator import Operator
 
-from .certs import OPENSSL, Pem, make_ca, make_leaf
+from .certs import Pem
 from .delayproxy import free_port
 from .linkfake import FakeAppliance
+from .securityhelp import (
+    ACL_EXAMPLE,
+    DEVICE,
+    QUIET_S,
+    USERS,
+    K,
+    Pki,
+    connector,
+    needs_openssl,
+    pki_fixture,  # noqa: F401 (the pki fixture)
+    users_file_fixture,  # noqa: F401 (the users_file fixture)
+)
 from .waiting import WAIT_S, never, wait_for, wait_matching
-
-REPO = Path(__file__).resolve().parent.parent
-ACL_EXAMPLE = REPO / "configs" / "link-acl.json5"
-SECURE_SNIPPET = REPO / "configs" / "link-secure.toml"
-QUIET_S = 0.5  # how long something denied must stay away, after what was allowed came
-USERS = {"alice": "wonderland", "bob": "builder", "mallory": "evil"}  # mallory: not in the ACL
-DEVICE = "bench"
-K = keys.device_keys(DEVICE)
-
-needs_openssl = pytest.mark.skipif(OPENSSL is None, reason="the openssl CLI is not installed")
-
-
-class Pki:
-    """A CA with an appliance and operator certificates, and a second, foreign CA."""
-
-    def __init__(self, directory: Path) -> None:
-        self.ca = make_ca(directory, "test-ca")
-        self.appliance = make_leaf(directory, self.ca, "appliance")
-        self.alice = make_leaf(directory, self.ca, "operator-alice")  # in the ACL example
-        self.eve = make_leaf(directory, self.ca, "operator-eve")  # same CA, not in the ACL
-        self.elsewhere = make_leaf(directory, self.ca, "elsewhere",
-                                   san="DNS:elsewhere.example")
-        self.other_ca = make_ca(directory, "other-ca")
-        self.mallory = make_leaf(directory, self.other_ca, "operator-mallory")
-
-
-@pytest.fixture(scope="module")
-def pki(tmp_path_factory: pytest.TempPathFactory) -> Pki:
-    if OPENSSL is None:
-        pytest.skip("the openssl CLI is not installed")
-    return Pki(tmp_path_factory.mktemp("pki"))
-
-
-@pytest.fixture(scope="module")
-def users_file(tmp_path_factory: pytest.TempPathFactory) -> str:
-    path = tmp_path_factory.mktemp("auth") / "link-users"
-    path.write_text("".join(f"{u}:{p}\n" for u, p in USERS.items()))
-    return str(path)
-
-
-# -- helpers -------------------------------------------------------------------------
-
-def tls_listener(pki: Pki, cert: Pem | None = None, **kw: object) -> LinkConfig:
-    cert = cert or pki.appliance
-    return LinkConfig(listen=(f"tls/127.0.0.1:{free_port()}",), tls_root_ca=pki.ca.cert,
-                      tls_cert=cert.cert, tls_key=cert.key, **kw)  # type: ignore[arg-type]
-
-
-def connector(listener: LinkConfig, *, host: str = "127.0.0.1", **kw: object) -> LinkConfig:
-    """A peer that dials the listener's endpoint (optionally by another host name)."""
-    proto, _, addr = listener.listen[0].partition("/")
-    port = addr.rpartition(":")[2]
-    return LinkConfig(connect=(f"{proto}/{host}:{port}",), **kw)  # type: ignore[arg-type]
-
-
-def wait_peers(*sessions: zenoh.Session) -> None:
-    wait_for(lambda: all(s.info.peers_zid() for s in sessions), WAIT_S,
-             "the sessions to connect")
-
-
-def exchange(sender: zenoh.Session, receiver: zenoh.Session) -> bytes:
-    """Publish one sample on a telemetry key and return what the receiver got."""
-    got: queue.Queue[zenoh.Sample] = queue.Queue()
-    sub = receiver.declare_subscriber(K.telemetry("HEARTBEAT"), got.put)
-    pub = sender.declare_publisher(K.telemetry("HEARTBEAT"))
-    try:
-        wait_matching(pub)
-        pub.put(b"\xfd sample")
-        return got.get(timeout=WAIT_S).payload.to_bytes()
-    finally:
-        pub.undeclare()  # type: ignore[no-untyped-call]
-        sub.undeclare()  # type: ignore[no-untyped-call]
-
-
-def connects_and_exchanges(listener: LinkConfig, conn: LinkConfig) -> None:
-    with open_session(listener) as a, open_session(conn) as b:
-        wait_peers(a, b)
-        assert exchange(a, b) == b"\xfd sample"
-
-
-def refused(listener: LinkConfig, conn: LinkConfig) -> str:
-    """The error of a client-mode connector the listener turns away."""
-    with open_session(listener):
-        t0 = time.monotonic()
-        with pytest.raises(LinkSessionError, match="Unable to connect") as e:
-            close_session(open_session(replace(conn, mode="client")))
-        assert time.monotonic() - t0 < 3.0
-    return str(e.value)
-
-
-def drained(q: queue.Queue[zenoh.Sample]) -> list[tuple[str, bytes]]:
-    out: list[tuple[str, bytes]] = []
-    while True:
-        try:
-            s = q.get_nowait()
-        except queue.Empty:
-            return out
-        out.append((str(s.key_expr), s.payload.to_bytes()))
-
-
-# -- TLS -----------------------------------------------------------------------------
-
-@needs_openssl
-@pytest.mark.parametrize("host", ["127.0.0.1", "localhost"])
-def test_tls_listener_and_client_exchange_a_sample(pki: Pki, host: str) -> None:
-    listener = tls_listener(pki)
-    z = zenoh_config(listener)
-    assert z.get_json("transport/link/tls/listen_certificate") == f'"{pki.appliance.cert}"'
-    assert z.get_json("transport/link/tls/verify_name_on_connect") == "true"
-    connects_and_exchanges(listener, connector(listener, host=host, tls_root_ca=pki.ca.cert))
-
-
-@needs_openssl
-def test_tls_checks_the_ca_and_the_name_in_the_certificate(pki: Pki) -> None:
-    listener = tls_listener(pki)
-    refused(listener, connector(listener, tls_root_ca=pki.other_ca.cert))
-    # a certificate of the right CA for another name: refused, unless told not to check
-    wrong_name = tls_listener(pki, pki.elsewhere)
-    refused(wrong_name, connector(wrong_name, tls_root_ca=pki.ca.cert))
-    relaxed = connector(wrong_name, tls_root_ca=pki.ca.cert, tls_verify_name=False)
-    assert zenoh_config(relaxed).get_json("transport/link/tls/verify_name_on_connect") \
-        == "false"
-    connects_and_exchanges(wrong_name, relaxed)
-
-
-@needs_openssl
-def test_a_missing_certificate_file_is_a_session_error(pki: Pki, tmp_path: Path) -> None:
-    listener = replace(tls_listener(pki), tls_cert=str(tmp_path / "absent.pem"))
-    with pytest.raises(LinkSessionError):
-        close_session(open_session(listener))
-
-
-# -- mTLS ----------------------------------------------------------------------------
-
-@needs_openssl
-def test_mtls_admits_a_client_certificate_of_the_ca_only(pki: Pki) -> None:
-    listener = tls_listener(pki, tls_mtls=True)
-    assert zenoh_config(listener).get_json("transport/link/tls/enable_mtls") == "true"
-    good = connector(listener, tls_root_ca=pki.ca.cert, tls_cert=pki.alice.cert,
-                     tls_key=pki.alice.key, tls_mtls=True)
-    connects_and_exchanges(listener, good)
-    no_cert = connector(listener, tls_root_ca=pki.ca.cert)
-    refused(listener, no_cert)
-    refused(listener, replace(good, tls_cert=pki.mallory.cert, tls_key=pki.mallory.key))
-    # a peer (which retries instead of failing) without a certificate never gets in
-    with open_session(listener) as a, open_session(no_cert):
-        never(lambda: a.info.peers_zid(), 1.0, "a peer without a certificate got in")
-
-
-# -- user / password ------------------------------------------------------------------
-
-def pw_listener(users_file: str) -> LinkConfig:
-    return LinkConfig(listen=(f"tcp/127.0.0.1:{free_port()}",),
-                      auth_dictionary_file=users_file)
-
-
-def test_right_credentials_connect_and_exchange(users_file: str) -> None:
-    listener = pw_listener(users_file)
-    z = zenoh_config(listener)
-    assert z.get_json("transport/auth/usrpwd/dictionary_file") == f'"{users_file}"'
-    connects_and_exchanges(listener, connector(listener, user="alice", password="wonderland"))
-
-
-@pytest.mark.parametrize(("user", "password"), [
-    ("alice", "not-wonderland"), ("eve", "wonderland"), (None, None)])
-def test_wrong_or_missing_credentials_are_refused(users_file: str, user: str | None,
-                                                   password: str | None) -> None:
-    listener = pw_listener(users_file)
-    message = refused(listener, connector(listener, user=user, password=password))
-    assert "wonderland" not in message
-
-
-def test_credentials_need_a_listener_with_a_dictionary() -> None:
-    listener = LinkConfig(listen=(f"tcp/127.0.0.1:{free_port()}",))
-    refused(listener, connector(listener, user="alice", password="wonderland"))
-
-
-@pytest.mark.parametrize(("text", "why"), [
-    ("alice:wonderland\n# staff\n", "line 2"),
-    ("alice\n", "line 1"),
-    ("alice:\n", "line 1"),
-    (":secret\n", "line 1"),
-    ("\n\n", "lists no user"),
-])
-def test_a_bad_dictionary_is_named_before_opening(tmp_path: Path, text: str, why: str) -> None:
-    path = tmp_path / "users"
-    path.write_text(text)
-    cfg = LinkConfig(listen=("tcp/127.0.0.1:7447",), auth_dictionary_file=str(path))
-    with pytest.raises(ConfigError, match=why) as e:
-        zenoh_config(cfg)
-    assert e.value.key == "link.auth_dictionary_file"
-    assert "secret" not in str(e.value) and "wonderland" not in str(e.value)
-
-
-def test_dictionary_rules_follow_zenoh(tmp_path: Path) -> None:
-    path = tmp_path / "users"
-    path.write_text("alice:a:b\r\n\nbob:builder")  # split at the first ':'; CRLF; no final \n
-    assert check_dictionary(str(path)) == ["alice", "bob"]
-    with pytest.raises(ConfigError, match="cannot read") as e:
-        check_dictionary(str(tmp_path / "absent"))
-    assert e.value.key == "link.auth_dictionary_file"
-
-
-@pytest.mark.parametrize(("kwargs", "key"), [
-    ({"auth_dictionary_file": "/etc/users"}, "link.auth_dictionary_file"),  # no listener
-    ({"listen": ("tcp/127.0.0.1:1",), "auth_dictionary_file": ""}, "link.auth_dictionary_file"),
-    ({"access_control_file": ""}, "link.access_control_file"),
-    ({"tls_root_ca": ""}, "link.tls_root_ca"),
-    ({"user": "a:b", "password": "x"}, "link.user"),
-    ({"user": "alice", "password": ""}, "link.password"),
-])
-def test_new_link_settings_name_their_key(kwargs: dict[str, object], key: str) -> None:
-    with pytest.raises(ConfigError) as e:
-        LinkConfig(**kwargs)  # type: ignore[arg-type]
-    assert e.value.key == key
-
 
 # -- access control: the file ----------------------------------------------------------
 
@@ -493,34 +281,3 @@ def test_the_acl_example_with_certificate_names_over_mtls(pki: Pki) -> None:
                          tls_key=pem.key, tls_mtls=True)
 
     _run_operators(app_cfg, operator(pki.alice), operator(pki.eve))
-
-
-# -- the [link] keys in an appliance configuration --------------------------------------------
-
-def _without_link_tables(toml_text: str) -> str:
-    out: list[str] = []
-    skipping = False
-    for line in toml_text.splitlines():
-        header = line.split("#", 1)[0].strip()
-        if header.startswith("["):
-            skipping = header == "[link]" or header.startswith("[link.")
-        if not skipping:
-            out.append(line)
-    return "\n".join(out) + "\n"
-
-
-def test_the_secure_snippet_loads_as_the_link_section(tmp_path: Path, users_file: str) -> None:
-    cfg_file = tmp_path / "appliance.toml"
-    base = _without_link_tables((REPO / "configs" / "sim.toml").read_text())
-    cfg_file.write_text(base + SECURE_SNIPPET.read_text())
-    link = load_config(cfg_file, env={"QDD_LINK_AUTH_DICTIONARY_FILE": users_file}).link.session
-    assert link.enabled and link.listen == ("tls/0.0.0.0:7447",)
-    assert (link.tls_mtls, link.tls_verify_name) == (True, True)
-    assert link.tls_cert == "/etc/qdd/tls/appliance.pem"
-    assert link.auth_dictionary_file == users_file
-    assert link.access_control_file == "configs/link-acl.json5"
-    names = {f.name for f in fields(LinkConfig)}
-    assert {"tls_verify_name", "auth_dictionary_file", "access_control_file"} <= names
-    z = zenoh_config(replace(link, access_control_file=str(ACL_EXAMPLE)))
-    assert z.get_json("transport/auth/usrpwd/dictionary_file") == f'"{users_file}"'
-    assert z.get_json("access_control/enabled") == "true"
