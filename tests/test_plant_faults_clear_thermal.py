@@ -37,6 +37,10 @@ def test_clear_restores_a_healthy_plant(make_bench: MakeBench) -> None:
     f.freeze_status = True
     f.ft_gain = 0.0
     f.board_heat_c_per_s = 5.0
+    f.status_temperature_c = -128.0
+    f.status_current_a = 327.0
+    f.status_velocity_rad_s = 8.0
+    f.no_command_timeout = True
     changed = {fl.name for fl in fields(FaultHooks)
                if getattr(f, fl.name) != getattr(FaultHooks(), fl.name)}
     assert changed == {fl.name for fl in fields(FaultHooks)}  # every hook was set
