@@ -29,6 +29,7 @@ import sys
 import threading
 import time
 import uuid
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import IO
@@ -39,10 +40,10 @@ from ..config.app import AppConfig
 from ..errors import QddError
 from ..hardware.bus import BusConfig, open_bus
 from ..hardware.safestop import safe_stop_confirmed
-from ..plant.disturbance import NoMotion
 from ..plant.ipcbus import IpcBus, socket_pair
 from ..plant.ipcforce import ForceSender
 from ..plant.sim import RealtimePlantThread, VirtualPlant
+from ..plant.simulation import make_plant
 from ..protocol.profiles import FirmwareProfile
 from ..safety.limits import FORCE_LIMIT_CEILING_N
 from .faults import Result
@@ -137,8 +138,8 @@ def run_kill_row(cfg: AppConfig, profile: FirmwareProfile, name: str) -> Result:
     host, peer = socket_pair()
     ipc = IpcBus(host, channel="kill-plant")
     plant_bus = TwoPort(ipc, node)
-    plant = VirtualPlant(plant_bus, profile, motor_id=cfg.motor.motor_id,
-                         params=cfg.sim.params, disturbance=NoMotion(), seed=1)
+    plant = make_plant(replace(cfg, sim=replace(cfg.sim, motion="none", seed=1)), plant_bus,
+                       profile)
     runner = RealtimePlantThread(plant)
     force_host, force_peer = socket_pair()
     stop = threading.Event()
@@ -271,13 +272,13 @@ def _no_motor(cfg: AppConfig, profile: FirmwareProfile) -> Result:
 
 
 def run_kill_rows(cfg: AppConfig, profile: FirmwareProfile, *, only: tuple[str, ...] = (),
-                  progress: object = None) -> list[Result]:
+                  progress: Callable[[int], None] | None = None) -> list[Result]:
     out = []
     for name in NAMES:
         if not only or name in only:
             out.append(_no_motor(cfg, profile) if name == "safe-stop-no-motor"
                        else run_kill_row(cfg, profile, name))
-            if callable(progress):
+            if progress is not None:
                 progress(1)
     return out
 

@@ -17,7 +17,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from ..app.rig import lockstep_rig
+from ..app.rig import configured_rig
 from ..appliance.core import Appliance
 from ..config.app import AppConfig
 from ..config.link import LinkServiceConfig, SigningConfig
@@ -25,7 +25,6 @@ from ..link import keys
 from ..link.service import LinkService
 from ..link.session import LinkConfig
 from ..link.station.operator import Operator
-from ..plant.disturbance import NoMotion
 from ..plant.sim import VirtualPlant
 from ..protocol.profiles import FirmwareProfile
 from ..safety.states import State
@@ -119,9 +118,7 @@ def link_rig(cfg: AppConfig, profile: FirmwareProfile) -> Iterator[LinkRig]:
     cfg = replace(cfg, control=replace(cfg.control, auto_arm=False, force_n=TARGET_N),
                   sim=replace(cfg.sim, enabled=True,
                               params=replace(cfg.sim.params, surface_m=SURFACE_M)))
-    sim = lockstep_rig(profile, cfg.motor.motor_id, lambda bus: VirtualPlant(
-        bus, profile, motor_id=cfg.motor.motor_id, params=cfg.sim.params,
-        disturbance=NoMotion(), seed=1), prefix="linkrows")
+    sim = configured_rig(cfg, profile, motion="none", seed=1, prefix="linkrows")
     app = sim.appliance(cfg)
     app.exit_on_fault = False
     device, endpoint = f"rows{uuid.uuid4().hex[:8]}", f"tcp/127.0.0.1:{free_port()}"

@@ -18,13 +18,11 @@ import threading
 from dataclasses import dataclass, replace
 from typing import Any
 
-from ..app.rig import lockstep_rig
+from ..app.rig import configured_rig
 from ..config.app import AppConfig
 from ..config.profilefile import profile_problems
 from ..control.forceprofile import Breathing as BreathingSegment
 from ..control.forceprofile import ForceProfile
-from ..plant.disturbance import Breathing, NoMotion
-from ..plant.sim import VirtualPlant
 from ..protocol.profiles import FirmwareProfile
 from ..safety.machine import Verdict
 from ..safety.states import State
@@ -61,12 +59,10 @@ def run_profile(cfg: AppConfig, firmware: FirmwareProfile, profile: ForceProfile
     breathes = breathing if breathing is not None else any(
         isinstance(s, BreathingSegment) for s in profile.segments)
     cfg = replace(cfg, control=replace(cfg.control, force_n=profile.start_n, auto_arm=True),
-                  sim=replace(cfg.sim, enabled=True,
+                  sim=replace(cfg.sim, enabled=True, motion_start_s=0.0,
                               params=replace(cfg.sim.params, surface_m=SURFACE_M)))
-    motion = Breathing(start_s=0.0) if breathes else NoMotion()
-    sim = lockstep_rig(firmware, cfg.motor.motor_id, lambda bus: VirtualPlant(
-        bus, firmware, motor_id=cfg.motor.motor_id, params=cfg.sim.params,
-        disturbance=motion, seed=seed), prefix="profile")
+    sim = configured_rig(cfg, firmware, motion="breathing" if breathes else "none", seed=seed,
+                         prefix="profile")
     try:
         app = sim.appliance(cfg)
         verdicts: list[Verdict] = []

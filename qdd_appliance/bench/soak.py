@@ -36,10 +36,9 @@ from dataclasses import dataclass, field, replace
 from itertools import pairwise
 from typing import Any
 
-from ..app.rig import lockstep_rig
+from ..app.rig import configured_rig
 from ..appliance.core import Appliance
 from ..config.app import AppConfig
-from ..plant.disturbance import Breathing
 from ..plant.sim import VirtualPlant
 from ..protocol.profiles import FirmwareProfile
 from ..safety.faults import Fault, fault_names
@@ -157,7 +156,7 @@ def check_event_log(events: list[Event], seen: list[State], report: SoakReport,
 
 def soak_config(cfg: AppConfig) -> AppConfig:
     return replace(cfg, control=replace(cfg.control, force_n=5.0, auto_arm=True),
-                   sim=replace(cfg.sim, enabled=True,
+                   sim=replace(cfg.sim, enabled=True, motion_start_s=2.0,
                                params=replace(cfg.sim.params, surface_m=SURFACE_M)))
 
 
@@ -173,9 +172,7 @@ def run_soak(cfg: AppConfig, profile: FirmwareProfile, *, seconds: float, seed: 
     from ..hardware.estop import GpioEstop
 
     cfg = soak_config(cfg)
-    sim = lockstep_rig(profile, cfg.motor.motor_id, lambda bus: VirtualPlant(
-        bus, profile, motor_id=cfg.motor.motor_id, params=cfg.sim.params,
-        disturbance=Breathing(start_s=2.0), seed=seed), prefix="soak")
+    sim = configured_rig(cfg, profile, motion="breathing", seed=seed, prefix="soak")
     factory = MockFactory()
     try:
         estop = GpioEstop(17, pin_factory=factory)
