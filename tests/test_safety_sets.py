@@ -80,7 +80,7 @@ def test_a_tightening_is_quiet(app: Appliance) -> None:
 
 
 def test_defaults_pass_their_own_set_checks() -> None:
-    assert set_problems(SafetyConfig()) == []
+    assert set_problems(SafetyConfig()) == {}
     d = SafetyConfig()
     for key, floor in RUNTIME_LOOSEST.items():
         assert not looser(key, float(getattr(d, key)), floor), key  # defaults inside

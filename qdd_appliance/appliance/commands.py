@@ -190,9 +190,8 @@ class OperatorCommands(Motion):
         new = replace(old, **changes)
         problem = _safety_problem(new, self.cfg.geometry.travel_m, self.setpoint_n)
         if not problem:
-            before = {p.split(" ", 1)[0] for p in set_problems(old)}
-            problem = next((p for p in set_problems(new) if p.split(" ", 1)[0] not in before),
-                           "")
+            before = set_problems(old)  # a problem the config already had is not this set's
+            problem = next((why for k, why in set_problems(new).items() if k not in before), "")
         if problem:
             return Verdict.no(f"{key}: {problem}")
         self.cfg = replace(self.cfg, safety=new)

@@ -172,23 +172,25 @@ def runtime_problem(key: str, value: float) -> str:
             f"protection; the config file may go further), got {value:g}")
 
 
-def set_problems(s: SafetyConfig) -> list[str]:
+def set_problems(s: SafetyConfig) -> dict[str, str]:
     """The thresholds checked together, for a set at run time: each protection must stay
-    meaningful whatever the others are."""
-    out = []
+    meaningful whatever the others are. Keyed by the threshold that would be wrong."""
+    out = {}
     if s.ft_disagree_n > s.force_limit_n / 2.0:
-        out.append(f"ft_disagree_n ({s.ft_disagree_n:g} N) must stay below half the force "
-                   f"limit ({s.force_limit_n:g} N): a dead FT300 is doubted only past it")
+        out["ft_disagree_n"] = (f"ft_disagree_n ({s.ft_disagree_n:g} N) must stay below half "
+                                f"the force limit ({s.force_limit_n:g} N): a dead FT300 is "
+                                "doubted only past it")
     if s.force_guard_band_n >= s.force_limit_n - s.setpoint_margin_n:
-        out.append(f"force_guard_band_n ({s.force_guard_band_n:g} N) must be below the "
-                   "highest setpoint (the limit less the margin)")
+        out["force_guard_band_n"] = (f"force_guard_band_n ({s.force_guard_band_n:g} N) must "
+                                     "be below the highest setpoint (the limit less the margin)")
     if s.force_rate_limit_n_s * s.force_rate_debounce_s > s.force_limit_n / 4.0:
-        out.append(f"force_rate_limit_n_s x force_rate_debounce_s "
-                   f"({s.force_rate_limit_n_s * s.force_rate_debounce_s:g} N) must stay "
-                   f"below a quarter of the force limit: the rise a trip lets through")
+        out["force_rate_limit_n_s"] = (
+            f"force_rate_limit_n_s x force_rate_debounce_s "
+            f"({s.force_rate_limit_n_s * s.force_rate_debounce_s:g} N) must stay below a "
+            "quarter of the force limit: the rise a trip lets through")
     if s.force_tracking_n >= s.force_limit_n - s.setpoint_margin_n:
-        out.append(f"force_tracking_n ({s.force_tracking_n:g} N) must be below the "
-                   "highest setpoint")
+        out["force_tracking_n"] = (f"force_tracking_n ({s.force_tracking_n:g} N) must be "
+                                   "below the highest setpoint")
     return out
 
 
