@@ -34,16 +34,10 @@ import time
 from collections.abc import Callable
 from types import TracebackType
 
+from qdd_appliance.bench.linkedrig import free_port as free_port  # re-exported
+
 _CHUNK = 65536
 _POLL_S = 0.1
-
-
-def free_port() -> int:
-    """A loopback TCP port that was free a moment ago (for a zenoh listen endpoint)."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 class ScaledClock:

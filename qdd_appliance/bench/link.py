@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import socket
 import threading
 import time
 import uuid
@@ -56,6 +55,7 @@ from ..link.station.operator import Operator
 from ..plant.sim import RealtimePlantThread
 from ..plant.simulation import make_plant
 from ..protocol.profiles import FirmwareProfile
+from .linkedrig import free_port
 
 if TYPE_CHECKING:
     from ..link.service import LinkService
@@ -66,9 +66,7 @@ WARMUP_S = 10.0
 
 
 def _free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    return f"tcp/127.0.0.1:{free_port()}"
 
 
 def _ms(values: list[float]) -> dict[str, float | None]:

@@ -38,6 +38,7 @@ SPEED = 1.0  # simulated seconds per wall second
 
 
 def free_port() -> int:
+    """A loopback TCP port that was free a moment ago (for a zenoh listen endpoint)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
