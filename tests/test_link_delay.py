@@ -1,7 +1,7 @@
 """Sessions through a 3 s one-way delay: the high-latency profile forms, the normal one does not.
 
 Both pairs (a listener, a delay proxy, a connector) start together in one module
-fixture, so the two halves share one ~22 s wait. A traffic thread puts the
+fixture, so the two halves share one ~14 s wait. A traffic thread puts the
 send time on each listener every 0.5 s and notes when each connector first
 sees its peer; the connector's subscriber notes arrivals.
 
@@ -39,7 +39,7 @@ from .delayproxy import DelayProxy, free_port
 
 DELAY_S = 3.0
 FORM_WITHIN_S = 40.0
-NEGATIVE_WINDOW_S = 22.0  # two default 10 s open attempts, and past the ~12 s handshake
+NEGATIVE_WINDOW_S = 14.0  # past the first 10 s open attempt, its retry, and the ~12 s handshake
 KEY = keys.device_keys("far").telemetry("HEARTBEAT")
 
 

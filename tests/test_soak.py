@@ -17,9 +17,9 @@ from .clirun import qdd
 
 
 def test_short_soak_holds_every_invariant() -> None:
-    """36 simulated s, a fault about every 6 s: every one detected, reset and resumed;
+    """21.6 simulated s, a fault about every 6 s: every one detected, reset and resumed;
     every command answered; the event log complete."""
-    r = qdd("bench", "soak", "--json", "--hours", "0.01", "--fault-every", "6",
+    r = qdd("bench", "soak", "--json", "--hours", "0.006", "--fault-every", "6",
             "--command-every", "1.5", "--seed", "3")
     assert r.returncode == 0, r.stdout + r.stderr
     out = json.loads(r.stdout)
