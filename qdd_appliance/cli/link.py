@@ -24,11 +24,16 @@ from typing import Any
 
 import click
 
+from ..config.profilefile import load_profile_file
+from ..control.forceprofile import ForceProfile
 from ..errors import ConfigError, LinkError
 from ..link.dialect import qdd as mav2
+from ..link.profilewire import MAX_SEGMENTS
 from ..link.station.bridge import UdpBridge, parse_hostport
 from ..link.station.requests import (
     COMMANDS,
+    PROFILE_ACTION,
+    CommandResult,
     NoReply,
     ParamSetResult,
     ParamValue,
@@ -177,7 +182,7 @@ _EXIT_BY_RESULT = {
 
 @click.command("cmd", epilog=EXIT_CODES_HELP)
 @click.argument("device")
-@click.argument("action", type=click.Choice(list(COMMANDS)))
+@click.argument("action", type=click.Choice([*COMMANDS, PROFILE_ACTION]))
 @click.argument("value", required=False)
 @click.option("--expiry", type=click.FloatRange(0.01, 3600.0), default=10.0,
               show_default=True, help="Seconds after which the appliance must not run it.")
@@ -195,23 +200,49 @@ _EXIT_BY_RESULT = {
 def cmd(device: str, action: str, value: str | None, expiry: float, retries: int,
         timeout: float, run_in: float | None, as_json: bool, **kw: Any) -> None:
     """Send a command (arm [N], disarm, set-force N, release, retract, estop, reset,
-    set-zero [position|force]) and wait for its ack, re-sending on silence."""
+    set-zero [position|force], profile FILE, stop-profile) and wait for its ack,
+    re-sending on silence. profile FILE (TOML or CSV, as qdd bench force --profile)
+    uploads a force profile and plays it; the appliance checks it against its bounds
+    first, and a refusal (exit 4) gives its reason."""
     opts = options(kw)
-    try:
-        command_params(action, value)  # a bad value is a usage error, before any I/O
-    except LinkError as exc:
-        fail(str(exc), EXIT_USAGE)
+    profile = _profile_arg(action, value)
     op = open_operator(opts, passive=True)  # a one-shot: no presence, no heartbeats
+    not_before = None if run_in is None else time.time() + run_in
     try:
-        res = op.send_command(device, action, value, expiry_s=expiry, retries=retries,
-                              timeout=timeout,
-                              not_before=None if run_in is None else time.time() + run_in)
+        if profile is not None:
+            res = op.send_profile(device, profile, expiry_s=expiry, retries=retries,
+                                  timeout=timeout, not_before=not_before)
+        else:
+            res = op.send_command(device, action, value, expiry_s=expiry, retries=retries,
+                                  timeout=timeout, not_before=not_before)
     except ConfigError as exc:
         fail(str(exc), EXIT_USAGE)
     except LinkError as exc:
         fail(str(exc), EXIT_LINK)
     finally:
         op.close()
+    _report(res, device, action, as_json)
+
+
+def _profile_arg(action: str, value: str | None) -> ForceProfile | None:
+    """The profile FILE of ``profile FILE`` (None for another action); a bad value or
+    file is a usage error, before any I/O on the link."""
+    try:
+        if action != PROFILE_ACTION:
+            command_params(action, value)
+            return None
+        if value is None:
+            raise LinkError("profile needs a FILE (TOML or CSV)")
+        profile = load_profile_file(value)
+        if len(profile.segments) > MAX_SEGMENTS:
+            raise LinkError(f"{value}: {len(profile.segments)} segments; the link carries "
+                            f"at most {MAX_SEGMENTS} (a CSV: at most {MAX_SEGMENTS + 1} rows)")
+        return profile
+    except (ConfigError, LinkError) as exc:
+        fail(str(exc), EXIT_USAGE)
+
+
+def _report(res: CommandResult, device: str, action: str, as_json: bool) -> None:
     code = EXIT_NO_ANSWER if res.result is None else _EXIT_BY_RESULT.get(res.result,
                                                                          EXIT_FAILED)
     if as_json:

@@ -26,6 +26,7 @@ against the safety bounds before anything moves (``config/profilefile.py``).
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from dataclasses import dataclass
 
 #: the shortest breathing period the breathing segment's edges are rated for (s):
@@ -150,6 +151,7 @@ class ForceProfile:
             t += seg.length(f)
             f = seg.end_n(f)
         self._plan = plan
+        self._starts = tuple(p[0] for p in plan)
         self.duration_s = t
         self.end_n = f
         self._i = 0  # the segment the last call was in (calls go forward in time)
@@ -165,6 +167,15 @@ class ForceProfile:
         self._i = i
         t0, f0, seg = plan[i]
         return seg.at(t - t0, f0, phase)
+
+    def position(self, t: float) -> tuple[int, float]:
+        """(the segment playing ``t`` s after the start, the time into it); from the end
+        on, (the number of segments, the time since the end). Safe from another thread
+        than :meth:`at`'s (it keeps no state)."""
+        if t >= self.duration_s or not self._plan:
+            return len(self._plan), max(0.0, t - self.duration_s)
+        i = max(0, bisect_right(self._starts, t) - 1)
+        return i, t - self._starts[i]
 
     def samples(self, dt: float = 0.001) -> list[float]:
         n = max(1, math.ceil(self.duration_s / dt))

@@ -8,6 +8,7 @@ from collections.abc import Callable, Sequence
 from typing import Protocol
 
 from ..clock import Clock
+from ..control.forceprofile import ForceProfile
 from ..estimation.kalman import Estimate
 from ..protocol import MotorStatus
 from ..safety.machine import SafetyMachine, Verdict
@@ -50,6 +51,15 @@ class LoopStatsView(Protocol):
     max_late_s: float
 
 
+class PlayerView(Protocol):
+    """A force profile playing (the appliance's ProfilePlayer), as telemetry reads it."""
+
+    @property
+    def profile(self) -> ForceProfile: ...
+    @property
+    def t0(self) -> float: ...  # loop time it started (NaN: waiting for contact)
+
+
 class MotorView(Protocol):
     last_status: MotorStatus | None
 
@@ -73,12 +83,16 @@ class AttachedAppliance(Protocol):
     def last_loop_stats(self) -> LoopStatsView | None: ...
     @property
     def compute_ring(self) -> Sequence[float]: ...
+    @property
+    def force_profile(self) -> PlayerView | None: ...
 
     def parameters(self) -> dict[str, float]: ...
     def submit(self, command: str, value: float = math.nan,
                reply: Callable[[Verdict], None] | None = None) -> None: ...
     def submit_param(self, key: str, value: float,
                      reply: Callable[[Verdict], None] | None = None) -> None: ...
+    def submit_profile(self, profile: ForceProfile | None,
+                       reply: Callable[[Verdict], None] | None = None) -> None: ...
 
 
-__all__ = ["AttachedAppliance", "LoopStatsView", "MotorView", "SnapshotView"]
+__all__ = ["AttachedAppliance", "LoopStatsView", "MotorView", "PlayerView", "SnapshotView"]

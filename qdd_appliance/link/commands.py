@@ -126,6 +126,10 @@ class CommandGate:
     def pending(self) -> int:
         return len(self._pending)
 
+    def waiting(self, token: int) -> bool:
+        """Whether ``token``'s command is still pending (time-tagged, or with the loop)."""
+        return token in self._pending
+
     # -- receiving ---------------------------------------------------------------------
 
     def receive(self, msg: CommandLong, now: float) -> Decision | None:

@@ -23,6 +23,7 @@ from .dialect import qdd as mav2
 from .frames import LinkCounters
 from .keys import DeviceKeys
 from .outbox import OutboxStats
+from .profileupload import PlayedIds
 from .publisher import Publisher
 
 
@@ -53,6 +54,7 @@ class TelemetryFeed:
         #: the latest published QDD_EVENTs (the eventlog queryable answers from them)
         self.log: deque[mav2.MAVLink_qdd_event_message] = deque(maxlen=log_capacity)
         self.last_fault: Event | None = None  # the last event into FAULT
+        self.played = PlayedIds()  # the uploaded profiles' ids (the link's commands set it)
         self._period = 1.0 / probe_rate_hz
         self._next_sample = -math.inf
 
@@ -71,7 +73,8 @@ class TelemetryFeed:
         if len(self.ring) >= self.ring_capacity:
             self.samples_dropped += 1
             return
-        self.ring.append(telemetry.Sample(snap, app.estimate, app.motor.last_status))
+        self.ring.append(telemetry.Sample(snap, app.estimate, app.motor.last_status,
+                                          app.force_profile))
 
     def take_event(self, ev: Event) -> None:
         if len(self.events) >= self.event_capacity:
@@ -97,7 +100,8 @@ class TelemetryFeed:
         key = self.keys.telemetry("QDD_PROBE_STATE")
         while self.ring:
             s = self.ring.popleft()
-            pub.offer(key, telemetry.probe_state(s.snapshot.t - self.t0, s), "telemetry")
+            pub.offer(key, telemetry.probe_state(s.snapshot.t - self.t0, s,
+                                                 self.played.id_of), "telemetry")
             self.interval.add_sample(s.snapshot.force_n)
             self.last_sample = s
 

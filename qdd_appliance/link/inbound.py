@@ -6,8 +6,10 @@ with the operator named in the sample's attachment and the arrival time, on a
 bounded inbox (full: dropped, counted); it returns at once. The service thread
 parses at most ``SERVE_BATCH`` payloads per cycle (:meth:`Inbound.serve_inbox`),
 hands heartbeats to the :class:`~.operators.OperatorWatch`, commands to the
-:class:`~.commands.CommandGate` and the appliance, parameter requests to the
-:class:`~.paramserve.ParamServer`, and turns the loop's verdicts
+:class:`~.commands.CommandGate` and the appliance, force profile items to the
+:class:`~.profileupload.ProfileUploads` (a PLAY_PROFILE the gate admits takes its
+profile from there at once, so a time-tagged one waits with it), parameter requests
+to the :class:`~.paramserve.ParamServer`, and turns the loop's verdicts
 (:meth:`Inbound.serve_replies`) into COMMAND_ACK / PARAM_VALUE / STATUSTEXT on ``ack``.
 A message that cannot be handled is counted and reported, and the link carries on.
 """
@@ -22,6 +24,7 @@ from dataclasses import dataclass
 import zenoh
 
 from ..config.link import LinkServiceConfig
+from ..control.forceprofile import ForceProfile
 from ..errors import QddError
 from ..queues import drain
 from ..safety.machine import Verdict
@@ -33,9 +36,10 @@ from .frames import MavCodec, Message
 from .operators import OperatorWatch, operator_named
 from .params import addressed_to
 from .paramserve import PARAM_REQUESTS, ParamReply, ParamServer
+from .profileupload import PlayedIds, ProfileUploads
 from .publisher import Publisher
 from .replay import ReplayKeeper
-from .steps import Step
+from .steps import PROFILE_STEP, PROFILE_STOP_STEP, Step
 
 #: Payloads on ``cmd`` longer than this are dropped in zenoh's callback, unread: one
 #: MAVLink 2 frame is at most 280 bytes, and the operators put one frame per sample.
@@ -62,7 +66,7 @@ class Inbound:
                  replay: ReplayKeeper, operators: OperatorWatch, *,
                  wall: Callable[[], float], monotonic: Callable[[], float],
                  say: Callable[[str], None], wake: threading.Event,
-                 watch_wake: threading.Event) -> None:
+                 watch_wake: threading.Event, played: PlayedIds | None = None) -> None:
         self.cfg, self.ack_key, self.gate = cfg, ack_key, gate
         self.replay, self.operators = replay, operators
         self._wall, self._mono, self._say = wall, monotonic, say
@@ -70,6 +74,10 @@ class Inbound:
         self.inbox: queue.Queue[tuple[bytes, str, float]] = queue.Queue(INBOX_CAPACITY)
         self.replies: queue.SimpleQueue[_CmdReply | ParamReply] = queue.SimpleQueue()
         self.counts = {"inbox_dropped": 0, "ignored": 0, "bad_requests": 0, "oversized": 0}
+        self.uploads = ProfileUploads(cfg.system_id, cfg.component_id)
+        self.played = played or PlayedIds()
+        #: admitted PLAY_PROFILEs: their profile (or why there is none), by gate token
+        self._profiles: dict[int, tuple[ForceProfile | None, str, int]] = {}
         self.codec: MavCodec | None = None
         self.pub: Publisher | None = None
         self.app: AttachedAppliance | None = None
@@ -128,6 +136,8 @@ class Inbound:
                 self._watch_wake.set()
         elif isinstance(msg, mav2.MAVLink_command_long_message):
             self._command(msg)
+        elif isinstance(msg, mav2.MAVLink_qdd_force_profile_item_message):
+            self.uploads.item(msg)
         elif isinstance(msg, PARAM_REQUESTS) and addressed_to(msg, cfg.system_id,
                                                              cfg.component_id):
             assert self.params is not None and self.pub is not None
@@ -141,6 +151,8 @@ class Inbound:
             return
         for ack in decision.superseded:  # waiting ones it replaces: never run
             self.send_ack(ack)
+        if decision.token and int(msg.command) == mav2.MAV_CMD_QDD_PLAY_PROFILE:
+            self._take_profile(decision.token, msg)
         if decision.superseded or (decision.ack is not None and decision.token):
             self.replay.keep(self._mono(), urgent=True)  # remembered before it is answered
         if decision.ack is not None:
@@ -148,6 +160,15 @@ class Inbound:
         elif decision.step is not None:
             self.replay.keep(self._mono(), urgent=True)  # remembered before it runs
             self._submit(decision.token, decision.step)
+
+    def _take_profile(self, token: int, msg: mav2.MAVLink_command_long_message) -> None:
+        """The uploaded profile a PLAY_PROFILE names, kept until it is submitted."""
+        pid = int(msg.param1)
+        profile, why = self.uploads.take((msg.get_srcSystem(), msg.get_srcComponent()), pid,
+                                         int(msg.param2))
+        for old in [t for t in self._profiles if not self.gate.waiting(t)]:
+            del self._profiles[old]  # superseded while time-tagged: they never run
+        self._profiles[token] = (profile, why, pid)
 
     def _submit(self, token: int, step: Step) -> None:
         assert self.app is not None
@@ -157,7 +178,17 @@ class Inbound:
             put(_CmdReply(token, verdict))
             wake()  # answer now, not at the service thread's next 10 ms cycle
 
-        self.app.submit(step.command, step.value, reply=reply)
+        if step.command == PROFILE_STOP_STEP:
+            self.app.submit_profile(None, reply=reply)
+        elif step.command == PROFILE_STEP:
+            profile, why, pid = self._profiles.pop(token, (None, "the profile was not kept", 0))
+            if profile is None:
+                reply(Verdict.no(why))  # nothing reaches the appliance
+            else:
+                self.played.played(profile, pid)
+                self.app.submit_profile(profile, reply=reply)
+        else:
+            self.app.submit(step.command, step.value, reply=reply)
 
     def release_due(self) -> None:
         """Hand the time-tagged commands whose time has come to the appliance."""

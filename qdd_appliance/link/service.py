@@ -37,8 +37,8 @@ module's link-loss policy runs while energised) and a STATUSTEXT goes out on
 ``events``. Closing the service, or a failure of its threads, is losing the link.
 
 A HEARTBEAT goes out at :meth:`LinkService.attach` (BOOT: before the self-test) and
-at close (the final STANDBY or FAULT). Parameters: :mod:`.paramserve`; the replay
-state: :mod:`.replay`; the command gate: :mod:`.commands`.
+at close (the final STANDBY or FAULT). Parameters: :mod:`.paramserve`; the replay state:
+:mod:`.replay`; the command gate: :mod:`.commands`; force profiles: :mod:`.profileupload`.
 """
 
 from __future__ import annotations
@@ -68,6 +68,7 @@ from .operators import OperatorWatch
 from .outbox import Outbox, OutboxStats, qos_for_key
 from .params import ParamStore, ParamTable
 from .paramserve import ParamServer
+from .profileupload import UploadCounters
 from .publisher import Publisher
 from .replay import ReplayKeeper, ReplayStore
 from .session import LinkConfig, open_session
@@ -110,6 +111,7 @@ class LinkServiceStats:
     gate: GateCounters
     outbox: OutboxStats | None
     error: str = ""
+    profiles: UploadCounters | None = None  # profile items and PLAYs (.profileupload)
 
 
 class LinkService:
@@ -157,7 +159,7 @@ class LinkService:
         self._link_losses = 0
         self._in = Inbound(cfg, self.keys.ack, self.gate, self._replay, self.operators,
                            wall=wall, monotonic=monotonic, say=say, wake=self._wake,
-                           watch_wake=self._watch_wake)
+                           watch_wake=self._watch_wake, played=self.feed.played)
 
     # -- lifecycle (main thread) -----------------------------------------------------------
 
@@ -276,13 +278,12 @@ class LinkService:
             events_dropped=self.feed.events_dropped,
             telemetry_skipped=pub.telemetry_skipped if pub else 0,
             unsent=dict(pub.unsent) if pub else {}, inbox_dropped=c["inbox_dropped"],
-            oversized=c["oversized"], tokens=ops.tokens,
-            presence_dropped=ops.presence_dropped,
+            oversized=c["oversized"], tokens=ops.tokens, presence_dropped=ops.presence_dropped,
             ignored=c["ignored"], bad_requests=c["bad_requests"],
             params_saved=params.saved if params else 0,
             param_save_errors=params.save_errors if params else 0,
             replay_saves=self._replay.saves, replay_save_errors=self._replay.save_errors,
-            codec=replace(self.codec.counters),
+            codec=replace(self.codec.counters), profiles=replace(self._in.uploads.counters),
             gate=replace(self.gate.counters, refused=dict(self.gate.counters.refused)),
             outbox=self._outbox.stats() if self._outbox is not None else None,
             error=repr(self._error) if self._error is not None else "")

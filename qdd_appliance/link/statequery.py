@@ -7,8 +7,10 @@ cycle, so a flood of queries cannot stall the link):
 - ``qdd/<dev>/state``: one JSON object (``application/json``): the state and MAV_STATE,
   armed, the latest force, setpoint, position and temperature with their loop time,
   the limits (``safety.*``), the last fault (the last event into FAULT), the last
-  event's seq, the link's own view (ok, operators) and the parameter table by MAVLink
-  id (``SAF_FORCE_LIM``, ...).
+  event's seq, the link's own view (ok, operators), the force profile playing (null,
+  or its id, name, segment, time into it, segment count and duration; as
+  QDD_PROBE_STATE's ``profile_*``) and the parameter table by MAVLink id
+  (``SAF_FORCE_LIM``, ...).
 - ``qdd/<dev>/eventlog``: the logged QDD_EVENTs (the latest ``link.event_log``) as
   MAVLink frames of our stream, ``EVENTS_PER_REPLY`` to a reply; ``?since=N`` gives
   those after seq N. A ``since`` that is not a whole number is answered with an error
@@ -29,6 +31,7 @@ from .attached import AttachedAppliance
 from .feed import TelemetryFeed
 from .params import ParamTable
 from .publisher import Publisher
+from .telemetry import profile_progress
 
 SERVE_QUERIES = 16  # queries answered per service cycle
 EVENTS_PER_REPLY = 64
@@ -37,6 +40,17 @@ JSON_ENCODING = "application/json"
 
 def _num(v: float) -> float | None:
     return None if not math.isfinite(v) else round(v, 4)
+
+
+def _profile(app: AttachedAppliance, feed: TelemetryFeed) -> dict[str, Any] | None:
+    player, snap = app.force_profile, app.snapshot
+    if player is None:
+        return None
+    pid, segment, into = profile_progress(player, snap.t if snap else math.nan,
+                                          feed.played.id_of)
+    prof = player.profile
+    return {"id": pid, "name": prof.name, "segment": segment, "segment_t_s": _num(into),
+            "segments": len(prof.segments), "duration_s": _num(prof.duration_s)}
 
 
 def state_document(app: AttachedAppliance, feed: TelemetryFeed, table: ParamTable | None,
@@ -58,6 +72,7 @@ def state_document(app: AttachedAppliance, feed: TelemetryFeed, table: ParamTabl
             "seq": fault.seq + 1, "t_s": _num(fault.t - feed.t0), "cause": fault.cause,
             "faults": fault.faults},
         "last_event_seq": last, "link_ok": link_ok, "operators": list(operators),
+        "profile": _profile(app, feed),
         "parameters": {} if table is None else {
             e.param_id: _num(params.get(e.key, math.nan)) for e in table.entries},
     }

@@ -14,6 +14,10 @@ Pure code over one message. Which commands (``MAV_CMD``):
 ``MAV_CMD_QDD_RESET_FAULT``    ``reset``
 ``MAV_CMD_QDD_SET_ZERO``       ``set_zero`` for param1 = 2 (position); 1 (force tare) is
                                not supported here: DENIED, QDD_CMD_REASON_RANGE
+``MAV_CMD_QDD_PLAY_PROFILE``   ``profile`` param1 (the profile id, 1..65534; param2 the CRC,
+                               0..65535): the uploaded profile (:mod:`.profileupload`),
+                               to ``submit_profile``
+``MAV_CMD_QDD_STOP_PROFILE``   ``profile_stop``: ``submit_profile(None)``
 ``MAV_CMD_COMPONENT_ARM_DISARM``  stock: param1 1 ``arm``, 0 ``disarm`` (param2's
                                "force" code is ignored: no check is ever bypassed)
 ``MAV_CMD_DO_FLIGHTTERMINATION``  stock: param1 > 0.5 ``estop`` (MAVLink's "stop the
@@ -35,14 +39,23 @@ CommandLong = mav2.MAVLink_command_long_message
 
 ESTOP_COMMANDS = frozenset({mav2.MAV_CMD_QDD_ESTOP, mav2.MAV_CMD_DO_FLIGHTTERMINATION})
 #: Commands of one kind supersede each other while time-tagged and waiting: arming and
-#: disarming are one intent; every other command is a kind of its own.
+#: disarming are one intent, so are playing and stopping a profile; every other command
+#: is a kind of its own.
 _ARMING = frozenset({mav2.MAV_CMD_QDD_ARM, mav2.MAV_CMD_QDD_DISARM,
                      mav2.MAV_CMD_COMPONENT_ARM_DISARM})
+_PROFILE = frozenset({mav2.MAV_CMD_QDD_PLAY_PROFILE, mav2.MAV_CMD_QDD_STOP_PROFILE})
+PROFILE_STEP, PROFILE_STOP_STEP = "profile", "profile_stop"
 
 
 def command_kind(command: int) -> int:
     """The kind of ``command`` (a MAV_CMD standing for it) for superseding."""
-    return mav2.MAV_CMD_QDD_ARM if command in _ARMING else command
+    if command in _ARMING:
+        return mav2.MAV_CMD_QDD_ARM
+    return mav2.MAV_CMD_QDD_PLAY_PROFILE if command in _PROFILE else command
+
+
+def _whole(v: float, lo: int, hi: int) -> bool:
+    return math.isfinite(v) and v == math.floor(v) and lo <= v <= hi
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,6 +82,8 @@ def classify_refusal(step: Step, reason: str) -> tuple[int, int]:
         return mav2.MAV_RESULT_DENIED, mav2.QDD_CMD_REASON_RANGE
     if step.command == "reset" and reason.startswith("cause not cleared"):
         return mav2.MAV_RESULT_DENIED, mav2.QDD_CMD_REASON_FAULT
+    if step.command == PROFILE_STEP and not reason.startswith("a profile needs"):
+        return mav2.MAV_RESULT_DENIED, mav2.QDD_CMD_REASON_RANGE
     return mav2.MAV_RESULT_DENIED, mav2.QDD_CMD_REASON_STATE
 
 
@@ -80,6 +95,7 @@ def steps_for(msg: CommandLong) -> tuple[tuple[Step, ...], str]:
         mav2.MAV_CMD_QDD_DISARM: "disarm", mav2.MAV_CMD_QDD_RELEASE: "release",
         mav2.MAV_CMD_QDD_RETRACT: "retract", mav2.MAV_CMD_QDD_ESTOP: "estop",
         mav2.MAV_CMD_QDD_RESET_FAULT: "reset",
+        mav2.MAV_CMD_QDD_STOP_PROFILE: PROFILE_STOP_STEP,
     }
     if cmd in simple:
         return (Step(simple[cmd]),), ""
@@ -93,6 +109,13 @@ def steps_for(msg: CommandLong) -> tuple[tuple[Step, ...], str]:
         if not (math.isfinite(p1) and p1 > 0.0):
             return (), f"force {p1:g} N is not a positive number"
         return (Step("set_force", p1),), ""
+    if cmd == mav2.MAV_CMD_QDD_PLAY_PROFILE:
+        p2 = float(msg.param2)
+        if not _whole(p1, 1, 65534):
+            return (), f"profile id {p1:g} is not a whole number in 1..65534"
+        if not _whole(p2, 0, 65535):
+            return (), f"CRC {p2:g} is not a whole number in 0..65535"
+        return (Step(PROFILE_STEP, p1),), ""
     if cmd == mav2.MAV_CMD_QDD_SET_ZERO:
         if p1 == mav2.QDD_ZERO_TARGET_POSITION:
             return (Step("set_zero"),), ""
@@ -110,5 +133,5 @@ def steps_for(msg: CommandLong) -> tuple[tuple[Step, ...], str]:
     return (), "unsupported"
 
 
-__all__ = ["ESTOP_COMMANDS", "CommandLong", "Step", "classify_refusal", "command_kind",
-           "command_name", "steps_for"]
+__all__ = ["ESTOP_COMMANDS", "PROFILE_STEP", "PROFILE_STOP_STEP", "CommandLong", "Step",
+           "classify_refusal", "command_kind", "command_name", "steps_for"]

@@ -1,7 +1,9 @@
 """Telemetry messages from the appliance's plain values: pure builders, time passed in.
 
-- :class:`Sample`: what the control loop hands over at the probe-state rate (three
-  references: the tick's snapshot, the estimate, the motor's last status);
+- :class:`Sample`: what the control loop hands over at the probe-state rate (four
+  references: the tick's snapshot, the estimate, the motor's last status, the force
+  profile playing);
+- :func:`profile_progress`: the profile playing as QDD_PROBE_STATE's ``profile_*``;
 - :func:`probe_state` (QDD_PROBE_STATE), :func:`loop_stats` (QDD_LOOP_STATS),
   :func:`sys_status` (SYS_STATUS);
 - :func:`event_cause`, :func:`event_message` and :func:`event_severity`: a state
@@ -14,17 +16,19 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from ..control.forceprofile import ForceProfile
 from ..estimation.kalman import Estimate
 from ..protocol.status import MotorStatus
 from ..safety.states import Event, State
-from .attached import LoopStatsView, SnapshotView
+from .attached import LoopStatsView, PlayerView, SnapshotView
 from .builders import event, high_latency
 from .dialect import qdd as mav2
 from .frames import boot_ms, boot_us
 from .highlatency2 import high_latency2
+from .profilewire import LOCAL_PROFILE_ID, NO_SEGMENT
 
 _SENSORS = mav2.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
 
@@ -36,6 +40,26 @@ class Sample:
     snapshot: SnapshotView
     estimate: Estimate | None
     status: MotorStatus | None
+    player: PlayerView | None = None
+
+
+def _local(profile: ForceProfile) -> int:
+    return LOCAL_PROFILE_ID
+
+
+def profile_progress(player: PlayerView | None, t: float,
+                     profile_id: Callable[[ForceProfile], int] = _local
+                     ) -> tuple[int, int, float]:
+    """(profile id, segment, time into it) of the profile ``player`` plays at loop time
+    ``t``: (0, NO_SEGMENT, NaN) when none plays; the time is NaN while it waits for
+    contact; the segment is the segment count once past the end."""
+    if player is None:
+        return 0, NO_SEGMENT, math.nan
+    pid, t0 = profile_id(player.profile), player.t0
+    if math.isnan(t0):
+        return pid, 0, math.nan
+    segment, into = player.profile.position(t - t0)
+    return pid, min(segment, NO_SEGMENT - 1), into
 
 
 def state_of(phase: str) -> int:
@@ -50,8 +74,13 @@ def _std(var: float) -> float:
     return math.sqrt(var) if math.isfinite(var) and var >= 0.0 else math.nan
 
 
-def probe_state(t_s: float, s: Sample) -> mav2.MAVLink_qdd_probe_state_message:
+def probe_state(t_s: float, s: Sample,
+                profile_id: Callable[[ForceProfile], int] = _local
+                ) -> mav2.MAVLink_qdd_probe_state_message:
+    """QDD_PROBE_STATE; ``profile_id`` names the profile playing (the id it was uploaded
+    with, see :class:`~.profileupload.PlayedIds`)."""
     snap, est = s.snapshot, s.estimate
+    pid, segment, into = profile_progress(s.player, snap.t, profile_id)
     return mav2.MAVLink_qdd_probe_state_message(
         time_boot_us=boot_us(t_s), force_setpoint=snap.setpoint_n, force=snap.force_n,
         force_std=_std(est.force_var) if est else math.nan,
@@ -63,7 +92,8 @@ def probe_state(t_s: float, s: Sample) -> mav2.MAVLink_qdd_probe_state_message:
         temperature=snap.temperature_c, state=state_of(snap.phase),
         fault_flags=snap.faults & 0xFFFFFFFF, loop_rate=snap.rate_hz,
         missed_deadlines=min(max(snap.missed, 0), 0xFFFFFFFF),
-        active_limit=snap.active_limit & 0xFF)
+        active_limit=snap.active_limit & 0xFF, profile_id=pid, profile_segment=segment,
+        profile_time=into)
 
 
 def loop_stats(t_s: float, stats: LoopStatsView | None, *, telemetry_drops: int,
@@ -192,4 +222,5 @@ class Interval:
 
 
 __all__ = ["Interval", "Sample", "event_cause", "event_message", "event_severity",
-           "event_text", "loop_stats", "probe_state", "state_of", "sys_status"]
+           "event_text", "loop_stats", "probe_state", "profile_progress", "state_of",
+           "sys_status"]

@@ -497,6 +497,24 @@ enums["QDD_ZERO_TARGET"][2] = EnumEntry("QDD_ZERO_TARGET_POSITION", """The prese
 QDD_ZERO_TARGET_ENUM_END = 3
 enums["QDD_ZERO_TARGET"][3] = EnumEntry("QDD_ZERO_TARGET_ENUM_END", """""")
 
+# QDD_PROFILE_ITEM
+enums["QDD_PROFILE_ITEM"] = Enum()
+enums["QDD_PROFILE_ITEM"].bitmask = False
+QDD_PROFILE_ITEM_START = 1
+enums["QDD_PROFILE_ITEM"][1] = EnumEntry("QDD_PROFILE_ITEM_START", """Item 0, and only item 0: param1 the force the profile starts from (N).""")
+QDD_PROFILE_ITEM_HOLD = 2
+enums["QDD_PROFILE_ITEM"][2] = EnumEntry("QDD_PROFILE_ITEM_HOLD", """Hold the force: param1 duration (s, > 0).""")
+QDD_PROFILE_ITEM_RAMP = 3
+enums["QDD_PROFILE_ITEM"][3] = EnumEntry("QDD_PROFILE_ITEM_RAMP", """Linearly to param1 (N) over param2 (s, > 0).""")
+QDD_PROFILE_ITEM_STEP = 4
+enums["QDD_PROFILE_ITEM"][4] = EnumEntry("QDD_PROFILE_ITEM_STEP", """To param1 (N) at the rate param2 (N/s, > 0).""")
+QDD_PROFILE_ITEM_SINE = 5
+enums["QDD_PROFILE_ITEM"][5] = EnumEntry("QDD_PROFILE_ITEM_SINE", """About the force it starts from: amplitude param1 (N), frequency param2 (Hz, > 0), duration param3 (s, > 0).""")
+QDD_PROFILE_ITEM_BREATHING = 6
+enums["QDD_PROFILE_ITEM"][6] = EnumEntry("QDD_PROFILE_ITEM_BREATHING", """Breathing-synchronised: param1 (N) within param3 degrees (0 .. 360) of phase param2 (deg) of the breathing cycle, for param4 (s, > 0).""")
+QDD_PROFILE_ITEM_ENUM_END = 7
+enums["QDD_PROFILE_ITEM"][7] = EnumEntry("QDD_PROFILE_ITEM_ENUM_END", """""")
+
 # MAV_CMD
 enums["MAV_CMD"] = Enum()
 enums["MAV_CMD"].bitmask = False
@@ -2881,8 +2899,38 @@ enums["MAV_CMD"][59907].param[6] = """floor(E / 65536), E = expiry, Unix time (s
 enums["MAV_CMD"][59907].label[6] = """Expiry high"""
 enums["MAV_CMD"][59907].param[7] = """E - 65536 * param6, in [0, 65536), multiple of 1/256 s."""
 enums["MAV_CMD"][59907].label[7] = """Expiry low"""
-MAV_CMD_ENUM_END = 59908
-enums["MAV_CMD"][59908] = EnumEntry("MAV_CMD_ENUM_END", """""")
+MAV_CMD_QDD_PLAY_PROFILE = 59908
+enums["MAV_CMD"][59908] = EnumEntry("MAV_CMD_QDD_PLAY_PROFILE", """Play the force profile uploaded as QDD_FORCE_PROFILE_ITEMs (see the top of qdd.xml), in contact (loaded in STANDBY or ARMED, it starts at contact). Refused, naming why, if an item is missing, repeated with other contents, malformed, or the CRC differs, or if the profile breaks the safety bounds: then nothing moves. A playing one is replaced.""")
+enums["MAV_CMD"][59908].param[1] = """The items' profile_id (integer 1..65534)."""
+enums["MAV_CMD"][59908].label[1] = """Profile id"""
+enums["MAV_CMD"][59908].param[2] = """CRC-16/MCRF4XX of the items (integer 0..65535)."""
+enums["MAV_CMD"][59908].label[2] = """CRC"""
+enums["MAV_CMD"][59908].param[3] = """Time tag: floor(T / 65536), T = not before, Unix time (s); 0 with param4 0: at once. A command waits for T (acked IN_PROGRESS), and a newer one of its kind supersedes it."""
+enums["MAV_CMD"][59908].label[3] = """Not before high"""
+enums["MAV_CMD"][59908].param[4] = """T - 65536 * param3, in [0, 65536), multiple of 1/256 s."""
+enums["MAV_CMD"][59908].label[4] = """Not before low"""
+enums["MAV_CMD"][59908].param[5] = """Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2."""
+enums["MAV_CMD"][59908].label[5] = """Request id"""
+enums["MAV_CMD"][59908].param[6] = """floor(E / 65536), E = expiry, Unix time (s)."""
+enums["MAV_CMD"][59908].label[6] = """Expiry high"""
+enums["MAV_CMD"][59908].param[7] = """E - 65536 * param6, in [0, 65536), multiple of 1/256 s."""
+enums["MAV_CMD"][59908].label[7] = """Expiry low"""
+MAV_CMD_QDD_STOP_PROFILE = 59909
+enums["MAV_CMD"][59909] = EnumEntry("MAV_CMD_QDD_STOP_PROFILE", """End the force profile playing, if any: the setpoint it reached holds. A time-tagged PLAY_PROFILE waiting is superseded by it.""")
+enums["MAV_CMD"][59909].param[1] = """Reserved (0)"""
+enums["MAV_CMD"][59909].param[2] = """Reserved (0)"""
+enums["MAV_CMD"][59909].param[3] = """Time tag: floor(T / 65536), T = not before, Unix time (s); 0 with param4 0: at once. A command waits for T (acked IN_PROGRESS), and a newer one of its kind supersedes it."""
+enums["MAV_CMD"][59909].label[3] = """Not before high"""
+enums["MAV_CMD"][59909].param[4] = """T - 65536 * param3, in [0, 65536), multiple of 1/256 s."""
+enums["MAV_CMD"][59909].label[4] = """Not before low"""
+enums["MAV_CMD"][59909].param[5] = """Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2."""
+enums["MAV_CMD"][59909].label[5] = """Request id"""
+enums["MAV_CMD"][59909].param[6] = """floor(E / 65536), E = expiry, Unix time (s)."""
+enums["MAV_CMD"][59909].label[6] = """Expiry high"""
+enums["MAV_CMD"][59909].param[7] = """E - 65536 * param6, in [0, 65536), multiple of 1/256 s."""
+enums["MAV_CMD"][59909].label[7] = """Expiry low"""
+MAV_CMD_ENUM_END = 59910
+enums["MAV_CMD"][59910] = EnumEntry("MAV_CMD_ENUM_END", """""")
 
 # HL_FAILURE_FLAG
 enums["HL_FAILURE_FLAG"] = Enum()
@@ -6573,6 +6621,7 @@ MAVLINK_MSG_ID_QDD_PROBE_STATE = 59900
 MAVLINK_MSG_ID_QDD_LOOP_STATS = 59901
 MAVLINK_MSG_ID_QDD_HIGH_LATENCY = 59902
 MAVLINK_MSG_ID_QDD_EVENT = 59903
+MAVLINK_MSG_ID_QDD_FORCE_PROFILE_ITEM = 59905
 MAVLINK_MSG_ID_SYS_STATUS = 1
 MAVLINK_MSG_ID_SYSTEM_TIME = 2
 MAVLINK_MSG_ID_PING = 4
@@ -6793,22 +6842,22 @@ class MAVLink_qdd_probe_state_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_QDD_PROBE_STATE
     msgname = "QDD_PROBE_STATE"
-    fieldnames = ["time_boot_us", "force_setpoint", "force", "force_std", "force_ft", "position", "velocity", "position_std", "current_cmd", "current", "temperature", "state", "fault_flags", "loop_rate", "missed_deadlines", "active_limit"]
-    ordered_fieldnames = ["time_boot_us", "force_setpoint", "force", "force_std", "force_ft", "position", "velocity", "position_std", "current_cmd", "current", "temperature", "fault_flags", "loop_rate", "missed_deadlines", "state", "active_limit"]
-    fieldtypes = ["uint64_t", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "uint8_t", "uint32_t", "float", "uint32_t", "uint8_t"]
+    fieldnames = ["time_boot_us", "force_setpoint", "force", "force_std", "force_ft", "position", "velocity", "position_std", "current_cmd", "current", "temperature", "state", "fault_flags", "loop_rate", "missed_deadlines", "active_limit", "profile_id", "profile_segment", "profile_time"]
+    ordered_fieldnames = ["time_boot_us", "force_setpoint", "force", "force_std", "force_ft", "position", "velocity", "position_std", "current_cmd", "current", "temperature", "fault_flags", "loop_rate", "missed_deadlines", "state", "active_limit", "profile_id", "profile_segment", "profile_time"]
+    fieldtypes = ["uint64_t", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "uint8_t", "uint32_t", "float", "uint32_t", "uint8_t", "uint16_t", "uint8_t", "float"]
     fielddisplays_by_name: Dict[str, str] = {"fault_flags": "bitmask"}
     fieldenums_by_name: Dict[str, str] = {"state": "QDD_STATE", "fault_flags": "QDD_FAULT_FLAGS", "active_limit": "QDD_LIMIT"}
-    fieldunits_by_name: Dict[str, str] = {"time_boot_us": "us", "force_setpoint": "N", "force": "N", "force_std": "N", "force_ft": "N", "position": "mm", "velocity": "mm/s", "position_std": "mm", "current_cmd": "A", "current": "A", "temperature": "degC", "loop_rate": "Hz"}
-    native_format = bytearray(b"<QffffffffffIfIBB")
-    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 14, 11, 12, 13, 15]
-    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
-    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+    fieldunits_by_name: Dict[str, str] = {"time_boot_us": "us", "force_setpoint": "N", "force": "N", "force_std": "N", "force_ft": "N", "position": "mm", "velocity": "mm/s", "position_std": "mm", "current_cmd": "A", "current": "A", "temperature": "degC", "loop_rate": "Hz", "profile_time": "s"}
+    native_format = bytearray(b"<QffffffffffIfIBBHBf")
+    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 14, 11, 12, 13, 15, 16, 17, 18]
+    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
     crc_extra = 53
-    unpacker = struct.Struct("<QffffffffffIfIBB")
+    unpacker = struct.Struct("<QffffffffffIfIBBHBf")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, time_boot_us: int, force_setpoint: float, force: float, force_std: float, force_ft: float, position: float, velocity: float, position_std: float, current_cmd: float, current: float, temperature: float, state: int, fault_flags: int, loop_rate: float, missed_deadlines: int, active_limit: int = 0):
+    def __init__(self, time_boot_us: int, force_setpoint: float, force: float, force_std: float, force_ft: float, position: float, velocity: float, position_std: float, current_cmd: float, current: float, temperature: float, state: int, fault_flags: int, loop_rate: float, missed_deadlines: int, active_limit: int = 0, profile_id: int = 0, profile_segment: int = 0, profile_time: float = 0):
         MAVLink_message.__init__(self, MAVLink_qdd_probe_state_message.id, MAVLink_qdd_probe_state_message.msgname)
         self._fieldnames = MAVLink_qdd_probe_state_message.fieldnames
         self._instance_field = MAVLink_qdd_probe_state_message.instance_field
@@ -6829,9 +6878,12 @@ class MAVLink_qdd_probe_state_message(MAVLink_message):
         self.loop_rate = loop_rate
         self.missed_deadlines = missed_deadlines
         self.active_limit = active_limit
+        self.profile_id = profile_id
+        self.profile_segment = profile_segment
+        self.profile_time = profile_time
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_boot_us, self.force_setpoint, self.force, self.force_std, self.force_ft, self.position, self.velocity, self.position_std, self.current_cmd, self.current, self.temperature, self.fault_flags, self.loop_rate, self.missed_deadlines, self.state, self.active_limit), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_boot_us, self.force_setpoint, self.force, self.force_std, self.force_ft, self.position, self.velocity, self.position_std, self.current_cmd, self.current, self.temperature, self.fault_flags, self.loop_rate, self.missed_deadlines, self.state, self.active_limit, self.profile_id, self.profile_segment, self.profile_time), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -6988,6 +7040,54 @@ class MAVLink_qdd_event_message(MAVLink_message):
 # Define name on the class for backwards compatibility (it is now msgname).
 # Done with setattr to hide the class variable from mypy.
 setattr(MAVLink_qdd_event_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_qdd_force_profile_item_message(MAVLink_message):
+    """
+    One item of a force profile upload (see the top of qdd.xml);
+    played by MAV_CMD_QDD_PLAY_PROFILE.
+    """
+
+    id = MAVLINK_MSG_ID_QDD_FORCE_PROFILE_ITEM
+    msgname = "QDD_FORCE_PROFILE_ITEM"
+    fieldnames = ["target_system", "target_component", "profile_id", "index", "count", "kind", "param1", "param2", "param3", "param4"]
+    ordered_fieldnames = ["param1", "param2", "param3", "param4", "profile_id", "target_system", "target_component", "index", "count", "kind"]
+    fieldtypes = ["uint8_t", "uint8_t", "uint16_t", "uint8_t", "uint8_t", "uint8_t", "float", "float", "float", "float"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {"kind": "QDD_PROFILE_ITEM"}
+    fieldunits_by_name: Dict[str, str] = {}
+    native_format = bytearray(b"<ffffHBBBBB")
+    orders = [5, 6, 4, 7, 8, 9, 0, 1, 2, 3]
+    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+    crc_extra = 166
+    unpacker = struct.Struct("<ffffHBBBBB")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, target_system: int, target_component: int, profile_id: int, index: int, count: int, kind: int, param1: float, param2: float, param3: float, param4: float):
+        MAVLink_message.__init__(self, MAVLink_qdd_force_profile_item_message.id, MAVLink_qdd_force_profile_item_message.msgname)
+        self._fieldnames = MAVLink_qdd_force_profile_item_message.fieldnames
+        self._instance_field = MAVLink_qdd_force_profile_item_message.instance_field
+        self._instance_offset = MAVLink_qdd_force_profile_item_message.instance_offset
+        self.target_system = target_system
+        self.target_component = target_component
+        self.profile_id = profile_id
+        self.index = index
+        self.count = count
+        self.kind = kind
+        self.param1 = param1
+        self.param2 = param2
+        self.param3 = param3
+        self.param4 = param4
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.param1, self.param2, self.param3, self.param4, self.profile_id, self.target_system, self.target_component, self.index, self.count, self.kind), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_qdd_force_profile_item_message, "name", mavlink_msg_deprecated_name_property())
 
 
 class MAVLink_sys_status_message(MAVLink_message):
@@ -17067,6 +17167,7 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_QDD_LOOP_STATS: MAVLink_qdd_loop_stats_message,
     MAVLINK_MSG_ID_QDD_HIGH_LATENCY: MAVLink_qdd_high_latency_message,
     MAVLINK_MSG_ID_QDD_EVENT: MAVLink_qdd_event_message,
+    MAVLINK_MSG_ID_QDD_FORCE_PROFILE_ITEM: MAVLink_qdd_force_profile_item_message,
     MAVLINK_MSG_ID_SYS_STATUS: MAVLink_sys_status_message,
     MAVLINK_MSG_ID_SYSTEM_TIME: MAVLink_system_time_message,
     MAVLINK_MSG_ID_PING: MAVLink_ping_message,
@@ -17673,7 +17774,7 @@ class MAVLink(object):
         m._header = MAVLink_header(msgId, incompat_flags, compat_flags, mlen, seq, srcSystem, srcComponent)
         return m
 
-    def qdd_probe_state_encode(self, time_boot_us: int, force_setpoint: float, force: float, force_std: float, force_ft: float, position: float, velocity: float, position_std: float, current_cmd: float, current: float, temperature: float, state: int, fault_flags: int, loop_rate: float, missed_deadlines: int, active_limit: int = 0) -> MAVLink_qdd_probe_state_message:
+    def qdd_probe_state_encode(self, time_boot_us: int, force_setpoint: float, force: float, force_std: float, force_ft: float, position: float, velocity: float, position_std: float, current_cmd: float, current: float, temperature: float, state: int, fault_flags: int, loop_rate: float, missed_deadlines: int, active_limit: int = 0, profile_id: int = 0, profile_segment: int = 0, profile_time: float = 0) -> MAVLink_qdd_probe_state_message:
         """
         The probe's state, sent at about 100 Hz (a decimated view of the 1 kHz
         loop).
@@ -17694,11 +17795,14 @@ class MAVLink(object):
         loop_rate                 : Achieved control loop rate. [Hz] (type:float)
         missed_deadlines          : Control loop deadlines missed since start. (type:uint32_t)
         active_limit              : Which limit shaped the command sent. (type:uint8_t, values:QDD_LIMIT)
+        profile_id                : The force profile playing: its MAV_CMD_QDD_PLAY_PROFILE id; 65535: one loaded on the appliance itself; 0: none. (type:uint16_t)
+        profile_segment           : Its segment playing (0: the first); the segment count once past the end (the last force holds); UINT8_MAX: none playing. (type:uint8_t)
+        profile_time              : Time into that segment (past the end: since the end); NaN: none playing, or waiting for contact. [s] (type:float)
 
         """
-        return MAVLink_qdd_probe_state_message(time_boot_us, force_setpoint, force, force_std, force_ft, position, velocity, position_std, current_cmd, current, temperature, state, fault_flags, loop_rate, missed_deadlines, active_limit)
+        return MAVLink_qdd_probe_state_message(time_boot_us, force_setpoint, force, force_std, force_ft, position, velocity, position_std, current_cmd, current, temperature, state, fault_flags, loop_rate, missed_deadlines, active_limit, profile_id, profile_segment, profile_time)
 
-    def qdd_probe_state_send(self, time_boot_us: int, force_setpoint: float, force: float, force_std: float, force_ft: float, position: float, velocity: float, position_std: float, current_cmd: float, current: float, temperature: float, state: int, fault_flags: int, loop_rate: float, missed_deadlines: int, active_limit: int = 0, force_mavlink1: bool = False) -> None:
+    def qdd_probe_state_send(self, time_boot_us: int, force_setpoint: float, force: float, force_std: float, force_ft: float, position: float, velocity: float, position_std: float, current_cmd: float, current: float, temperature: float, state: int, fault_flags: int, loop_rate: float, missed_deadlines: int, active_limit: int = 0, profile_id: int = 0, profile_segment: int = 0, profile_time: float = 0, force_mavlink1: bool = False) -> None:
         """
         The probe's state, sent at about 100 Hz (a decimated view of the 1 kHz
         loop).
@@ -17719,9 +17823,12 @@ class MAVLink(object):
         loop_rate                 : Achieved control loop rate. [Hz] (type:float)
         missed_deadlines          : Control loop deadlines missed since start. (type:uint32_t)
         active_limit              : Which limit shaped the command sent. (type:uint8_t, values:QDD_LIMIT)
+        profile_id                : The force profile playing: its MAV_CMD_QDD_PLAY_PROFILE id; 65535: one loaded on the appliance itself; 0: none. (type:uint16_t)
+        profile_segment           : Its segment playing (0: the first); the segment count once past the end (the last force holds); UINT8_MAX: none playing. (type:uint8_t)
+        profile_time              : Time into that segment (past the end: since the end); NaN: none playing, or waiting for contact. [s] (type:float)
 
         """
-        self.send(self.qdd_probe_state_encode(time_boot_us, force_setpoint, force, force_std, force_ft, position, velocity, position_std, current_cmd, current, temperature, state, fault_flags, loop_rate, missed_deadlines, active_limit), force_mavlink1=force_mavlink1)
+        self.send(self.qdd_probe_state_encode(time_boot_us, force_setpoint, force, force_std, force_ft, position, velocity, position_std, current_cmd, current, temperature, state, fault_flags, loop_rate, missed_deadlines, active_limit, profile_id, profile_segment, profile_time), force_mavlink1=force_mavlink1)
 
     def qdd_loop_stats_encode(self, time_boot_ms: int, rate: float, missed: int, jitter_median: float, jitter_p99: float, jitter_max: float, compute_median: float, compute_p99: float, can_frames: float, bus_load: float, telemetry_drops: int) -> MAVLink_qdd_loop_stats_message:
         """
@@ -17846,6 +17953,44 @@ class MAVLink(object):
 
         """
         self.send(self.qdd_event_encode(time_boot_ms, seq, from_state, to_state, fault_flags, cause, value, force, position, text), force_mavlink1=force_mavlink1)
+
+    def qdd_force_profile_item_encode(self, target_system: int, target_component: int, profile_id: int, index: int, count: int, kind: int, param1: float, param2: float, param3: float, param4: float) -> MAVLink_qdd_force_profile_item_message:
+        """
+        One item of a force profile upload (see the top of qdd.xml); played by
+        MAV_CMD_QDD_PLAY_PROFILE.
+
+        target_system             : System id of the appliance. (type:uint8_t)
+        target_component          : Component id of the appliance. (type:uint8_t)
+        profile_id                : Profile id, chosen by the sender (1..65534), the same in every item of one profile. (type:uint16_t)
+        index                     : Item number: 0 (QDD_PROFILE_ITEM_START) .. count-1. (type:uint8_t)
+        count                     : Items in the profile: 2..33 (the start and 1..32 segments), the same in every item. (type:uint8_t)
+        kind                      : What the item is; its params as the enum says. (type:uint8_t, values:QDD_PROFILE_ITEM)
+        param1                    : First parameter (by kind). (type:float)
+        param2                    : Second parameter (by kind; unused: 0). (type:float)
+        param3                    : Third parameter (by kind; unused: 0). (type:float)
+        param4                    : Fourth parameter (by kind; unused: 0). (type:float)
+
+        """
+        return MAVLink_qdd_force_profile_item_message(target_system, target_component, profile_id, index, count, kind, param1, param2, param3, param4)
+
+    def qdd_force_profile_item_send(self, target_system: int, target_component: int, profile_id: int, index: int, count: int, kind: int, param1: float, param2: float, param3: float, param4: float, force_mavlink1: bool = False) -> None:
+        """
+        One item of a force profile upload (see the top of qdd.xml); played by
+        MAV_CMD_QDD_PLAY_PROFILE.
+
+        target_system             : System id of the appliance. (type:uint8_t)
+        target_component          : Component id of the appliance. (type:uint8_t)
+        profile_id                : Profile id, chosen by the sender (1..65534), the same in every item of one profile. (type:uint16_t)
+        index                     : Item number: 0 (QDD_PROFILE_ITEM_START) .. count-1. (type:uint8_t)
+        count                     : Items in the profile: 2..33 (the start and 1..32 segments), the same in every item. (type:uint8_t)
+        kind                      : What the item is; its params as the enum says. (type:uint8_t, values:QDD_PROFILE_ITEM)
+        param1                    : First parameter (by kind). (type:float)
+        param2                    : Second parameter (by kind; unused: 0). (type:float)
+        param3                    : Third parameter (by kind; unused: 0). (type:float)
+        param4                    : Fourth parameter (by kind; unused: 0). (type:float)
+
+        """
+        self.send(self.qdd_force_profile_item_encode(target_system, target_component, profile_id, index, count, kind, param1, param2, param3, param4), force_mavlink1=force_mavlink1)
 
     def sys_status_encode(self, onboard_control_sensors_present: int, onboard_control_sensors_enabled: int, onboard_control_sensors_health: int, load: int, voltage_battery: int, current_battery: int, battery_remaining: int, drop_rate_comm: int, errors_comm: int, errors_count1: int, errors_count2: int, errors_count3: int, errors_count4: int, onboard_control_sensors_present_extended: int = 0, onboard_control_sensors_enabled_extended: int = 0, onboard_control_sensors_health_extended: int = 0) -> MAVLink_sys_status_message:
         """

@@ -33,6 +33,26 @@
        QDD_CMD_REASON_EXPIRED in COMMAND_ACK.progress. The one exception is
        MAV_CMD_QDD_ESTOP: stopping is always safe (zero current on a backdrivable
        motor), so it is executed even when late or without an expiry.
+
+       Force profiles (the setpoint as a function of time) go up in two parts, like a
+       small, push-only mission upload. First the items: QDD_FORCE_PROFILE_ITEM, one per
+       item, index 0 .. count-1 of one profile id (chosen by the sender, 1 .. 65534):
+       item 0 is QDD_PROFILE_ITEM_START (param1: the start force), items 1 .. count-1 are
+       its segments, at most 32 (count at most 33). Items are data, not commands: they
+       change nothing and are not acknowledged; the appliance keeps those of at most 4
+       profiles per link (the oldest forgotten first). Then MAV_CMD_QDD_PLAY_PROFILE
+       (param1: the profile id, param2: the CRC) is a command like any other (request
+       id, expiry, time tag, signed when signing is on): its COMMAND_ACK says whether
+       the whole profile arrived (every index once, one count, finite numbers, known
+       kinds, unused params 0, the CRC right) and passed the appliance's own check
+       against the safety bounds; a refusal is MAV_RESULT_DENIED, QDD_CMD_REASON_RANGE
+       (QDD_CMD_REASON_STATE for the state), with the reason in the STATUSTEXT, and
+       nothing moves. The CRC is MAVLink's CRC-16/MCRF4XX (X.25) over the items in index
+       order, each as the 23 bytes little-endian uint16 profile_id, uint8 index, uint8
+       count, uint8 kind, float param1..param4 (the count is in every item and under the
+       CRC, so PLAY needs only the id and the CRC: params 3 and 4 stay the time tag). A
+       PLAY uses up its items, accepted or not. MAV_CMD_QDD_STOP_PROFILE ends the one
+       playing (the last setpoint holds); SET_FORCE, RELEASE, a trip end it too.
   -->
   <include>common.xml</include>
   <version>3</version>
@@ -208,6 +228,27 @@
         <description>The present probe position becomes the origin of travel.</description>
       </entry>
     </enum>
+    <enum name="QDD_PROFILE_ITEM">
+      <description>The kind of a QDD_FORCE_PROFILE_ITEM (control/forceprofile.py's segments). Unused params must be 0.</description>
+      <entry value="1" name="QDD_PROFILE_ITEM_START">
+        <description>Item 0, and only item 0: param1 the force the profile starts from (N).</description>
+      </entry>
+      <entry value="2" name="QDD_PROFILE_ITEM_HOLD">
+        <description>Hold the force: param1 duration (s, > 0).</description>
+      </entry>
+      <entry value="3" name="QDD_PROFILE_ITEM_RAMP">
+        <description>Linearly to param1 (N) over param2 (s, > 0).</description>
+      </entry>
+      <entry value="4" name="QDD_PROFILE_ITEM_STEP">
+        <description>To param1 (N) at the rate param2 (N/s, > 0).</description>
+      </entry>
+      <entry value="5" name="QDD_PROFILE_ITEM_SINE">
+        <description>About the force it starts from: amplitude param1 (N), frequency param2 (Hz, > 0), duration param3 (s, > 0).</description>
+      </entry>
+      <entry value="6" name="QDD_PROFILE_ITEM_BREATHING">
+        <description>Breathing-synchronised: param1 (N) within param3 degrees (0 .. 360) of phase param2 (deg) of the breathing cycle, for param4 (s, > 0).</description>
+      </entry>
+    </enum>
     <enum name="MAV_CMD">
       <description>The appliance's commands (COMMAND_LONG). Params 5-7 are the same for all: request id and expiry, as documented at the top of qdd.xml.</description>
       <entry value="59900" name="MAV_CMD_QDD_ARM" hasLocation="false" isDestination="false">
@@ -290,6 +331,26 @@
         <param index="6" label="Expiry high">floor(E / 65536), E = expiry, Unix time (s).</param>
         <param index="7" label="Expiry low" units="s">E - 65536 * param6, in [0, 65536), multiple of 1/256 s.</param>
       </entry>
+      <entry value="59908" name="MAV_CMD_QDD_PLAY_PROFILE" hasLocation="false" isDestination="false">
+        <description>Play the force profile uploaded as QDD_FORCE_PROFILE_ITEMs (see the top of qdd.xml), in contact (loaded in STANDBY or ARMED, it starts at contact). Refused, naming why, if an item is missing, repeated with other contents, malformed, or the CRC differs, or if the profile breaks the safety bounds: then nothing moves. A playing one is replaced.</description>
+        <param index="1" label="Profile id">The items' profile_id (integer 1..65534).</param>
+        <param index="2" label="CRC">CRC-16/MCRF4XX of the items (integer 0..65535).</param>
+        <param index="3" label="Not before high">Time tag: floor(T / 65536), T = not before, Unix time (s); 0 with param4 0: at once. A command waits for T (acked IN_PROGRESS), and a newer one of its kind supersedes it.</param>
+        <param index="4" label="Not before low" units="s">T - 65536 * param3, in [0, 65536), multiple of 1/256 s.</param>
+        <param index="5" label="Request id">Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2.</param>
+        <param index="6" label="Expiry high">floor(E / 65536), E = expiry, Unix time (s).</param>
+        <param index="7" label="Expiry low" units="s">E - 65536 * param6, in [0, 65536), multiple of 1/256 s.</param>
+      </entry>
+      <entry value="59909" name="MAV_CMD_QDD_STOP_PROFILE" hasLocation="false" isDestination="false">
+        <description>End the force profile playing, if any: the setpoint it reached holds. A time-tagged PLAY_PROFILE waiting is superseded by it.</description>
+        <param index="1">Reserved (0)</param>
+        <param index="2">Reserved (0)</param>
+        <param index="3" label="Not before high">Time tag: floor(T / 65536), T = not before, Unix time (s); 0 with param4 0: at once. A command waits for T (acked IN_PROGRESS), and a newer one of its kind supersedes it.</param>
+        <param index="4" label="Not before low" units="s">T - 65536 * param3, in [0, 65536), multiple of 1/256 s.</param>
+        <param index="5" label="Request id">Request id (integer 1..16777215; 0: none), echoed in COMMAND_ACK.result_param2.</param>
+        <param index="6" label="Expiry high">floor(E / 65536), E = expiry, Unix time (s).</param>
+        <param index="7" label="Expiry low" units="s">E - 65536 * param6, in [0, 65536), multiple of 1/256 s.</param>
+      </entry>
     </enum>
   </enums>
   <messages>
@@ -312,6 +373,9 @@
       <field type="uint32_t" name="missed_deadlines">Control loop deadlines missed since start.</field>
       <extensions/>
       <field type="uint8_t" name="active_limit" enum="QDD_LIMIT">Which limit shaped the command sent.</field>
+      <field type="uint16_t" name="profile_id" invalid="0">The force profile playing: its MAV_CMD_QDD_PLAY_PROFILE id; 65535: one loaded on the appliance itself; 0: none.</field>
+      <field type="uint8_t" name="profile_segment" invalid="UINT8_MAX">Its segment playing (0: the first); the segment count once past the end (the last force holds); UINT8_MAX: none playing.</field>
+      <field type="float" name="profile_time" units="s" invalid="NaN">Time into that segment (past the end: since the end); NaN: none playing, or waiting for contact.</field>
     </message>
     <message id="59901" name="QDD_LOOP_STATS">
       <description>Control loop statistics over the last interval, sent at about 1 Hz.</description>
@@ -355,6 +419,19 @@
       <field type="float" name="force" units="N" invalid="NaN">Estimated contact force at the event; NaN: unknown.</field>
       <field type="float" name="position" units="mm" invalid="NaN">Probe position at the event; NaN: unknown.</field>
       <field type="char[50]" name="text">What happened, for people (UTF-8, not null-terminated when 50 bytes).</field>
+    </message>
+    <message id="59905" name="QDD_FORCE_PROFILE_ITEM">
+      <description>One item of a force profile upload (see the top of qdd.xml); played by MAV_CMD_QDD_PLAY_PROFILE.</description>
+      <field type="uint8_t" name="target_system">System id of the appliance.</field>
+      <field type="uint8_t" name="target_component">Component id of the appliance.</field>
+      <field type="uint16_t" name="profile_id">Profile id, chosen by the sender (1..65534), the same in every item of one profile.</field>
+      <field type="uint8_t" name="index">Item number: 0 (QDD_PROFILE_ITEM_START) .. count-1.</field>
+      <field type="uint8_t" name="count">Items in the profile: 2..33 (the start and 1..32 segments), the same in every item.</field>
+      <field type="uint8_t" name="kind" enum="QDD_PROFILE_ITEM">What the item is; its params as the enum says.</field>
+      <field type="float" name="param1">First parameter (by kind).</field>
+      <field type="float" name="param2">Second parameter (by kind; unused: 0).</field>
+      <field type="float" name="param3">Third parameter (by kind; unused: 0).</field>
+      <field type="float" name="param4">Fourth parameter (by kind; unused: 0).</field>
     </message>
   </messages>
 </mavlink>

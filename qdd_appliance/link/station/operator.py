@@ -18,6 +18,11 @@ Requests, one at a time per device (a lock), each answered on ``qdd/<dev>/ack``:
   the wait without a re-send. The appliance answers a repeat with its first
   result and does not execute it twice; the STATUSTEXT that explains a refusal
   (it names ``#<request id>``) is collected into :attr:`CommandResult.text`.
+- :meth:`Operator.send_profile`: a force profile as QDD_FORCE_PROFILE_ITEMs under a
+  fresh random profile id (:mod:`~qdd_appliance.link.profilewire`), then
+  MAV_CMD_QDD_PLAY_PROFILE with their CRC, as :meth:`~Operator.send_command` (retries
+  re-send the PLAY only: the items stay with the appliance until a PLAY uses them);
+  :meth:`Operator.upload_profile` sends items as given (a script's own, or a test's);
 - :meth:`Operator.param_list`: PARAM_REQUEST_LIST, collecting PARAM_VALUE by
   index, then PARAM_REQUEST_READ for each index still missing;
   :meth:`Operator.param_get`; :meth:`Operator.param_set`: PARAM_SET, waiting for
@@ -46,8 +51,9 @@ from types import TracebackType
 
 import zenoh
 
-from ...errors import LinkError
-from .. import builders, keys
+from ...control.forceprofile import ForceProfile
+from ...errors import FrameError, LinkError
+from .. import builders, keys, profilewire
 from ..dialect import qdd as mav2
 from ..frames import MavCodec, Message, SigningConfig
 from ..session import LinkConfig, close_session, matching, open_session, undeclare
@@ -56,6 +62,7 @@ from .monitor import Monitor
 from .paramclient import REASON_GRACE_S, ParamClient
 from .requests import (
     FINAL_RESULTS,
+    PROFILE_ACTION,
     CommandResult,
     ParamSetResult,
     ParamValue,
@@ -223,6 +230,42 @@ class Operator:
             expires_at = self._clock() + expiry_s
             return self._exchange(dl, name, command, params, rid, expires_at,
                                   retries=retries, timeout=timeout, not_before=not_before)
+
+    def send_profile(self, device: str, profile: ForceProfile, *, expiry_s: float = 10.0,
+                     retries: int = 3, timeout: float = 1.0,
+                     not_before: float | None = None) -> CommandResult:
+        """Upload ``profile`` and play it (see the module); the appliance's verdict, with
+        its reason, as for :meth:`send_command`. LinkError if the profile cannot go on
+        the wire (more than 32 segments)."""
+        dl = self._link(device)
+        pid = self._request_ids() % profilewire.MAX_PROFILE_ID + 1
+        try:
+            items = profilewire.encode(profile, pid, target_system=dl.target[0],
+                                       target_component=dl.target[1])
+        except FrameError as exc:
+            raise LinkError(f"profile {profile.name or '(unnamed)'}: {exc.message}") from exc
+        return self.upload_profile(device, items, pid, profilewire.items_crc(items),
+                                   expiry_s=expiry_s, retries=retries, timeout=timeout,
+                                   not_before=not_before)
+
+    def upload_profile(self, device: str, items: Sequence[profilewire.Item], profile_id: int,
+                       crc: int, *, expiry_s: float = 10.0, retries: int = 3,
+                       timeout: float = 1.0, not_before: float | None = None
+                       ) -> CommandResult:
+        """Send ``items`` as they are, then PLAY_PROFILE ``profile_id`` with ``crc``, and
+        wait for its final ack."""
+        if not (math.isfinite(expiry_s) and expiry_s > 0):
+            raise LinkError(f"expiry {expiry_s!r} s must be a positive number")
+        dl = self._link(device)
+        with dl.request_lock:
+            self.wait_for(device, timeout)
+            dl.drain()
+            for item in items:
+                self._send(dl, item)
+            return self._exchange(dl, PROFILE_ACTION, mav2.MAV_CMD_QDD_PLAY_PROFILE,
+                                  [float(profile_id), float(crc)], self._request_ids(),
+                                  self._clock() + expiry_s, retries=retries,
+                                  timeout=timeout, not_before=not_before)
 
     def _exchange(self, dl: DeviceLink, name: str, command: int, params: list[float],
                   rid: int, expires_at: float, *, retries: int, timeout: float,

@@ -23,7 +23,10 @@ COMMANDS: dict[str, int] = {
     "estop": mav2.MAV_CMD_QDD_ESTOP,
     "reset": mav2.MAV_CMD_QDD_RESET_FAULT,
     "set-zero": mav2.MAV_CMD_QDD_SET_ZERO,
+    "stop-profile": mav2.MAV_CMD_QDD_STOP_PROFILE,
 }
+#: ``qdd cmd D profile FILE``: an upload, then MAV_CMD_QDD_PLAY_PROFILE (Operator.send_profile)
+PROFILE_ACTION = "profile"
 ZERO_TARGETS = {"position": mav2.QDD_ZERO_TARGET_POSITION,
                 "force": mav2.QDD_ZERO_TARGET_FORCE}
 
@@ -165,6 +168,7 @@ def pick_texts(texts: list[str], rid: int) -> str:
     return "; ".join(mine or [t for t in texts if not re.search(r"#\d+", t)])
 
 
-__all__ = ["COMMANDS", "FINAL_RESULTS", "PARAM_ID_LEN", "ZERO_TARGETS", "CommandResult",
+__all__ = ["COMMANDS", "FINAL_RESULTS", "PARAM_ID_LEN", "PROFILE_ACTION", "ZERO_TARGETS",
+           "CommandResult",
            "NoReply", "ParamSetResult", "ParamValue", "UnknownParam", "command_params",
            "enum_name", "float32", "param_id", "pick_texts", "unknown_param_text"]
