@@ -1,6 +1,7 @@
 """The real appliance side of the link for end-to-end tests: an Appliance on the virtual
 plant (:func:`make_appliance`), run on a thread (:func:`run_paced`), and with a
-LinkService listening on a free loopback port (:func:`linked_appliance`).
+LinkService listening on a free loopback port (:func:`linked_appliance`), signed and
+with the real operator attached (:func:`operated_appliance`).
 
 The appliance runs in lockstep, paced to ``SPEED`` simulated seconds per wall second,
 so zenoh's threads and the service thread get the CPU and nothing depends on this
@@ -23,8 +24,10 @@ from qdd_appliance.app.rig import lockstep_rig
 from qdd_appliance.appliance.core import Appliance
 from qdd_appliance.clock import LockstepClock
 from qdd_appliance.config.app import load_config
+from qdd_appliance.link.frames import SigningConfig
 from qdd_appliance.link.service import LinkService, LinkServiceConfig
 from qdd_appliance.link.session import LinkConfig, Profile
+from qdd_appliance.link.station.operator import Operator
 from qdd_appliance.plant.simulation import make_plant
 from qdd_appliance.protocol.profiles import load_profile
 
@@ -133,3 +136,27 @@ def linked_appliance(*, signing_key: bytes | None = None, status_rate_hz: float 
         service.close()
         for bus in buses:
             bus.shutdown()
+
+
+@dataclass
+class OperatedAppliance:
+    endpoint: str
+    device: str
+    app: Appliance
+    service: LinkService
+    op: Operator
+
+
+@contextlib.contextmanager
+def operated_appliance(key: bytes, *, name: str, link_id: int
+                       ) -> Iterator[OperatedAppliance]:
+    """A signed :func:`linked_appliance` and a real Operator (signing with ``key`` on
+    ``link_id``) attached to it."""
+    with linked_appliance(signing_key=key) as la:
+        op = Operator(LinkConfig(connect=(la.endpoint,)), name=name,
+                      signing=SigningConfig(key, link_id=link_id))
+        op.attach(la.device)
+        try:
+            yield OperatedAppliance(la.endpoint, la.device, la.app, la.service, op)
+        finally:
+            op.close()

@@ -11,7 +11,6 @@ import json
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -21,37 +20,24 @@ from qdd_appliance.appliance.core import Appliance
 from qdd_appliance.cli.link import EXIT_OK, EXIT_REFUSED, link_cli
 from qdd_appliance.link.dialect import qdd as mav2
 from qdd_appliance.link.frames import SigningConfig
-from qdd_appliance.link.service import LinkService
 from qdd_appliance.link.session import LinkConfig
 from qdd_appliance.link.station.monitor import Received
 from qdd_appliance.link.station.operator import Operator
 from qdd_appliance.link.station.requests import float32
 from qdd_appliance.safety.states import State
 
-from .linkrig import WAIT_S, linked_appliance
+from .linkrig import WAIT_S, OperatedAppliance, operated_appliance
 
 KEY = bytes(range(32))
 
 
-@dataclass
-class Rig:
-    endpoint: str
-    device: str
-    app: Appliance
-    service: LinkService
-    op: Operator
+Rig = OperatedAppliance
 
 
 @pytest.fixture(scope="module")
 def rig() -> Iterator[Rig]:
-    with linked_appliance(signing_key=KEY) as la:
-        op = Operator(LinkConfig(connect=(la.endpoint,)), name="e2e",
-                      signing=SigningConfig(KEY, link_id=9))
-        op.attach(la.device)
-        try:
-            yield Rig(la.endpoint, la.device, la.app, la.service, op)
-        finally:
-            op.close()
+    with operated_appliance(KEY, name="e2e", link_id=9) as r:
+        yield r
 
 
 def _heartbeat(rig: Rig, state: int) -> Received:

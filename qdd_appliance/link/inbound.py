@@ -75,7 +75,7 @@ class Inbound:
         self.replies: queue.SimpleQueue[_CmdReply | ParamReply] = queue.SimpleQueue()
         self.counts = {"inbox_dropped": 0, "ignored": 0, "bad_requests": 0, "oversized": 0}
         self.uploads = ProfileUploads(cfg.system_id, cfg.component_id)
-        self.played = played or PlayedIds()
+        self.played = PlayedIds() if played is None else played
         #: admitted PLAY_PROFILEs: their profile (or why there is none), by gate token
         self._profiles: dict[int, tuple[ForceProfile | None, str, int]] = {}
         self.codec: MavCodec | None = None

@@ -41,6 +41,7 @@ or the appliance takes one's frames for replays of the other's. Time is injected
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import random
 import re
@@ -262,10 +263,11 @@ class Operator:
             dl.drain()
             for item in items:
                 self._send(dl, item)
-            return self._exchange(dl, PROFILE_ACTION, mav2.MAV_CMD_QDD_PLAY_PROFILE,
-                                  [float(profile_id), float(crc)], self._request_ids(),
-                                  self._clock() + expiry_s, retries=retries,
-                                  timeout=timeout, not_before=not_before)
+            res = self._exchange(dl, PROFILE_ACTION, mav2.MAV_CMD_QDD_PLAY_PROFILE,
+                                 [float(profile_id), float(crc)], self._request_ids(),
+                                 self._clock() + expiry_s, retries=retries,
+                                 timeout=timeout, not_before=not_before)
+        return dataclasses.replace(res, profile_id=profile_id)
 
     def _exchange(self, dl: DeviceLink, name: str, command: int, params: list[float],
                   rid: int, expires_at: float, *, retries: int, timeout: float,

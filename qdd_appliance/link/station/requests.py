@@ -108,6 +108,7 @@ class CommandResult:
     attempts: int
     rtt_s: float  # first send to final ack (NaN without one)
     in_progress: bool  # an IN_PROGRESS ack was seen
+    profile_id: int = 0  # a PLAY_PROFILE's: QDD_PROBE_STATE.profile_id while it plays
 
     @property
     def accepted(self) -> bool:
