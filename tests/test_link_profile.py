@@ -13,6 +13,7 @@ import json
 import math
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -25,6 +26,7 @@ from qdd_appliance.link.dialect import qdd as mav2
 from qdd_appliance.link.frames import SigningConfig
 from qdd_appliance.link.session import LinkConfig
 from qdd_appliance.link.station.operator import Operator
+from qdd_appliance.link.station.view import Views
 from qdd_appliance.safety.states import State
 
 from .delayproxy import free_port
@@ -120,25 +122,37 @@ def _state(rig: Rig) -> dict[str, object]:
     return doc
 
 
-def _play_and_watch(rig: Rig) -> tuple[int, list[mav2.MAVLink_qdd_probe_state_message]]:
-    """Play RAMP; its id and the probe states that show it, until it has ended."""
+@dataclass
+class Watched:
+    profile_id: int
+    seen: list[mav2.MAVLink_qdd_probe_state_message]  # those that show the profile
+    lines: list[str]  # qdd monitor's lines on the ramp
+
+
+def _play_and_watch(rig: Rig) -> Watched:
+    """Play RAMP and watch it (as qdd monitor would) until it has ended."""
     seen: list[mav2.MAVLink_qdd_probe_state_message] = []
+    views, lines = Views(), []
     with rig.op.monitor([rig.device], history=False) as mon:
         res = rig.op.send_profile(rig.device, RAMP, timeout=2.0)
         assert res.accepted, res.describe()
         while not seen or seen[-1].profile_segment != len(RAMP.segments):
             r = mon.get(WAIT_S)
             assert r is not None, "the probe state stopped"
+            view = views.update(r)
             if isinstance(r.msg, mav2.MAVLink_qdd_probe_state_message) \
                     and r.msg.profile_segment != wire.NO_SEGMENT:
                 seen.append(r.msg)
-    return res.profile_id, seen
+                if r.msg.profile_segment == 1:
+                    lines.append(view.line())
+    return Watched(res.profile_id, seen, lines)
 
 
 def test_a_ramp_sent_over_the_link_moves_the_setpoint_along_the_ramp(rig: Rig) -> None:
     assert rig.op.send_command(rig.device, "arm", timeout=2.0).accepted
     wait_for(lambda: rig.app.state is State.IN_CONTACT, WAIT_S, "contact")
-    pid, seen = _play_and_watch(rig)
+    watched = _play_and_watch(rig)
+    pid, seen = watched.profile_id, watched.seen
     assert {m.profile_id for m in seen} == {pid} and 1 <= pid <= wire.MAX_PROFILE_ID
     ramp = [m for m in seen if m.profile_segment == 1]
     assert len(ramp) >= 10  # the 0.5 s ramp at 100 Hz (QDD_PROBE_STATE's rate)
@@ -147,6 +161,7 @@ def test_a_ramp_sent_over_the_link_moves_the_setpoint_along_the_ramp(rig: Rig) -
     assert [m.profile_segment for m in seen] == sorted(m.profile_segment for m in seen)
     assert {m.profile_segment for m in seen} >= {1, 2, 3}
     assert seen[-1].force_setpoint == pytest.approx(7.0) and rig.app.setpoint_n == 7.0
+    assert all(f"  profile {pid} segment 1 +" in line for line in watched.lines)
     doc = _state(rig)["profile"]
     assert isinstance(doc, dict) and doc["segment"] == 3 and doc["segments"] == 3
     assert doc["id"] == pid and doc["name"] == str(pid)

@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass, field
 
 from ..dialect import qdd as mav2
+from ..profilewire import NO_SEGMENT
 from ..texts import TextJoiner, text_of
 from .monitor import Received
 from .predict import Prediction, Predictor
@@ -75,6 +76,8 @@ class DeviceView:
     current_a: float = math.nan
     loop_rate_hz: float = math.nan
     fault_flags: int = 0
+    #: the force profile playing (QDD_PROBE_STATE.profile_*): id, segment, time into it
+    profile: tuple[int, int, float] | None = None
     last_event: str = ""
     last_event_seq: int = 0
     heartbeats: int = 0
@@ -135,6 +138,9 @@ class DeviceView:
         self.force_ft_n, self.position_mm = float(msg.force_ft), float(msg.position)
         self.temperature_c, self.current_a = float(msg.temperature), float(msg.current)
         self.loop_rate_hz, self.fault_flags = float(msg.loop_rate), int(msg.fault_flags)
+        seg = int(msg.profile_segment)  # id 0 from an appliance without the extension
+        self.profile = None if seg == NO_SEGMENT or not msg.profile_id else (
+            int(msg.profile_id), seg, float(msg.profile_time))
 
     def _high_latency(self, msg: mav2.MAVLink_qdd_high_latency_message) -> None:
         self.samples += 1
@@ -162,7 +168,7 @@ class DeviceView:
         return (f"{self.device:<12} {state_name(self.state):<10} {armed} "
                 f"F={_fmt(self.force_n, '6.2f')} N (set {_fmt(self.setpoint_n, '5.2f')})  "
                 f"x={_fmt(self.position_mm, '6.2f')} mm  T={_fmt(self.temperature_c, '5.1f')} C"
-                f"  faults={faults}{event}")
+                f"  faults={faults}{_profile(self.profile)}{event}")
 
     def as_json(self, now: float | None = None) -> dict[str, object]:
         def num(v: float) -> float | None:
@@ -179,8 +185,18 @@ class DeviceView:
             "temperature_c": num(self.temperature_c), "current_a": num(self.current_a),
             "loop_rate_hz": num(self.loop_rate_hz), "fault_flags": self.fault_flags,
             "faults": fault_names(self.fault_flags), "last_event": self.last_event,
+            "profile": None if self.profile is None else {
+                "id": self.profile[0], "segment": self.profile[1],
+                "segment_t_s": num(self.profile[2])},
             "last_event_seq": self.last_event_seq, "messages": dict(sorted(self.counts.items())),
         }
+
+
+def _profile(p: tuple[int, int, float] | None) -> str:
+    if p is None:
+        return ""
+    into = "waiting for contact" if math.isnan(p[2]) else f"+{p[2]:.2f} s"
+    return f"  profile {p[0]} segment {p[1]} {into}"
 
 
 def _predicted(p: Prediction | None) -> str:
