@@ -31,7 +31,8 @@ from qdd_appliance.link.builders import command_long
 from qdd_appliance.link.dialect import qdd
 from qdd_appliance.link.frames import MavCodec
 from qdd_appliance.link.profileupload import MAX_UPLOADS, PlayedIds, ProfileUploads
-from qdd_appliance.link.steps import command_kind, steps_for
+from qdd_appliance.link.steps import Step as GateStep
+from qdd_appliance.link.steps import classify_refusal, command_kind, steps_for
 from qdd_appliance.link.telemetry import profile_progress
 
 US, OP = (1, 25), (255, 190)
@@ -203,6 +204,13 @@ def test_play_needs_a_whole_id_and_crc_and_shares_a_kind_with_stop() -> None:
     assert _play(2.5, 1)[1] == "profile id 2.5 is not a whole number in 1..65534"
     assert _play(3, math.nan)[1] == "CRC nan is not a whole number in 0..65535"
     assert command_kind(qdd.MAV_CMD_QDD_STOP_PROFILE) == qdd.MAV_CMD_QDD_PLAY_PROFILE
+    # the appliance's refusals: its bounds are RANGE, its state is STATE
+    play = GateStep("profile", 7)
+    assert classify_refusal(play, "profile 7 refused: peaks at 18.00 N") == (
+        qdd.MAV_RESULT_DENIED, qdd.QDD_CMD_REASON_RANGE)
+    assert classify_refusal(play, "a profile needs STANDBY, ARMED or IN_CONTACT, "
+                                  "appliance is FAULT") == (qdd.MAV_RESULT_DENIED,
+                                                            qdd.QDD_CMD_REASON_STATE)
 
 
 class _Player:
