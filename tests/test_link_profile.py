@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from qdd_appliance.cli.link import EXIT_REFUSED, link_cli
+from qdd_appliance.cli.link import EXIT_REFUSED, EXIT_USAGE, link_cli
 from qdd_appliance.control.forceprofile import ForceProfile, Hold, Ramp
 from qdd_appliance.link import profilewire as wire
 from qdd_appliance.link.dialect import qdd as mav2
@@ -206,3 +206,17 @@ def test_in_the_secure_config_an_unsigned_or_observers_profile_never_arrives(
             res = alice.send_profile("ward-prof", RAMP, timeout=2.0)
         assert res.accepted, res.describe()  # loaded in STANDBY: it waits for contact
         assert la.app.force_profile is not None and la.app.state is State.STANDBY
+
+
+def test_qdd_cmd_profile_refuses_a_bad_file_before_any_io(tmp_path: Path) -> None:
+    long_csv = tmp_path / "long.csv"
+    long_csv.write_text("t_s,force_n\n" + "".join(f"{t},5\n" for t in range(40)))
+    bad = tmp_path / "bad.toml"
+    bad.write_text("start_n = 5.0\n[[segment]]\nhold_s = -1.0\n")
+    for args, why in ((["profile"], "profile needs a FILE"),
+                      (["profile", str(long_csv)], "39 segments; the link carries at most 32"),
+                      (["profile", str(bad)], "segment[0].hold_s: must be positive"),
+                      (["stop-profile", "x"], "stop-profile takes no value")):
+        res = CliRunner().invoke(link_cli, ["cmd", "nowhere", *args,
+                                            "--connect", "tcp/127.0.0.1:1"])
+        assert res.exit_code == EXIT_USAGE and why in res.stderr, (args, res.stderr)
