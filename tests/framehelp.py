@@ -58,7 +58,9 @@ def _samples() -> dict[str, qdd.MAVLink_message]:
         "QDD_PROBE_STATE": qdd.MAVLink_qdd_probe_state_message(
             frames.boot_us(12.345678), 5.0, 5.25, 0.125, math.nan, 41.5, -3.25, 0.01,
             0.234, 0.25, 31.5, qdd.QDD_STATE_IN_CONTACT,
-            qdd.QDD_FAULT_TEMP_DERATE | qdd.QDD_FAULT_FT_DROPOUT, 999.5, 60),
+            qdd.QDD_FAULT_TEMP_DERATE | qdd.QDD_FAULT_FT_DROPOUT, 999.5, 60,
+            active_limit=qdd.QDD_LIMIT_PUSH_CAP, profile_id=4242, profile_segment=2,
+            profile_time=0.375),
         "QDD_LOOP_STATS": qdd.MAVLink_qdd_loop_stats_message(
             frames.boot_ms(12.5), 989.0, 60, 12.5, 88.0, 410.0, 95.0, 180.0, 2000.0, 23.5, 7),
         "QDD_HIGH_LATENCY": builders.high_latency(
@@ -71,6 +73,8 @@ def _samples() -> dict[str, qdd.MAVLink_message]:
             7.25, 17, from_state=qdd.QDD_STATE_IN_CONTACT, to_state=qdd.QDD_STATE_FAULT,
             fault_flags=qdd.QDD_FAULT_FORCE_LIMIT, cause=qdd.QDD_EVENT_CAUSE_FAULT,
             text="force 21.3 N > limit 20 N", value=21.3, force=21.3, position=40.0),
+        "QDD_FORCE_PROFILE_ITEM": qdd.MAVLink_qdd_force_profile_item_message(
+            1, 25, 4242, 2, 4, qdd.QDD_PROFILE_ITEM_BREATHING, 7.0, 180.0, 90.0, 16.5),
     }
 
 
