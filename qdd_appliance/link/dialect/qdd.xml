@@ -40,7 +40,7 @@
        item 0 is QDD_PROFILE_ITEM_START (param1: the start force), items 1 .. count-1 are
        its segments, at most 32 (count at most 33). Items are data, not commands: they
        change nothing and are not acknowledged; the appliance keeps those of at most 4
-       profiles per link (the oldest forgotten first). Then MAV_CMD_QDD_PLAY_PROFILE
+       profiles, of all senders (the oldest forgotten first). Then MAV_CMD_QDD_PLAY_PROFILE
        (param1: the profile id, param2: the CRC) is a command like any other (request
        id, expiry, time tag, signed when signing is on): its COMMAND_ACK says whether
        the whole profile arrived (every index once, one count, finite numbers, known
@@ -48,7 +48,7 @@
        against the safety bounds; a refusal is MAV_RESULT_DENIED, QDD_CMD_REASON_RANGE
        (QDD_CMD_REASON_STATE for the state), with the reason in the STATUSTEXT, and
        nothing moves. The CRC is MAVLink's CRC-16/MCRF4XX (X.25) over the items in index
-       order, each as the 23 bytes little-endian uint16 profile_id, uint8 index, uint8
+       order, each as the 21 bytes little-endian uint16 profile_id, uint8 index, uint8
        count, uint8 kind, float param1..param4 (the count is in every item and under the
        CRC, so PLAY needs only the id and the CRC: params 3 and 4 stay the time tag). A
        PLAY uses up its items, accepted or not. MAV_CMD_QDD_STOP_PROFILE ends the one
