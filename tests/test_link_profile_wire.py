@@ -28,7 +28,7 @@ from qdd_appliance.control.forceprofile import (
 from qdd_appliance.errors import FrameError
 from qdd_appliance.link import profilewire as wire
 from qdd_appliance.link.builders import command_long
-from qdd_appliance.link.dialect import qdd
+from qdd_appliance.link.dialect import qdd, regenerate
 from qdd_appliance.link.frames import MavCodec
 from qdd_appliance.link.profileupload import MAX_UPLOADS, PlayedIds, ProfileUploads
 from qdd_appliance.link.steps import Step as GateStep
@@ -80,6 +80,14 @@ def test_a_profile_survives_the_wire(start: float, segs: list[Segment], pid: int
     # the CRC is the same computed on either side of the wire
     assert wire.items_crc(got) == wire.items_crc(
         wire.encode(sent, pid, target_system=1, target_component=25))
+
+
+def test_the_dialect_documents_the_crc_layout_and_the_limits() -> None:
+    header = regenerate.DIALECT_XML.read_text(encoding="utf-8").split("-->")[0]
+    flat = " ".join(header.split())
+    assert f"each as the {wire.CRC_LAYOUT.size} bytes little-endian uint16 profile_id" in flat
+    assert f"at most {wire.MAX_SEGMENTS} (count at most {wire.MAX_ITEMS})" in flat
+    assert f"at most {MAX_UPLOADS} profiles" in flat
 
 
 def test_the_crc_covers_every_field_of_every_item() -> None:
