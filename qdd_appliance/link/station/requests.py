@@ -23,7 +23,10 @@ COMMANDS: dict[str, int] = {
     "estop": mav2.MAV_CMD_QDD_ESTOP,
     "reset": mav2.MAV_CMD_QDD_RESET_FAULT,
     "set-zero": mav2.MAV_CMD_QDD_SET_ZERO,
+    "stop-profile": mav2.MAV_CMD_QDD_STOP_PROFILE,
 }
+#: ``qdd cmd D profile FILE``: an upload, then MAV_CMD_QDD_PLAY_PROFILE (Operator.send_profile)
+PROFILE_ACTION = "profile"
 ZERO_TARGETS = {"position": mav2.QDD_ZERO_TARGET_POSITION,
                 "force": mav2.QDD_ZERO_TARGET_FORCE}
 
@@ -105,6 +108,7 @@ class CommandResult:
     attempts: int
     rtt_s: float  # first send to final ack (NaN without one)
     in_progress: bool  # an IN_PROGRESS ack was seen
+    profile_id: int = 0  # a PLAY_PROFILE's: QDD_PROBE_STATE.profile_id while it plays
 
     @property
     def accepted(self) -> bool:
@@ -165,6 +169,7 @@ def pick_texts(texts: list[str], rid: int) -> str:
     return "; ".join(mine or [t for t in texts if not re.search(r"#\d+", t)])
 
 
-__all__ = ["COMMANDS", "FINAL_RESULTS", "PARAM_ID_LEN", "ZERO_TARGETS", "CommandResult",
+__all__ = ["COMMANDS", "FINAL_RESULTS", "PARAM_ID_LEN", "PROFILE_ACTION", "ZERO_TARGETS",
+           "CommandResult",
            "NoReply", "ParamSetResult", "ParamValue", "UnknownParam", "command_params",
            "enum_name", "float32", "param_id", "pick_texts", "unknown_param_text"]
