@@ -26,6 +26,7 @@ import math
 import shutil
 import time
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -34,6 +35,8 @@ from ..errors import ConfigError
 
 COLUMNS = ("t_s", "phase", "setpoint_n", "force_est_n", "force_ft_n", "position_mm",
            "velocity_mm_s", "current_a", "current_meas_a", "temperature_c")
+#: a last column only where a plant knows it (qdd rig protocol on the virtual plant)
+TRUE_FORCE = "force_true_n"
 STATE_FILE = "state.csv"
 EVENTS_FILE = "events.log"  # the state machine's events, one line each (qdd record)
 META_FILE = "meta.json"
@@ -42,9 +45,9 @@ CAN_FORMATS = ("asc", "blf")
 FORMAT = "qdd-recording/1"
 
 # t, phase, setpoint, force_est, force_ft, position_rad, velocity_rad_s, current_cmd,
-# current_meas, temperature: raw values, converted and formatted in flush().
-Row = tuple[float, str, float, float, float, float, float, float, float, float]
-_DECIMALS = (6, None, 3, 4, 4, 4, 3, 4, 3, 1)
+# current_meas, temperature, true force: raw values, converted and formatted in flush().
+Row = tuple[float, str, float, float, float, float, float, float, float, float, float]
+_DECIMALS = (6, None, 3, 4, 4, 4, 3, 4, 3, 1, 4)
 
 
 class RecordingError(ConfigError):
@@ -71,7 +74,9 @@ class StateRecorder:
     """Writes one CSV row per control tick (see the module docstring)."""
 
     def __init__(self, path: Path, *, capacity: int = 60_000,
-                 chunk: int | None = None) -> None:
+                 chunk: int | None = None, true_force: bool = False) -> None:
+        """``true_force``: a last column, :data:`TRUE_FORCE`, read from :attr:`truth`
+        (set by whoever holds the plant) at every tick."""
         try:
             self._file: TextIO = path.open("w", newline="", encoding="utf-8")
         except OSError as exc:
@@ -83,7 +88,9 @@ class StateRecorder:
         self.dropped = 0
         self.t0_unix: float | None = None  # wall-clock time of the first row
         self._writer = csv.writer(self._file, lineterminator="\n")
-        self._writer.writerow(COLUMNS)
+        self._width = len(COLUMNS) + (1 if true_force else 0)
+        self._writer.writerow((*COLUMNS, TRUE_FORCE)[:self._width])
+        self.truth: Callable[[], float] | None = None
         self._rows: deque[Row] = deque()
         self._t0: float | None = None
         self._app: Appliance | None = None
@@ -108,6 +115,7 @@ class StateRecorder:
         rec = snap.record  # the tick's record: the status and the estimate it acted on
         st, est = (rec.status, rec.estimate) if rec is not None else (None, None)
         nan = math.nan
+        truth = self.truth
         self._rows.append((
             now - self._t0, snap.phase, snap.setpoint_n,
             est.force_n if est is not None else nan,
@@ -117,17 +125,20 @@ class StateRecorder:
             snap.current_a,
             st.current_a if st is not None else nan,
             st.temperature_c if st is not None else nan,
+            truth() if truth is not None else nan,
         ))
 
     def flush(self) -> None:
         """Write every buffered row (main thread in real time)."""
         rows = self._rows
         out: list[list[str]] = []
+        width = self._width
         while rows:
-            t, phase, sp, fe, ff, pos, vel, cur, cur_m, temp = rows.popleft()
+            t, phase, sp, fe, ff, pos, vel, cur, cur_m, temp, true = rows.popleft()
             values: tuple[float | str, ...] = (t, phase, sp, fe, ff, pos * self._r_mm,
-                                               vel * self._r_mm, cur, cur_m, temp)
-            out.append([_fmt(v, d) for v, d in zip(values, _DECIMALS, strict=True)])
+                                               vel * self._r_mm, cur, cur_m, temp, true)
+            out.append([_fmt(v, d) for v, d in zip(values[:width], _DECIMALS[:width],
+                                                    strict=True)])
         if out:
             try:
                 self._writer.writerows(out)
@@ -165,7 +176,8 @@ def copy_config(out_dir: Path, source: str) -> None:
 
 
 def read_state(rec_dir: Path) -> dict[str, list[Any]]:
-    """The CSV's columns: ``phase`` as strings, the rest as floats (nan where empty)."""
+    """The CSV's columns: ``phase`` as strings, the rest as floats (nan where empty);
+    :data:`TRUE_FORCE` too where the recording has it."""
     path = rec_dir / STATE_FILE if rec_dir.is_dir() else rec_dir
     try:
         with path.open(newline="", encoding="utf-8") as fh:
@@ -180,11 +192,12 @@ def read_state(rec_dir: Path) -> dict[str, list[Any]]:
         raise RecordingError(f"{STATE_FILE} lacks the columns {', '.join(missing)}",
                              source=str(rec_dir))
     assert header is not None
-    cols: dict[str, list[Any]] = {c: [] for c in COLUMNS}
-    where = {c: header.index(c) for c in COLUMNS}
+    names = (*COLUMNS, TRUE_FORCE) if TRUE_FORCE in header else COLUMNS
+    cols: dict[str, list[Any]] = {c: [] for c in names}
+    where = {c: header.index(c) for c in names}
     for n, row in enumerate(rows, start=2):
         try:
-            for c in COLUMNS:
+            for c in names:
                 cell = row[where[c]]
                 cols[c].append(cell if c == "phase" else (float(cell) if cell else math.nan))
         except (IndexError, ValueError) as exc:
@@ -222,6 +235,8 @@ def plot_recording(rec_dir: Path, out: Path) -> Path:
     ax_f, ax_x, ax_i, ax_p = axes
     ax_f.plot(t, cols["force_est_n"], lw=1.0, label="estimated")
     ax_f.plot(t, cols["force_ft_n"], lw=0.8, alpha=0.7, label="FT300")
+    if TRUE_FORCE in cols:
+        ax_f.plot(t, cols[TRUE_FORCE], lw=0.8, label="true (plant)")
     ax_f.plot(t, cols["setpoint_n"], "k--", lw=1.0, label="setpoint")
     ax_f.set_ylabel("force (N)")
     ax_f.legend(loc="upper right")
@@ -249,6 +264,6 @@ def plot_recording(rec_dir: Path, out: Path) -> Path:
     return out
 
 
-__all__ = ["CAN_FORMATS", "COLUMNS", "EVENTS_FILE", "STATE_FILE", "RecordingError",
-           "StateRecorder", "can_log_name", "copy_config", "plot_recording", "prepare_dir",
-           "read_state", "write_meta"]
+__all__ = ["CAN_FORMATS", "COLUMNS", "EVENTS_FILE", "STATE_FILE", "TRUE_FORCE",
+           "RecordingError", "StateRecorder", "can_log_name", "copy_config",
+           "plot_recording", "prepare_dir", "read_state", "write_meta"]

@@ -65,15 +65,20 @@ class LockstepRig:
 
 def lockstep_rig(profile: FirmwareProfile, motor_id: int,
                  plant: Callable[[can.BusABC], VirtualPlant], *,
-                 bus: BusConfig | None = None, prefix: str = "rig") -> LockstepRig:
-    """The rig on ``bus`` (default: a fresh virtual channel named ``prefix-<uuid>``)."""
+                 bus: BusConfig | None = None, prefix: str = "rig",
+                 host: Callable[[can.BusABC, Clock], can.BusABC] | None = None
+                 ) -> LockstepRig:
+    """The rig on ``bus`` (default: a fresh virtual channel named ``prefix-<uuid>``).
+    ``host`` wraps the motor's end of the channel (a TappedBus for a CAN log): the
+    driver talks through what it returns; the rig still shuts the end it opened."""
     bus_cfg = bus or BusConfig("virtual", f"{prefix}-{uuid.uuid4().hex}")
     plant_bus, host_bus = open_bus(bus_cfg), open_bus(bus_cfg)
     try:
         clock = LockstepClock()
         sim = plant(plant_bus)
         clock.add_hook(sim.advance_to)
-        motor = AkMotor(host_bus, profile, motor_id, clock=clock.now)
+        motor_bus = host_bus if host is None else host(host_bus, clock)
+        motor = AkMotor(motor_bus, profile, motor_id, clock=clock.now)
     except BaseException:
         plant_bus.shutdown()
         host_bus.shutdown()

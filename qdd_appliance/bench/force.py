@@ -78,7 +78,9 @@ class CaseSummary:
         return asdict(self)
 
 
-def _summary(results: list[TrialResult], plant_label: str) -> CaseSummary:
+def summarise(results: list[TrialResult], plant_label: str) -> CaseSummary:
+    """One case's row: the trials' metrics averaged (min and max over them), as the paper
+    reported its n = 3."""
     c = results[0].case
 
     def agg(ms: list[Metrics]) -> dict[str, float]:
@@ -179,7 +181,7 @@ def run_bench(cfg: AppConfig, profile: FirmwareProfile, *, scenario: str = "brea
                 progress(1)
         if keep is not None:
             keep.extend(results)
-        out.append(_summary(results, label))
+        out.append(summarise(results, label))
     return out
 
 

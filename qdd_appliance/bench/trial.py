@@ -11,23 +11,29 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
+import can
 import numpy as np
 
 from ..app.rig import lockstep_rig
+from ..app.runner import Observer
 from ..appliance.core import ForceSource, NoForceSensor
 from ..appliance.wiring import build_controller, build_estimator, nominal_model
+from ..clock import Clock
 from ..config.app import AppConfig
 from ..config.schema import Controller, Feedback
 from ..hardware.forcesample import ForceSample
+from ..hardware.tapbus import TappedBus
 from ..plant.arm import ArmRig
 from ..plant.disturbance import BackScan, Breathing, Disturbance, NoMotion, Sudden
 from ..plant.params import PlantParams
 from ..plant.sim import VirtualPlant
 from ..plant.tissue import Tissue
 from ..protocol.profiles import FirmwareProfile
+from ..safety.states import State
 
 MOTION_START_S = 4.0  # contact is made by ~2.5 s; 1.5 s to settle
 TRIAL_S = 8.0  # paper: 8 s trials (two breathing cycles)
@@ -90,6 +96,21 @@ class TrialResult:
     true: Metrics
     measured: Metrics
     estimator_rmse_n: float
+    tripped: bool = False  # the trial ended in FAULT
+
+
+@dataclass(frozen=True)
+class Watch:
+    """What a caller adds to a lockstep trial without changing its physics (``qdd rig
+    protocol``'s recording): ``observers`` on the appliance (attach, on_tick every tick,
+    flush at the end), CAN ``taps`` fed from a tap on the motor's bus (drained at the
+    end), ``on_plant`` given the plant (the true force), and ``stop`` (Ctrl-C: the trial
+    fades out at zero current)."""
+
+    observers: Sequence[Observer] = ()
+    taps: Sequence[can.Listener] = ()
+    on_plant: Callable[[VirtualPlant], None] | None = None
+    stop: threading.Event = field(default_factory=threading.Event)
 
 
 def paper_config(cfg: AppConfig, case: Case) -> AppConfig:
@@ -172,14 +193,40 @@ def run_arm_trial(case: Case) -> TrialResult:
         measured=Metrics.of(run.ft_force[finite], case.target_n), estimator_rmse_n=math.nan)
 
 
-def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case) -> TrialResult:
+def _tap(taps: list[TappedBus]) -> Callable[[can.BusABC, Clock], can.BusABC]:
+    """Wraps the motor's end of the channel in a tap (kept in ``taps``)."""
+    def wrap(bus: can.BusABC, clock: Clock) -> can.BusABC:
+        taps.append(TappedBus(bus, clock.now))
+        return taps[-1]
+    return wrap
+
+
+def _unwatch(watch: Watch, taps: list[TappedBus]) -> None:
+    """The trial is over: the observers flushed, the tapped frames handed on."""
+    try:
+        for obs in watch.observers:
+            obs.flush()
+    finally:
+        for tap in taps:
+            tap.drain(watch.taps)
+            tap.shutdown()
+
+
+def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case,
+              watch: Watch | None = None) -> TrialResult:
+    """One trial; ``watch`` (not for the arm-only rig) sees it without changing it."""
     if case.controller == "arm":
         return run_arm_trial(case)
     cfg = paper_config(cfg, case)
+    watch = watch or Watch()
+    taps: list[TappedBus] = []
     rig = lockstep_rig(profile, cfg.motor.motor_id, lambda bus: VirtualPlant(
         bus, profile, motor_id=cfg.motor.motor_id, params=placed(case.params, case.target_n),
-        disturbance=disturbance_of(case), seed=case.seed), prefix="bench")
+        disturbance=disturbance_of(case), seed=case.seed), prefix="bench",
+        host=_tap(taps) if watch.taps else None)
     plant = rig.plant
+    if watch.on_plant is not None:
+        watch.on_plant(plant)
     try:
         model = nominal_model(cfg, profile)
         ctrl = build_controller(cfg, model, sudden=case.scenario == "sudden")
@@ -190,15 +237,24 @@ def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case) -> TrialResu
                             estimator=build_estimator(cfg, model, profile), model=model)
         t0, t1 = MOTION_START_S, MOTION_START_S + window_s(case)
         rows: list[tuple[float, float, float]] = []
+        for obs in watch.observers:
+            obs.attach(app)
+        ticks = [obs.on_tick for obs in watch.observers]
 
         def record(t: float) -> None:
             if t0 <= t < t1:  # not the stop's fade-out after the window
                 est = app.estimate
                 rows.append((t, plant.state.contact_n, est.force_n if est else math.nan))
+            for tick in ticks:
+                tick(t)
 
-        reason = app.run(threading.Event(), duration_s=t1, on_tick=record)
+        reason = app.run(watch.stop, duration_s=t1, on_tick=record)
+        tripped = app.state is State.FAULT
     finally:
-        rig.close()
+        try:
+            _unwatch(watch, taps)
+        finally:
+            rig.close()
     arr = np.array(rows) if rows else np.zeros((0, 3))
     fta = np.array(ft) if ft else np.zeros((0, 2))
     sel = (fta[:, 0] >= t0) & (fta[:, 0] < t1) if fta.size else np.zeros(0, bool)
@@ -211,4 +267,5 @@ def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case) -> TrialResu
         true=Metrics.of(arr[:, 1], case.target_n),
         measured=Metrics.of(ft_f[finite], case.target_n),
         estimator_rmse_n=float(np.sqrt(np.nanmean(est_err ** 2))) if arr.size else math.nan,
+        tripped=tripped,
     )

@@ -12,7 +12,7 @@ from ..app.exitcodes import EXIT_TRIPPED
 from ..config.app import AppConfig
 from ..plant.tissue import TISSUES
 from ..protocol.profiles import FirmwareProfile
-from .common import DEFAULT_CONFIG, load, stop_on_signals
+from .common import DEFAULT_CONFIG, load, parse_targets, stop_on_signals
 
 #: the force bench's scenarios (bench.force.SCENARIOS: kept here so that --help loads no
 #: bench; tests/test_bench.py checks that the two agree)
@@ -79,7 +79,7 @@ def bench_force(config_path: str, as_json: bool, plot_dir: str | None, scenario:
     else:
         scenarios = ["breathing"] if perturb else ["breathing", "sudden"]
     tissues = list(TISSUE_CHOICES) if tissue == "all" else [tissue]
-    levels = _targets(targets)
+    levels = parse_targets(targets)
     runs = [(s, t) for t in tissues for s in scenarios]
     total = sum(count_trials(cfg, scenario=s, trials=trials, perturb=perturb, tissue=t,
                              targets=levels) for s, t in runs)
@@ -99,18 +99,6 @@ def bench_force(config_path: str, as_json: bool, plot_dir: str | None, scenario:
                               indent=1))
     else:
         click.echo(table(rows))
-
-
-def _targets(text: str) -> tuple[float, ...]:
-    """``--targets``: positive newtons, comma-separated."""
-    try:
-        levels = tuple(float(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        levels = ()
-    if not levels or not all(0.0 < v <= 20.0 for v in levels):
-        raise click.BadParameter(f"{text!r}: comma-separated forces in N, each in (0, 20]",
-                                 param_hint="--targets")
-    return levels
 
 
 def _profile_bench(config_path: str, path: str, as_json: bool,

@@ -53,6 +53,18 @@ def load(config_path: str, sets: Sequence[str], extra: Sequence[Override] = ()
         fail(exc)
 
 
+def parse_targets(text: str) -> tuple[float, ...]:
+    """``--targets``: positive newtons, comma-separated (bench force, rig protocol)."""
+    try:
+        levels = tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        levels = ()
+    if not levels or not all(0.0 < v <= 20.0 for v in levels):
+        raise click.BadParameter(f"{text!r}: comma-separated forces in N, each in (0, 20]",
+                                 param_hint="--targets")
+    return levels
+
+
 def stop_on_signals() -> threading.Event:
     """Ctrl-C and systemd's SIGTERM set the event: every run ends at zero current."""
     stop = threading.Event()
@@ -61,5 +73,5 @@ def stop_on_signals() -> threading.Event:
     return stop
 
 
-__all__ = ["DEFAULT_CONFIG", "EXIT_CODES_HELP", "config_options", "fail", "load", "say",
-           "stop_on_signals"]
+__all__ = ["DEFAULT_CONFIG", "EXIT_CODES_HELP", "config_options", "fail", "load",
+           "parse_targets", "say", "stop_on_signals"]

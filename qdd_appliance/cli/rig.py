@@ -4,11 +4,20 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
+from pathlib import Path
 
 import click
 
+from ..app.exitcodes import EXIT_TRIPPED
 from ..errors import QddError
-from .common import EXIT_CODES_HELP, config_options, fail, load, stop_on_signals
+from .common import EXIT_CODES_HELP, config_options, fail, load, parse_targets, stop_on_signals
+
+#: bench.protocol's names, kept here so that --help loads no bench (tests/test_rig_protocol.py
+#: checks that they agree)
+PROTOCOL_SCENARIOS = ("breathing", "sudden")
+PROTOCOL_ROLES = ("default", "paper", "sensorless")
+PROTOCOL_TISSUES = ("porcine", "phantom")
 
 
 @click.group()
@@ -48,3 +57,63 @@ def rig_run(config_path: str, sets: tuple[str, ...], spec: str, cycles: int, loc
     else:
         click.echo(result.line())
         click.echo(f"last frame on the bus: {result.last_command}", err=True)
+
+
+@rig.command("protocol", epilog=EXIT_CODES_HELP)
+@config_options
+@click.option("--scenario", type=click.Choice([*PROTOCOL_SCENARIOS, "all"]), default="all",
+              show_default=True, help="Breathing (at each target), the sudden 20 mm "
+                                      "movement (at 5 N), or both, as the paper ran them.")
+@click.option("--targets", default="2.5,5,10,15", show_default=True,
+              help="Breathing targets (N, comma-separated; the paper's four).")
+@click.option("--trials", type=click.IntRange(1, 20), default=3, show_default=True,
+              help="Trials per target (seeds 1..N), as the paper's n = 3.")
+@click.option("--role", type=click.Choice(PROTOCOL_ROLES), default="default",
+              show_default=True, help="The controller, as bench force's roles: the "
+                                      "appliance's default, the paper's PID @142.8 Hz on the "
+                                      "FT300, or the default without the FT300.")
+@click.option("--tissue", type=click.Choice(PROTOCOL_TISSUES), default="porcine",
+              show_default=True, help="The tissue on the platform.")
+@click.option("--on-trip", type=click.Choice(["stop", "continue"]), default="stop",
+              show_default=True, help="After a trial that trips (recorded as tripped): end "
+                                      "the protocol there, or go on with the next trial.")
+@click.option("--overwrite", is_flag=True, help="Replace recordings already in OUT_DIR.")
+@click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
+@click.argument("out_dir", type=click.Path(file_okay=False))
+def rig_protocol(config_path: str, sets: tuple[str, ...], scenario: str, targets: str,
+                 trials: int, role: str, tissue: str, on_trip: str, overwrite: bool,
+                 as_json: bool, out_dir: str) -> None:
+    """The paper's protocol, each target n trials, one recording per trial in
+    OUT_DIR/<scenario>-<target>N-trial<seed> (qdd plot opens each), and a summary like the
+    paper's table (OUT_DIR/summary.csv, printed). With a sim config it is qdd bench force's
+    trial in lockstep (the same numbers for the same seeds); against hardware it is not
+    built yet (exit 2). A target above the force limit is refused before anything runs
+    (exit 2); a trip exits 1."""
+    from ..bench.protocol import ProtocolSpec, run_protocol
+    from ..bench.protocoltable import table, write_summary
+
+    levels = parse_targets(targets)
+    cfg, profile = load(config_path, sets)
+    spec = ProtocolSpec(PROTOCOL_SCENARIOS if scenario == "all" else (scenario,), levels,
+                        trials, role, tissue, on_trip)
+    out = Path(out_dir)
+    stop = stop_on_signals()
+    total = trials * sum(len(levels) if s == "breathing" else 1 for s in spec.scenarios)
+    try:
+        with click.progressbar(length=total, label="trials", file=sys.stderr) as bar:
+            result = run_protocol(cfg, profile, spec, out, overwrite=overwrite, stop=stop,
+                                  progress=bar.update)
+        summary = write_summary(out, result.cases)
+    except QddError as exc:
+        fail(exc)
+    if as_json:
+        click.echo(json.dumps({"command": "qdd rig protocol " + " ".join(sys.argv[3:]),
+                               "summary_file": str(summary), **result.as_json()}, indent=1))
+        click.echo(table(result.cases), err=True)
+    else:
+        click.echo(table(result.cases))
+    if result.stopped:
+        click.echo(f"protocol ended early: {result.stopped}", err=True)
+    click.echo(f"{len(result.trials)} recordings and {summary} in {out}", err=True)
+    if result.tripped:
+        sys.exit(EXIT_TRIPPED)
