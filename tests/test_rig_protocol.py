@@ -145,10 +145,16 @@ def test_a_target_above_the_force_limit_exits_2_before_anything_runs(
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
 
 
-def test_against_hardware_it_says_it_is_not_built(tmp_path: Path) -> None:
-    r = qdd("rig", "protocol", "--set", "sim.enabled=false", str(tmp_path / "out"))
+def test_on_the_device_it_is_refused_before_anything_moves(tmp_path: Path) -> None:
+    # a config without the virtual plant: against the running appliance (--remote), which
+    # runs its own controller within its own force limit
+    r = qdd("rig", "protocol", "--set", "sim.enabled=false", "--role", "paper",
+            str(tmp_path / "out"))
     assert r.returncode == 2
-    assert "sim.enabled" in r.stderr and "not built" in r.stderr
+    assert "platform.enabled: must be true" in r.stderr
+    assert "--role paper: a running appliance runs its own controller" in r.stderr
+    assert "15 N is above the force limit less its margin (14 N" in r.stderr
+    assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.parametrize(("on_trip", "trials_run"), [("stop", 1), ("continue", 2)])

@@ -131,9 +131,11 @@ class RigResult:
 
 
 def play(platform: TissuePlatform, profile: PositionProfile, clock: Clock, *,
-         period_s: float = PERIOD_S, stop: threading.Event | None = None
-         ) -> tuple[list[float], bool]:
-    """Play ``profile`` from home; the tracking errors (mm), and whether stopped early."""
+         period_s: float = PERIOD_S, stop: threading.Event | None = None,
+         each: Callable[[float], bool] | None = None) -> tuple[list[float], bool]:
+    """Play ``profile`` from home; the tracking errors (mm), and whether stopped early.
+    ``each`` is called every period with the time since the start, after the status:
+    False ends the profile there (early)."""
     errors: list[float] = []
     t0, k = clock.now(), 0
     n = round(profile.duration_s / period_s)
@@ -145,6 +147,8 @@ def play(platform: TissuePlatform, profile: PositionProfile, clock: Clock, *,
         clock.sleep_until(t0 + k * period_s)
         status = platform.update()
         errors.append(platform.position_mm(status) - profile(clock.now() - t0))
+        if each is not None and not each(clock.now() - t0):
+            return errors, True
     return errors, False
 
 

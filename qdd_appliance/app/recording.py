@@ -26,7 +26,7 @@ import math
 import shutil
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -135,10 +135,8 @@ class StateRecorder:
         width = self._width
         while rows:
             t, phase, sp, fe, ff, pos, vel, cur, cur_m, temp, true = rows.popleft()
-            values: tuple[float | str, ...] = (t, phase, sp, fe, ff, pos * self._r_mm,
-                                               vel * self._r_mm, cur, cur_m, temp, true)
-            out.append([_fmt(v, d) for v, d in zip(values[:width], _DECIMALS[:width],
-                                                    strict=True)])
+            out.append(format_row((t, phase, sp, fe, ff, pos * self._r_mm, vel * self._r_mm,
+                                   cur, cur_m, temp, true)[:width]))
         if out:
             try:
                 self._writer.writerows(out)
@@ -152,6 +150,12 @@ class StateRecorder:
             self.flush()
         finally:
             self._file.close()
+
+
+def format_row(values: Sequence[float | str]) -> list[str]:
+    """One row of :data:`COLUMNS` (then :data:`TRUE_FORCE`) in their units, as CSV cells:
+    each column's decimals, an empty cell where the value does not exist (NaN)."""
+    return [_fmt(v, d) for v, d in zip(values, _DECIMALS[:len(values)], strict=True)]
 
 
 def _fmt(value: float | str, decimals: int | None) -> str:
@@ -265,5 +269,5 @@ def plot_recording(rec_dir: Path, out: Path) -> Path:
 
 
 __all__ = ["CAN_FORMATS", "COLUMNS", "EVENTS_FILE", "STATE_FILE", "TRUE_FORCE",
-           "RecordingError", "StateRecorder", "can_log_name", "copy_config",
+           "RecordingError", "StateRecorder", "can_log_name", "copy_config", "format_row",
            "plot_recording", "prepare_dir", "read_state", "write_meta"]

@@ -11,9 +11,8 @@ the trial's clock, the events and ``meta.json``, into ``OUT/<scenario>-<target>N
 which ``qdd plot`` opens. The summary (protocoltable.py) is the paper's table: per
 target, mean and RMSE over the trials, the FT300's (as the paper measured) and the true.
 
-Against a running appliance on hardware (the platform on the CAN bus, the appliance
-commanded over the link) the protocol is not built: a config without the virtual plant
-is refused, naming ``sim.enabled``.
+Against a running appliance in real time (the platform on the CAN bus, the appliance
+commanded over the link): protocolremote.py, through the same loop (:func:`run_groups`).
 """
 
 from __future__ import annotations
@@ -113,12 +112,12 @@ def protocol_cases(cfg: AppConfig, spec: ProtocolSpec) -> list[list[Case]]:
 
 
 def refusals(cfg: AppConfig, groups: list[list[Case]]) -> list[str]:
-    """Every reason the protocol may not run (empty: it may): the virtual plant only, and
-    every target within the trial's force limit less its margin."""
+    """Every reason the protocol may not run on the virtual plant (empty: it may): every
+    target within the trial's force limit less its margin."""
     out = []
     if not cfg.sim.enabled:
-        out.append("sim.enabled: the protocol against a running appliance on hardware is "
-                   "not built yet; it runs on the virtual plant (sim.enabled = true)")
+        out.append("sim.enabled: false: lockstep needs the virtual plant (against a running "
+                   "appliance: --remote)")
     for cases in groups:
         case = cases[0]
         top = paper_config(cfg, case).safety.setpoint_max_n()
@@ -132,24 +131,44 @@ def trial_name(case: Case) -> str:
     return f"{case.scenario}-{case.target_n:g}N-trial{case.seed}"
 
 
+#: one trial, recorded into its directory (prepared), stopped early by the event
+RunOne = Callable[[Case, Path, threading.Event], tuple[TrialResult, TrialRecord]]
+
+
+def prepare(groups: list[list[Case]], reasons: list[str], out: Path, *,
+            overwrite: bool) -> None:
+    """Refuse (nothing ran) on any reason, or on a directory that cannot be written or
+    holds a recording already (without ``overwrite``): every one checked before a trial."""
+    if reasons:
+        raise ConfigError("protocol refused (nothing ran): " + "; ".join(reasons))
+    for cases in groups:
+        for case in cases:
+            rec.prepare_dir(out / trial_name(case), overwrite=overwrite)
+
+
 def run_protocol(cfg: AppConfig, profile: FirmwareProfile, spec: ProtocolSpec, out: Path, *,
                  overwrite: bool = False, stop: threading.Event | None = None,
                  progress: Callable[[int], None] | None = None) -> ProtocolResult:
-    """Every trial, recorded, then the summary rows. Raises ConfigError (nothing ran) on a
-    refusal or a recording directory that cannot be written."""
+    """Every trial on the virtual plant, recorded, then the summary rows. Raises
+    ConfigError (nothing ran) on a refusal or a recording directory that cannot be
+    written."""
     groups = protocol_cases(cfg, spec)
-    reasons = refusals(cfg, groups)
-    if reasons:
-        raise ConfigError("protocol refused (nothing ran): " + "; ".join(reasons))
-    for cases in groups:  # every directory checked before the first trial runs
-        for case in cases:
-            rec.prepare_dir(out / trial_name(case), overwrite=overwrite)
-    stop = stop or threading.Event()
+    prepare(groups, refusals(cfg, groups), out, overwrite=overwrite)
+    return run_groups(groups, spec, out, lambda case, directory, halt: record_trial(
+        cfg, profile, case, directory, halt), stop=stop or threading.Event(),
+        progress=progress)
+
+
+def run_groups(groups: list[list[Case]], spec: ProtocolSpec, out: Path, run_one: RunOne, *,
+               stop: threading.Event, progress: Callable[[int], None] | None
+               ) -> ProtocolResult:
+    """The trials in order, a summary row per group; ends after a trip (``spec.on_trip``
+    = stop) or when ``stop`` is set."""
     result = ProtocolResult(spec, str(out))
     for cases in groups:
         results: list[TrialResult] = []
         for case in cases:
-            trial, record = record_trial(cfg, profile, case, out / trial_name(case), stop)
+            trial, record = run_one(case, out / trial_name(case), stop)
             results.append(trial)
             result.trials.append(record)
             if progress is not None:
@@ -221,5 +240,5 @@ def _meta(cfg: AppConfig, profile: FirmwareProfile, case: Case, trial: TrialResu
 
 
 __all__ = ["ON_TRIP", "PAPER_TRIALS", "ROLES", "SCENARIOS", "ProtocolResult",
-           "ProtocolSpec", "TrialRecord", "protocol_cases", "record_trial", "refusals",
-           "run_protocol", "trial_name"]
+           "ProtocolSpec", "RunOne", "TrialRecord", "prepare", "protocol_cases",
+           "record_trial", "refusals", "run_groups", "run_protocol", "trial_name"]

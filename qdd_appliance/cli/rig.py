@@ -2,16 +2,31 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import sys
+from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from ..app.exitcodes import EXIT_TRIPPED
 from ..errors import QddError
-from .common import EXIT_CODES_HELP, config_options, fail, load, parse_targets, stop_on_signals
+from .common import (
+    EXIT_CODES_HELP,
+    config_options,
+    fail,
+    load,
+    parse_targets,
+    say,
+    stop_on_signals,
+)
+from .linkopts import LinkOptions, link_options, open_operator, options
+
+if TYPE_CHECKING:
+    from ..bench.protocolremote import LinkedAppliance
 
 #: bench.protocol's names, kept here so that --help loads no bench (tests/test_rig_protocol.py
 #: checks that they agree)
@@ -79,17 +94,28 @@ def rig_run(config_path: str, sets: tuple[str, ...], spec: str, cycles: int, loc
                                       "the protocol there, or go on with the next trial.")
 @click.option("--overwrite", is_flag=True, help="Replace recordings already in OUT_DIR.")
 @click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
+@click.option("--remote", is_flag=True,
+              help="Against a running appliance, in real time (implied by a config without "
+                   "the virtual plant): the platform driven on the CAN bus, the appliance "
+                   "commanded over the link (set-force, arm, release), its telemetry "
+                   "recorded.")
+@click.option("--device", help="With --remote: the appliance's link.device [default: the "
+                               "config's].")
+@link_options
 @click.argument("out_dir", type=click.Path(file_okay=False))
 def rig_protocol(config_path: str, sets: tuple[str, ...], scenario: str, targets: str,
                  trials: int, role: str, tissue: str, on_trip: str, overwrite: bool,
-                 as_json: bool, out_dir: str) -> None:
+                 as_json: bool, remote: bool, device: str | None, out_dir: str,
+                 **link: Any) -> None:
     """The paper's protocol, each target n trials, one recording per trial in
     OUT_DIR/<scenario>-<target>N-trial<seed> (qdd plot opens each), and a summary like the
     paper's table (OUT_DIR/summary.csv, printed). With a sim config it is qdd bench force's
-    trial in lockstep (the same numbers for the same seeds); against hardware it is not
-    built yet (exit 2). A target above the force limit is refused before anything runs
-    (exit 2); a trip exits 1."""
+    trial in lockstep (the same numbers for the same seeds). --remote (or a config without
+    the virtual plant): against the running appliance in real time; every exit sends it
+    release and disarm and leaves the platform at zero current. A target above the force
+    limit is refused before anything runs (exit 2); a trip exits 1."""
     from ..bench.protocol import ProtocolSpec, run_protocol
+    from ..bench.protocolremote import run_remote_protocol
     from ..bench.protocoltable import table, write_summary
 
     levels = parse_targets(targets)
@@ -99,10 +125,17 @@ def rig_protocol(config_path: str, sets: tuple[str, ...], scenario: str, targets
     out = Path(out_dir)
     stop = stop_on_signals()
     total = trials * sum(len(levels) if s == "breathing" else 1 for s in spec.scenarios)
+    opts = options(link)
+    name = device or cfg.link.session.device
     try:
         with click.progressbar(length=total, label="trials", file=sys.stderr) as bar:
-            result = run_protocol(cfg, profile, spec, out, overwrite=overwrite, stop=stop,
-                                  progress=bar.update)
+            if remote or not cfg.sim.enabled:
+                result = run_remote_protocol(cfg, spec, out, lambda: _linked(opts, name),
+                                             overwrite=overwrite, stop=stop,
+                                             progress=bar.update, say=say)
+            else:
+                result = run_protocol(cfg, profile, spec, out, overwrite=overwrite,
+                                      stop=stop, progress=bar.update)
         summary = write_summary(out, result.cases)
     except QddError as exc:
         fail(exc)
@@ -117,3 +150,17 @@ def rig_protocol(config_path: str, sets: tuple[str, ...], scenario: str, targets
     click.echo(f"{len(result.trials)} recordings and {summary} in {out}", err=True)
     if result.tripped:
         sys.exit(EXIT_TRIPPED)
+
+
+@contextlib.contextmanager
+def _linked(opts: LinkOptions, device: str) -> Iterator[LinkedAppliance]:
+    """The running appliance over the link: an operator (exit 2 or 3 if it cannot be
+    opened) and the device's telemetry, both closed at the end."""
+    from ..bench.protocolremote import linked
+
+    operator = open_operator(opts, passive=False, name="rig-protocol")
+    try:
+        with linked(operator, device) as appliance:
+            yield appliance
+    finally:
+        operator.close()
