@@ -42,13 +42,17 @@ class FakeAppliance:
     setpoint; FAULT after ``trip_after`` looks in contact; LinkError after ``fail_after``."""
 
     def __init__(self, *, touch: int = 20, trip_after: int | None = None,
-                 fail_after: int | None = None) -> None:
+                 fail_after: int | None = None, refuse_arm: int = 0) -> None:
         self.sent: list[tuple[str, float | None]] = []
+        self.refuse_arm = refuse_arm  # arms refused before one is taken
         self.state, self.setpoint, self.looks, self.since = "STANDBY", 0.0, 0, 0
         self.touch, self.trip_after, self.fail_after = touch, trip_after, fail_after
 
     def command(self, name: str, value: float | None = None) -> str:
         self.sent.append((name, value))
+        if name == "arm" and self.refuse_arm > 0:
+            self.refuse_arm -= 1
+            return "arm: DENIED ARM refused: FT300 silent"
         if name == "set-force":
             self.setpoint = float(value or 0.0)
         elif name == "arm" and self.state == "STANDBY":
@@ -103,9 +107,10 @@ def test_each_trial_arms_plays_releases_and_is_recorded(
         tmp_path: Path, platforms: list[TissuePlatform]) -> None:
     fake = FakeAppliance()
     result = _run(fake, tmp_path)
+    # at the end it is in STANDBY: no second release, the disarm all the same
     assert fake.sent == [("set-force", 2.5), ("arm", None), ("release", None),
                          ("set-force", 5.0), ("arm", None), ("release", None),
-                         ("release", None), ("disarm", None)]
+                         ("disarm", None)]
     assert [(c.target_n, c.trials) for c in result.cases] == [(2.5, 1), (5.0, 1)]
     five = result.cases[1]
     assert abs(five.measured["mean_n"] - 5.0) < 0.1 and 0.2 < five.measured["rmse_n"] < 0.5
@@ -124,8 +129,8 @@ def test_a_trip_is_recorded_and_ends_the_protocol(tmp_path: Path,
     result = _run(fake, tmp_path)
     assert [t.tripped for t in result.trials] == [True]
     assert "tripped" in result.stopped and result.tripped
-    assert ("reset", None) not in fake.sent  # the FAULT is left for the operator to see
-    assert fake.sent[-2:] == [("release", None), ("disarm", None)]
+    # the FAULT is left for the operator to see (no reset); nothing energised to release
+    assert fake.sent == [("set-force", 2.5), ("arm", None), ("disarm", None)]
     assert platforms[0].motor.last_command == ZERO
 
 
@@ -142,6 +147,7 @@ def test_an_error_mid_trial_still_releases_and_zeroes_the_platform(
     fake = FakeAppliance(fail_after=60)
     with pytest.raises(LinkError, match="zenoh session closed"):
         _run(fake, tmp_path)
+    # the state unknown (the telemetry failed): release, then disarm
     assert fake.sent[-2:] == [("release", None), ("disarm", None)]
     assert platforms[0].motor.last_command == ZERO
 
@@ -157,3 +163,15 @@ def test_refused_before_anything_moves(tmp_path: Path, platforms: list[TissuePla
         _run(fake, tmp_path, **spec)
     assert says in str(err.value)
     assert fake.sent == [] and platforms == []
+
+
+def test_a_refused_arm_is_tried_again_then_ends_the_protocol_with_the_reason(
+        tmp_path: Path, platforms: list[TissuePlatform]) -> None:
+    fake = FakeAppliance(refuse_arm=3)  # an appliance that has just started
+    result = _run(fake, tmp_path, targets=(5.0,))
+    assert fake.sent.count(("arm", None)) == 4 and not result.tripped
+    fake = FakeAppliance(refuse_arm=1000)
+    with pytest.raises(LinkError, match=r"did not take arm within 5 s: .*FT300 silent"):
+        _run(fake, tmp_path / "again", targets=(5.0,))
+    assert fake.sent[-1] == ("disarm", None)
+    assert platforms[-1].motor.last_command == ZERO

@@ -39,12 +39,16 @@ from ..config.app import AppConfig
 from ..errors import LinkError, QddError
 from ..hardware.driver import refuse_other_commander
 from ..hardware.platform import TissuePlatform
+from ..link.dialect import qdd as mav2
 from ..link.station.operator import Operator
 from ..link.station.view import DeviceView, state_name
 from .protocol import ProtocolResult, ProtocolSpec, TrialRecord, prepare, protocol_cases, run_groups
 from .trial import Case, Metrics, TrialResult
 
 BREATHING_CYCLES = 2  # 2 x 4.11 s: the paper's 8 s trial (two breathing cycles)
+QUIET_STATES = ("BOOT", "STANDBY", "FAULT")  # nothing energised: no release to send
+COMMAND_ATTEMPTS = 3
+AGAIN = (mav2.MAV_RESULT_FAILED, mav2.MAV_RESULT_TEMPORARILY_REJECTED)
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,7 +87,13 @@ class LinkedAppliance:
         self._view = DeviceView(device)
 
     def command(self, name: str, value: float | None = None) -> str:
-        r = self._op.send_command(self._device, name, value)
+        """A command that FAILED (not executed in time: a busy loop) or was
+        TEMPORARILY_REJECTED is sent again, up to :data:`COMMAND_ATTEMPTS` times; a
+        refusal (DENIED) is the appliance's answer and is not."""
+        for _ in range(COMMAND_ATTEMPTS):
+            r = self._op.send_command(self._device, name, value)
+            if r.accepted or r.result not in AGAIN:
+                break
         return "" if r.accepted else f"{name}: {r.outcome} {r.text}".strip()
 
     def view(self) -> Telemetry | None:
@@ -101,6 +111,8 @@ class LinkedAppliance:
 
 @dataclass(frozen=True, slots=True)
 class RemoteTiming:
+    arm_timeout_s: float = 5.0  # arm refused (not ready) for this long: the protocol ends
+    arm_retry_s: float = 0.25
     contact_timeout_s: float = 20.0  # arm to IN_CONTACT
     settle_s: float = 1.5  # in contact before the platform moves (the bench's 4 s - 2.5 s)
     standby_timeout_s: float = 5.0  # release to STANDBY
@@ -163,6 +175,18 @@ def _require(remote: Remote, name: str, value: float | None = None) -> None:
         raise LinkError(f"the appliance did not take {name}: {refused}")
 
 
+def _arm(remote: Remote, log: _Log, timing: RemoteTiming, stop: threading.Event) -> None:
+    """``arm``, again every :attr:`RemoteTiming.arm_retry_s` while refused (an appliance
+    that has just started waits for its FT300), until ``arm_timeout_s``: then LinkError
+    with the appliance's reason."""
+    end = log.clock.now() + timing.arm_timeout_s
+    while refused := remote.command("arm"):
+        if stop.is_set() or log.clock.now() >= end:
+            raise LinkError(f"the appliance did not take arm within "
+                            f"{timing.arm_timeout_s:g} s: {refused}")
+        _wait(remote, log, (), timing.arm_retry_s, stop, timing.poll_s)
+
+
 @dataclass
 class RemoteRig:
     """What a remote trial runs on: the appliance, the homed platform, the clock."""
@@ -177,7 +201,7 @@ class RemoteRig:
     def trial(self, case: Case, stop: threading.Event) -> tuple[TrialResult, _Log]:
         remote, timing, log = self.remote, self.timing, _Log(self.clock, self.clock.now())
         _require(remote, "set-force", case.target_n)
-        _require(remote, "arm")
+        _arm(remote, log, timing, stop)
         v = _wait(remote, log, ("IN_CONTACT",), timing.contact_timeout_s, stop, timing.poll_s)
         if not stop.is_set() and (v is None or v.state not in ("IN_CONTACT", "FAULT")):
             raise LinkError(f"no contact within {timing.contact_timeout_s:g} s of arming "
@@ -268,10 +292,16 @@ def run_remote_protocol(cfg: AppConfig, spec: ProtocolSpec, out: Path,
 
 
 def _safe_end(remote: Remote) -> list[str]:
-    """Release and disarm, whatever state the appliance is in, each tried; what did not go
-    through (an unreachable appliance: its link-loss policy acts, docs/safety.md)."""
+    """Release (unless the appliance says it is de-energised already) and disarm, each
+    tried; what did not go through (an unreachable appliance: its link-loss policy acts,
+    docs/safety.md)."""
     missed = []
-    for name in ("release", "disarm"):
+    try:
+        view = remote.view()
+    except QddError:
+        view = None
+    quiet = view is not None and view.state in QUIET_STATES
+    for name in ("disarm",) if quiet else ("release", "disarm"):
         try:
             refused = remote.command(name)
         except QddError as exc:
