@@ -175,3 +175,17 @@ def test_a_refused_arm_is_tried_again_then_ends_the_protocol_with_the_reason(
         _run(fake, tmp_path / "again", targets=(5.0,))
     assert fake.sent[-1] == ("disarm", None)
     assert platforms[-1].motor.last_command == ZERO
+
+
+def test_after_a_profile_that_ended_early_the_platform_goes_back_home() -> None:
+    with platformrun.platform_on(CFG, lockstep=True) as (platform, clock):
+        platform.home_configured()
+        _, early = platformrun.play(platform, make_profile("sudden", 1), clock,
+                                    each=lambda t: t < 0.74)  # near the top: a trip
+        assert early and (platform.target_mm or 0.0) > 15.0
+        rig = protocolremote.RemoteRig(FakeAppliance(), platform, clock)
+        start = clock.now()
+        rig.return_home()
+        assert platform.target_mm == 0.0
+        assert clock.now() - start >= 1.5  # > 15 mm at 10 mm/s: a ramp, not a jump
+        assert abs(platform.position_mm(platform.update())) < 1.0

@@ -32,7 +32,14 @@ import numpy as np
 
 from .. import __version__
 from ..app import recording as rec
-from ..app.platformrun import LISTEN_S, PositionProfile, make_profile, platform_on, play
+from ..app.platformrun import (
+    LISTEN_S,
+    PERIOD_S,
+    PositionProfile,
+    make_profile,
+    platform_on,
+    play,
+)
 from ..app.platformrun import refusals as platform_refusals
 from ..clock import Clock
 from ..config.app import AppConfig
@@ -48,6 +55,7 @@ from .trial import Case, Metrics, TrialResult
 BREATHING_CYCLES = 2  # 2 x 4.11 s: the paper's 8 s trial (two breathing cycles)
 QUIET_STATES = ("BOOT", "STANDBY", "FAULT")  # nothing energised: no release to send
 COMMAND_ATTEMPTS = 3
+HOME_SPEED_MM_S = 10.0  # back home after a profile ended early
 AGAIN = (mav2.MAV_RESULT_FAILED, mav2.MAV_RESULT_TEMPORARILY_REJECTED)
 
 
@@ -214,8 +222,10 @@ class RemoteRig:
                 seen = log.add(remote.view())
                 return not (stop.is_set() or (seen is not None and seen.state == "FAULT"))
 
-            play(self.platform, self.profile_of(case.scenario), self.clock, stop=stop,
-                 each=each)
+            _, early = play(self.platform, self.profile_of(case.scenario), self.clock,
+                            stop=stop, each=each)
+            if early and not stop.is_set():
+                self.return_home()
         window = log.rows[start:]
         tripped = any(row.state == "FAULT" for _, row in log.rows)
         if not tripped:
@@ -225,6 +235,17 @@ class RemoteRig:
                   f"tripped: {log.events[-1] if log.events else 'FAULT'}" if tripped else
                   "duration reached")
         return _result(case, window, reason, tripped), log
+
+    def return_home(self) -> None:
+        """After a profile that ended early (a trip), back home at HOME_SPEED_MM_S, so
+        that the next trial's profile starts where the platform stands (its first command
+        would otherwise jump there under the probe). The appliance is in FAULT meanwhile,
+        at zero current."""
+        x0 = self.platform.target_mm or 0.0
+        duration = max(abs(x0) / HOME_SPEED_MM_S, PERIOD_S)
+        play(self.platform, PositionProfile(
+            "home", duration, 1, lambda t: x0 * (1.0 - min(t / duration, 1.0))), self.clock)
+        self.platform.move_to(0.0)  # play's last period commands one step short of it
 
 
 def _result(case: Case, window: list[tuple[float, Telemetry]], reason: str,
