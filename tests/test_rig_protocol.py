@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -19,7 +20,7 @@ from qdd_appliance import protocol
 from qdd_appliance.app.recording import TRUE_FORCE, read_state
 from qdd_appliance.bench import protocol as bench_protocol
 from qdd_appliance.bench.force import summarise
-from qdd_appliance.bench.protocol import ProtocolSpec, protocol_cases
+from qdd_appliance.bench.protocol import ProtocolSpec, protocol_cases, run_protocol
 from qdd_appliance.bench.trial import run_trial
 from qdd_appliance.cli import rig as rig_cli
 from qdd_appliance.cli.common import load
@@ -174,3 +175,26 @@ def test_a_trip_is_recorded_and_stops_the_protocol_unless_told(
     assert meta["tripped"] is True and meta["exit_code"] == 1
     assert "force" in meta["exit_reason"].lower()
     assert got["cases"][0]["trials"] == trials_run
+
+
+def test_recordings_already_there_are_kept_unless_overwrite(
+        run: tuple[Path, dict[str, Any]]) -> None:
+    out, _ = run
+    before = (out / "breathing-5N-trial1" / "state.csv").stat().st_mtime_ns
+    r = qdd(*ARGS, str(out))
+    assert r.returncode == 2
+    assert "breathing-2.5N-trial1: already holds a recording (use --overwrite)" in r.stderr
+    assert (out / "breathing-5N-trial1" / "state.csv").stat().st_mtime_ns == before
+
+
+def test_a_stop_ends_the_protocol_at_zero_current(tmp_path: Path) -> None:
+    cfg, prof = load(str(ROOT / "configs/sim.toml"), ())
+    stop = threading.Event()
+    stop.set()  # Ctrl-C before the first trial has armed
+    result = run_protocol(cfg, prof, ProtocolSpec(("breathing",), (5.0,), 2, "paper"),
+                          tmp_path, stop=stop)
+    assert result.stopped == "stopped by operator" and len(result.trials) == 1
+    assert result.trials[0].exit_reason == "stopped by operator"
+    sent = [m for m in can.LogReader(str(tmp_path / "breathing-5N-trial1" / "can.asc"))
+            if not m.is_rx]
+    assert sent and bytes(sent[-1].data) == bytes(4)  # the zero-current command
