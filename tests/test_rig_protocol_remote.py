@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -189,3 +190,16 @@ def test_after_a_profile_that_ended_early_the_platform_goes_back_home() -> None:
         assert platform.target_mm == 0.0
         assert clock.now() - start >= 1.5  # > 15 mm at 10 mm/s: a ramp, not a jump
         assert abs(platform.position_mm(platform.update())) < 1.0
+
+
+def test_a_stop_before_a_trial_arms_nothing(tmp_path: Path,
+                                            platforms: list[TissuePlatform]) -> None:
+    fake = FakeAppliance()
+    stop = threading.Event()
+    stop.set()
+    result = run_remote_protocol(CFG, ProtocolSpec(("breathing",), (5.0,), 2), tmp_path,
+                                 lambda: contextlib.nullcontext(fake), timing=TIMING,
+                                 lockstep=True, profile_of=short, stop=stop)
+    assert result.stopped == "stopped by operator" and len(result.trials) == 1
+    assert fake.sent == [("disarm", None)]  # STANDBY: nothing to release
+    assert platforms[0].motor.last_command == ZERO

@@ -208,6 +208,8 @@ class RemoteRig:
 
     def trial(self, case: Case, stop: threading.Event) -> tuple[TrialResult, _Log]:
         remote, timing, log = self.remote, self.timing, _Log(self.clock, self.clock.now())
+        if stop.is_set():  # Ctrl-C before this trial began: nothing is armed for it
+            return _result(case, [], "stopped by operator", False), log
         _require(remote, "set-force", case.target_n)
         _arm(remote, log, timing, stop)
         v = _wait(remote, log, ("IN_CONTACT",), timing.contact_timeout_s, stop, timing.poll_s)

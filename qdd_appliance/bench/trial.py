@@ -255,6 +255,14 @@ def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case,
             _unwatch(watch, taps)
         finally:
             rig.close()
+    return _result(case, rows, ft, (t0, t1), reason, tripped)
+
+
+def _result(case: Case, rows: list[tuple[float, float, float]], ft: list[tuple[float, float]],
+            window: tuple[float, float], reason: str, tripped: bool) -> TrialResult:
+    """The trial's metrics: ``rows`` (t, true force, estimate) in the window, and the
+    FT300 samples ``ft`` (t, force) of the whole run, of which those in the window."""
+    t0, t1 = window
     arr = np.array(rows) if rows else np.zeros((0, 3))
     fta = np.array(ft) if ft else np.zeros((0, 2))
     sel = (fta[:, 0] >= t0) & (fta[:, 0] < t1) if fta.size else np.zeros(0, bool)
