@@ -17,7 +17,7 @@ from qdd_appliance.safety.faults import Fault
 from qdd_appliance.safety.states import State
 
 QDD_IDS = {"QDD_PROBE_STATE": 59900, "QDD_LOOP_STATS": 59901, "QDD_HIGH_LATENCY": 59902,
-           "QDD_EVENT": 59903}
+           "QDD_EVENT": 59903, "QDD_CENTRING_REQUEST": 59904}
 QDD_COMMANDS = ["ARM", "DISARM", "SET_FORCE", "RELEASE", "RETRACT", "ESTOP", "RESET_FAULT",
                 "SET_ZERO"]
 

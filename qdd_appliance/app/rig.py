@@ -9,6 +9,8 @@ wiring them by hand.
 - :func:`configured_rig`: the same with the configured plant (``[sim]``: its
   parameters, motion and seed, any of them overridden).
 - :meth:`LockstepRig.appliance`: the appliance on the rig's motor and clock.
+- :func:`wire_centring`: the simulated arm that honours the appliance's centring
+  requests (``[centring]``), on the plant, fed in-process (the appliance does it).
 - :func:`appliance_on`: real time and the device: the driver on a bus the caller opened
   (the device's, or one end of a plant's), and the appliance on it.
 
@@ -29,6 +31,7 @@ from ..clock import Clock, LockstepClock
 from ..config.app import AppConfig
 from ..hardware.bus import BusConfig, open_bus
 from ..hardware.driver import AkMotor
+from ..plant.centringarm import CentringArm, CentringArmParams
 from ..plant.params import PlantParams
 from ..plant.sim import VirtualPlant
 from ..plant.simulation import make_plant
@@ -50,7 +53,9 @@ class LockstepRig:
         plant's FT300). ``parts``: the Appliance's own keywords (controller, estimator,
         model, path_timer, estop)."""
         sensor = self.plant.ft300 if force is None else force
-        return Appliance(cfg, self.motor, sensor, self.clock, **parts)
+        app = Appliance(cfg, self.motor, sensor, self.clock, **parts)
+        wire_centring(app, self.plant)
+        return app
 
     def close(self) -> None:
         self.plant_bus.shutdown()
@@ -95,6 +100,19 @@ def configured_rig(cfg: AppConfig, profile: FirmwareProfile, *,
                         prefix=prefix)
 
 
+def wire_centring(app: Appliance, plant: VirtualPlant,
+                  arm: CentringArmParams | None = None) -> CentringArm | None:
+    """In lockstep, the simulated arm takes the appliance's centring requests in-process,
+    the values it would publish (the plant stays free of the link), so the run stays
+    deterministic; None (nothing wired) when ``[centring]`` is off."""
+    watch = app.centring
+    if watch is None:
+        return None
+    plant.arm = honours = CentringArm(arm)
+    watch.listeners.append(lambda r: honours.request(r.t, r.distance_m, r.urgency))
+    return honours
+
+
 def appliance_on(cfg: AppConfig, profile: FirmwareProfile, bus: can.BusABC, clock: Clock,
                  force: ForceSource, **parts: Any) -> Appliance:
     """Real time and the device: the configured motor's driver on ``bus``, on ``clock``,
@@ -103,4 +121,4 @@ def appliance_on(cfg: AppConfig, profile: FirmwareProfile, bus: can.BusABC, cloc
     return Appliance(cfg, motor, force, clock, **parts)
 
 
-__all__ = ["LockstepRig", "appliance_on", "configured_rig", "lockstep_rig"]
+__all__ = ["LockstepRig", "appliance_on", "configured_rig", "lockstep_rig", "wire_centring"]

@@ -36,6 +36,7 @@ from ..safety.faults import Fault, Trip
 from ..safety.machine import SafetyMachine
 from ..safety.record import TickRecord
 from ..safety.states import ENERGISED, State
+from .centring import CentringWatch
 from .commands import Reply
 from .loop import SPIN_SHARE, DeadlineScheduler, LoopStats
 from .profileplayer import ProfilePlayer
@@ -106,6 +107,9 @@ class Appliance(Tick):
         #: deferred work), one store a tick, read as percentiles by the link's thread
         self.compute_ring = array("d", [math.nan]) * COMPUTE_RING
         self._ring_i = 0
+        #: travel centring (appliance/centring.py; None: ``[centring] enabled`` is false)
+        self.centring = (CentringWatch(cfg.centring, cfg.control.rate_hz)
+                         if cfg.centring.enabled else None)
 
     def _init_shadow(self) -> None:
         """Fused: a sensorless twin of the estimator, so the FT300 can be doubted (being
@@ -220,6 +224,8 @@ class Appliance(Tick):
         self.estimator.split_phase(1.0 / rate_hz)
         if self._shadow is not None:
             self._shadow.prepare(1.0 / rate_hz)
+        if self.centring is not None:
+            self.centring.set_rate(rate_hz)
 
     def run(self, stop: threading.Event, *, duration_s: float | None = None,
             on_tick: Callable[[float], None] | None = None) -> str:
@@ -277,6 +283,9 @@ class Appliance(Tick):
             self.compute_ring[self._ring_i] = marks[5] - marks[0]
             self._ring_i = (self._ring_i + 1) % COMPUTE_RING
             self._snap(now, amps, sched)
+            if self.centring is not None and self.estimate is not None:
+                self.centring.step(now, self.estimate.position_m,
+                                   m.state is State.IN_CONTACT)
             if on_tick is not None:
                 on_tick(now)
             marks[6] = perf_counter()

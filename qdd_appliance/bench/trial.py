@@ -90,6 +90,9 @@ class TrialResult:
     true: Metrics
     measured: Metrics
     estimator_rmse_n: float
+    #: the plant's end stops in the window: (s in contact, deepest penetration in m)
+    endstop: tuple[float, float] = (0.0, 0.0)
+    centring_requests: int = 0  # the centring requests the simulated arm took
 
 
 def paper_config(cfg: AppConfig, case: Case) -> AppConfig:
@@ -190,11 +193,17 @@ def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case) -> TrialResu
                             estimator=build_estimator(cfg, model, profile), model=model)
         t0, t1 = MOTION_START_S, MOTION_START_S + window_s(case)
         rows: list[tuple[float, float, float]] = []
+        stops = [0, 0.0]  # ticks on an end stop, deepest penetration (m)
+        travel = plant.params.travel_m
 
         def record(t: float) -> None:
             if t0 <= t < t1:  # not the stop's fade-out after the window
-                est = app.estimate
-                rows.append((t, plant.state.contact_n, est.force_n if est else math.nan))
+                est, st = app.estimate, plant.state
+                rows.append((t, st.contact_n, est.force_n if est else math.nan))
+                x = st.x
+                if x < 0.0 or x > travel:
+                    stops[0] += 1
+                    stops[1] = max(stops[1], -x if x < 0.0 else x - travel)
 
         reason = app.run(threading.Event(), duration_s=t1, on_tick=record)
     finally:
@@ -211,4 +220,6 @@ def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case) -> TrialResu
         true=Metrics.of(arr[:, 1], case.target_n),
         measured=Metrics.of(ft_f[finite], case.target_n),
         estimator_rmse_n=float(np.sqrt(np.nanmean(est_err ** 2))) if arr.size else math.nan,
+        endstop=(stops[0] * (t1 - t0) / max(len(rows), 1), float(stops[1])),
+        centring_requests=plant.arm.requests if plant.arm is not None else 0,
     )

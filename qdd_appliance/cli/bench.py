@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Callable
 from typing import Any
 
 import click
@@ -57,14 +58,20 @@ def bench() -> None:
 @click.option("--profile", "profile_file", type=click.Path(dir_okay=False, exists=True),
               help="Track this force profile (TOML or CSV, configs/profiles/) instead: "
                    "static, or breathing with --scenario breathing or a breathing segment.")
+@click.option("--centring", is_flag=True,
+              help="Instead: the scan (1, 2 cm/s) and soft tissue at 15 N, travel centring "
+                   "off and on, with end-stop contact ([centring] tunes it).")
 def bench_force(config_path: str, as_json: bool, plot_dir: str | None, scenario: str | None,
                 tissue: str, motion: str | None, trials: int, perturb: bool, targets: str,
-                profile_file: str | None) -> None:
+                profile_file: str | None, centring: bool) -> None:
     """The paper's protocol in lockstep: the paper's PID @142.8 Hz, the arm-only baselines,
     and the appliance's default, fused and sensorless."""
     from ..bench.force import count_trials, plot, run_bench, table
     from ..bench.trial import TrialResult
 
+    if centring:
+        _centring_bench(config_path, trials, as_json)
+        return
     if profile_file is not None:
         _profile_bench(config_path, profile_file, as_json,
                        None if scenario is None else scenario == "breathing")
@@ -93,12 +100,18 @@ def bench_force(config_path: str, as_json: bool, plot_dir: str | None, scenario:
     if plot_dir:
         for path in plot(kept, plot_dir):
             click.echo(f"wrote {path}", err=True)
+    _echo(as_json, trials, "cases", [r.as_json() for r in rows], lambda: table(rows))
+
+
+def _echo(as_json: bool, trials: int, key: str, rows: list[dict[str, Any]],
+          text: Callable[[], str]) -> None:
+    """A bench's rows: one JSON object (the command, the trials, ``key``: the rows), or
+    its table."""
     if as_json:
         click.echo(json.dumps({"command": "qdd bench force " + " ".join(sys.argv[3:]),
-                               "trials": trials, "cases": [r.as_json() for r in rows]},
-                              indent=1))
+                               "trials": trials, key: rows}, indent=1))
     else:
-        click.echo(table(rows))
+        click.echo(text())
 
 
 def _targets(text: str) -> tuple[float, ...]:
@@ -111,6 +124,17 @@ def _targets(text: str) -> tuple[float, ...]:
         raise click.BadParameter(f"{text!r}: comma-separated forces in N, each in (0, 20]",
                                  param_hint="--targets")
     return levels
+
+
+def _centring_bench(config_path: str, trials: int, as_json: bool) -> None:
+    from ..bench.centring import centring_table, count_centring, run_centring
+
+    cfg, profile = _load(config_path)
+    with click.progressbar(length=count_centring(trials), label="trials",
+                           file=sys.stderr) as bar:
+        rows = run_centring(cfg, profile, trials=trials, progress=bar.update)
+    _echo(as_json, trials, "centring", [r.as_json() for r in rows],
+          lambda: centring_table(rows))
 
 
 def _profile_bench(config_path: str, path: str, as_json: bool,

@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal, get_args
 
+from ..control.centring import CentringParams
 from ..hardware.bus import BusConfig
 from ..hardware.platform import PlatformSettings
 from ..plant.params import PlantParams
@@ -147,6 +148,7 @@ class AppConfig:
     overrides: tuple[str, ...] = ()
     estop: EstopConfig = field(default_factory=EstopConfig)
     platform: PlatformConfig = field(default_factory=PlatformConfig)
+    centring: CentringParams = field(default_factory=CentringParams)
 
 
 #: The gains' upper bounds (the appliance's run-time GAIN_MAX: a typo must not make a

@@ -7,6 +7,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import fields
 from typing import Any, TypeVar, cast
 
+from ..control.centring import CentringParams, parse_problems
 from ..control.dither import MIN_SAMPLES_PER_PERIOD
 from ..errors import ConfigError
 from ..hardware.bus import ALLOWED_INTERFACES, BusConfig
@@ -57,11 +58,12 @@ def collect(data: Mapping[str, Any], *, source: str, overrides: Sequence[Overrid
     platform_table = root.table("platform", optional=True)
     platform = read_platform(platform_table)
     check_platform(platform_table, platform, motor)
+    centring = _centring(root.table("centring", optional=True))
     root.done()
     _cross_check(root, bus, motor, sim, control, ft300, safety)
     applied = tuple(f"{o.origin}: {o.key}={o.text}" for o in overrides)
     cfg = AppConfig(source, bus, motor, geometry, sim, control, model, ft300, safety, link,
-                    applied, estop, platform)
+                    applied, estop, platform, centring)
     return cfg, list(problems.items)
 
 
@@ -186,6 +188,30 @@ def _estop(t: LayeredTable) -> EstopConfig:
                     gpio=t.integer("gpio", d.gpio, min=0, max=27))  # the Pi's BCM 0..27
     t.done()
     return e
+
+
+def _centring(t: LayeredTable) -> CentringParams:
+    """``[centring]``: lengths in m within the rail, rates in Hz (control/centring.py)."""
+    d = CentringParams()
+    before = len(t.problems)
+    c = CentringParams(
+        enabled=t.boolean("enabled", d.enabled),
+        travel_m=t.number("travel_m", d.travel_m, positive=True, max=0.2),
+        centre_m=t.number("centre_m", d.centre_m, positive=True, max=0.2) if t.has(
+            "centre_m") else d.centre_m,
+        band_m=t.number("band_m", d.band_m, positive=True, max=0.1),
+        clear_m=t.number("clear_m", d.clear_m, positive=True, max=0.1),
+        urgent_m=t.number("urgent_m", d.urgent_m, min=0.0, max=0.1),
+        tau_s=t.number("tau_s", d.tau_s, positive=True, max=60.0),
+        settle_s=t.number("settle_s", d.settle_s, min=0.0, max=60.0),
+        rate_hz=t.number("rate_hz", d.rate_hz, positive=True, max=50.0),
+        update_hz=t.number("update_hz", d.update_hz, positive=True, max=200.0),
+    )
+    t.done()
+    if len(t.problems) == before:
+        for key, problem in parse_problems(c):
+            t.report(key, problem)
+    return c
 
 
 def _ft300(t: LayeredTable) -> Ft300Config:

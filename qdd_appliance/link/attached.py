@@ -4,10 +4,12 @@ the link never imports the appliance (the appliance satisfies them as it is)."""
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Protocol
 
 from ..clock import Clock
+from ..control.centring import CentringRequest
 from ..estimation.kalman import Estimate
 from ..protocol import MotorStatus
 from ..safety.machine import SafetyMachine, Verdict
@@ -50,6 +52,13 @@ class LoopStatsView(Protocol):
     max_late_s: float
 
 
+class CentringView(Protocol):
+    """The travel centring beside the loop (appliance/centring.py): its requests wait in
+    ``outbox`` for the link, which drains it on the loop's thread."""
+
+    outbox: deque[CentringRequest]
+
+
 class MotorView(Protocol):
     last_status: MotorStatus | None
 
@@ -73,6 +82,8 @@ class AttachedAppliance(Protocol):
     def last_loop_stats(self) -> LoopStatsView | None: ...
     @property
     def compute_ring(self) -> Sequence[float]: ...
+    @property
+    def centring(self) -> CentringView | None: ...
 
     def parameters(self) -> dict[str, float]: ...
     def submit(self, command: str, value: float = math.nan,
@@ -81,4 +92,4 @@ class AttachedAppliance(Protocol):
                      reply: Callable[[Verdict], None] | None = None) -> None: ...
 
 
-__all__ = ["AttachedAppliance", "LoopStatsView", "MotorView", "SnapshotView"]
+__all__ = ["AttachedAppliance", "CentringView", "LoopStatsView", "MotorView", "SnapshotView"]

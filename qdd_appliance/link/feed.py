@@ -2,10 +2,11 @@
 
 The control loop's thread hands over (one probe-state :class:`~.telemetry.Sample`
 per period into a bounded ring, each state machine event into a bounded queue: full
-drops and counts, never waits); the service thread publishes them through a
-:class:`~.publisher.Publisher`: QDD_EVENT + STATUSTEXT on ``events``, QDD_PROBE_STATE,
-and when asked HEARTBEAT, SYS_STATUS, QDD_LOOP_STATS and the high-latency summary,
-each on ``telemetry/<MSG>``.
+drops and counts, never waits; the travel centring's requests as they come); the
+service thread publishes them through a :class:`~.publisher.Publisher`: QDD_EVENT +
+STATUSTEXT on ``events``, QDD_PROBE_STATE (QDD_CENTRING_REQUEST and its JSON on
+``arm/centring`` when the centring asks), and when asked HEARTBEAT, SYS_STATUS,
+QDD_LOOP_STATS and the high-latency summary, each on ``telemetry/<MSG>``.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+from ..control.centring import CentringRequest
 from ..safety.states import Event, State
 from . import telemetry
 from .acks import GateCounters
@@ -55,11 +57,18 @@ class TelemetryFeed:
         self.last_fault: Event | None = None  # the last event into FAULT
         self._period = 1.0 / probe_rate_hz
         self._next_sample = -math.inf
+        #: travel centring requests taken from the loop, to publish (bounded: oldest go)
+        self.centring: deque[CentringRequest] = deque(maxlen=event_capacity)
 
     # -- the control loop's thread
 
     def take_sample(self, now: float, app: AttachedAppliance | None) -> None:
-        """At the probe-state rate (by loop time): one sample into the ring."""
+        """At the probe-state rate (by loop time): one sample into the ring; every tick,
+        the travel centring's requests (few: a few a second while active)."""
+        cen = app.centring if app is not None else None
+        if cen is not None:
+            while cen.outbox:
+                self.centring.append(cen.outbox.popleft())
         if now < self._next_sample:
             return
         late = now - self._next_sample
@@ -94,6 +103,13 @@ class TelemetryFeed:
             self.interval.add_event(ev)
 
     def publish_samples(self, pub: Publisher) -> None:
+        """QDD_PROBE_STATE, and the travel centring's requests: QDD_CENTRING_REQUEST and
+        the same as JSON on ``qdd/D/arm/centring``."""
+        while self.centring:
+            r = self.centring.popleft()
+            pub.offer(self.keys.telemetry("QDD_CENTRING_REQUEST"),
+                      telemetry.centring_request(r.t - self.t0, r), "telemetry")
+            pub.offer_bytes(self.keys.arm_centring, telemetry.centring_json(r.t - self.t0, r))
         key = self.keys.telemetry("QDD_PROBE_STATE")
         while self.ring:
             s = self.ring.popleft()

@@ -16,6 +16,8 @@ For a device named ``D`` (``link.device``):
                                 fault and parameter table (JSON)
 ``qdd/D/eventlog``              queryable: the logged QDD_EVENTs (``?since=N``: those
                                 after seq N), for a monitor that was away
+``qdd/D/arm/centring``          appliance -> arm: travel centring requests as JSON,
+                                for arm controllers that do not speak MAVLink
 ``qdd/operator/<name>/presence``  an operator's liveliness token
 ==============================  ===============================================
 
@@ -35,8 +37,9 @@ from ..config.link import validate_device as validate_device
 
 ROOT = "qdd"
 MAVLINK_ENCODING = "application/x-mavlink2"
+JSON_ENCODING = "application/json"
 
-KeyKind = Literal["telemetry", "events", "cmd", "ack", "presence", "state", "eventlog"]
+KeyKind = Literal["telemetry", "events", "cmd", "ack", "presence", "state", "eventlog", "arm"]
 
 QueryName = Literal["state", "eventlog"]
 
@@ -82,6 +85,11 @@ class DeviceKeys:
     def presence(self) -> str:
         return f"{self.prefix}/presence"
 
+    @property
+    def arm_centring(self) -> str:
+        """``qdd/D/arm/centring``: the travel centring requests, JSON (link/feed.py)."""
+        return f"{self.prefix}/arm/centring"
+
     def query(self, name: QueryName) -> str:
         """``qdd/D/state`` or ``qdd/D/eventlog``: the appliance's queryables."""
         return f"{self.prefix}/{name}"
@@ -118,6 +126,8 @@ def key_kind(key: str) -> KeyKind | None:
         return None
     if len(parts) == 4 and parts[2] == "telemetry" and KEY_CHUNK.fullmatch(parts[3]):
         return "telemetry"
+    if len(parts) == 4 and parts[2] == "arm" and parts[3] == "centring":
+        return "arm"
     if len(parts) == 3:
         for kind in _SINGLE:
             if parts[2] == kind:

@@ -36,7 +36,7 @@ import zenoh
 import zenoh.ext
 
 from ..errors import ConfigError
-from .keys import MAVLINK_ENCODING, key_kind
+from .keys import JSON_ENCODING, MAVLINK_ENCODING, key_kind
 
 
 class _Sink(Protocol):
@@ -69,7 +69,7 @@ def qos_for_key(key: str, *, events_history: int = 16) -> Qos:
     if kind == "events":
         return Qos(RELIABLE_QOS.congestion_control, RELIABLE_QOS.priority,
                    RELIABLE_QOS.express, history=events_history)
-    if kind in ("ack", "cmd"):
+    if kind in ("ack", "cmd", "arm"):
         return RELIABLE_QOS
     return TELEMETRY_QOS
 
@@ -105,6 +105,7 @@ class Outbox:
         self._session = session
         self._qos = qos
         self._encoding = zenoh.Encoding(encoding)
+        self._json = zenoh.Encoding(JSON_ENCODING)  # the arm's keys carry JSON
         self._buf: deque[tuple[str, bytes]] = deque()
         self._cond = threading.Condition(threading.Lock())
         self._stopping = False
@@ -204,15 +205,16 @@ class Outbox:
 
     def _declare(self, key: str) -> _Sink:
         q = self._qos(key)
+        encoding = self._json if key_kind(key) == "arm" else self._encoding
         if q.history > 0:
             sink: _Sink = zenoh.ext.declare_advanced_publisher(
-                self._session, key, encoding=self._encoding,
+                self._session, key, encoding=encoding,
                 congestion_control=q.congestion_control, priority=q.priority,
                 express=q.express, cache=zenoh.ext.CacheConfig(max_samples=q.history),
                 publisher_detection=True)
         else:
             sink = self._session.declare_publisher(
-                key, encoding=self._encoding, congestion_control=q.congestion_control,
+                key, encoding=encoding, congestion_control=q.congestion_control,
                 priority=q.priority, express=q.express)
         return sink
 

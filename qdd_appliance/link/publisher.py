@@ -51,6 +51,14 @@ class Publisher:
                 self.unsent[kind] = self.unsent.get(kind, 0) + 1
             return False
 
+    def offer_bytes(self, key: str, payload: bytes) -> bool:
+        """Offer a payload that is not MAVLink (the arm's JSON), as telemetry: it yields
+        to a filling outbox; True if the outbox took it."""
+        if self.outbox.stats().pending >= TELEMETRY_FILL * self.outbox.capacity:
+            self.telemetry_skipped += 1
+            return False
+        return self.outbox.offer(key, payload)
+
     def pack(self, msg: Message) -> bytes | None:
         """``msg`` as a frame of our stream (for a query's reply); None if it cannot be."""
         with self._lock:

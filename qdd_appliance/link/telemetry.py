@@ -3,7 +3,8 @@
 - :class:`Sample`: what the control loop hands over at the probe-state rate (three
   references: the tick's snapshot, the estimate, the motor's last status);
 - :func:`probe_state` (QDD_PROBE_STATE), :func:`loop_stats` (QDD_LOOP_STATS),
-  :func:`sys_status` (SYS_STATUS);
+  :func:`sys_status` (SYS_STATUS); :func:`centring_request` (QDD_CENTRING_REQUEST) and
+  :func:`centring_json` (the arm's JSON key);
 - :func:`event_cause`, :func:`event_message` and :func:`event_severity`: a state
   machine :class:`~..safety.states.Event` as QDD_EVENT and its STATUSTEXT;
 - :class:`Interval`: the running summary QDD_HIGH_LATENCY and HIGH_LATENCY2 report.
@@ -13,10 +14,12 @@
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from ..control.centring import CentringRequest
 from ..estimation.kalman import Estimate
 from ..protocol.status import MotorStatus
 from ..safety.states import Event, State
@@ -93,6 +96,24 @@ def sys_status(*, healthy: bool, drop_rate: float, errors_comm: int, refused: in
         _SENSORS, _SENSORS, _SENSORS if healthy else 0, 0, 0xFFFF, -1, -1,
         u16(round(drop_rate * 10000)), u16(errors_comm), u16(refused), u16(telemetry_drops),
         0, 0)
+
+
+def centring_request(t_s: float, r: CentringRequest
+                     ) -> mav2.MAVLink_qdd_centring_request_message:
+    """QDD_CENTRING_REQUEST for a travel centring request (control/centring.py)."""
+    return mav2.MAVLink_qdd_centring_request_message(
+        time_boot_ms=boot_ms(t_s), seq=r.seq & 0xFFFFFFFF, distance=r.distance_m,
+        urgency=min(max(r.urgency, 0), 0xFF), position=r.position_m, travel=r.travel_m)
+
+
+def centring_json(t_s: float, r: CentringRequest) -> bytes:
+    """The same request as the JSON of ``qdd/D/arm/centring`` (non-finite: null)."""
+    def num(v: float) -> float | None:
+        return v if math.isfinite(v) else None
+    return json.dumps({"time_boot_ms": boot_ms(t_s), "seq": r.seq,
+                       "distance_m": num(r.distance_m), "urgency": r.urgency,
+                       "position_m": num(r.position_m), "travel_m": num(r.travel_m)},
+                      allow_nan=False).encode()
 
 
 # -- events -----------------------------------------------------------------------------
@@ -191,5 +212,6 @@ class Interval:
         return msg, hl2
 
 
-__all__ = ["Interval", "Sample", "event_cause", "event_message", "event_severity",
-           "event_text", "loop_stats", "probe_state", "state_of", "sys_status"]
+__all__ = ["Interval", "Sample", "centring_json", "centring_request", "event_cause",
+           "event_message", "event_severity", "event_text", "loop_stats", "probe_state",
+           "state_of", "sys_status"]

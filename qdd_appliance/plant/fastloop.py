@@ -219,6 +219,7 @@ def _loop(ph: Physics, limit_t: float, t_event: float,
     (t, theta, omega, x, v, slip, i, wc, bc, body_m, body_v, body_accel, contact, f_belt, f_stop,
      accel, sensor_n) = _unpack(s)
     vs_rail_skip, n = parts.rail_skip, 0
+    base, base_v = ph.base_offset_m, ph.base_speed_m_s  # the arm's offset (held this run)
     while t + h <= limit_t:
         if hold is None or (fw_timeout and t - fw_last > fw_timeout) or wc > TRIP_C or (
                 bc > DERATE_C):  # the firmware decides from here on
@@ -235,7 +236,8 @@ def _loop(ph: Physics, limit_t: float, t_event: float,
             slip += jump
         f_belt = f_spring + c_belt * (k * omega - v)
         f_contact = contact_at(d_call(t) if d_call is not None else (
-            0.0 if t < br_start else br_amp * sin(br_w * (t - br_start))), x + body_m, v + body_v)
+            0.0 if t < br_start else br_amp * sin(br_w * (t - br_start))), x + body_m + base,
+            v + body_v + base_v)
         f_stop = 0.0 if 0.0 <= x <= travel else ph.endstop(x, v)
         w_new = shaft(i, theta, omega, f_belt, f_spring)
         rail_drag = c_rail * v  # the probe on the moving body, with its rail's friction

@@ -59,6 +59,11 @@ class Physics:
         self.disturbance: Disturbance = disturbance or NoMotion()
         #: an external force on the probe (bench fixtures: a force gauge, a hammer), N
         self.external: Callable[[PlantState], float] | None = None
+        #: the arm's offset of the end-effector's base along the probe axis (m, + toward
+        #: the tissue) and its speed: added to the probe tip where it meets the tissue
+        #: (centringarm.py; held over each run of the fast loop)
+        self.base_offset_m = 0.0
+        self.base_speed_m_s = 0.0
         #: the fast loop's pieces, built at its first run (``fastloop.parts_of``)
         self.fast_parts: fastloop.Parts | None = None
         n, r = params.gear_ratio, params.pulley_radius_m
@@ -123,7 +128,8 @@ class Physics:
         """The tissue's reaction at probe position ``x`` and speed ``v`` now (without
         advancing its relaxation), and where its surface is."""
         surface, sdot = self.surface(t)
-        return self.tissue.peek(x - surface, v - sdot), surface
+        return self.tissue.peek(x + self.base_offset_m - surface,
+                                v + self.base_speed_m_s - sdot), surface
 
     def surface(self, t: float) -> tuple[float, float]:
         """Where the tissue surface is and how fast it moves along +x."""
@@ -193,7 +199,8 @@ class Physics:
             plat.step(h, self.disturbance(s.t), s.contact_n)
             s.platform_error_m = plat.tracking_error_m
         surface, sdot = self.surface(s.t)
-        f_contact = self.tissue.step(h, s.x + s.body_m - surface, s.v + s.body_v - sdot)
+        f_contact = self.tissue.step(h, s.x + s.body_m + self.base_offset_m - surface,
+                                     s.v + s.body_v + self.base_speed_m_s - sdot)
         s.surface_m = surface
         f_stop = self.endstop(s.x, s.v)
         omega = self._shaft_rate(h, s, f_belt, f_spring)

@@ -20,6 +20,7 @@ from ..errors import BusError
 from ..hardware.bus import recv_frame, send_frame
 from ..protocol import CanFrame
 from ..protocol.profiles import FirmwareProfile
+from .centringarm import CentringArm
 from .disturbance import Disturbance
 from .faults import FaultHooks
 from .firmware import FirmwareEmulator
@@ -55,6 +56,8 @@ class VirtualPlant:
         self._period = 1.0 / profile.status.periodic_hz
         self._next_periodic = self._period
         self._current_ref = self.firmware.current_ref
+        #: the arm that honours centring requests (None: the base is held still)
+        self.arm: CentringArm | None = None
 
     @property
     def state(self) -> PlantState:
@@ -90,6 +93,10 @@ class VirtualPlant:
         if s.t + h > t + 1e-12:  # not a substep to take (run_until's own test)
             self.ft300.release(s.t)
             return
+        arm = self.arm
+        if arm is not None:  # the base's offset, held over this run of the fast loop
+            arm.advance(s.t)
+            phys.base_offset_m, phys.base_speed_m_s = arm.offset_m, arm.speed_m_s
         heat = self.faults.board_heat_c_per_s * h
         m_probe = self.params.probe_mass_kg
         ft = self.ft300

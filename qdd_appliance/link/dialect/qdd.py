@@ -6573,6 +6573,7 @@ MAVLINK_MSG_ID_QDD_PROBE_STATE = 59900
 MAVLINK_MSG_ID_QDD_LOOP_STATS = 59901
 MAVLINK_MSG_ID_QDD_HIGH_LATENCY = 59902
 MAVLINK_MSG_ID_QDD_EVENT = 59903
+MAVLINK_MSG_ID_QDD_CENTRING_REQUEST = 59904
 MAVLINK_MSG_ID_SYS_STATUS = 1
 MAVLINK_MSG_ID_SYSTEM_TIME = 2
 MAVLINK_MSG_ID_PING = 4
@@ -6988,6 +6989,54 @@ class MAVLink_qdd_event_message(MAVLink_message):
 # Define name on the class for backwards compatibility (it is now msgname).
 # Done with setattr to hide the class variable from mypy.
 setattr(MAVLink_qdd_event_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_qdd_centring_request_message(MAVLink_message):
+    """
+    Travel centring: the probe's stroke has drifted toward an end of
+    its travel; the arm should move the end-effector along the probe
+    axis by distance to bring it back to mid-travel. Advisory, never a
+    safety function. Sent at most a few times a second while active,
+    then once with urgency 0 when centred (also on the JSON key
+    qdd/D/arm/centring).
+    """
+
+    id = MAVLINK_MSG_ID_QDD_CENTRING_REQUEST
+    msgname = "QDD_CENTRING_REQUEST"
+    fieldnames = ["time_boot_ms", "seq", "distance", "urgency", "position", "travel"]
+    ordered_fieldnames = ["time_boot_ms", "seq", "distance", "position", "travel", "urgency"]
+    fieldtypes = ["uint32_t", "uint32_t", "float", "uint8_t", "float", "float"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {}
+    fieldunits_by_name: Dict[str, str] = {"time_boot_ms": "ms", "distance": "m", "position": "m", "travel": "m"}
+    native_format = bytearray(b"<IIfffB")
+    orders = [0, 1, 2, 5, 3, 4]
+    lengths = [1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0]
+    crc_extra = 80
+    unpacker = struct.Struct("<IIfffB")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, time_boot_ms: int, seq: int, distance: float, urgency: int, position: float, travel: float):
+        MAVLink_message.__init__(self, MAVLink_qdd_centring_request_message.id, MAVLink_qdd_centring_request_message.msgname)
+        self._fieldnames = MAVLink_qdd_centring_request_message.fieldnames
+        self._instance_field = MAVLink_qdd_centring_request_message.instance_field
+        self._instance_offset = MAVLink_qdd_centring_request_message.instance_offset
+        self.time_boot_ms = time_boot_ms
+        self.seq = seq
+        self.distance = distance
+        self.urgency = urgency
+        self.position = position
+        self.travel = travel
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_boot_ms, self.seq, self.distance, self.position, self.travel, self.urgency), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_qdd_centring_request_message, "name", mavlink_msg_deprecated_name_property())
 
 
 class MAVLink_sys_status_message(MAVLink_message):
@@ -17067,6 +17116,7 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_QDD_LOOP_STATS: MAVLink_qdd_loop_stats_message,
     MAVLINK_MSG_ID_QDD_HIGH_LATENCY: MAVLink_qdd_high_latency_message,
     MAVLINK_MSG_ID_QDD_EVENT: MAVLink_qdd_event_message,
+    MAVLINK_MSG_ID_QDD_CENTRING_REQUEST: MAVLink_qdd_centring_request_message,
     MAVLINK_MSG_ID_SYS_STATUS: MAVLink_sys_status_message,
     MAVLINK_MSG_ID_SYSTEM_TIME: MAVLink_system_time_message,
     MAVLINK_MSG_ID_PING: MAVLink_ping_message,
@@ -17846,6 +17896,44 @@ class MAVLink(object):
 
         """
         self.send(self.qdd_event_encode(time_boot_ms, seq, from_state, to_state, fault_flags, cause, value, force, position, text), force_mavlink1=force_mavlink1)
+
+    def qdd_centring_request_encode(self, time_boot_ms: int, seq: int, distance: float, urgency: int, position: float, travel: float) -> MAVLink_qdd_centring_request_message:
+        """
+        Travel centring: the probe's stroke has drifted toward an end of its
+        travel; the arm should move the end-effector along the probe
+        axis by distance to bring it back to mid-travel. Advisory,
+        never a safety function. Sent at most a few times a second
+        while active, then once with urgency 0 when centred (also on
+        the JSON key qdd/D/arm/centring).
+
+        time_boot_ms              : Time since the appliance started (monotonic clock). [ms] (type:uint32_t)
+        seq                       : Request number: 1 for the first since start, then +1 per message. (type:uint32_t)
+        distance                  : Signed distance to move the end-effector along the probe axis: positive toward the tissue (the probe is extended), negative away from it; 0 with urgency 0. [m] (type:float)
+        urgency                   : 0: centred (clear: hold where you are), 1: advisory, 2: urgent (the probe is near an end of its travel). (type:uint8_t)
+        position                  : The probe's position estimate along its travel (0: retracted). [m] (type:float)
+        travel                    : The travel the centring keeps the probe within. [m] (type:float)
+
+        """
+        return MAVLink_qdd_centring_request_message(time_boot_ms, seq, distance, urgency, position, travel)
+
+    def qdd_centring_request_send(self, time_boot_ms: int, seq: int, distance: float, urgency: int, position: float, travel: float, force_mavlink1: bool = False) -> None:
+        """
+        Travel centring: the probe's stroke has drifted toward an end of its
+        travel; the arm should move the end-effector along the probe
+        axis by distance to bring it back to mid-travel. Advisory,
+        never a safety function. Sent at most a few times a second
+        while active, then once with urgency 0 when centred (also on
+        the JSON key qdd/D/arm/centring).
+
+        time_boot_ms              : Time since the appliance started (monotonic clock). [ms] (type:uint32_t)
+        seq                       : Request number: 1 for the first since start, then +1 per message. (type:uint32_t)
+        distance                  : Signed distance to move the end-effector along the probe axis: positive toward the tissue (the probe is extended), negative away from it; 0 with urgency 0. [m] (type:float)
+        urgency                   : 0: centred (clear: hold where you are), 1: advisory, 2: urgent (the probe is near an end of its travel). (type:uint8_t)
+        position                  : The probe's position estimate along its travel (0: retracted). [m] (type:float)
+        travel                    : The travel the centring keeps the probe within. [m] (type:float)
+
+        """
+        self.send(self.qdd_centring_request_encode(time_boot_ms, seq, distance, urgency, position, travel), force_mavlink1=force_mavlink1)
 
     def sys_status_encode(self, onboard_control_sensors_present: int, onboard_control_sensors_enabled: int, onboard_control_sensors_health: int, load: int, voltage_battery: int, current_battery: int, battery_remaining: int, drop_rate_comm: int, errors_comm: int, errors_count1: int, errors_count2: int, errors_count3: int, errors_count4: int, onboard_control_sensors_present_extended: int = 0, onboard_control_sensors_enabled_extended: int = 0, onboard_control_sensors_health_extended: int = 0) -> MAVLink_sys_status_message:
         """

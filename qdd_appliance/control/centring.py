@@ -1,0 +1,138 @@
+"""Travel centring: when the probe's stroke drifts toward an end of its travel, ask the
+arm to move the end-effector so that the probe works about mid-travel again.
+
+A pure policy (:class:`CentringPolicy`): it takes the probe's position estimate and the
+time, and returns a :class:`CentringRequest` when one is due. It never touches the force
+loop and is not a safety function: the soft travel trip stays the interlocks' own.
+
+- The stroke's centre is a first-order mean of the position (``tau_s``, about a breathing
+  half cycle), so the arm is asked to centre the stroke, not to chase the breathing.
+- Hysteresis: a request starts when the probe comes within ``band_m`` of an end of
+  ``[0, travel_m]``, and clears once the mean is within ``clear_m`` of the centre and
+  the probe is clear of the band; one final request with urgency 0 says so.
+- ``distance_m`` is signed along the probe axis: > 0 asks the arm to move the
+  end-effector toward the tissue by that much (the probe is extended: it retracts as
+  the arm comes closer), < 0 away from it.
+- Urgency: 1 advisory; 2 when the probe is within ``urgent_m`` of an end.
+- Only in contact, ``settle_s`` after it began (the contact's transient is not the
+  stroke); out of it (the probe retracted in STANDBY, say) an episode clears.
+- Publications are rate-limited to ``rate_hz`` while active (an urgency change is
+  published at once); the policy is stepped at ``update_hz``, decimated from the tick.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+URGENCY_NONE = 0
+URGENCY_ADVISORY = 1
+URGENCY_URGENT = 2
+
+
+@dataclass(frozen=True, slots=True)
+class CentringParams:
+    """The ``[centring]`` section (config/sections.py validates it)."""
+
+    enabled: bool = False
+    travel_m: float = 0.049  # the stroke to keep the probe within (the soft travel's default)
+    centre_m: float = math.nan  # where to keep the stroke's mean; NaN: travel_m / 2
+    band_m: float = 0.012  # a request starts this close to an end
+    clear_m: float = 0.004  # and clears once the mean is this close to the centre
+    urgent_m: float = 0.004  # urgency 2 this close to an end
+    tau_s: float = 1.0  # the mean's time constant
+    settle_s: float = 0.5  # after contact, the mean settles this long before any request
+    rate_hz: float = 5.0  # publications while active
+    update_hz: float = 50.0  # how often the policy is stepped
+
+    @property
+    def centre(self) -> float:
+        return self.travel_m / 2.0 if math.isnan(self.centre_m) else self.centre_m
+
+
+@dataclass(frozen=True, slots=True)
+class CentringRequest:
+    """One publication: what the arm should do, and what it was computed from."""
+
+    t: float  # appliance time (s)
+    seq: int  # 1 for the first request since start, then +1 per publication
+    distance_m: float  # signed: > 0 move the end-effector toward the tissue
+    urgency: int  # URGENCY_*; 0: cleared (the last message of an episode)
+    position_m: float  # the probe's position estimate
+    travel_m: float
+
+
+class CentringPolicy:
+    """Hysteresis, urgency and the rate limit over the probe's position (pure: time in)."""
+
+    def __init__(self, params: CentringParams) -> None:
+        self.p = params
+        self.active = False
+        self.mean_m = math.nan
+        self.seq = 0
+        self._t_prev = math.nan
+        self._since = math.nan  # when the contact began
+        self._last_pub = -math.inf
+        self._last_urgency = URGENCY_NONE
+
+    def step(self, t: float, position_m: float, engaged: bool = True) -> CentringRequest | None:
+        """Take the position at ``t``; the request to publish now, if one is due.
+        ``engaged``: the probe holds a contact force (IN_CONTACT); otherwise its place
+        says nothing about the arm's (retracted in STANDBY), so an episode clears and the
+        mean starts afresh at the next contact."""
+        p = self.p
+        if not engaged or not math.isfinite(position_m):
+            self.mean_m = math.nan
+            if self.active:
+                self.active = False
+                return self._publish(t, 0.0, URGENCY_NONE, position_m)
+            return None
+        if math.isnan(self.mean_m):
+            self.mean_m, self._since = position_m, t
+        else:
+            dt = max(0.0, t - self._t_prev)
+            self.mean_m += (position_m - self.mean_m) * (1.0 - math.exp(-dt / p.tau_s))
+        self._t_prev = t
+        margin = min(position_m, p.travel_m - position_m)  # to the nearer end
+        offset = self.mean_m - p.centre
+        if not self.active:
+            if margin > p.band_m or t - self._since < p.settle_s:
+                return None
+            self.active = True
+        elif abs(offset) < p.clear_m and margin > p.band_m:
+            self.active = False
+            return self._publish(t, 0.0, URGENCY_NONE, position_m)
+        urgency = URGENCY_URGENT if margin <= p.urgent_m else URGENCY_ADVISORY
+        if urgency == self._last_urgency and t - self._last_pub < 1.0 / p.rate_hz - 1e-9:
+            return None
+        # the mean lags a probe that has just come this way: never ask the arm to move
+        # the probe further toward the end it is near (0: the mean is centred already)
+        distance = offset if offset * (position_m - p.centre) > 0.0 else 0.0
+        return self._publish(t, distance, urgency, position_m)
+
+    def _publish(self, t: float, distance: float, urgency: int,
+                 position_m: float) -> CentringRequest:
+        self.seq += 1
+        self._last_pub, self._last_urgency = t, urgency
+        return CentringRequest(t, self.seq, distance, urgency, position_m, self.p.travel_m)
+
+
+def parse_problems(p: CentringParams) -> list[tuple[str, str]]:
+    """The cross-checks of a ``[centring]`` section: (key, what is wrong)."""
+    out: list[tuple[str, str]] = []
+    c = p.centre
+    if not 0.0 < c < p.travel_m:
+        out.append(("centre_m", f"must lie inside the travel (0, {p.travel_m:g}) m"))
+    if p.band_m * 2.0 >= p.travel_m:
+        out.append(("band_m", f"must be less than half of travel_m ({p.travel_m:g} m)"))
+    if p.urgent_m > p.band_m:
+        out.append(("urgent_m", f"must not exceed band_m ({p.band_m:g} m)"))
+    if p.clear_m >= p.travel_m / 2.0 - p.band_m:
+        out.append(("clear_m", "must be less than the distance from the centre to the band"))
+    if p.rate_hz > p.update_hz:
+        out.append(("rate_hz", f"must not exceed update_hz ({p.update_hz:g} Hz)"))
+    return out
+
+
+__all__ = ["URGENCY_ADVISORY", "URGENCY_NONE", "URGENCY_URGENT", "CentringParams",
+           "CentringPolicy", "CentringRequest", "parse_problems"]
