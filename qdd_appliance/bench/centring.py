@@ -33,6 +33,8 @@ class CentringRow:
     max_n: float
     endstop_s: float  # time on an end stop in the window, mean over the trials
     endstop_max_mm: float  # deepest penetration into a stop, the worst trial
+    x_min_mm: float  # the probe's travel used (rail: 0 .. 52 mm), over the trials
+    x_max_mm: float
     requests: int  # centring requests the arm took, the worst trial
     exits: list[str]
 
@@ -80,19 +82,22 @@ def _row(name: str, on: bool, results: list[TrialResult]) -> CentringRow:
         max_n=float(np.max([r.true.max_n for r in results])),
         endstop_s=float(np.mean([r.endstop[0] for r in results])),
         endstop_max_mm=1e3 * max(r.endstop[1] for r in results),
+        x_min_mm=1e3 * min(r.travel_used[0] for r in results),
+        x_max_mm=1e3 * max(r.travel_used[1] for r in results),
         requests=max(r.centring_requests for r in results),
         exits=sorted({r.exit_reason for r in results}))
 
 
 def centring_table(rows: list[CentringRow]) -> str:
     head = (f"{'case':<16} {'centring':<8} {'target':>6} {'RMSE':>6} {'min':>6} {'max':>6} | "
-            f"{'end stop s':>10} {'max mm':>7} | {'requests':>8}  exits")
+            f"{'end stop s':>10} {'max mm':>7} | {'x mm':>11} | {'requests':>8}  exits")
     lines = [head, "-" * len(head)]
     for r in rows:
         lines.append(
             f"{r.case:<16} {'on' if r.centring else 'off':<8} {r.target_n:>6.1f} "
             f"{r.rmse_n:>6.3f} {r.min_n:>6.2f} {r.max_n:>6.2f} | {r.endstop_s:>10.3f} "
-            f"{r.endstop_max_mm:>7.2f} | {r.requests:>8}  {', '.join(r.exits)}")
+            f"{r.endstop_max_mm:>7.2f} | {r.x_min_mm:>5.1f}-{r.x_max_mm:<5.1f} | "
+            f"{r.requests:>8}  {', '.join(r.exits)}")
     return "\n".join(lines)
 
 

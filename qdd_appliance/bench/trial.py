@@ -92,6 +92,7 @@ class TrialResult:
     estimator_rmse_n: float
     #: the plant's end stops in the window: (s in contact, deepest penetration in m)
     endstop: tuple[float, float] = (0.0, 0.0)
+    travel_used: tuple[float, float] = (math.nan, math.nan)  # the probe's (min, max) x, m
     centring_requests: int = 0  # the centring requests the simulated arm took
 
 
@@ -193,7 +194,7 @@ def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case) -> TrialResu
                             estimator=build_estimator(cfg, model, profile), model=model)
         t0, t1 = MOTION_START_S, MOTION_START_S + window_s(case)
         rows: list[tuple[float, float, float]] = []
-        stops = [0, 0.0]  # ticks on an end stop, deepest penetration (m)
+        stops = [0, 0.0, math.inf, -math.inf]  # ticks on a stop, deepest (m), min, max x
         travel = plant.params.travel_m
 
         def record(t: float) -> None:
@@ -201,6 +202,7 @@ def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case) -> TrialResu
                 est, st = app.estimate, plant.state
                 rows.append((t, st.contact_n, est.force_n if est else math.nan))
                 x = st.x
+                stops[2], stops[3] = min(stops[2], x), max(stops[3], x)
                 if x < 0.0 or x > travel:
                     stops[0] += 1
                     stops[1] = max(stops[1], -x if x < 0.0 else x - travel)
@@ -221,5 +223,6 @@ def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case) -> TrialResu
         measured=Metrics.of(ft_f[finite], case.target_n),
         estimator_rmse_n=float(np.sqrt(np.nanmean(est_err ** 2))) if arr.size else math.nan,
         endstop=(stops[0] * (t1 - t0) / max(len(rows), 1), float(stops[1])),
+        travel_used=(stops[2], stops[3]),
         centring_requests=plant.arm.requests if plant.arm is not None else 0,
     )
