@@ -43,30 +43,54 @@ def test_quiet_about_mid_travel_and_signed_toward_the_far_end() -> None:
     assert _run(pol, [0.0245 + 0.008 * (-1) ** n for n in range(100)]) == []  # inside band
     got = _run(pol, [0.042] * 150, t0=2.0)  # 7 mm from the far end: inside the band
     assert got and all(r.urgency == URGENCY_ADVISORY for r in got)
-    assert all(r.distance_m > 0.0 for r in got)  # toward the tissue: the probe is extended
-    assert got[-1].distance_m == pytest.approx(0.042 - 0.0245, abs=2e-3)  # the mean caught up
-    assert [r.seq for r in got] == list(range(1, len(got) + 1))
+    assert all(r.distance_m >= 0.0 for r in got)  # toward the tissue: the probe is extended
+    assert max(r.distance_m for r in got) > 0.005  # as the mean comes this way
+    assert all(b.seq - a.seq in (0, 1) for a, b in itertools.pairwise(got))
 
 
 def test_near_end_asks_away_from_the_tissue_and_urgently_near_the_stop() -> None:
     pol = CentringPolicy(P)
     got = _run(pol, [0.003] * 30)
     assert got[0].urgency == URGENCY_URGENT and got[0].distance_m < 0.0
+    assert got[0].distance_m == pytest.approx(0.003 - 0.0245)
     assert got[0].position_m == 0.003 and got[0].travel_m == 0.049
 
 
-def test_rate_limited_while_active_and_one_cleared_message() -> None:
+def test_rate_limited_while_active() -> None:
     pol = CentringPolicy(P)
-    got = _run(pol, [0.042] * 100)  # 2 s at 50 Hz, active throughout
+    got = _run(pol, [0.042] * 100)  # 2 s at 50 Hz, held there: active throughout
     times = [r.t for r in got]
-    assert all(b - a >= 0.2 - 1e-9 for a, b in itertools.pairwise(times))
-    assert 9 <= len(got) <= 11  # 5 Hz over 2 s
-    # hysteresis: back inside the band but the mean is still off: no clearing yet
-    assert all(r.urgency != URGENCY_NONE for r in _run(pol, [0.030] * 5, t0=2.0))
-    cleared = [r for r in _run(pol, [0.0245] * 200, t0=2.2) if r.urgency == URGENCY_NONE]
+    assert all(b - a >= 0.2 - 1e-9 for a, b in itertools.pairwise(times))  # <= 5 Hz
+    assert 9 <= len(got) <= 11 and [r.seq for r in got] == list(range(1, len(got) + 1))
+
+
+def test_an_arm_that_honours_the_requests_is_not_asked_twice() -> None:
+    """Closed loop with an ideal arm (no delay, 10 mm/s to where it was asked): the probe
+    sits 17.5 mm beyond the centre; the arm ends there without chasing the mean's lag."""
+    pol = CentringPolicy(replace(P, tau_s=1.0, arm_speed_m_s=0.01))
+    arm, target, asked, last = 0.0, 0.0, 0.0, None
+    for n in range(600):  # 12 s
+        t = n * 0.02
+        arm += max(-0.0002, min(0.0002, target - arm))
+        r = pol.step(t, 0.042 - arm)
+        if r is not None:
+            target, last = arm + r.distance_m, r
+            asked = max(asked, target)
+    assert last is not None and last.urgency == URGENCY_NONE
+    assert abs(arm - 0.0175) < P.clear_m + 1e-3
+    # without the arm's unseen motion taken off, it was sent to 25.4 mm
+    assert asked < 0.0175 + 1e-3, f"asked the arm to {asked * 1e3:.1f} mm"
+
+
+def test_hysteresis_and_one_cleared_message() -> None:
+    pol = CentringPolicy(P)
+    assert _run(pol, [0.042] * 50)
+    # back inside the band but the mean is still off: no clearing yet
+    assert all(r.urgency != URGENCY_NONE for r in _run(pol, [0.030] * 5, t0=1.0))
+    cleared = [r for r in _run(pol, [0.0245] * 200, t0=1.1) if r.urgency == URGENCY_NONE]
     assert len(cleared) == 1 and cleared[0].distance_m == 0.0
     assert not pol.active
-    assert _run(pol, [0.0245] * 50, t0=6.2) == []  # and quiet after it
+    assert _run(pol, [0.0245] * 50, t0=5.1) == []  # and quiet after it
 
 
 def test_an_urgency_change_is_published_at_once() -> None:
@@ -75,7 +99,7 @@ def test_an_urgency_change_is_published_at_once() -> None:
     assert first is not None and first.urgency == URGENCY_ADVISORY
     assert pol.step(0.02, 0.040) is None  # rate-limited
     urgent = pol.step(0.04, 0.046)
-    assert urgent is not None and urgent.urgency == URGENCY_URGENT
+    assert urgent is not None and urgent.urgency == URGENCY_URGENT and urgent.seq == 2
 
 
 def test_leaving_contact_clears_an_episode() -> None:
@@ -97,15 +121,16 @@ def test_a_bad_key_is_named(key: str, value: float, named: str) -> None:
 
 def test_the_arm_moves_by_the_request_at_its_speed_after_its_delay() -> None:
     arm = CentringArm(CentringArmParams(delay_s=0.1, bandwidth_hz=2.0, max_speed_m_s=0.01))
-    arm.request(0.0, 0.005, URGENCY_ADVISORY)
+    arm.request(0.0, 1, 0.005, URGENCY_ADVISORY)
+    arm.request(0.2, 1, 0.005, URGENCY_ADVISORY)  # a repeat: not acted on again
     arm.advance(0.1)
     assert arm.offset_m == 0.0  # not before its delay
     arm.advance(0.35)
     assert 0.0 < arm.offset_m < 0.0025 + 1e-9  # at most 10 mm/s
     arm.advance(3.0)
-    assert arm.offset_m == pytest.approx(0.005, abs=1e-4)
-    arm.request(3.0, -0.002, URGENCY_ADVISORY)
-    arm.request(3.1, 0.0, URGENCY_NONE)  # cleared: it holds where it is then
+    assert arm.offset_m == pytest.approx(0.005, abs=1e-4) and arm.requests == 1
+    arm.request(3.0, 2, -0.002, URGENCY_ADVISORY)
+    arm.request(3.1, 3, 0.0, URGENCY_NONE)  # cleared: it holds where it is then
     arm.advance(6.0)
     assert 0.003 < arm.offset_m < 0.005
 

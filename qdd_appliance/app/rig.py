@@ -109,7 +109,7 @@ def wire_centring(app: Appliance, plant: VirtualPlant,
     if watch is None:
         return None
     plant.arm = honours = CentringArm(arm)
-    watch.listeners.append(lambda r: honours.request(r.t, r.distance_m, r.urgency))
+    watch.listeners.append(lambda r: honours.request(r.t, r.seq, r.distance_m, r.urgency))
     return honours
 
 

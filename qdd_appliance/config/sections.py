@@ -203,6 +203,7 @@ def _centring(t: LayeredTable) -> CentringParams:
         clear_m=t.number("clear_m", d.clear_m, positive=True, max=0.1),
         urgent_m=t.number("urgent_m", d.urgent_m, min=0.0, max=0.1),
         tau_s=t.number("tau_s", d.tau_s, positive=True, max=60.0),
+        arm_speed_m_s=t.number("arm_speed_m_s", d.arm_speed_m_s, positive=True, max=1.0),
         settle_s=t.number("settle_s", d.settle_s, min=0.0, max=60.0),
         rate_hz=t.number("rate_hz", d.rate_hz, positive=True, max=50.0),
         update_hz=t.number("update_hz", d.update_hz, positive=True, max=200.0),

@@ -7,7 +7,8 @@ to the base then comes closer by the offset, which is how the plant applies it
 the tissue is met; the end stops are on the base and do not move with it).
 
 A request reaches the arm's controller after ``delay_s`` (the link and the arm's servo
-interface). Its distance is taken from where the arm is then: the target becomes the
+interface); it acts once per ``seq`` (the appliance repeats a correction under its seq
+for a lossy link). Its distance is taken from where the arm is then: the target becomes the
 arm's place plus the distance (urgency 0, a cleared request: hold where it is); the
 arm's reference moves toward the target at no more than ``max_speed_m_s``, and the base
 follows the reference through a critically damped second-order lag of ``bandwidth_hz``
@@ -42,12 +43,15 @@ class CentringArm:
         self.target_m = 0.0
         self.reference_m = 0.0
         self.t = 0.0
-        self.requests = 0  # requests taken
+        self.requests = 0  # corrections taken (one per seq)
         self._queue: deque[tuple[float, float, int]] = deque()  # (due, distance, urgency)
+        self._seq = -1
 
-    def request(self, t: float, distance_m: float, urgency: int) -> None:
-        """A centring request sent at ``t`` (the appliance's time, the plant's in lockstep)."""
-        if math.isfinite(distance_m):
+    def request(self, t: float, seq: int, distance_m: float, urgency: int) -> None:
+        """A centring request sent at ``t`` (the appliance's time, the plant's in lockstep);
+        a repeat of the last seq is not acted on again."""
+        if seq != self._seq and math.isfinite(distance_m):
+            self._seq = seq
             self._queue.append((t + self.p.delay_s, distance_m, urgency))
 
     def advance(self, t: float) -> None:
