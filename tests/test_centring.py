@@ -5,6 +5,7 @@ end of its travel until the arm, honouring the requests, brings it back."""
 from __future__ import annotations
 
 import itertools
+import json
 import threading
 from dataclasses import replace
 
@@ -23,6 +24,8 @@ from qdd_appliance.control.centring import (
 from qdd_appliance.plant.centringarm import CentringArm, CentringArmParams
 from qdd_appliance.protocol.profiles import load_profile
 from qdd_appliance.safety.states import State
+
+from .clirun import qdd
 
 P = CentringParams(enabled=True, travel_m=0.049, band_m=0.010, clear_m=0.004,
                    urgent_m=0.004, tau_s=0.5, settle_s=0.0, rate_hz=5.0, update_hz=50.0)
@@ -172,3 +175,26 @@ def test_no_request_while_the_contact_settles() -> None:
     pol = CentringPolicy(replace(P, settle_s=0.5))
     assert _run(pol, [0.045] * 20) == []  # 0.4 s into the contact
     assert _run(pol, [0.045] * 10, t0=0.4)  # then it asks
+
+
+def test_bench_force_centring_prints_its_rows(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The CLI's wiring (the trials themselves take minutes: docs/benchmarks.md)."""
+    from qdd_appliance.bench import centring as bench
+
+    row = bench.CentringRow("soft breathing", True, 15.0, 1, 0.2, 14.4, 15.7, 0.0, 0.0,
+                            18.4, 48.9, 42, ["duration reached"])
+    seen: list[int] = []
+
+    def fake(cfg: object, profile: object, *, trials: int = 1,
+             progress: object = None) -> list[bench.CentringRow]:
+        seen.append(trials)
+        return [row]
+
+    monkeypatch.setattr(bench, "run_centring", fake)
+    ran = qdd("bench", "force", "--centring", "--trials", "2", "--json")
+    assert ran.returncode == 0, ran.stderr
+    doc = json.loads(ran.stdout)
+    assert seen == [2] and doc["trials"] == 2
+    assert doc["centring"] == [row.as_json()] and "cases" not in doc
+    table = qdd("bench", "force", "--centring", "--trials", "1")
+    assert "soft breathing" in table.stdout and "18.4-48.9" in table.stdout
