@@ -22,6 +22,8 @@ from qdd_appliance.control.centring import (
     CentringRequest,
 )
 from qdd_appliance.plant.centringarm import CentringArm, CentringArmParams
+from qdd_appliance.plant.params import PlantParams
+from qdd_appliance.plant.physics import Physics
 from qdd_appliance.protocol.profiles import load_profile
 from qdd_appliance.safety.states import State
 
@@ -198,3 +200,13 @@ def test_bench_force_centring_prints_its_rows(monkeypatch: pytest.MonkeyPatch) -
     assert doc["centring"] == [row.as_json()] and "cases" not in doc
     table = qdd("bench", "force", "--centring", "--trials", "1")
     assert "soft breathing" in table.stdout and "18.4-48.9" in table.stdout
+
+
+def test_the_base_offset_brings_the_tissue_closer() -> None:
+    ph = Physics(PlantParams(surface_m=0.010, platform_lead_m=0.0))
+    f0, surface = ph.contact_force(0.015, 0.0, 0.0)
+    ph.base_offset_m = 0.002  # the arm moved the base 2 mm toward the tissue
+    f1, same = ph.contact_force(0.015, 0.0, 0.0)
+    ph.base_offset_m = 0.0
+    f2, _ = ph.contact_force(0.017, 0.0, 0.0)  # as if the probe were 2 mm further out
+    assert same == surface and f1 == pytest.approx(f2) and f1 > f0 > 0.0

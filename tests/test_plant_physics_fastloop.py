@@ -95,11 +95,20 @@ class _Lowpass:
                    "frame_stiffness_n_per_m": 0.0}, True, 0.9),
     # pressed into a stiff tissue past the belt's slip force: the tooth jumps
     (Breathing(), {"surface_m": 0.008, "tissue_stiffness": 1e6}, True, 2.5),
+    # the centring arm's offset of the base and its speed (centringarm.py), either source
+    (Breathing(start_s=0.2), {"surface_m": 0.016, "base_offset_m": 0.004,
+                              "base_speed_m_s": 0.003}, True, 0.9),
+    (Sudden(start_s=0.3), {"surface_m": 0.016, "platform_lead_m": 0.0, "base_offset_m": 0.004,
+                           "base_speed_m_s": -0.003}, False, 0.9),
 ])
 def test_fast_loop_is_the_reference_substep_bit_for_bit(
         motion: Disturbance, overrides: dict[str, float], held: bool, current: float) -> None:
-    p = PlantParams(**overrides)
+    arm = {k: overrides[k] for k in ("base_offset_m", "base_speed_m_s") if k in overrides}
+    p = PlantParams(**{k: v for k, v in overrides.items() if k not in arm})
     ref, fast = Physics(p, motion), Physics(p, motion)
+    for ph in (ref, fast):
+        ph.base_offset_m = arm.get("base_offset_m", 0.0)
+        ph.base_speed_m_s = arm.get("base_speed_m_s", 0.0)
     fw_ref, fw_fast = _HeldFirmware(current), _HeldFirmware(current)
     lp_ref, lp_fast = _Lowpass(), _Lowpass()
     for _ in range(int(0.8 / p.substep_s)):

@@ -218,8 +218,7 @@ def _loop(ph: Physics, limit_t: float, t_event: float,
     hold, fw_vel, fw_alpha, fw_gear, fw_last, fw_timeout = _held(fw)
     (t, theta, omega, x, v, slip, i, wc, bc, body_m, body_v, body_accel, contact, f_belt, f_stop,
      accel, sensor_n) = _unpack(s)
-    vs_rail_skip, n = parts.rail_skip, 0
-    base, base_v = ph.base_offset_m, ph.base_speed_m_s  # the arm's offset (held this run)
+    vs_rail_skip, n, base, base_v = parts.rail_skip, 0, ph.base_offset_m, ph.base_speed_m_s
     while t + h <= limit_t:
         if hold is None or (fw_timeout and t - fw_last > fw_timeout) or wc > TRIP_C or (
                 bc > DERATE_C):  # the firmware decides from here on
@@ -242,8 +241,7 @@ def _loop(ph: Physics, limit_t: float, t_event: float,
         w_new = shaft(i, theta, omega, f_belt, f_spring)
         rail_drag = c_rail * v  # the probe on the moving body, with its rail's friction
         v_free = v + h * ((f_belt - f_contact + fg + f_stop - rail_drag) / m_p - body_accel)
-        speed = v if v >= 0.0 else -v
-        coulomb = rail_c + mu_rail * f_contact  # the carriage under the contact's moment
+        speed, coulomb = (v if v >= 0.0 else -v), rail_c + mu_rail * f_contact  # contact's moment
         dv = h_over_m * coulomb if speed > vs_rail_skip else h_over_m * (
             coulomb * (1.0 + m1 * exp(-(speed / vs_rail) ** 2)))
         v_new = v_free - dv if v_free > dv else (v_free + dv if v_free < -dv else 0.0)
