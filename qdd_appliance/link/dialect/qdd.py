@@ -17907,8 +17907,8 @@ class MAVLink(object):
         the JSON key qdd/D/arm/centring).
 
         time_boot_ms              : Time since the appliance started (monotonic clock). [ms] (type:uint32_t)
-        seq                       : Request number: 1 for the first since start, then +1 per message. (type:uint32_t)
-        distance                  : Signed distance to move the end-effector along the probe axis: positive toward the tissue (the probe is extended), negative away from it; 0 with urgency 0. [m] (type:float)
+        seq                       : Request number: 1 for the first since start, then +1 per message; act on each seq once. (type:uint32_t)
+        distance                  : Signed distance to move the end-effector along the probe axis from where it is now (what the appliance asked before and has not seen yet is already taken off): positive toward the tissue (the probe is extended), negative away from it; 0 with urgency 0. [m] (type:float)
         urgency                   : 0: centred (clear: hold where you are), 1: advisory, 2: urgent (the probe is near an end of its travel). (type:uint8_t)
         position                  : The probe's position estimate along its travel (0: retracted). [m] (type:float)
         travel                    : The travel the centring keeps the probe within. [m] (type:float)
@@ -17926,8 +17926,8 @@ class MAVLink(object):
         the JSON key qdd/D/arm/centring).
 
         time_boot_ms              : Time since the appliance started (monotonic clock). [ms] (type:uint32_t)
-        seq                       : Request number: 1 for the first since start, then +1 per message. (type:uint32_t)
-        distance                  : Signed distance to move the end-effector along the probe axis: positive toward the tissue (the probe is extended), negative away from it; 0 with urgency 0. [m] (type:float)
+        seq                       : Request number: 1 for the first since start, then +1 per message; act on each seq once. (type:uint32_t)
+        distance                  : Signed distance to move the end-effector along the probe axis from where it is now (what the appliance asked before and has not seen yet is already taken off): positive toward the tissue (the probe is extended), negative away from it; 0 with urgency 0. [m] (type:float)
         urgency                   : 0: centred (clear: hold where you are), 1: advisory, 2: urgent (the probe is near an end of its travel). (type:uint8_t)
         position                  : The probe's position estimate along its travel (0: retracted). [m] (type:float)
         travel                    : The travel the centring keeps the probe within. [m] (type:float)

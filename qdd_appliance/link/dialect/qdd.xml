@@ -359,8 +359,8 @@
     <message id="59904" name="QDD_CENTRING_REQUEST">
       <description>Travel centring: the probe's stroke has drifted toward an end of its travel; the arm should move the end-effector along the probe axis by distance to bring it back to mid-travel. Advisory, never a safety function. Sent at most a few times a second while active, then once with urgency 0 when centred (also on the JSON key qdd/D/arm/centring).</description>
       <field type="uint32_t" name="time_boot_ms" units="ms">Time since the appliance started (monotonic clock).</field>
-      <field type="uint32_t" name="seq">Request number: 1 for the first since start, then +1 per message.</field>
-      <field type="float" name="distance" units="m">Signed distance to move the end-effector along the probe axis: positive toward the tissue (the probe is extended), negative away from it; 0 with urgency 0.</field>
+      <field type="uint32_t" name="seq">Request number: 1 for the first since start, then +1 per message; act on each seq once.</field>
+      <field type="float" name="distance" units="m">Signed distance to move the end-effector along the probe axis from where it is now (what the appliance asked before and has not seen yet is already taken off): positive toward the tissue (the probe is extended), negative away from it; 0 with urgency 0.</field>
       <field type="uint8_t" name="urgency">0: centred (clear: hold where you are), 1: advisory, 2: urgent (the probe is near an end of its travel).</field>
       <field type="float" name="position" units="m" invalid="NaN">The probe's position estimate along its travel (0: retracted).</field>
       <field type="float" name="travel" units="m">The travel the centring keeps the probe within.</field>
