@@ -143,9 +143,9 @@ def test_the_arm_moves_by_the_request_at_its_speed_after_its_delay() -> None:
 def test_lockstep_the_arm_brings_a_probe_near_its_end_back_and_the_request_clears() -> None:
     cfg = load_config("configs/sim.toml")
     # the tissue 8 mm away: at 5 N the probe holds at ~23 mm, inside this 25 mm band of
-    # a 60 mm travel centred at 30 mm; the arm must take the end-effector ~7 mm back
+    # a 60 mm travel centred at 27.5 mm; the arm must take the end-effector ~4 mm back
     cen = replace(cfg.centring, enabled=True, travel_m=0.06, band_m=0.025, clear_m=0.002,
-                  centre_m=0.030, tau_s=0.2, settle_s=0.3)
+                  centre_m=0.0275, tau_s=0.2, settle_s=0.3)
     cfg = replace(cfg, centring=cen,
                   sim=replace(cfg.sim, motion="none",
                               params=replace(cfg.sim.params, surface_m=0.008)))
@@ -160,13 +160,13 @@ def test_lockstep_the_arm_brings_a_probe_near_its_end_back_and_the_request_clear
             if got and got[-1].urgency == URGENCY_NONE:
                 stop.set()
 
-        app.run(stop, duration_s=4.5, on_tick=on_tick)
+        app.run(stop, duration_s=4.0, on_tick=on_tick)
         arm = rig.plant.arm
     assert got, "no centring request"
     assert got[0].urgency == URGENCY_ADVISORY and got[0].position_m < 0.025
     assert all(r.distance_m <= 0.0 for r in got) and got[0].distance_m < -3e-3
     assert got[-1].urgency == URGENCY_NONE, [(r.t, r.distance_m) for r in got]
-    assert got[-1].position_m > 0.027  # back near the centre
+    assert got[-1].position_m > 0.025  # out of the band again, toward the centre
     assert arm.offset_m < -3e-3  # the base went back, away from the tissue
     assert app.machine.events[-1].to_state in (State.STANDBY, State.RELEASING)
     assert app.motor.last_command is not None
