@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import threading
 from dataclasses import replace
 
@@ -210,3 +211,14 @@ def test_the_base_offset_brings_the_tissue_closer() -> None:
     ph.base_offset_m = 0.0
     f2, _ = ph.contact_force(0.017, 0.0, 0.0)  # as if the probe were 2 mm further out
     assert same == surface and f1 == pytest.approx(f2) and f1 > f0 > 0.0
+
+
+def test_a_centred_but_wide_stroke_asks_nothing() -> None:
+    """Breathing (14.6 per minute) that swings the probe into the band at both ends about
+    the centre: the arm could not help, so nothing is asked."""
+    p = replace(P, band_m=0.012, tau_s=3.0)  # the mean's ripple: 2.8 mm, inside clear_m
+    pol = CentringPolicy(p)
+    w = 2 * math.pi * 14.6 / 60
+    swing = [0.0245 + 0.013 * math.sin(w * n * 0.02) for n in range(500)]
+    assert min(swing) < p.band_m and max(swing) > p.travel_m - p.band_m
+    assert _run(pol, swing) == []

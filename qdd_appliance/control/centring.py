@@ -8,8 +8,10 @@ loop and is not a safety function: the soft travel trip stays the interlocks' ow
 - The stroke's centre is a first-order mean of the position (``tau_s``, 2 s: half a
   breathing cycle), so the arm is asked to centre the stroke, not to chase the breathing.
 - Hysteresis: a request starts when the probe comes within ``band_m`` of an end of
-  ``[0, travel_m]``, and clears once the mean is within ``clear_m`` of the centre and
-  the probe is clear of the band; one final request with urgency 0 says so.
+  ``[0, travel_m]`` while the mean is more than ``clear_m`` off the centre (a stroke
+  that is centred but wide is nothing an arm can help), and clears once the mean is
+  within ``clear_m`` of it and the probe is clear of the band; one final request with
+  urgency 0 says so.
 - ``distance_m`` is signed along the probe axis: > 0 asks the arm to move the
   end-effector toward the tissue by that much (the probe is extended: it retracts as
   the arm comes closer), < 0 away from it.
@@ -95,8 +97,8 @@ class CentringPolicy:
             return self._publish(t, 0.0, URGENCY_NONE, position_m) if self.active else None
         remaining = self._track(t, position_m)
         margin = min(position_m, p.travel_m - position_m)  # to the nearer end
-        if not self.active:
-            if margin > p.band_m or t - self._since < p.settle_s:
+        if not self.active:  # near an end, with something for the arm to do
+            if margin > p.band_m or t - self._since < p.settle_s or abs(remaining) < p.clear_m:
                 return None
             self.active = True
         elif abs(remaining) < p.clear_m and margin > p.band_m:
