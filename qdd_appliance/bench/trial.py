@@ -97,6 +97,10 @@ class TrialResult:
     measured: Metrics
     estimator_rmse_n: float
     tripped: bool = False  # the trial ended in FAULT
+    #: the plant's end stops in the window: (s in contact, deepest penetration in m)
+    endstop: tuple[float, float] = (0.0, 0.0)
+    travel_used: tuple[float, float] = (math.nan, math.nan)  # the probe's (min, max) x, m
+    centring_requests: int = 0  # the centring requests the simulated arm took
 
 
 @dataclass(frozen=True)
@@ -240,11 +244,13 @@ def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case,
         for obs in watch.observers:
             obs.attach(app)
         ticks = [obs.on_tick for obs in watch.observers]
+        stops = _EndStops(plant.params.travel_m)
 
         def record(t: float) -> None:
             if t0 <= t < t1:  # not the stop's fade-out after the window
-                est = app.estimate
-                rows.append((t, plant.state.contact_n, est.force_n if est else math.nan))
+                est, st = app.estimate, plant.state
+                rows.append((t, st.contact_n, est.force_n if est else math.nan))
+                stops.see(st.x)
             for tick in ticks:
                 tick(t)
 
@@ -255,11 +261,28 @@ def run_trial(cfg: AppConfig, profile: FirmwareProfile, case: Case,
             _unwatch(watch, taps)
         finally:
             rig.close()
-    return _result(case, rows, ft, (t0, t1), reason, tripped)
+    requests = plant.arm.requests if plant.arm is not None else 0
+    return _result(case, rows, ft, (t0, t1), reason, tripped, stops, requests)
+
+
+class _EndStops:
+    """The probe's excursions in the window: ticks beyond either end of the rail, the
+    deepest penetration into a stop (m), and the travel used (min, max x)."""
+
+    def __init__(self, travel_m: float) -> None:
+        self.travel = travel_m
+        self.ticks, self.deepest, self.lo, self.hi = 0, 0.0, math.inf, -math.inf
+
+    def see(self, x: float) -> None:
+        self.lo, self.hi = min(self.lo, x), max(self.hi, x)
+        if x < 0.0 or x > self.travel:
+            self.ticks += 1
+            self.deepest = max(self.deepest, -x if x < 0.0 else x - self.travel)
 
 
 def _result(case: Case, rows: list[tuple[float, float, float]], ft: list[tuple[float, float]],
-            window: tuple[float, float], reason: str, tripped: bool) -> TrialResult:
+            window: tuple[float, float], reason: str, tripped: bool, stops: _EndStops,
+            requests: int) -> TrialResult:
     """The trial's metrics: ``rows`` (t, true force, estimate) in the window, and the
     FT300 samples ``ft`` (t, force) of the whole run, of which those in the window."""
     t0, t1 = window
@@ -276,4 +299,5 @@ def _result(case: Case, rows: list[tuple[float, float, float]], ft: list[tuple[f
         measured=Metrics.of(ft_f[finite], case.target_n),
         estimator_rmse_n=float(np.sqrt(np.nanmean(est_err ** 2))) if arr.size else math.nan,
         tripped=tripped,
-    )
+        endstop=(stops.ticks * (t1 - t0) / max(len(rows), 1), stops.deepest),
+        travel_used=(stops.lo, stops.hi), centring_requests=requests)

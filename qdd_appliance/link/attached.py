@@ -4,10 +4,12 @@ the link never imports the appliance (the appliance satisfies them as it is)."""
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Protocol
 
 from ..clock import Clock
+from ..control.centring import CentringRequest
 from ..control.forceprofile import ForceProfile
 from ..estimation.kalman import Estimate
 from ..protocol import MotorStatus
@@ -60,6 +62,13 @@ class PlayerView(Protocol):
     def t0(self) -> float: ...  # loop time it started (NaN: waiting for contact)
 
 
+class CentringView(Protocol):
+    """The travel centring beside the loop (appliance/centring.py): its requests wait in
+    ``outbox`` for the link, which drains it on the loop's thread."""
+
+    outbox: deque[CentringRequest]
+
+
 class MotorView(Protocol):
     last_status: MotorStatus | None
 
@@ -86,6 +95,9 @@ class AttachedAppliance(Protocol):
     @property
     def force_profile(self) -> PlayerView | None: ...
 
+    @property
+    def centring(self) -> CentringView | None: ...
+
     def parameters(self) -> dict[str, float]: ...
     def submit(self, command: str, value: float = math.nan,
                reply: Callable[[Verdict], None] | None = None) -> None: ...
@@ -95,4 +107,5 @@ class AttachedAppliance(Protocol):
                        reply: Callable[[Verdict], None] | None = None) -> None: ...
 
 
-__all__ = ["AttachedAppliance", "LoopStatsView", "MotorView", "PlayerView", "SnapshotView"]
+__all__ = ["AttachedAppliance", "CentringView", "LoopStatsView", "MotorView", "PlayerView",
+           "SnapshotView"]

@@ -5,7 +5,8 @@
   profile playing);
 - :func:`profile_progress`: the profile playing as QDD_PROBE_STATE's ``profile_*``;
 - :func:`probe_state` (QDD_PROBE_STATE), :func:`loop_stats` (QDD_LOOP_STATS),
-  :func:`sys_status` (SYS_STATUS);
+  :func:`sys_status` (SYS_STATUS); :func:`centring_request` (QDD_CENTRING_REQUEST) and
+  :func:`centring_json` (the arm's JSON key);
 - :func:`event_cause`, :func:`event_message` and :func:`event_severity`: a state
   machine :class:`~..safety.states.Event` as QDD_EVENT and its STATUSTEXT;
 - :class:`Interval`: the running summary QDD_HIGH_LATENCY and HIGH_LATENCY2 report.
@@ -15,10 +16,12 @@
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from ..control.centring import CentringRequest
 from ..control.forceprofile import ForceProfile
 from ..estimation.kalman import Estimate
 from ..protocol.status import MotorStatus
@@ -125,6 +128,24 @@ def sys_status(*, healthy: bool, drop_rate: float, errors_comm: int, refused: in
         0, 0)
 
 
+def centring_request(t_s: float, r: CentringRequest
+                     ) -> mav2.MAVLink_qdd_centring_request_message:
+    """QDD_CENTRING_REQUEST for a travel centring request (control/centring.py)."""
+    return mav2.MAVLink_qdd_centring_request_message(
+        time_boot_ms=boot_ms(t_s), seq=r.seq & 0xFFFFFFFF, distance=r.distance_m,
+        urgency=min(max(r.urgency, 0), 0xFF), position=r.position_m, travel=r.travel_m)
+
+
+def centring_json(t_s: float, r: CentringRequest) -> bytes:
+    """The same request as the JSON of ``qdd/D/arm/centring`` (non-finite: null)."""
+    def num(v: float) -> float | None:
+        return v if math.isfinite(v) else None
+    return json.dumps({"time_boot_ms": boot_ms(t_s), "seq": r.seq,
+                       "distance_m": num(r.distance_m), "urgency": r.urgency,
+                       "position_m": num(r.position_m), "travel_m": num(r.travel_m)},
+                      allow_nan=False).encode()
+
+
 # -- events -----------------------------------------------------------------------------
 
 def event_cause(ev: Event) -> int:
@@ -221,6 +242,6 @@ class Interval:
         return msg, hl2
 
 
-__all__ = ["Interval", "Sample", "event_cause", "event_message", "event_severity",
-           "event_text", "loop_stats", "probe_state", "profile_progress", "state_of",
-           "sys_status"]
+__all__ = ["Interval", "Sample", "centring_json", "centring_request", "event_cause",
+           "event_message", "event_severity", "event_text", "loop_stats", "probe_state",
+           "profile_progress", "state_of", "sys_status"]

@@ -218,7 +218,7 @@ def _loop(ph: Physics, limit_t: float, t_event: float,
     hold, fw_vel, fw_alpha, fw_gear, fw_last, fw_timeout = _held(fw)
     (t, theta, omega, x, v, slip, i, wc, bc, body_m, body_v, body_accel, contact, f_belt, f_stop,
      accel, sensor_n) = _unpack(s)
-    vs_rail_skip, n = parts.rail_skip, 0
+    vs_rail_skip, n, base, base_v = parts.rail_skip, 0, ph.base_offset_m, ph.base_speed_m_s
     while t + h <= limit_t:
         if hold is None or (fw_timeout and t - fw_last > fw_timeout) or wc > TRIP_C or (
                 bc > DERATE_C):  # the firmware decides from here on
@@ -235,13 +235,13 @@ def _loop(ph: Physics, limit_t: float, t_event: float,
             slip += jump
         f_belt = f_spring + c_belt * (k * omega - v)
         f_contact = contact_at(d_call(t) if d_call is not None else (
-            0.0 if t < br_start else br_amp * sin(br_w * (t - br_start))), x + body_m, v + body_v)
+            0.0 if t < br_start else br_amp * sin(br_w * (t - br_start))), x + body_m + base,
+            v + body_v + base_v)
         f_stop = 0.0 if 0.0 <= x <= travel else ph.endstop(x, v)
         w_new = shaft(i, theta, omega, f_belt, f_spring)
         rail_drag = c_rail * v  # the probe on the moving body, with its rail's friction
         v_free = v + h * ((f_belt - f_contact + fg + f_stop - rail_drag) / m_p - body_accel)
-        speed = v if v >= 0.0 else -v
-        coulomb = rail_c + mu_rail * f_contact  # the carriage under the contact's moment
+        speed, coulomb = (v if v >= 0.0 else -v), rail_c + mu_rail * f_contact  # contact's moment
         dv = h_over_m * coulomb if speed > vs_rail_skip else h_over_m * (
             coulomb * (1.0 + m1 * exp(-(speed / vs_rail) ** 2)))
         v_new = v_free - dv if v_free > dv else (v_free + dv if v_free < -dv else 0.0)
