@@ -73,6 +73,8 @@ def _samples() -> dict[str, qdd.MAVLink_message]:
             7.25, 17, from_state=qdd.QDD_STATE_IN_CONTACT, to_state=qdd.QDD_STATE_FAULT,
             fault_flags=qdd.QDD_FAULT_FORCE_LIMIT, cause=qdd.QDD_EVENT_CAUSE_FAULT,
             text="force 21.3 N > limit 20 N", value=21.3, force=21.3, position=40.0),
+        "QDD_CENTRING_REQUEST": qdd.MAVLink_qdd_centring_request_message(
+            frames.boot_ms(12.5), 3, -0.0125, 2, math.nan, 0.052),
         "QDD_FORCE_PROFILE_ITEM": qdd.MAVLink_qdd_force_profile_item_message(
             1, 25, 4242, 2, 4, qdd.QDD_PROFILE_ITEM_BREATHING, 7.0, 180.0, 90.0, 16.5),
     }
