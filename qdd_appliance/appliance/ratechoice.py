@@ -76,15 +76,17 @@ class RateChoice:
     timing: PathTiming | None = None
 
 
-def bare_loop_ns(iterations: int = BARE_LOOP_ITERATIONS) -> float:
-    """Nanoseconds per iteration of a bare ``s += i*i`` loop (best of three)."""
+def bare_loop_ns(iterations: int = BARE_LOOP_ITERATIONS, *,
+                 timer: Callable[[], float] = time.perf_counter) -> float:
+    """Nanoseconds per iteration of a bare ``s += i*i`` loop (best of three), on ``timer``
+    (wall time; ``time.process_time`` for CPU time, on a shared machine)."""
     best = math.inf
     for _ in range(3):
         s = 0
-        t0 = time.perf_counter()
+        t0 = timer()
         for i in range(iterations):
             s += i * i
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, timer() - t0)
     return best * 1e9 / iterations
 
 

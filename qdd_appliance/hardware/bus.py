@@ -9,6 +9,7 @@ import can
 
 from ..errors import BusError
 from ..protocol.frame import CanFrame
+from .virtualbus import FrameVirtualBus
 
 #: Interfaces we accept. udp_multicast is refused: its traffic leaves loopback.
 ALLOWED_INTERFACES = ("socketcan", "virtual", "pcan", "slcan", "kvaser", "gs_usb", "seeedstudio")
@@ -32,6 +33,8 @@ def open_bus(cfg: BusConfig, *, receive_own_messages: bool = False) -> can.BusAB
     if cfg.interface != "socketcan":  # socketcan takes the bitrate from `ip link`
         kwargs["bitrate"] = cfg.bitrate
     try:
+        if cfg.interface == "virtual":  # the same bus, carrying frames without Messages
+            return FrameVirtualBus(channel=cfg.channel, **kwargs)
         return can.Bus(interface=cfg.interface, channel=cfg.channel, **kwargs)
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         raise BusError(f"cannot open {cfg.interface} bus {cfg.channel!r}: {exc}") from exc
@@ -64,6 +67,27 @@ def from_message(msg: can.Message) -> CanFrame:
 def send_frame(bus: can.BusABC, frame: CanFrame, timeout: float | None = 0.01) -> None:
     try:
         bus.send(to_message(frame), timeout=timeout)
+    except (can.CanError, OSError, ValueError) as exc:
+        raise BusError(f"send {frame} failed: {exc}") from exc
+
+
+def recv_frame_nowait(bus: can.BusABC, frames: FrameBus | None) -> tuple[CanFrame, float] | None:
+    """:func:`recv_frame` with no wait, through ``frames`` (``bus`` as a FrameBus) if given."""
+    if frames is None:
+        return recv_frame(bus, 0.0)
+    try:
+        return frames.recv_frame_nowait()
+    except (can.CanError, OSError, ValueError) as exc:
+        raise BusError(f"receive failed: {exc}") from exc
+
+
+def send_frame_nowait(bus: can.BusABC, frames: FrameBus | None, frame: CanFrame) -> None:
+    """:func:`send_frame`, through ``frames`` (``bus`` as a FrameBus) if given."""
+    if frames is None:
+        send_frame(bus, frame)
+        return
+    try:
+        frames.send_frame_nowait(frame)
     except (can.CanError, OSError, ValueError) as exc:
         raise BusError(f"send {frame} failed: {exc}") from exc
 

@@ -17,7 +17,7 @@ import time
 import can
 
 from ..errors import BusError
-from ..hardware.bus import recv_frame, send_frame
+from ..hardware.bus import FrameBus, recv_frame, recv_frame_nowait, send_frame_nowait
 from ..protocol import CanFrame
 from ..protocol.profiles import FirmwareProfile
 from .disturbance import Disturbance
@@ -41,6 +41,7 @@ class VirtualPlant:
         faults: FaultHooks | None = None,
     ) -> None:
         self.bus = bus
+        self._frames = bus if isinstance(bus, FrameBus) else None  # no Messages, if it can
         self.profile = profile
         self.params = params or PlantParams()
         self.faults = faults or FaultHooks()
@@ -72,7 +73,7 @@ class VirtualPlant:
         are taken as having arrived at the previous advance time."""
         if inbound is None:
             inbound = []
-            while (got := recv_frame(self.bus, 0.0)) is not None:
+            while (got := recv_frame_nowait(self.bus, self._frames)) is not None:
                 inbound.append((got[0], self._now))
         for frame, arrival in inbound:
             self._integrate_to(max(arrival, self._now) + self.params.command_latency_s)
@@ -119,7 +120,7 @@ class VirtualPlant:
     def _flush(self, t: float) -> None:
         while self._outbox and self._outbox[0][0] <= t + 1e-12:
             _, _, frame = heapq.heappop(self._outbox)
-            send_frame(self.bus, frame)
+            send_frame_nowait(self.bus, self._frames, frame)
             self.firmware.counters.tx += 1
 
     def next_event(self) -> float:
