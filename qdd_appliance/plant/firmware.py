@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from .. import protocol
 from ..errors import ProtocolError
 from ..protocol import CanFrame, MitCommand, MitSpecial, MotorStatus, ServoCommand, ServoPacket
+from ..protocol.firmwarecodec import FirmwareCodec
 from ..protocol.profiles import FirmwareProfile
 from . import physics
 from .faults import FaultHooks
@@ -45,11 +46,19 @@ class FirmwareCounters:
     timeouts: int = 0
 
 
+_SERVO_MODES = {
+    ServoPacket.DUTY: "duty", ServoPacket.CURRENT: "current",
+    ServoPacket.CURRENT_BRAKE: "brake", ServoPacket.RPM: "rpm",
+    ServoPacket.POSITION: "position", ServoPacket.POSITION_VELOCITY: "pv",
+}
+
+
 class FirmwareEmulator:
     def __init__(self, profile: FirmwareProfile, motor_id: int, params: PlantParams,
                  faults: FaultHooks, rng: random.Random) -> None:
         self.profile = profile
         self.motor_id = motor_id
+        self._codec = FirmwareCodec(profile, motor_id)  # the two calls of every tick, bound
         self.p = params
         self.faults = faults
         self.rng = rng
@@ -105,7 +114,7 @@ class FirmwareEmulator:
         if t < self.unresponsive_until:
             return False
         try:
-            cmd = protocol.decode_command(self.profile, frame)
+            cmd = self._codec.command(frame)
         except ProtocolError:
             self.counters.rx_invalid += 1
             return False  # the firmware ignores what it cannot decode
@@ -125,11 +134,7 @@ class FirmwareEmulator:
             self.origin_rad = state.theta / self._n
             self.mode, self.value = "idle", 0.0
             return
-        new_mode = {
-            ServoPacket.DUTY: "duty", ServoPacket.CURRENT: "current",
-            ServoPacket.CURRENT_BRAKE: "brake", ServoPacket.RPM: "rpm",
-            ServoPacket.POSITION: "position", ServoPacket.POSITION_VELOCITY: "pv",
-        }[pk]
+        new_mode = _SERVO_MODES[pk]
         if new_mode != self.mode:
             self.integral = 0.0
         if new_mode == "pv":
@@ -286,7 +291,7 @@ class FirmwareEmulator:
         return st
 
     def reply_frame(self, state: PlantState) -> CanFrame:
-        return protocol.encode_reply(self.profile, self.status(state))
+        return self._codec.reply(self.status(state))
 
 
 def quantised(profile: FirmwareProfile, status: MotorStatus) -> MotorStatus:
