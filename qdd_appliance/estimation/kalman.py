@@ -75,6 +75,7 @@ from .discrete import P as PP
 from .filtercore import HISTORY, PROGRESS_SPAN_S, PROGRESS_TICKS
 from .lagged import LaggedFilter
 
+_new = tuple.__new__
 DIVERGED_VAR_N2 = 1e4  # a contact-force variance above this: the filter has diverged
 
 
@@ -323,11 +324,11 @@ class ForceEstimator(LaggedFilter):
             w = min(1.0, abs(self._fc_rate) / t.sudden_rate_n_s)
             surface_v = surface_v + w * (fast - surface_v)
         kb = self.k_belt
-        return Estimate(
+        return _new(Estimate, (  # (the tuple built directly: the constructor costs twice)
             self.t + dt, fc, force_var, pos - (stretch - self._stretch0), pos_var,
             vp, kb * stretch + self.c_belt * (v - vp), self.measured_force_n,
             self.measured_force_t, self.ft_rejected, fr, surface_v,
-        )
+        ))
 
     def corrupt(self) -> None:
         """Fault injection, for the fault matrix's ``estimator-divergence`` row only: the

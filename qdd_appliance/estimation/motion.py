@@ -22,10 +22,15 @@ class MotionTracker:
     _v2: float = 0.0
     _a: float = 0.0
     started: bool = False
+    _tau_of: float = math.nan  # the bandwidth _tau was computed for (every tick: once)
+    _tau: float = math.nan
 
     @property
     def tau(self) -> float:
-        return 1.0 / (2 * math.pi * self.bandwidth_hz)
+        if self.bandwidth_hz != self._tau_of:
+            self._tau_of = bw = self.bandwidth_hz
+            self._tau = 1.0 / (2 * math.pi * bw)
+        return self._tau
 
     def update(self, velocity_m_s: float, dt: float) -> float:
         if not math.isfinite(velocity_m_s) or dt <= 0:
@@ -33,12 +38,13 @@ class MotionTracker:
         if not self.started:
             self._v1 = self._v2 = velocity_m_s
             self.started = True
-        k = dt / (self.tau + dt)
+        tau = self.tau
+        k = dt / (tau + dt)
         self._v1 += (velocity_m_s - self._v1) * k
         prev = self._v2
         self._v2 += (self._v1 - self._v2) * k
         self._a += ((self._v2 - prev) / dt - self._a) * k
-        return self.velocity
+        return self._v2 + self.lead * 2.0 * tau * self._a  # (the velocity property)
 
     @property
     def velocity(self) -> float:

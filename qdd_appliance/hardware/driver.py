@@ -77,6 +77,7 @@ class AkMotor:
         # the tick's two bus calls without python-can Messages, where the bus has them
         self._frames: FrameBus | None = bus if isinstance(bus, FrameBus) else None
         self._limit_a = profile.current_limit_a
+        self._query_reply = profile.status.mode == "query-reply"
 
     @property
     def command_ids(self) -> frozenset[int]:
@@ -182,7 +183,7 @@ class AkMotor:
         """How many more statuses than commands this motor has answered with, in
         query-reply mode (0 otherwise): a motor answers each command once at most, so a
         surplus is another node answering on its id (or frames replayed onto the bus)."""
-        if self.profile.status.mode != "query-reply":
+        if not self._query_reply:
             return 0
         return max(0, self.counters.status - self.counters.sent)
 

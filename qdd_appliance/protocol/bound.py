@@ -75,8 +75,10 @@ class BoundCodec:
         extended, base, adds = ids.extended, ids.reply_base, ids.reply_adds_motor_id
         kind = "extended" if extended else "standard"
         deg_k, spd_k, cur_k = st.position_deg_per_lsb, st.speed_erpm_per_lsb, st.current_a_per_lsb
-        erpm_to_rad_s = p.motor.erpm_to_output_rad_s
-        radians, unpack = math.radians, _STATUS.unpack
+        # erpm_to_output_rad_s inlined: erpm * 2 pi / (60 pole pairs gear), the same
+        # operations in the same order (its divisor computed once, as it computes it)
+        two_pi_divisor = 60.0 * p.motor.pole_pairs * p.motor.gear_ratio
+        radians, unpack, new = math.radians, _STATUS.unpack, tuple.__new__
 
         def status(frame: CanFrame) -> MotorStatus:
             arb, data, ext = frame
@@ -91,8 +93,10 @@ class BoundCodec:
             if len(data) < 8:
                 raise DecodeError(f"status frame needs 8 bytes, got {len(data)}: {frame}")
             pos, spd, cur, temp, err = unpack(data)
-            return MotorStatus(arb & 0xFF, radians(pos * deg_k), erpm_to_rad_s(spd * spd_k),
-                               cur * cur_k, float(temp), err)
+            # (the tuple built directly: half the cost of the named tuple's constructor)
+            return new(MotorStatus, (arb & 0xFF, radians(pos * deg_k),
+                                     spd * spd_k * 2.0 * 3.141592653589793 / two_pi_divisor,
+                                     cur * cur_k, float(temp), err))
 
         return status
 
