@@ -151,3 +151,21 @@ def test_fast_sliding_needs_the_encoder_to_move() -> None:
         est.update_encoder(0.01, fast, 0.001)
     assert est._regime(fast) == 0
     assert est._regime(0.0) == 1
+
+
+def test_filters_of_one_model_share_their_matrices_and_others_do_not() -> None:
+    from dataclasses import replace
+
+    from qdd_appliance.estimation.discrete import Discretiser
+
+    a, b = _estimator(), _estimator()
+    d = a.discrete
+    step = d.step(1e-3, 0)
+    assert b.discrete.step(1e-3, 0) is step  # computed once, by either
+    a.prepare(1e-3)
+    assert b.prepare(1e-3) == 0  # a's matrices serve b's loop too
+    other = Discretiser(d.model, d.belt, replace(d.tuning, contact_force_rate_n=4.0),
+                        fused=d.fused)
+    mine = other.step(1e-3, 0)
+    assert mine is not step and mine.q_fc != step.q_fc
+    assert not step.f.flags.writeable  # shared, so read-only

@@ -104,13 +104,29 @@ def quantise(dt: float) -> float:
     return max(DT_QUANTUM_S, round(dt / DT_QUANTUM_S) * DT_QUANTUM_S)
 
 
+#: the caches of the last SHARED_MODELS models, by (model, belt, tuning, fused): every
+#: appliance of a process on the same model (a bench's trials, the fault matrix's rows,
+#: the sensorless twin of a sensorless filter) looks up the same matrices instead of
+#: computing them again at its boot (a Step's arrays are read-only)
+SHARED_MODELS = 8
+_shared: dict[tuple[NominalModel, BeltModel, EstimatorTuning, bool],
+              dict[tuple[int, int], Step]] = {}
+
+
 class Discretiser:
-    """Discrete matrices for the model, cached per (quantised step, regime)."""
+    """Discrete matrices for the model, cached per (quantised step, regime), the cache
+    shared with every Discretiser of the same model in the process."""
 
     def __init__(self, model: NominalModel, belt: BeltModel, tuning: EstimatorTuning, *,
                  fused: bool) -> None:
         self.model, self.belt, self.tuning, self.fused = model, belt, tuning, fused
-        self._cache: dict[tuple[int, int], Step] = {}
+        key = (model, belt, tuning, fused)
+        cache = _shared.pop(key, None)  # (popped and put back: the newest is last)
+        if cache is None:
+            cache = {}
+            while len(_shared) >= SHARED_MODELS:
+                del _shared[next(iter(_shared))]
+        _shared[key] = self._cache = cache
 
     def step(self, dt: float, regime: int) -> Step:
         """The matrices for a step of ``dt`` (quantised) in ``regime``."""
@@ -122,7 +138,8 @@ class Discretiser:
 
     def prepare(self, period_s: float) -> int:
         """Fill the cache for a loop of ``period_s`` (steps of 0.5 to 4 periods, every
-        regime); returns how many matrices it computed."""
+        regime); returns how many matrices it computed (none if another Discretiser of
+        the model already did)."""
         lo = max(1, round(PREPARE_FROM_PERIODS * period_s / DT_QUANTUM_S))
         hi = round(PREPARE_TO_PERIODS * period_s / DT_QUANTUM_S)
         before = len(self._cache)
