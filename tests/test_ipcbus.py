@@ -297,3 +297,32 @@ def test_the_appliance_reaches_contact_on_a_plant_process_and_ends_at_zero() -> 
     assert report.rx_valid > 0 and report.tx > 0
     assert plant.force.received > 0  # the fused feedback ran on the plant's FT300
     assert plant.exitcode == 0
+
+
+def test_an_empty_poll_after_a_frame_loses_nothing_and_still_sees_the_close() -> None:
+    """After a frame the bus polls before its next receive (an empty receive raises, and
+    costs more): what comes later is still read, in order, and so is the peer's close."""
+    a_sock, b_sock = socket_pair()
+    a, b = IpcBus(a_sock, channel="a"), IpcBus(b_sock, channel="b")
+    f_sock, g_sock = socket_pair()
+    sender, source = ForceSender(f_sock), IpcForceSource(g_sock)
+    try:
+        one, two = CanFrame(0x2968, b"\x01", True), CanFrame(0x2968, b"\x02", True)
+        a.send_frame_nowait(one)
+        assert [b.recv_frame_nowait(), b.recv_frame_nowait()][1] is None
+        a.send_frame_nowait(two)
+        a.send_frame_nowait(one)
+        got = [b.recv_frame_nowait(), b.recv_frame_nowait(), b.recv_frame_nowait()]
+        assert [g[0] if g else None for g in got] == [two, one, None]
+        assert source.poll() == []
+        sender.send([ForceSample(1.0, 1.01, 4.5)])
+        assert [s.force_n for s in source.poll()] == [4.5] and source.poll() == []
+        a.shutdown()
+        sender.close()
+        with pytest.raises(can.CanOperationError):
+            b.recv_frame_nowait()
+        assert b.peer_closed
+        assert source.poll() == [] and source.peer_closed
+    finally:
+        b.shutdown()
+        source.close()

@@ -39,12 +39,14 @@ def bare_loop_cpu_ns() -> float:
     return bare_loop_ns(1_000_000, timer=time.process_time)
 
 
-def _timed_cycle(rows: list[list[float]],
+def _timed_cycle(rows: list[list[float]], at_settle: list[float],
                  orig: Callable[[Appliance, float, float], float]) -> Callable[..., float]:
     def cycle(self: Appliance, now: float, dt: float) -> float:
         amps = orig(self, now, dt)
         m = self.marks
         if now >= SETTLE_S:
+            if not at_settle:  # the CPU time when the counted ticks begin
+                at_settle.append(time.process_time())
             rows.append([m[1] - m[0], m[2] - m[1], m[3] - m[2], m[4] - m[3], m[5] - m[4],
                          m[4] - m[0], m[5] - m[0]])
         return amps
@@ -58,7 +60,8 @@ def measure(scenario: str, config: str) -> dict[str, Any]:
     case = tr.Case(scenario, 5.0, cfg.control.controller, "fused", cfg.control.rate_hz, 1,
                    cfg.sim.params, role="default")
     rows: list[list[float]] = []
-    plant_s = [0.0]
+    plant_s: list[float] = [0.0]
+    at_settle: list[float] = []
     orig_cycle, orig_advance = Appliance.cycle, VirtualPlant.advance_to
 
     def advance_to(plant: VirtualPlant, t: float, inbound: Any = None) -> None:
@@ -67,23 +70,25 @@ def measure(scenario: str, config: str) -> dict[str, Any]:
         plant_s[0] += time.process_time() - t0
 
     bare, bare_wall = bare_loop_cpu_ns(), bare_loop_ns()
-    Appliance.cycle = _timed_cycle(rows, orig_cycle)  # type: ignore[method-assign]
+    Appliance.cycle = _timed_cycle(rows, at_settle, orig_cycle)  # type: ignore[method-assign]
     VirtualPlant.advance_to = advance_to  # type: ignore[method-assign,assignment]
     try:
         cpu0 = time.process_time()
         result = tr.run_trial(cfg, profile, case)
-        cpu = time.process_time() - cpu0
+        cpu_end = time.process_time()
     finally:
         Appliance.cycle = orig_cycle  # type: ignore[method-assign]
         VirtualPlant.advance_to = orig_advance  # type: ignore[method-assign]
     bare = min(bare, bare_loop_cpu_ns())  # the machine's speed: the better of before and after
     sim_s = tr.MOTION_START_S + tr.window_s(case)
+    cpu, steady_cpu = cpu_end - cpu0, cpu_end - at_settle[0]  # (with the stop's fade-out)
     a = np.array(rows) * 1e6
     names = [*TICK_SECTIONS[:5], "critical", "compute"]
     sections = {n: {"p50_us": float(np.median(a[:, j])),
                     "p90_us": float(np.percentile(a[:, j], 90))} for j, n in enumerate(names)}
     return {"bare_loop_ns": bare, "bare_loop_wall_ns": bare_wall, "ticks": len(rows),
-            "sim_s": sim_s, "cpu_s": cpu,
+            "sim_s": sim_s, "cpu_s": cpu, "steady_cpu_s": steady_cpu,
+            "steady_x_scaled": (sim_s - SETTLE_S) / steady_cpu * bare / REFERENCE_NS,
             "plant_cpu_s": plant_s[0], "realtime_x_scaled": sim_s / cpu * bare / REFERENCE_NS,
             "rmse_n": result.true.rmse_n, "sections": sections}
 
@@ -105,7 +110,8 @@ def main(argv: list[str] | None = None) -> None:
     cpu, plant = r["cpu_s"], r["plant_cpu_s"]
     print(f"lockstep: {r['sim_s']:.1f} sim s in {cpu:.2f} CPU s (plant {plant:.2f} s, "
           f"{100 * plant / cpu:.0f} %): {r['sim_s'] / cpu:.2f}x real time, "
-          f"{r['realtime_x_scaled']:.2f}x scaled to {REFERENCE_NS:.0f} ns/iteration")
+          f"{r['realtime_x_scaled']:.2f}x scaled to {REFERENCE_NS:.0f} ns/iteration; from "
+          f"{SETTLE_S:.0f} s on (no boot): {r['steady_x_scaled']:.2f}x scaled")
 
 
 if __name__ == "__main__":

@@ -106,6 +106,9 @@ class IpcBus(can.BusABC):
             raise can.CanInitializationError("IpcBus needs an AF_UNIX SOCK_SEQPACKET socket")
         sock.setblocking(False)
         self._sock = sock
+        self._poller = select.poll()
+        self._poller.register(sock, select.POLLIN)
+        self._ask_first = False  # a frame was just read: poll before the next recv
         self.channel_info = f"{channel} (unix seqpacket fd {sock.fileno()})"
         self._channel = channel
         self.peer_closed = False
@@ -155,10 +158,16 @@ class IpcBus(can.BusABC):
         return decode(record, self._channel), False
 
     def _record(self) -> bytes | None:
-        """The next record waiting, or None (the socket is non-blocking)."""
+        """The next record waiting, or None (the socket is non-blocking). Right after a
+        record, the next is rarely there (the loop's drain reads one status a tick), and
+        a recv that finds nothing raises, which costs twice a poll: so then poll first."""
+        if self._ask_first and not self._poller.poll(0):
+            self._ask_first = False
+            return None
         try:
             record = self._sock.recv(FRAME.size + 1)  # one byte more shows an oversize record
         except BlockingIOError:
+            self._ask_first = False
             return None
         except OSError as exc:
             raise self._failure("receive", exc) from exc
@@ -166,6 +175,7 @@ class IpcBus(can.BusABC):
             self.peer_closed = True
             raise can.CanOperationError(f"{self._channel}: the other end closed the bus")
         self.frames_received += 1
+        self._ask_first = True
         return record
 
     def recv_frame_nowait(self) -> tuple[CanFrame, float] | None:

@@ -13,6 +13,7 @@ return nothing, which the appliance's FT300-dropout interlock sees as a silent s
 
 from __future__ import annotations
 
+import select
 import socket
 import struct
 from collections.abc import Iterable
@@ -59,13 +60,18 @@ class IpcForceSource:
     def __init__(self, sock: socket.socket) -> None:
         sock.setblocking(False)
         self._sock = sock
+        # the FT300 samples at 100 Hz: most ticks find nothing, and a recv that finds
+        # nothing raises, which costs twice a poll: so poll first
+        self._poller = select.poll()
+        self._poller.register(sock, select.POLLIN)
         self.received = 0
         self.malformed = 0
         self.peer_closed = False
 
     def poll(self) -> list[ForceSample]:
         out: list[ForceSample] = []
-        while not self.peer_closed:
+        ready = self._poller.poll
+        while not self.peer_closed and ready(0):
             try:
                 record = self._sock.recv(SAMPLE.size + 1)
             except BlockingIOError:
