@@ -212,13 +212,17 @@ class Appliance(Tick):
 
     def _apply_rate(self, rate_hz: float) -> None:
         """Run at ``rate_hz``: the twin's decimation, the interlocks' burst, the filter's
-        matrices (computed now, not in the loop)."""
+        matrices (computed now, not in the loop; in simulated time, where no tick has a
+        deadline, each as it is first used: a lockstep step is always one period, so a
+        run needs a few of the ~200 a real-time loop keeps ready)."""
         self.cfg = replace(self.cfg, control=replace(self.cfg.control, rate_hz=rate_hz))
         self._shadow_every = twin_every(rate_hz)
         self.interlocks.set_rate(rate_hz)
-        self.estimator.prepare(1.0 / rate_hz)
+        ahead = not self.clock.simulated
+        if ahead:
+            self.estimator.prepare(1.0 / rate_hz)
         self.estimator.split_phase(1.0 / rate_hz)
-        if self._shadow is not None:
+        if self._shadow is not None and ahead:
             self._shadow.prepare(1.0 / rate_hz)
 
     def run(self, stop: threading.Event, *, duration_s: float | None = None,
