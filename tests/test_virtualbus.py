@@ -52,3 +52,19 @@ def test_a_shut_bus_refuses_frames() -> None:
         bus.send_frame_nowait(A)
     with pytest.raises(can.CanOperationError):
         bus.recv_frame_nowait()
+
+
+def test_python_can_filters_still_apply_to_frames() -> None:
+    channel = f"vb-{uuid.uuid4().hex}"
+    rx, tx = open_bus(BusConfig("virtual", channel)), open_bus(BusConfig("virtual", channel))
+    try:
+        assert isinstance(rx, FrameVirtualBus) and isinstance(tx, FrameVirtualBus)
+        rx.set_filters([{"can_id": B.arbitration_id, "can_mask": 0x1FFFFFFF,
+                         "extended": True}])
+        tx.send_frame_nowait(A)
+        tx.send_frame_nowait(B)
+        got = rx.recv_frame_nowait()
+        assert got is not None and got[0] == B and rx.recv_frame_nowait() is None
+    finally:
+        rx.shutdown()
+        tx.shutdown()

@@ -56,24 +56,28 @@ class FrameVirtualBus(VirtualBus):
             item = self._rx.get(block=True, timeout=timeout)
         except queue.Empty:
             return None, False
-        if isinstance(item, can.Message):
-            return item, False
+        return (item if isinstance(item, can.Message) else self._message(item)), False
+
+    def _message(self, item: _Queued) -> can.Message:
+        """A queued frame as the Message python-can's virtual bus would have delivered."""
         (arbitration_id, data, extended), stamp = item
         return can.Message(timestamp=stamp, arbitration_id=arbitration_id, data=data,
-                           is_extended_id=extended, channel=self.channel_id,
-                           is_rx=True), False
+                           is_extended_id=extended, channel=self.channel_id, is_rx=True)
 
     def recv_frame_nowait(self) -> tuple[CanFrame, float] | None:
-        """The next data frame waiting and its timestamp, or None (never blocks)."""
+        """The next data frame waiting (that python-can's filters, if set, let through)
+        and its timestamp, or None (never blocks)."""
         self._check_if_open()
-        q = self._rx
+        q, filtered = self._rx, bool(self._filters)
         while not q.empty():  # one consumer: the control loop (or the plant)
             item = q.get_nowait()
             if not isinstance(item, can.Message):
-                return item
-            if not (item.is_error_frame or item.is_remote_frame):
-                return (CanFrame(int(item.arbitration_id), bytes(item.data),
-                                 bool(item.is_extended_id)), float(item.timestamp))
+                if not filtered:
+                    return item
+                item = self._message(item)
+            if (not (item.is_error_frame or item.is_remote_frame)
+                    and (not filtered or self._matches_filters(item))):
+                return _frame_of(item)
         return None
 
     def send_frame_nowait(self, frame: CanFrame) -> None:
@@ -88,10 +92,12 @@ class FrameVirtualBus(VirtualBus):
             if type(q) is queue.SimpleQueue:  # a FrameVirtualBus's: the frame as it is
                 q.put((frame, stamp))
             else:  # a plain virtual node's: the Message it expects
-                arbitration_id, data, extended = frame
-                q.put(can.Message(timestamp=stamp, arbitration_id=arbitration_id,
-                                  data=bytearray(data), is_extended_id=extended,
-                                  channel=self.channel_id, is_rx=True))
+                q.put(self._message((frame, stamp)))
+
+
+def _frame_of(msg: can.Message) -> _Queued:
+    return (CanFrame(int(msg.arbitration_id), bytes(msg.data), bool(msg.is_extended_id)),
+            float(msg.timestamp))
 
 
 __all__ = ["FrameVirtualBus"]
