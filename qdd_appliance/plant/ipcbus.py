@@ -46,6 +46,7 @@ MAX_STANDARD_ID = 0x7FF
 MAX_EXTENDED_ID = 0x1FFF_FFFF
 #: asked for on both ends (the kernel doubles it, and caps it at net.core.wmem_max)
 SEND_BUFFER_BYTES = 1 << 20
+_new = tuple.__new__
 
 
 def socket_pair() -> tuple[socket.socket, socket.socket]:
@@ -190,7 +191,9 @@ class IpcBus(can.BusABC):
                 return None
             timestamp, arbitration_id, flags, _, data = fields(record)
             if not flags & (FLAG_REMOTE | FLAG_ERROR):
-                return CanFrame(arbitration_id, data, bool(flags & FLAG_EXTENDED)), timestamp
+                # (the tuple built directly: the named tuple's constructor costs twice)
+                frame = _new(CanFrame, (arbitration_id, data, bool(flags & FLAG_EXTENDED)))
+                return frame, timestamp
 
     def send_frame_nowait(self, frame: CanFrame) -> None:
         """Send ``frame``; if the socket's buffer is full, wait for room as ``send`` does

@@ -56,7 +56,7 @@ class BoundCodec:
         arb = servo_id(self.profile, ServoPacket.CURRENT, self.motor_id)
         scale, lo, hi = s.current_scale, -s.current_max_a, s.current_max_a
         imin, imax = INT32
-        pack, isfinite = _I32.pack, math.isfinite
+        pack, isfinite, new = _I32.pack, math.isfinite, tuple.__new__
 
         def current(amps: float) -> CanFrame:
             if (isinstance(amps, bool) or not isinstance(amps, int | float)
@@ -65,7 +65,7 @@ class BoundCodec:
             v = lo if amps < lo else hi if amps > hi else amps
             n = round(v * scale)
             n = imin if n < imin else imax if n > imax else n
-            return CanFrame(arb, pack(n), True)
+            return new(CanFrame, (arb, pack(n), True))  # (the named tuple's constructor: 2x)
 
         return current
 
