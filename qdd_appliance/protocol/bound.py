@@ -56,7 +56,7 @@ class BoundCodec:
         arb = servo_id(self.profile, ServoPacket.CURRENT, self.motor_id)
         scale, lo, hi = s.current_scale, -s.current_max_a, s.current_max_a
         imin, imax = INT32
-        pack, isfinite = _I32.pack, math.isfinite
+        pack, isfinite, new = _I32.pack, math.isfinite, tuple.__new__
 
         def current(amps: float) -> CanFrame:
             if (isinstance(amps, bool) or not isinstance(amps, int | float)
@@ -65,7 +65,7 @@ class BoundCodec:
             v = lo if amps < lo else hi if amps > hi else amps
             n = round(v * scale)
             n = imin if n < imin else imax if n > imax else n
-            return CanFrame(arb, pack(n), True)
+            return new(CanFrame, (arb, pack(n), True))  # (the named tuple's constructor: 2x)
 
         return current
 
@@ -75,8 +75,10 @@ class BoundCodec:
         extended, base, adds = ids.extended, ids.reply_base, ids.reply_adds_motor_id
         kind = "extended" if extended else "standard"
         deg_k, spd_k, cur_k = st.position_deg_per_lsb, st.speed_erpm_per_lsb, st.current_a_per_lsb
-        erpm_to_rad_s = p.motor.erpm_to_output_rad_s
-        radians, unpack = math.radians, _STATUS.unpack
+        # erpm_to_output_rad_s inlined: erpm * 2 pi / (60 pole pairs gear), the same
+        # operations in the same order (its divisor computed once, as it computes it)
+        two_pi_divisor = 60.0 * p.motor.pole_pairs * p.motor.gear_ratio
+        radians, unpack, new = math.radians, _STATUS.unpack, tuple.__new__
 
         def status(frame: CanFrame) -> MotorStatus:
             arb, data, ext = frame
@@ -91,8 +93,10 @@ class BoundCodec:
             if len(data) < 8:
                 raise DecodeError(f"status frame needs 8 bytes, got {len(data)}: {frame}")
             pos, spd, cur, temp, err = unpack(data)
-            return MotorStatus(arb & 0xFF, radians(pos * deg_k), erpm_to_rad_s(spd * spd_k),
-                               cur * cur_k, float(temp), err)
+            # (the tuple built directly: half the cost of the named tuple's constructor)
+            return new(MotorStatus, (arb & 0xFF, radians(pos * deg_k),
+                                     spd * spd_k * 2.0 * 3.141592653589793 / two_pi_divisor,
+                                     cur * cur_k, float(temp), err))
 
         return status
 
