@@ -2,7 +2,9 @@
 configuration and firmware profile (a pickle on stdin), runs the appliance on the
 inherited inter-process CAN bus and FT300 socket (their file descriptors in ``argv[1]``
 and ``argv[2]``), and
-prints ``IN_CONTACT`` once the probe holds force. It runs until it is killed."""
+prints ``IN_CONTACT`` at the touch and ``SETTLED`` once the probe has held its force
+(:data:`HOLD_S` in contact, the estimate within :data:`SETTLED_BAND_N` of the
+setpoint). It runs until it is killed."""
 
 from __future__ import annotations
 
@@ -17,6 +19,10 @@ from ..plant.ipcbus import IpcBus
 from ..plant.ipcforce import IpcForceSource
 from ..safety.states import State
 
+SETTLED = "SETTLED"  # the line the parent waits for before the kill
+HOLD_S = 0.5  # in contact this long (its clock: real time)...
+SETTLED_BAND_N = 1.0  # ...and the estimated force this close to the setpoint
+
 
 def main() -> None:
     can_fd, force_fd = int(sys.argv[1]), int(sys.argv[2])
@@ -24,13 +30,22 @@ def main() -> None:
     bus = IpcBus(socket.socket(fileno=can_fd), channel="kill-child")
     force = IpcForceSource(socket.socket(fileno=force_fd))
     app = appliance_on(cfg, profile, bus, MonotonicClock(), force)
-    said = [False]
+    said: list[str] = []
+
+    def say(line: str) -> None:
+        said.append(line)
+        sys.stdout.write(line + "\n")
+        sys.stdout.flush()
 
     def on_tick(now: float) -> None:
-        if not said[0] and app.state is State.IN_CONTACT:
-            said[0] = True
-            sys.stdout.write("IN_CONTACT\n")
-            sys.stdout.flush()
+        if len(said) == 2 or app.state is not State.IN_CONTACT:
+            return
+        if not said:
+            say("IN_CONTACT")
+        est = app.estimate
+        if (now - app.machine.since >= HOLD_S and est is not None
+                and abs(est.force_n - app.setpoint_n) <= SETTLED_BAND_N):
+            say(SETTLED)
 
     try:
         app.run(threading.Event(), on_tick=on_tick)
@@ -40,4 +55,4 @@ def main() -> None:
         sys.stdout.flush()
 
 
-__all__ = ["main"]
+__all__ = ["HOLD_S", "SETTLED", "SETTLED_BAND_N", "main"]

@@ -47,18 +47,22 @@ from ..plant.simulation import make_plant
 from ..protocol.profiles import FirmwareProfile
 from ..safety.limits import FORCE_LIMIT_CEILING_N
 from .faults import Result
+from .killchild import SETTLED
 
 NAMES = ("safe-stop-no-motor", "sigkill-real-then-safe-stop", "sigkill-real-no-safe-stop")
 CONTACT_TIMEOUT_S = 60.0  # a fresh interpreter, numpy and the boot's timing, loaded
-HOLD_S = 0.5
 SURFACE_M = 0.008
+KILL_RATE_HZ = 100.0
+KILL_FALLBACK_HZ = (50.0,)
+KILL_APPROACH_M_S = 0.005
 SAFE_STOP_AFTER_S = 0.020  # systemd notices the death and starts ExecStopPost
 _CHILD = "from qdd_appliance.bench.killchild import main; main()"
 _ROOT = str(Path(__file__).resolve().parents[2])
 
 
 def kill_config(cfg: AppConfig) -> AppConfig:
-    c = replace(cfg.control, feedback="fused", rate_hz=250.0, fallback_rates_hz=(),
+    c = replace(cfg.control, feedback="fused", rate_hz=KILL_RATE_HZ,
+                fallback_rates_hz=KILL_FALLBACK_HZ, approach_speed_m_s=KILL_APPROACH_M_S,
                 auto_arm=True, force_n=10.0)  # 10 N: ~0.7 A held, clear of friction
     link = replace(cfg.link, session=replace(cfg.link.session, enabled=False))
     return replace(cfg, control=c, link=link,
@@ -120,13 +124,20 @@ def _lines(stream: IO[str]) -> queue.SimpleQueue[str]:
     return out
 
 
-def _wait_line(lines: queue.SimpleQueue[str], text: str, timeout_s: float) -> bool:
+def _wait_line(lines: queue.SimpleQueue[str], text: str, timeout_s: float,
+               said: list[str]) -> bool:
+    """Whether the child says ``text`` within ``timeout_s``; what it says meanwhile goes
+    into ``said`` (its reason, if it ends first)."""
     end = time.monotonic() + timeout_s
     while (left := end - time.monotonic()) > 0:
         try:
-            if text in lines.get(timeout=left):
-                return True
+            line = lines.get(timeout=left)
         except queue.Empty:
+            return False
+        said.append(line.strip())
+        if text in line:
+            return True
+        if line.startswith("ended:"):
             return False
     return False
 
@@ -192,14 +203,14 @@ def _kill(cfg: AppConfig, profile: FirmwareProfile, name: str,
     why: list[str] = []
     assert child.stdout is not None
     lines = _lines(open(child.stdout.fileno(), encoding="utf-8", closefd=False))  # noqa: SIM115
-    if not _wait_line(lines, "IN_CONTACT", CONTACT_TIMEOUT_S):
-        why.append("the child never reported contact: " + _ended(child, lines))
+    said: list[str] = []
+    if not _wait_line(lines, SETTLED, CONTACT_TIMEOUT_S, said):
+        why.append("the child never held force settled: " + _ended(child, lines, said))
         return _result(name, why, plant, None, profile)
-    time.sleep(HOLD_S)  # it holds force for a while (wall time: the process is real)
     held = plant.state.current_a
     if child.poll() is not None or abs(held) < 0.1:
         why.append(f"not holding force before the kill ({held:.2f} A): "
-                   + _ended(child, lines))
+                   + _ended(child, lines, said))
         return _result(name, why, plant, None, profile)
     t_kill = time.monotonic()
     os.kill(child.pid, signal.SIGKILL)
@@ -222,9 +233,11 @@ def _kill(cfg: AppConfig, profile: FirmwareProfile, name: str,
     return _result(name, why, plant, zero, profile, peak[0])
 
 
-def _ended(child: subprocess.Popen[bytes], lines: queue.SimpleQueue[str]) -> str:
+def _ended(child: subprocess.Popen[bytes], lines: queue.SimpleQueue[str],
+           said: list[str]) -> str:
     """What the child said, and how it ended (if it has)."""
-    said = []
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        child.wait(1.0)  # it said it ended: its exit follows
     while not lines.empty():
         said.append(lines.get().strip())
     code = child.poll()

@@ -12,6 +12,16 @@ pays for a whole filter step on top of the main estimator's:
   predict tick, and the contact force projected to that tick's time.
 
 The force it reports is one control period older than a whole step would give.
+
+While the encoder stands still (:data:`STILL_S`), the twin holds its estimate and does
+not step: the gearbox sticks, static friction takes up whatever the current does, and
+current and encoder cannot see the force. Stepped there, the filter's speed state (the
+status speed is noisy: 3 mm/s) crossed the sticking speed on 40 % of its steps while the
+encoder did not move, each of those steps took the static friction for contact force,
+and the twin walked away from the truth: held still at 5 N (the link rows' rig) it read
+11.4 N within 4-9 s and tripped FT_DISAGREE on a healthy FT300 in half the holds of
+15 s (issue 15's link-oversized row). A dead FT300 in contact is still seen: the
+controller, pushing blind, moves the probe, and the twin steps again from where it held.
 A steady-state (fixed-gain) twin was tried and refused: the gearbox sticks and slides at
 every breathing turnaround, and the filter's gain passes through a transient of about
 50 steps each time that a fixed gain per regime does not have (the twin then read
@@ -26,6 +36,9 @@ from .discrete import BeltModel, EstimatorTuning
 from .kalman import ForceEstimator
 from .model import NominalModel
 
+#: the encoder unmoved this long (its quantum, 0.1 degree, is 0.084 mm of belt: 56 ms at
+#: the sticking speed): the gearbox sticks, and the twin holds its estimate (module)
+STILL_S = 0.06
 SHADOW_RATE_HZ = 500.0  # the twin steps at about this rate (every 2nd tick at 1 kHz; every
 #   tick at the paper's 142.8 Hz, where 14 ms steps made it part from the FT300)
 
@@ -46,6 +59,8 @@ class SensorlessTwin:
             current_tau_s=belt.current_tau_s, speed_filter_tau_s=belt.speed_filter_tau_s,
             tuning=tuning, fused=False)
         self.force_n = math.nan
+        self._x_seen = math.nan  # the encoder's last reading, and how long it has stood
+        self._still_s = 0.0
         #: the encoder reading and the current in force at the predict tick
         self._pending: tuple[float, float, float] | None = None
 
@@ -61,12 +76,19 @@ class SensorlessTwin:
         self.filter.restart(t)
         self.force_n = math.nan
         self._pending = None
+        self._x_seen, self._still_s = math.nan, 0.0
 
     def predict(self, mean_current_a: float, span_s: float, position_m: float,
                 velocity_m_s: float, current_a: float) -> None:
         """The first half: predict over ``span_s``; keep the encoder reading and the
         current in force now (``current_a``) for :meth:`correct`."""
         f = self.filter
+        if position_m != self._x_seen:
+            self._x_seen, self._still_s = position_m, 0.0
+        else:
+            self._still_s += span_s
+        if self._still_s >= STILL_S and f.initialised:
+            return  # nothing to learn: the gearbox sticks, the force is not seen (module)
         if not f.initialised:
             f.update_encoder(position_m, velocity_m_s)  # initialises it here
             return
