@@ -39,6 +39,23 @@ def ensure_realtime(priority: int = LOOP_PRIORITY) -> str:
     return "default scheduler (SCHED_FIFO not permitted: run under systemd, or with rtprio)"
 
 
+@contextmanager
+def realtime_for(priority: int) -> Iterator[bool]:
+    """The calling thread SCHED_FIFO at ``priority`` for the block, where the OS allows it
+    (yields whether it is), then back to the policy it had."""
+    try:
+        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    except (OSError, AttributeError):
+        yield False
+        return
+    raised = realtime_priority(priority)
+    try:
+        yield raised
+    finally:
+        if raised:
+            os.sched_setscheduler(0, policy, param)
+
+
 def split_cpus() -> tuple[set[int], set[int]] | None:
     """(the control loop's CPU, the other CPUs), or None on one CPU."""
     try:
@@ -62,5 +79,5 @@ def on_cpus(cpus: set[int] | None) -> Iterator[None]:
         os.sched_setaffinity(0, before)
 
 
-__all__ = ["LOOP_PRIORITY", "PLANT_PRIORITY", "ensure_realtime", "on_cpus", "realtime_priority",
-           "split_cpus"]
+__all__ = ["LOOP_PRIORITY", "PLANT_PRIORITY", "ensure_realtime", "on_cpus", "realtime_for",
+           "realtime_priority", "split_cpus"]

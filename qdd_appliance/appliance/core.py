@@ -183,13 +183,14 @@ class Appliance(Tick):
         FAULT naming what failed)."""
         choice = self._choose_rate()  # first: the self-test's status must be fresh after it
         period = 1.0 / (choice.rate_hz or self.cfg.control.rate_hz)
+        self.rate_choice = choice
+        if choice.rate_hz is not None:  # before the self-test too: the filters' matrices
+            self._apply_rate(choice.rate_hz)  # take 0.4-0.7 s at 100-250 Hz on a loaded
+            # host, which after it aged the last status past its timeout at the first tick
         problem = self_test(self.motor, self.clock, self.cfg.safety, period_s=period)
         if problem is None and choice.rate_hz is None:
             problem = choice.reason
         now = self.clock.now()
-        self.rate_choice = choice
-        if choice.rate_hz is not None:
-            self._apply_rate(choice.rate_hz)
         self.machine.booted(now, problem, detail=f"rate {choice.reason}")
         self.interlocks.reset(now)
         st = self.motor.last_status

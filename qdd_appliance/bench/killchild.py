@@ -2,7 +2,8 @@
 configuration and firmware profile (a pickle on stdin), runs the appliance on the
 inherited inter-process CAN bus and FT300 socket (their file descriptors in ``argv[1]``
 and ``argv[2]``), and
-prints ``IN_CONTACT`` at the touch and ``SETTLED`` once the probe has held its force
+says its scheduler (SCHED_FIFO where permitted, as the service runs), prints
+``IN_CONTACT`` at the touch and ``SETTLED`` once the probe has held its force
 (:data:`HOLD_S` in contact, the estimate within :data:`SETTLED_BAND_N` of the
 setpoint). It runs until it is killed."""
 
@@ -14,6 +15,7 @@ import sys
 import threading
 
 from ..app.rig import appliance_on
+from ..app.rtsched import ensure_realtime
 from ..clock import MonotonicClock
 from ..plant.ipcbus import IpcBus
 from ..plant.ipcforce import IpcForceSource
@@ -47,7 +49,8 @@ def main() -> None:
                 and abs(est.force_n - app.setpoint_n) <= SETTLED_BAND_N):
             say(SETTLED)
 
-    try:
+    try:  # the loop as the service runs it (systemd: SCHED_FIFO), where permitted
+        sys.stdout.write(f"sched: {ensure_realtime()}\n")
         app.run(threading.Event(), on_tick=on_tick)
     finally:
         sys.stdout.write(f"ended: {app.exit_reason or 'without a reason'} "

@@ -36,6 +36,7 @@ from typing import IO
 
 import can
 
+from ..app.rtsched import PLANT_PRIORITY, realtime_for, realtime_priority
 from ..config.app import AppConfig
 from ..errors import QddError
 from ..hardware.bus import BusConfig, open_bus
@@ -45,17 +46,20 @@ from ..plant.ipcforce import ForceSender
 from ..plant.sim import RealtimePlantThread, VirtualPlant
 from ..plant.simulation import make_plant
 from ..protocol.profiles import FirmwareProfile
-from ..safety.limits import FORCE_LIMIT_CEILING_N
+from ..safety.limits import FORCE_LIMIT_CEILING_N, SafetyConfig
 from .faults import Result
 from .killchild import SETTLED
 
 NAMES = ("safe-stop-no-motor", "sigkill-real-then-safe-stop", "sigkill-real-no-safe-stop")
 CONTACT_TIMEOUT_S = 60.0  # a fresh interpreter, numpy and the boot's timing, loaded
 SURFACE_M = 0.008
-KILL_RATE_HZ = 100.0
-KILL_FALLBACK_HZ = (50.0,)
+KILL_RATE_HZ = 250.0
+KILL_FALLBACK_HZ = (100.0, 50.0)  # a loaded host: its control path's p99 past 2 ms
 KILL_APPROACH_M_S = 0.005
 SAFE_STOP_AFTER_S = 0.020  # systemd notices the death and starts ExecStopPost
+#: children tried for a row: one that trips before it holds force settled (a loaded host:
+#: its stopping bound at a touch overshooting in real time) is no kill, and is replaced
+KILL_ATTEMPTS = 3
 _CHILD = "from qdd_appliance.bench.killchild import main; main()"
 _ROOT = str(Path(__file__).resolve().parents[2])
 
@@ -65,9 +69,16 @@ def kill_config(cfg: AppConfig) -> AppConfig:
                 fallback_rates_hz=KILL_FALLBACK_HZ, approach_speed_m_s=KILL_APPROACH_M_S,
                 auto_arm=True, force_n=10.0)  # 10 N: ~0.7 A held, clear of friction
     link = replace(cfg.link, session=replace(cfg.link.session, enabled=False))
-    return replace(cfg, control=c, link=link,
+    return replace(cfg, control=c, link=link, safety=_relaxed(cfg.safety),
                    sim=replace(cfg.sim, enabled=True,
                                params=replace(cfg.sim.params, surface_m=SURFACE_M)))
+
+
+def _relaxed(safety: SafetyConfig) -> SafetyConfig:
+    """The child's timing interlocks at their bounds, as the tests' real-time runs have
+    them (tests/realtime.py): a loaded host delivers statuses and FT300 samples in
+    bursts, and what the rows prove is what happens after the kill, when none runs."""
+    return replace(safety, status_timeout_periods=500, ft_dropout_s=1.0, deadline_burst=500)
 
 
 class TwoPort(can.BusABC):
@@ -104,6 +115,7 @@ class TwoPort(can.BusABC):
 def _feed(plant: VirtualPlant, runner: RealtimePlantThread, out: ForceSender,
           stop: threading.Event) -> None:
     """The FT300's samples to the child, every 2 ms, until it is gone."""
+    realtime_priority(PLANT_PRIORITY)  # the plant's side, below the child's loop
     while not stop.wait(0.002):
         with runner.lock:
             samples = plant.ft300.poll()
@@ -142,8 +154,30 @@ def _wait_line(lines: queue.SimpleQueue[str], text: str, timeout_s: float,
     return False
 
 
+class _NotSettled(Exception):
+    """The child ended, or stopped holding force, before the kill (no kill to judge)."""
+
+
 def run_kill_row(cfg: AppConfig, profile: FirmwareProfile, name: str) -> Result:
+    """The row on a fresh plant and child, up to KILL_ATTEMPTS children: the first that
+    holds force settled is killed. A row that needed more than one says so in its state
+    (``killed (child 2 of 3)``); none that settled: the reasons, failed."""
     cfg = kill_config(cfg)
+    reasons: list[str] = []
+    for attempt in range(1, KILL_ATTEMPTS + 1):
+        try:
+            res = _kill_row_once(cfg, profile, name)
+        except _NotSettled as exc:
+            reasons.append(f"child {attempt}: {exc}")
+            continue
+        if attempt > 1:
+            res.state = f"killed (child {attempt} of {KILL_ATTEMPTS})"
+        return res
+    return Result(name, False, "not killed", [], None, None, None, 0.0, 0, 0, None, 0.0,
+                  reasons)
+
+
+def _kill_row_once(cfg: AppConfig, profile: FirmwareProfile, name: str) -> Result:
     bus_cfg = BusConfig("virtual", f"kill-{uuid.uuid4().hex}")
     node = open_bus(bus_cfg)
     host, peer = socket_pair()
@@ -159,6 +193,8 @@ def run_kill_row(cfg: AppConfig, profile: FirmwareProfile, name: str) -> Result:
     proc: subprocess.Popen[bytes] | None = None
     try:
         runner.start()
+        if runner.native_id is not None:
+            realtime_priority(PLANT_PRIORITY, runner.native_id)
         feeder.start()
         proc = _spawn(cfg, profile, peer, force_peer)
         return _kill(cfg, profile, name, proc, plant, runner, bus_cfg)
@@ -199,19 +235,25 @@ def _spawn(cfg: AppConfig, profile: FirmwareProfile, peer: socket.socket,
 def _kill(cfg: AppConfig, profile: FirmwareProfile, name: str,
           child: subprocess.Popen[bytes], plant: VirtualPlant, runner: RealtimePlantThread,
           bus_cfg: BusConfig) -> Result:
-    """Wait for contact, hold, SIGKILL, (safe-stop,) and time the current to zero."""
-    why: list[str] = []
+    """Wait for the child to hold force settled, then the kill (_NotSettled: it did not)."""
     assert child.stdout is not None
     lines = _lines(open(child.stdout.fileno(), encoding="utf-8", closefd=False))  # noqa: SIM115
     said: list[str] = []
     if not _wait_line(lines, SETTLED, CONTACT_TIMEOUT_S, said):
-        why.append("the child never held force settled: " + _ended(child, lines, said))
-        return _result(name, why, plant, None, profile)
+        raise _NotSettled("never held force settled: " + _ended(child, lines, said))
     held = plant.state.current_a
     if child.poll() is not None or abs(held) < 0.1:
-        why.append(f"not holding force before the kill ({held:.2f} A): "
-                   + _ended(child, lines, said))
-        return _result(name, why, plant, None, profile)
+        raise _NotSettled(f"not holding force before the kill ({held:.2f} A): "
+                          + _ended(child, lines, said))
+    with realtime_for(PLANT_PRIORITY):  # the safe stop and the timing: as systemd's
+        return _killed(cfg, profile, name, child, plant, runner, bus_cfg)
+
+
+def _killed(cfg: AppConfig, profile: FirmwareProfile, name: str,
+            child: subprocess.Popen[bytes], plant: VirtualPlant, runner: RealtimePlantThread,
+            bus_cfg: BusConfig) -> Result:
+    """SIGKILL, (safe-stop,) and the time to zero current."""
+    why: list[str] = []
     t_kill = time.monotonic()
     os.kill(child.pid, signal.SIGKILL)
     if name == "sigkill-real-then-safe-stop":

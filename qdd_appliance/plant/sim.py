@@ -144,6 +144,12 @@ class RealtimePlantThread:
         self.plant.ft300.time_offset = self._t0  # FT300 stamps on the host's monotonic clock
         self._thread.start()
 
+    @property
+    def native_id(self) -> int | None:
+        """The plant thread's id for the OS (None before :meth:`start`): for its
+        scheduling policy."""
+        return self._thread.native_id
+
     def stop(self) -> None:
         self._stop.set()
         self._thread.join(timeout=2.0)
