@@ -3,16 +3,22 @@ while it holds force, and the motor left to its own timeout or to ``qdd safe-sto
 
 The plant runs here, in real time (:class:`~..plant.sim.RealtimePlantThread`), on a
 python-can virtual channel. The appliance runs in a child interpreter
-(:mod:`.killchild`) at 250 Hz (a loaded machine holds that), on an inter-process CAN
-bus (:mod:`~..plant.ipcbus`; the plant's bus has two ports, that one and a node on the
-channel: :class:`TwoPort`), with the FT300's samples sent over a second socket
-(:mod:`~..plant.ipcforce`). Once the child prints that it is in contact and has held
-force for half a second, it gets a real SIGKILL: no exit path of it runs. Then either nothing (the
-motor's own command timeout must zero it) or, 20 ms later, ``qdd safe-stop``'s
-function from a fresh node on the channel (systemd's ExecStopPost). The row measures,
-in wall time, how long the plant's motor current takes to reach zero, and the true
-contact force's peak until then (the motor holds the last command it was sent until
-its own timeout: without the safe stop, a second of it).
+(:mod:`.killchild`) at 250 Hz (100 or 50 Hz where the host's control path does not fit
+it), on an inter-process CAN bus (:mod:`~..plant.ipcbus`; the plant's bus has two ports,
+that one and a node on the channel: :class:`TwoPort`), with the FT300's samples sent
+over a second socket (:mod:`~..plant.ipcforce`). As the service runs under systemd, the
+child's loop is SCHED_FIFO where the OS permits it, and the plant's thread, the FT300
+feeder and the kill below it; the child's timing interlocks are at their bounds (a
+loaded host delivers in bursts; none runs after the kill). Once the child says it has
+held force settled (in contact for half a second, the estimate within 1 N of the
+setpoint), it gets a real SIGKILL: no exit path of it runs. A child that trips first
+(its stopping bound at a touch overshooting in real time) is no kill: a fresh plant and
+child replace it, up to three. Then either nothing (the motor's own command timeout must
+zero it) or, 20 ms later, ``qdd safe-stop``'s function from a fresh node on the channel
+(systemd's ExecStopPost). The row measures, in wall time, how long the plant's motor
+current takes to reach zero, and the true contact force's peak until then (the motor
+holds the last command it was sent until its own timeout: without the safe stop, a
+second of it).
 """
 
 from __future__ import annotations
