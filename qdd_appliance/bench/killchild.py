@@ -15,7 +15,7 @@ import sys
 import threading
 
 from ..app.rig import appliance_on
-from ..app.rtsched import ensure_realtime
+from ..app.rtsched import ensure_realtime, on_cpus, split_cpus
 from ..clock import MonotonicClock
 from ..plant.ipcbus import IpcBus
 from ..plant.ipcforce import IpcForceSource
@@ -49,9 +49,11 @@ def main() -> None:
                 and abs(est.force_n - app.setpoint_n) <= SETTLED_BAND_N):
             say(SETTLED)
 
-    try:  # the loop as the service runs it (systemd: SCHED_FIFO), where permitted
-        sys.stdout.write(f"sched: {ensure_realtime()}\n")
-        app.run(threading.Event(), on_tick=on_tick)
+    split = split_cpus()
+    try:  # the loop as `qdd run` and the service run it: SCHED_FIFO where permitted, on
+        with on_cpus(split[0] if split else None):  # the last CPU (the plant: the others)
+            sys.stdout.write(f"sched: {ensure_realtime()}\n")
+            app.run(threading.Event(), on_tick=on_tick)
     finally:
         sys.stdout.write(f"ended: {app.exit_reason or 'without a reason'} "
                          f"({app.state.name}: {app.machine.fault_cause})\n")

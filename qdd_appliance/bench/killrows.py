@@ -42,7 +42,7 @@ from typing import IO
 
 import can
 
-from ..app.rtsched import PLANT_PRIORITY, realtime_for, realtime_priority
+from ..app.rtsched import PLANT_PRIORITY, realtime_for, realtime_priority, split_cpus
 from ..config.app import AppConfig
 from ..errors import QddError
 from ..hardware.bus import BusConfig, open_bus
@@ -199,7 +199,10 @@ def _kill_row_once(cfg: AppConfig, profile: FirmwareProfile, name: str) -> Resul
     proc: subprocess.Popen[bytes] | None = None
     try:
         runner.start()
-        if runner.native_id is not None:
+        if runner.native_id is not None:  # as `qdd run` has its plant: below the loop,
+            split = split_cpus()  # off its CPU
+            if split is not None:
+                os.sched_setaffinity(runner.native_id, split[1])
             realtime_priority(PLANT_PRIORITY, runner.native_id)
         feeder.start()
         proc = _spawn(cfg, profile, peer, force_peer)
