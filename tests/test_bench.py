@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from qdd_appliance.bench.loop import run_loop_bench
 from qdd_appliance.config.app import load_config
 from qdd_appliance.protocol.profiles import load_profile
@@ -16,15 +18,18 @@ FIELDS = ("scenario", "target_n", "controller", "mean_n", "rmse_n", "pct_over_15
           "max_n")
 
 
-def test_bench_force_json_static(tmp_path: Path) -> None:
+# a low target (with the plots) and the highest, one test each so the workers share them
+@pytest.mark.parametrize("target", [5.0, 15.0])
+def test_bench_force_json_static(tmp_path: Path, target: float) -> None:
+    plot = ("--plot", str(tmp_path)) if target == 5.0 else ()
     r = qdd("bench", "force", "--json", "--trials", "1", "--scenario", "static",
-            "--targets", "5,15", "--plot", str(tmp_path))
+            "--targets", f"{target:g}", *plot)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     cases = out["cases"]
     assert {c["controller"] for c in cases} == {"paper", "arm-pid", "model", "model-sensorless"}
     assert {c["role"] for c in cases} == {"paper", "arm-pid", "default", "sensorless"}
-    assert {c["target_n"] for c in cases} == {5.0, 15.0}  # a low target and the highest
+    assert {c["target_n"] for c in cases} == {target}
     for c in cases:
         assert all(k in c for k in FIELDS)
         assert c["scenario"] == "static"
@@ -46,7 +51,8 @@ def test_bench_force_json_static(tmp_path: Path) -> None:
             assert c["max_n"] - c["min_n"] < 0.5
             assert c["measured"]["std_n"] <= 0.1
     pngs = list(tmp_path.glob("*.png"))
-    assert pngs and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+    assert bool(pngs) == bool(plot)
 
 
 def test_bench_force_names_agree() -> None:

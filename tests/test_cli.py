@@ -11,7 +11,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import can
 import pytest
@@ -144,16 +144,35 @@ def test_profiles_list() -> None:
         assert name in r.stdout
 
 
-def test_plant_characterize_matches_the_hardware_facts() -> None:
-    r = _qdd("plant", "characterize", "--json")
+def _characterize(*steps: str, sets: tuple[str, ...] = ()) -> tuple[Ran, dict[str, Any]]:
+    args = [a for step in steps for a in ("--only", step)]
+    r = _qdd("plant", "characterize", *args, "--json", *sets)
+    return r, json.loads(r.stdout)
+
+
+# one measurement a test (the backdrive push is most of the four's time), so that the
+# suite's workers share them
+def test_plant_characterize_backdrive_force_is_the_papers() -> None:
+    r, out = _characterize("backdrive")
     assert r.returncode == 0, r.stderr
-    out = json.loads(r.stdout)
     # paper: 4.1 N to backdrive the unpowered probe
     assert out["backdrive_force_n"] == pytest.approx(4.1, rel=0.10)
+    assert "force_per_amp_n_per_a" not in out and "belt_mode_hz" not in out
+
+
+def test_plant_characterize_force_per_amp_is_n_kt_over_r() -> None:
+    r, out = _characterize("force-per-amp")
+    assert r.returncode == 0, r.stderr
     # N * K_t / r for the profile's torque constant, within 2 %
     ideal = 6 * 0.078 / 0.04825
     assert out["ideal_n_kt_over_r"] == pytest.approx(ideal, rel=1e-3)
     assert out["force_per_amp_n_per_a"] == pytest.approx(ideal, rel=0.02)
+
+
+def test_plant_characterize_belt_mode_and_friction_match_the_model() -> None:
+    r, out = _characterize("belt-mode", "friction")
+    assert r.returncode == 0, r.stderr
+    assert "backdrive_force_n" not in out
     # the belt mode: probe mass on belt compliance
     assert out["belt_mode_hz"] == pytest.approx(out["belt_mode_model_hz"], rel=0.10)
     # the friction sweep, from current and encoder only: the plant's sliding friction
@@ -164,3 +183,12 @@ def test_plant_characterize_matches_the_hardware_facts() -> None:
     assert out["friction_damping_n_s_per_m"] == pytest.approx(
         out["friction_damping_nominal_n_s_per_m"], rel=0.03)
     assert out["gear_coulomb_n"] == pytest.approx(out["friction_coulomb_n"] - 0.3)
+
+
+def test_plant_characterize_keeps_what_it_measured_when_a_step_fails() -> None:
+    # a probe too stiff to slide: the friction sweep refuses; the belt mode before it stays
+    r, out = _characterize("belt-mode", "friction",
+                           sets=("--set", "sim.plant.gearbox_coulomb_n=40.0"))
+    assert r.returncode != 0, r.stderr
+    assert "friction sweep: failed: friction sweep: the probe slid steadily in 0" in r.stderr
+    assert "belt_mode_hz" in out and "friction_coulomb_n" not in out

@@ -65,33 +65,48 @@ def plant() -> None:
     """The virtual plant."""
 
 
+#: ``qdd plant characterize``'s measurements, by the name ``--only`` takes
+CHARACTERIZE_STEPS = ("backdrive", "force-per-amp", "belt-mode", "friction")
+
+
 @plant.command("characterize")
 @config_options
+@click.option("--only", "only", multiple=True, type=click.Choice(CHARACTERIZE_STEPS),
+              help="Run only this measurement (repeatable; default: all four, in order).")
 @click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
-def plant_characterize(config_path: str, sets: tuple[str, ...], as_json: bool) -> None:
-    """Measure backdrive force, static force per amp and belt-mode frequency."""
+def plant_characterize(config_path: str, sets: tuple[str, ...], only: tuple[str, ...],
+                       as_json: bool) -> None:
+    """Measure backdrive force, static force per amp, belt-mode frequency and sliding
+    friction. A measurement that fails is reported with what the others measured."""
     from ..calibration import characterize as ch
 
     cfg, profile = load(config_path, sets)
     # characterize() step by step, with progress on stderr (the whole takes minutes)
-    steps = (("backdrive force", ch.backdrive_force), ("static force per amp", ch.force_per_amp),
-             ("belt mode", ch.belt_mode), ("friction sweep", ch.friction_sweep))
+    steps = [(name, label, step) for name, (label, step) in zip(CHARACTERIZE_STEPS, (
+        ("backdrive force", ch.backdrive_force), ("static force per amp", ch.force_per_amp),
+        ("belt mode", ch.belt_mode), ("friction sweep", ch.friction_sweep)), strict=True)
+        if not only or name in only]
     out: dict[str, Any] = {"profile": profile.name}
-    try:
-        for i, (label, step) in enumerate(steps, 1):
-            started = time.monotonic()
-            say(f"plant characterize: {i}/{len(steps)} {label} ...")
+    failed: QddError | None = None
+    for i, (_, label, step) in enumerate(steps, 1):
+        started = time.monotonic()
+        say(f"plant characterize: {i}/{len(steps)} {label} ...")
+        try:
             out.update(step(cfg, profile))
-            say(f"plant characterize: {i}/{len(steps)} {label}: "
-                f"{time.monotonic() - started:.1f} s")
-    except QddError as exc:
-        fail(exc)
+        except QddError as exc:
+            failed = exc
+            say(f"plant characterize: {i}/{len(steps)} {label}: failed: {exc}")
+            break
+        say(f"plant characterize: {i}/{len(steps)} {label}: "
+            f"{time.monotonic() - started:.1f} s")
     result = {k: (round(v, 4) if isinstance(v, float) else v) for k, v in out.items()}
     if as_json:
         click.echo(json.dumps(result, indent=2))
     else:
         for k, v in result.items():
             click.echo(f"{k:<36} {v}")
+    if failed is not None:
+        fail(failed)
 
 
 @click.group()
