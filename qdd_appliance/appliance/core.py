@@ -28,16 +28,19 @@ from ..control.dither import Dither
 from ..control.forceprofile import ForceProfile
 from ..errors import BusError, EncodeError
 from ..estimation.kalman import Estimate, ForceEstimator
+from ..estimation.ktcheck import KtCheck
 from ..estimation.model import NominalModel
 from ..estimation.twin import SensorlessTwin, twin_every
 from ..hardware.driver import AkMotor
 from ..hardware.estop import EstopInput
+from ..hardware.forcesample import ForceSample
 from ..safety.faults import Fault, Trip
 from ..safety.machine import SafetyMachine
 from ..safety.record import TickRecord
 from ..safety.states import ENERGISED, State
 from .centring import CentringWatch
 from .commands import Reply
+from .ktwatch import KtBands, KtWatch
 from .loop import SPIN_SHARE, DeadlineScheduler, LoopStats
 from .profileplayer import ProfilePlayer
 from .ratechoice import PathTimer, RateChoice, choose_rate, time_control_path
@@ -123,6 +126,11 @@ class Appliance(Tick):
         self._shadow_q = self._shadow_t = 0.0  # current x time, and time, since its step
         self._shadow_n = 0
         self._twin_in: tuple[float, bool, bool, float, float] | None = None
+        #: fused, with [model] kt_check: the running force-per-amp check (ktwatch.py)
+        self.kt_watch = (KtWatch(KtCheck(self.model), KtBands.of(cfg.model))
+                         if self._shadow is not None and cfg.model.kt_check else None)
+        self._kt_scale = 1.0  # model amps per motor amp (KtWatch.scale)
+        self._ft_new: list[ForceSample] = []  # this tick's FT300 samples (for the check)
 
     def _init_tick_state(self) -> None:
         """What the ticks carry from one to the next."""

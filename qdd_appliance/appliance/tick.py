@@ -27,10 +27,12 @@ from ..errors import BusError
 from ..estimation.kalman import Estimate
 from ..estimation.twin import SensorlessTwin
 from ..hardware.estop import EstopInput
+from ..hardware.forcesample import ForceSample
 from ..safety.faults import Fault, Limit, Trip
 from ..safety.record import Assessment, TickRecord
 from ..safety.states import ENERGISED, State
 from .commands import OperatorCommands
+from .ktwatch import KtWatch
 from .records import ForceSource
 
 FORCE_RATE_TAU_S = 0.005  # low-pass on the estimated force's rate of change
@@ -48,6 +50,9 @@ class Tick(OperatorCommands):
     _fade_from_a: float | None
     _fault_from_a: float
     _force_prev: float
+    _ft_new: list[ForceSample]
+    _kt_scale: float
+    kt_watch: KtWatch | None
     _force_rate: float
     _ft_ref: tuple[float, float]
     _last_two_ft: list[float]
@@ -69,7 +74,8 @@ class Tick(OperatorCommands):
         except BusError:
             status = None
             self.interlocks.bus_result(False)
-        self.estimator.advance(self._sent[1], dt)  # the filter runs one period behind
+        ks = self._kt_scale  # model amps per motor amp: 1 unless derating (ktwatch.py)
+        self.estimator.advance(self._sent[1] * ks, dt)  # the filter runs one period behind
         self._new_status = status is not None
         fresh_encoder = False
         if status is not None:
@@ -78,9 +84,10 @@ class Tick(OperatorCommands):
                 self._x, self._v = x, status.velocity_rad_s * self._r
                 self.estimator.update_encoder(self._x, self._v, dt)
                 fresh_encoder = True
-        samples = self.force_source.poll()
+        samples = self._ft_new = self.force_source.poll()
         # the twin steps after the command (_after_send), on what this tick read
-        self._twin_in = (dt, fresh_encoder, bool(samples), self._sent[1], self._sent[0])
+        self._twin_in = (dt, fresh_encoder, bool(samples), self._sent[1] * ks,
+                         self._sent[0] * ks)
         for s in samples:
             self.estimator.update_force(s.force_n, s.t_measured)
             if math.isfinite(s.force_n):
@@ -89,7 +96,7 @@ class Tick(OperatorCommands):
                 # the stopping bound starts from the smaller of the last two samples (one
                 # noisy sample alone must not trip), at the place of the newer one
                 self._ft_ref = (min(self._last_two_ft), self._position_at(s.t_measured))
-        est = self.estimator.estimate(self._sent[0], dt)
+        est = self.estimator.estimate(self._sent[0] * ks, dt)
         self._track.append((now, est.position_m))
         f = est.force_n
         if math.isfinite(self._force_prev) and math.isfinite(f):
@@ -128,8 +135,27 @@ class Tick(OperatorCommands):
         sent = self._sent  # [now, a tick ago]: the next reading's interval, the projection's
         self.estimator.finish(sent[1], sent[0])
         if self._shadow is not None and self._twin_in is not None:
+            if self.kt_watch is not None:
+                self._check_kt(self.kt_watch, self._twin_in[3])
             self._step_shadow(self._shadow, *self._twin_in)
             self._twin_in = None
+
+    def _check_kt(self, watch: KtWatch, i_interval: float) -> None:
+        """The running force-per-amp check (ktwatch.py): the current and speed the
+        encoder reading described, this tick's FT300 samples fitted, the bands judged."""
+        now = self.estimator.t
+        check = watch.check
+        check.see(now, i_interval, self._v)
+        for s in self._ft_new:
+            if not (self.machine.state is State.IN_CONTACT
+                    and check.update(s.force_n, s.t_measured)):
+                continue
+            note, trip = watch.judge(now)
+            if trip is not None and not self.machine.faults & trip.fault:
+                self._trip(trip, now)
+            elif note is not None:
+                self.machine.note(now, note, check.ratio)
+            self._kt_scale = watch.scale
 
     def _step_shadow(self, shadow: SensorlessTwin, dt: float, fresh_encoder: bool,
                      busy: bool, i_interval: float, i_now: float) -> None:
@@ -197,8 +223,11 @@ class Tick(OperatorCommands):
             return amps  # a ramp down from what was last sent: already within the limits
         if m.state is State.IN_CONTACT and self._dither.active:
             amps += self._dither.at(now)  # before the limits: they bound the sum
-        return self.interlocks.limit_current(amps, limits, rec, max_a=self._max_a,
+        amps = self.interlocks.limit_current(amps, limits, rec, max_a=self._max_a,
                                              peak_a=self._peak_a)
+        # derating (ktwatch.py): a stronger motor than believed gets less current for the
+        # same believed force; the scale is at least 1, so this only ever lowers it
+        return amps / self._kt_scale
 
     def _auto_arm(self, now: float) -> None:
         refusal = self._arm_refusal()

@@ -61,6 +61,14 @@ class ModelConfig:
     belt_stiffness_n_per_m: float = 2013.8  # paper
     belt_damping_n_s_per_m: float = 2.0  # assumption (not published)
     torque_constant_nm_per_a: float = 0.0  # this device's K_t (motor side); 0: the profile's
+    # the running force-per-amp check against the FT300 (fused only; appliance/ktwatch.py):
+    # past kt_warn_pct a warning, past kt_derate_pct (a stronger motor only) the identified
+    # value applied, at most kt_derate_max_pct; past kt_trip_pct a trip (FT_DISAGREE)
+    kt_check: bool = False  # off: the fit is not yet trustworthy (docs/benchmarks.md)
+    kt_warn_pct: float = 5.0
+    kt_derate_pct: float = 8.0
+    kt_derate_max_pct: float = 20.0
+    kt_trip_pct: float = 30.0
 
     def kt(self, profile_kt: float) -> float:
         """The K_t the model believes: this device's measured one, else the profile's."""

@@ -177,9 +177,29 @@ def _model(t: LayeredTable) -> ModelConfig:
                                         min=0.0, max=1000.0),
         torque_constant_nm_per_a=t.number("torque_constant_nm_per_a",
                                           mo.torque_constant_nm_per_a, min=0.0, max=1.0),
+        kt_check=t.boolean("kt_check", mo.kt_check),
+        kt_warn_pct=t.number("kt_warn_pct", mo.kt_warn_pct, positive=True, max=50.0),
+        kt_derate_pct=t.number("kt_derate_pct", mo.kt_derate_pct, positive=True, max=50.0),
+        kt_derate_max_pct=t.number("kt_derate_max_pct", mo.kt_derate_max_pct, min=0.0,
+                                   max=20.0),
+        kt_trip_pct=t.number("kt_trip_pct", mo.kt_trip_pct, positive=True, max=100.0),
     )
+    _kt_bands(t, model)
     t.done()
     return model
+
+
+def _kt_bands(t: LayeredTable, m: ModelConfig) -> None:
+    """The force-per-amp check's bands must nest: warn <= derate < trip."""
+    keys = ("model.kt_warn_pct", "model.kt_derate_pct", "model.kt_trip_pct")
+    if t.problems.any_of(*keys):
+        return
+    if m.kt_derate_pct < m.kt_warn_pct:
+        t.report("kt_derate_pct", f"{m.kt_derate_pct:g} % is inside kt_warn_pct "
+                 f"({m.kt_warn_pct:g} %): a derate must come after its warning")
+    if m.kt_trip_pct <= m.kt_derate_pct:
+        t.report("kt_trip_pct", f"{m.kt_trip_pct:g} % is not beyond kt_derate_pct "
+                 f"({m.kt_derate_pct:g} %)")
 
 
 def _estop(t: LayeredTable) -> EstopConfig:
