@@ -5,7 +5,9 @@ fused only, in the tick's deferred work, once per FT300 sample.
 - past ``model.kt_derate_pct``, and only for a motor *stronger* than believed: the
   identified ratio is applied, as :attr:`KtWatch.scale` (the loop divides the current it
   sends by it, and multiplies what the estimator and the twin are told was in force by
-  it), moving at ``SCALE_RATE_PER_S`` (bumpless), never past ``model.kt_derate_max_pct``.
+  it), moving at ``SCALE_RATE_PER_S`` (rate-limited, no step), never past
+  ``model.kt_derate_max_pct``. Its target only rises: a later, lower fit does not undo
+  it (that would raise the current for the same believed force).
   A weaker motor is only warned of: applying it would raise the current for the same
   believed force, pressing harder if the check were wrong;
 - past ``model.kt_trip_pct``: a trip (``FT_DISAGREE``, named): the wrong motor, or a
@@ -24,7 +26,8 @@ from ..config.schema import ModelConfig
 from ..estimation.ktcheck import KtCheck
 from ..safety.faults import Fault, Trip
 
-SCALE_RATE_PER_S = 0.05  # how fast the applied ratio moves (a 10 % change: 2 s)
+FIRST_STEP_S = 0.01  # an FT300 period
+SCALE_RATE_PER_S = 3.0  # how fast the applied ratio moves (a 10 % change: 33 ms)
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,6 +49,7 @@ class KtWatch:
     def __init__(self, check: KtCheck, bands: KtBands) -> None:
         self.check, self.bands = check, bands
         self.scale = 1.0  # model amps per motor amp (>= 1)
+        self.target = 1.0  # where the scale is going: only ever up (a stronger motor)
         self.warned = False
         self.derating = False
         self._last_t = math.nan
@@ -65,18 +69,21 @@ class KtWatch:
             self.warned = True
             note = f"force per amp {100 * dev:+.1f} % from the model's (warn band)"
         if dev > b.derate:
-            target = min(r, 1.0 + b.derate_max)
+            self.target = max(self.target, min(r, 1.0 + b.derate_max))
             if not self.derating:
                 self.derating = True
-                note = f"force per amp {100 * dev:+.1f} %: derating to {target:.3f}"
-            self._move(now, target)
+                note = f"force per amp {100 * dev:+.1f} %: derating to {self.target:.3f}"
+        if self.derating:
+            self._move(now)
         return note, None
 
-    def _move(self, now: float, target: float) -> None:
-        step = SCALE_RATE_PER_S * (now - self._last_t) if math.isfinite(self._last_t) else 0.0
+    def _move(self, now: float) -> None:
+        """The scale toward the target at SCALE_RATE_PER_S (the first step as if one
+        FT300 period had passed)."""
+        dt = now - self._last_t if math.isfinite(self._last_t) else FIRST_STEP_S
         self._last_t = now
-        gap = target - self.scale
-        self.scale = max(1.0, self.scale + max(-step, min(step, gap)))
+        step = SCALE_RATE_PER_S * max(0.0, dt)
+        self.scale = max(1.0, self.scale + max(-step, min(step, self.target - self.scale)))
 
 
 __all__ = ["SCALE_RATE_PER_S", "KtBands", "KtWatch"]

@@ -136,7 +136,8 @@ class Tick(OperatorCommands):
         self.estimator.finish(sent[1], sent[0])
         if self._shadow is not None and self._twin_in is not None:
             if self.kt_watch is not None:
-                self._check_kt(self.kt_watch, self._twin_in[3])
+                # the motor's own amps (the twin's are scaled): the check fits the motor
+                self._check_kt(self.kt_watch, self._twin_in[3] / self._kt_scale)
             self._step_shadow(self._shadow, *self._twin_in)
             self._twin_in = None
 
@@ -145,7 +146,7 @@ class Tick(OperatorCommands):
         encoder reading described, this tick's FT300 samples fitted, the bands judged."""
         now = self.estimator.t
         check = watch.check
-        check.see(now, i_interval, self._v)
+        check.see(now, i_interval, self.estimator.motor_speed_m_s)
         for s in self._ft_new:
             if not (self.machine.state is State.IN_CONTACT
                     and check.update(s.force_n, s.t_measured)):

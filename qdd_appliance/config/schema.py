@@ -64,7 +64,7 @@ class ModelConfig:
     # the running force-per-amp check against the FT300 (fused only; appliance/ktwatch.py):
     # past kt_warn_pct a warning, past kt_derate_pct (a stronger motor only) the identified
     # value applied, at most kt_derate_max_pct; past kt_trip_pct a trip (FT_DISAGREE)
-    kt_check: bool = False  # off: the fit is not yet trustworthy (docs/benchmarks.md)
+    kt_check: bool = True
     kt_warn_pct: float = 5.0
     kt_derate_pct: float = 8.0
     kt_derate_max_pct: float = 20.0

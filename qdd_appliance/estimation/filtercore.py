@@ -117,6 +117,11 @@ class FilterCore:
         self._ok = True  # the prepared state and covariance are finite
 
     @property
+    def motor_speed_m_s(self) -> float:
+        """The filter's belt speed at the motor (m/s), at :attr:`t`."""
+        return self._xf.item(V)
+
+    @property
     def fused(self) -> bool:
         return self._fused
 

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from .model import NominalModel
 
 RING = 32  # ticks of (t, current, speed) kept: an FT300 sample is ~10 ms late
+ACCEL_SPAN = 1  # ticks either side of a sample for its acceleration
 
 
 @dataclass(frozen=True, slots=True)
@@ -40,7 +41,7 @@ class KtCheckParams:
     slide_speed_m_s: float = 0.004  # the gearbox slides for sure above this
     contact_n: float = 1.0  # FT300 force above which the probe is in contact
     prior_pct: float = 20.0  # the prior's spread on Kf (% of the model's)
-    confident_pct: float = 1.5  # the fit's spread on Kf below which it is believed
+    confident_pct: float = 5.0  # the fit's spread on Kf below which it is believed
 
 
 class KtCheck:
@@ -69,13 +70,17 @@ class KtCheck:
         self._ring.append((t, current_a, speed_m_s))
 
     def _at(self, t: float) -> tuple[float, float, float] | None:
-        """(current, speed, acceleration) at ``t`` from the ring; None if not held."""
+        """(current, speed, acceleration) at ``t`` from the ring; None if not held. The
+        acceleration is the speed's change over the ticks ACCEL_SPAN either side (a
+        tick-to-tick difference is mostly the speed's noise)."""
         ring = self._ring
-        for k in range(len(ring) - 1, 0, -1):
+        n = len(ring)
+        for k in range(n - 1, -1, -1):
             t1, i1, v1 = ring[k]
             if t1 <= t + 1e-9:
-                t0, _, v0 = ring[k - 1]
-                return i1, v1, (v1 - v0) / (t1 - t0) if t1 > t0 else 0.0
+                lo, hi = ring[max(0, k - ACCEL_SPAN)], ring[min(n - 1, k + ACCEL_SPAN)]
+                span = hi[0] - lo[0]
+                return i1, v1, (hi[2] - lo[2]) / span if span > 0 else 0.0
         return None
 
     def update(self, force_n: float, t_measured: float) -> bool:
