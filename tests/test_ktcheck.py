@@ -3,6 +3,7 @@ with it (appliance/ktwatch.py): the fit, the bands, the config keys, a lockstep 
 
 from __future__ import annotations
 
+import itertools
 import math
 import threading
 from dataclasses import replace
@@ -11,7 +12,7 @@ import numpy as np
 import pytest
 
 from qdd_appliance.app.rig import configured_rig
-from qdd_appliance.appliance.ktwatch import KtBands, KtWatch
+from qdd_appliance.appliance.ktwatch import HOLD_S, SCALE_RATE_PER_S, KtBands, KtWatch
 from qdd_appliance.config.app import AppConfig, load_config, parse_config
 from qdd_appliance.errors import ConfigError
 from qdd_appliance.estimation.ktcheck import KtCheck
@@ -90,21 +91,25 @@ def _watch() -> tuple[KtWatch, _Fixed]:
 def test_a_drift_warns_then_derates_bumplessly_then_trips_named() -> None:
     watch, check = _watch()
     check.value = 1.06
-    note, trip = watch.judge(1.0)
-    assert trip is None and note is not None and "warn band" in note
+    assert watch.judge(1.0) == (None, None)  # outside the warn band, not yet for HOLD_S
+    note, trip = watch.judge(1.0 + HOLD_S)
+    assert trip is None and note is not None and "past 5 %" in note
     assert watch.scale == 1.0
     check.value = 1.12
-    note, trip = watch.judge(1.01)
-    assert trip is None and note is not None and "derating" in note
-    for k in range(2, 200):
-        watch.judge(1.0 + 0.01 * k)
-        assert 1.0 <= watch.scale <= 1.12
+    note, trip = watch.judge(1.6)
+    assert trip is None and note is not None and "derating" in note  # at once
+    scales = []
+    for k in range(1, 200):
+        watch.judge(1.6 + 0.01 * k)
+        scales.append(watch.scale)
+    assert all(b - a <= SCALE_RATE_PER_S * 0.01 + 1e-12 for a, b in itertools.pairwise(scales))
     assert watch.scale == pytest.approx(1.12)
-    check.value = 1.5  # past the trip band
-    watch.judge(3.0)
-    note, trip = watch.judge(3.01)
+    check.value = 1.5  # past the trip band: for HOLD_S, then the trip
+    assert watch.judge(4.0)[1] is None
+    note, trip = watch.judge(4.0 + HOLD_S)
     assert trip is not None and trip.fault is Fault.FT_DISAGREE
     assert "force per amp" in trip.cause and "wrong motor" in trip.cause
+    assert watch.scale <= 1.20  # never past derate_max
 
 
 def test_a_weaker_motor_is_warned_of_but_never_derated_nor_a_nan_acted_on() -> None:
@@ -112,18 +117,20 @@ def test_a_weaker_motor_is_warned_of_but_never_derated_nor_a_nan_acted_on() -> N
     check.value = math.nan
     assert watch.judge(1.0) == (None, None)
     check.value = 0.85
-    note, trip = watch.judge(1.1)
-    assert note is not None and trip is None
-    for k in range(50):
-        watch.judge(1.2 + 0.01 * k)
+    notes = [watch.judge(1.1 + 0.01 * k) for k in range(100)]
+    assert sum(n is not None for n, _ in notes) == 1  # one warning
+    assert all(t is None for _, t in notes)
     assert watch.scale == 1.0  # more current for the same belief: never
 
 
-def test_the_scale_never_exceeds_the_derate_ceiling() -> None:
+def test_the_scale_never_exceeds_the_derate_ceiling_nor_comes_back_down() -> None:
     watch, check = _watch()
     check.value = 1.25  # inside the trip band, past the ceiling
     for k in range(300):
         watch.judge(0.01 * k)
+    assert watch.scale == pytest.approx(1.20)
+    check.value = 1.0
+    watch.judge(3.1)
     assert watch.scale == pytest.approx(1.20)
 
 
@@ -167,5 +174,5 @@ def test_a_motor_ten_percent_stronger_is_derated_and_does_not_press_harder() -> 
     assert app.kt_watch is not None
     causes = [ev.cause for ev in app.machine.events]
     assert any("derating" in c for c in causes), causes
-    assert app.kt_watch.scale == pytest.approx(1.10, abs=0.05)
+    assert 1.05 <= app.kt_watch.scale <= 1.20  # derated, within the ceiling
     assert max(forces) < cfg.control.force_n + 1.5

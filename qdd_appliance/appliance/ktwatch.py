@@ -1,7 +1,8 @@
 """What the appliance does with the running force-per-amp check (estimation/ktcheck.py):
 fused only, in the tick's deferred work, once per FT300 sample.
 
-- past ``model.kt_warn_pct`` from the model's K_t: a warning event, once;
+- past ``model.kt_warn_pct`` from the model's K_t for HOLD_S: a warning event, once
+  (the contact transient's first fits swing by several percent);
 - past ``model.kt_derate_pct``, and only for a motor *stronger* than believed: the
   identified ratio is applied, as :attr:`KtWatch.scale` (the loop divides the current it
   sends by it, and multiplies what the estimator and the twin are told was in force by
@@ -10,8 +11,11 @@ fused only, in the tick's deferred work, once per FT300 sample.
   it (that would raise the current for the same believed force).
   A weaker motor is only warned of: applying it would raise the current for the same
   believed force, pressing harder if the check were wrong;
-- past ``model.kt_trip_pct``: a trip (``FT_DISAGREE``, named): the wrong motor, or a
-  broken sensor.
+- past ``model.kt_trip_pct`` for HOLD_S: a trip (``FT_DISAGREE``, named): the wrong
+  motor, or a broken sensor.
+
+The derate acts at once (the fit's first confident value): a motor 10 % stronger than
+believed rings the loop into an interlock within ~0.25 s of contact.
 
 The scale only ever lowers the current sent (it is at least 1, applied after the
 interlocks' limits), so no interlock is loosened. A ratio that is not finite is ignored
@@ -27,6 +31,7 @@ from ..estimation.ktcheck import KtCheck
 from ..safety.faults import Fault, Trip
 
 FIRST_STEP_S = 0.01  # an FT300 period
+HOLD_S = 0.5  # a fit outside the warn or the trip band this long: the warning, the trip
 SCALE_RATE_PER_S = 3.0  # how fast the applied ratio moves (a 10 % change: 33 ms)
 
 
@@ -53,6 +58,7 @@ class KtWatch:
         self.warned = False
         self.derating = False
         self._last_t = math.nan
+        self._out_since = self._far_since = math.inf  # outside the warn / trip band since
 
     def judge(self, now: float) -> tuple[str | None, Trip | None]:
         """After a fitted sample: (an event to note, a trip), either may be None."""
@@ -60,14 +66,17 @@ class KtWatch:
         if not math.isfinite(r):
             return None, None
         dev, b = r - 1.0, self.bands
-        if abs(dev) > b.trip:
+        self._out_since = self._since(self._out_since, abs(dev) > b.warn, now)
+        self._far_since = self._since(self._far_since, abs(dev) > b.trip, now)
+        if now - self._far_since >= HOLD_S:
             return None, Trip(Fault.FT_DISAGREE, f"force per amp {100 * dev:+.1f} % from "
-                              f"the model's (past {100 * b.trip:g} %): the wrong motor or "
-                              "a broken FT300")
+                              f"the model's (past {100 * b.trip:g} % for {HOLD_S:g} s): the "
+                              "wrong motor or a broken FT300", r)
         note = None
-        if abs(dev) > b.warn and not self.warned:
+        if now - self._out_since >= HOLD_S and not self.warned:
             self.warned = True
-            note = f"force per amp {100 * dev:+.1f} % from the model's (warn band)"
+            note = (f"force per amp {100 * dev:+.1f} % from the model's (past "
+                    f"{100 * b.warn:g} % for {HOLD_S:g} s)")
         if dev > b.derate:
             self.target = max(self.target, min(r, 1.0 + b.derate_max))
             if not self.derating:
@@ -76,6 +85,13 @@ class KtWatch:
         if self.derating:
             self._move(now)
         return note, None
+
+    @staticmethod
+    def _since(since: float, out: bool, now: float) -> float:
+        """When a band was first left in the current run outside it (inf while inside)."""
+        if not out:
+            return math.inf
+        return since if math.isfinite(since) else now
 
     def _move(self, now: float) -> None:
         """The scale toward the target at SCALE_RATE_PER_S (the first step as if one
@@ -86,4 +102,4 @@ class KtWatch:
         self.scale = max(1.0, self.scale + max(-step, min(step, self.target - self.scale)))
 
 
-__all__ = ["SCALE_RATE_PER_S", "KtBands", "KtWatch"]
+__all__ = ["HOLD_S", "SCALE_RATE_PER_S", "KtBands", "KtWatch"]

@@ -142,14 +142,17 @@ class Tick(OperatorCommands):
             self._twin_in = None
 
     def _check_kt(self, watch: KtWatch, i_interval: float) -> None:
-        """The running force-per-amp check (ktwatch.py): the current and speed the
-        encoder reading described, this tick's FT300 samples fitted, the bands judged."""
+        """The force-per-amp check (ktwatch.py): the current and speed the encoder
+        reading described; in the first ``window_s`` of a contact, this tick's FT300 samples
+        fitted and the bands judged."""
         now = self.estimator.t
         check = watch.check
         check.see(now, i_interval, self.estimator.motor_speed_m_s)
+        m = self.machine
+        if not (m.state is State.IN_CONTACT and now - m.since < check.params.window_s):
+            return
         for s in self._ft_new:
-            if not (self.machine.state is State.IN_CONTACT
-                    and check.update(s.force_n, s.t_measured)):
+            if not check.update(s.force_n, s.t_measured):
                 continue
             note, trip = watch.judge(now)
             if trip is not None and not self.machine.faults & trip.fault:

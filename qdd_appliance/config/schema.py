@@ -68,7 +68,7 @@ class ModelConfig:
     kt_warn_pct: float = 5.0
     kt_derate_pct: float = 8.0
     kt_derate_max_pct: float = 20.0
-    kt_trip_pct: float = 30.0
+    kt_trip_pct: float = 50.0  # an AK80-9 for the AK60-6 is +75 %; the fit swings to 25 %
 
     def kt(self, profile_kt: float) -> float:
         """The K_t the model believes: this device's measured one, else the profile's."""

@@ -19,9 +19,10 @@ damping acts on the probe side, inside Fb, so it biases nothing. What is left un
 (the motor's damping as believed, the belt's mode) enters as noise.
 
 :meth:`KtCheck.ratio` is the fitted Kf over the model's, once the fit's own spread on it
-is below ``confident``; a non-finite or diverging fit is dropped (the check restarts from
-the model) and counted in :attr:`KtCheck.rejected`. The bands and what they do are the
-appliance's (appliance/ktwatch.py)."""
+(in units of a 1 N residual) is below ``confident_pct``, after MIN_SAMPLES samples: fast
+enough to act within the contact transient. A non-finite or diverging fit is dropped
+(the check restarts from the model) and counted in :attr:`KtCheck.rejected`. The bands
+and what they do are the appliance's (appliance/ktwatch.py)."""
 
 from __future__ import annotations
 
@@ -32,7 +33,7 @@ from dataclasses import dataclass
 from .model import NominalModel
 
 RING = 32  # ticks of (t, current, speed) kept: an FT300 sample is ~10 ms late
-ACCEL_SPAN = 1  # ticks either side of a sample for its acceleration
+MIN_SAMPLES = 10  # fitted samples before the fit is believed at all
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,6 +42,9 @@ class KtCheckParams:
     slide_speed_m_s: float = 0.004  # the gearbox slides for sure above this
     contact_n: float = 1.0  # FT300 force above which the probe is in contact
     prior_pct: float = 20.0  # the prior's spread on Kf (% of the model's)
+    #: the fit runs this long after each contact, then holds (the contact transient's
+    #: currents identify Kf; breathing alone left the fit swinging by 10-25 %)
+    window_s: float = 1.0
     confident_pct: float = 5.0  # the fit's spread on Kf below which it is believed
 
 
@@ -53,7 +57,7 @@ class KtCheck:
         self._ring: deque[tuple[float, float, float]] = deque(maxlen=RING)
         self._lam = p.forgetting
         self.rejected = 0  # fits dropped as non-finite or diverging
-        self.used = 0  # samples fitted
+        self.used = 0  # samples fitted since the last restart
         self.restart()
         self._conf2 = (p.confident_pct / 100.0 * model.force_per_amp) ** 2
         self._prior2 = (p.prior_pct / 100.0 * model.force_per_amp) ** 2
@@ -64,23 +68,23 @@ class KtCheck:
         self.theta = [m.force_per_amp, m.gear_coulomb_n, 0.0]
         sk = p.prior_pct / 100.0 * m.force_per_amp
         self.P = [[sk * sk, 0.0, 0.0], [0.0, 4.0, 0.0], [0.0, 0.0, 4.0]]
+        self.used = 0
 
     def see(self, t: float, current_a: float, speed_m_s: float) -> None:
         """One tick: the current in force and the motor's speed at ``t``."""
         self._ring.append((t, current_a, speed_m_s))
 
     def _at(self, t: float) -> tuple[float, float, float] | None:
-        """(current, speed, acceleration) at ``t`` from the ring; None if not held. The
-        acceleration is the speed's change over the ticks ACCEL_SPAN either side (a
-        tick-to-tick difference is mostly the speed's noise)."""
+        """(current, speed, acceleration) of the tick interval that ends at or before ``t``
+        (None if the ring does not hold it). The acceleration is the speed's change over
+        that interval, the one the current was in force over: the force balance holds
+        interval by interval."""
         ring = self._ring
-        n = len(ring)
-        for k in range(n - 1, -1, -1):
+        for k in range(len(ring) - 1, 0, -1):
             t1, i1, v1 = ring[k]
             if t1 <= t + 1e-9:
-                lo, hi = ring[max(0, k - ACCEL_SPAN)], ring[min(n - 1, k + ACCEL_SPAN)]
-                span = hi[0] - lo[0]
-                return i1, v1, (hi[2] - lo[2]) / span if span > 0 else 0.0
+                t0, _, v0 = ring[k - 1]
+                return i1, v1, (v1 - v0) / (t1 - t0) if t1 > t0 else 0.0
         return None
 
     def update(self, force_n: float, t_measured: float) -> bool:
@@ -119,7 +123,7 @@ class KtCheck:
     @property
     def ratio(self) -> float:
         """The fitted force per amp over the model's; nan until the fit is confident."""
-        if not self.P[0][0] < self._conf2:
+        if not (self.used >= MIN_SAMPLES and self.P[0][0] < self._conf2):
             return math.nan
         return self.theta[0] / self.model.force_per_amp
 
