@@ -146,10 +146,12 @@ class Tick(OperatorCommands):
         reading described; in the first ``window_s`` of a contact, this tick's FT300 samples
         fitted and the bands judged."""
         now = self.estimator.t
-        check = watch.check
+        check, m = watch.check, self.machine
+        fitting = m.state is State.IN_CONTACT and now - m.since < check.params.window_s
+        if not (fitting or m.state is State.ARMED):
+            return  # the ring is only read in the window: filled from the approach on
         check.see(now, i_interval, self.estimator.motor_speed_m_s)
-        m = self.machine
-        if not (m.state is State.IN_CONTACT and now - m.since < check.params.window_s):
+        if not fitting:
             return
         for s in self._ft_new:
             if not check.update(s.force_n, s.t_measured):
