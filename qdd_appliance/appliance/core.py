@@ -126,9 +126,11 @@ class Appliance(Tick):
         self._shadow_q = self._shadow_t = 0.0  # current x time, and time, since its step
         self._shadow_n = 0
         self._twin_in: tuple[float, bool, bool, float, float] | None = None
-        #: fused, with [model] kt_check: the running force-per-amp check (ktwatch.py)
+        #: fused, with [model] kt_check: the force-per-amp check (ktwatch.py); not for the
+        #: paper's PID, which is the published controller and believes no model
         self.kt_watch = (KtWatch(KtCheck(self.model), KtBands.of(cfg.model))
-                         if self._shadow is not None and cfg.model.kt_check else None)
+                         if self._shadow is not None and cfg.model.kt_check
+                         and cfg.control.controller != "paper" else None)
         self._kt_scale = 1.0  # model amps per motor amp (KtWatch.scale)
         self._ft_new: list[ForceSample] = []  # this tick's FT300 samples (for the check)
 
