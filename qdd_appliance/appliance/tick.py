@@ -154,8 +154,12 @@ class Tick(OperatorCommands):
         if not fitting:
             return
         for s in self._ft_new:
+            rejected = check.rejected
             if not check.update(s.force_n, s.t_measured):
                 continue
+            if check.rejected != rejected:  # a non-finite or diverging fit: dropped
+                self.machine.note(now, "force-per-amp fit diverged: restarted from the "
+                                  "model", float(check.rejected))
             note, trip = watch.judge(now)
             if trip is not None and not self.machine.faults & trip.fault:
                 self._trip(trip, now)
