@@ -27,6 +27,11 @@ class CentringWatch:
         self.last: CentringRequest | None = None
         self._n = 0
 
+    @property
+    def active(self) -> bool:
+        """An episode is open: the arm has been asked and the stroke is not centred yet."""
+        return self.policy.active
+
     def set_rate(self, rate_hz: float) -> None:
         self.every = max(1, round(rate_hz / self.policy.p.update_hz))
 

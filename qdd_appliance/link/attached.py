@@ -64,9 +64,14 @@ class PlayerView(Protocol):
 
 class CentringView(Protocol):
     """The travel centring beside the loop (appliance/centring.py): its requests wait in
-    ``outbox`` for the link, which drains it on the loop's thread."""
+    ``outbox`` for the link, which drains it on the loop's thread; ``last`` and
+    ``active`` are read by the state queryable (a reference and a flag)."""
 
     outbox: deque[CentringRequest]
+    last: CentringRequest | None
+
+    @property
+    def active(self) -> bool: ...
 
 
 class MotorView(Protocol):

@@ -9,7 +9,8 @@ cycle, so a flood of queries cannot stall the link):
   the limits (``safety.*``), the last fault (the last event into FAULT), the last
   event's seq, the link's own view (ok, operators), the force profile playing (null,
   or its id, name, segment, time into it, segment count and duration; as
-  QDD_PROBE_STATE's ``profile_*``) and the parameter table by MAVLink id
+  QDD_PROBE_STATE's ``profile_*``), the travel centring (``enabled``, ``active``: an
+  episode open, ``last``: the last request, null before one) and the parameter table by MAVLink id
   (``SAF_FORCE_LIM``, ...).
 - ``qdd/<dev>/eventlog``: the logged QDD_EVENTs (the latest ``link.event_log``) as
   MAVLink frames of our stream, ``EVENTS_PER_REPLY`` to a reply; ``?since=N`` gives
@@ -53,6 +54,17 @@ def _profile(app: AttachedAppliance, feed: TelemetryFeed) -> dict[str, Any] | No
             "segments": len(prof.segments), "duration_s": _num(prof.duration_s)}
 
 
+def _centring(app: AttachedAppliance, t0: float) -> dict[str, Any]:
+    watch = app.centring
+    if watch is None:
+        return {"enabled": False, "active": False, "last": None}
+    last = watch.last  # the loop's thread replaces it whole: read it once
+    return {"enabled": True, "active": watch.active, "last": None if last is None else {
+        "seq": last.seq, "t_s": _num(last.t - t0), "distance_m": _num(last.distance_m),
+        "urgency": last.urgency, "position_m": _num(last.position_m),
+        "travel_m": _num(last.travel_m)}}
+
+
 def state_document(app: AttachedAppliance, feed: TelemetryFeed, table: ParamTable | None,
                    *, device: str, link_ok: bool, operators: tuple[str, ...]) -> dict[str, Any]:
     """The JSON of ``qdd/<dev>/state`` (NaN and infinities are null)."""
@@ -72,7 +84,7 @@ def state_document(app: AttachedAppliance, feed: TelemetryFeed, table: ParamTabl
             "seq": fault.seq + 1, "t_s": _num(fault.t - feed.t0), "cause": fault.cause,
             "faults": fault.faults},
         "last_event_seq": last, "link_ok": link_ok, "operators": list(operators),
-        "profile": _profile(app, feed),
+        "profile": _profile(app, feed), "centring": _centring(app, feed.t0),
         "parameters": {} if table is None else {
             e.param_id: _num(params.get(e.key, math.nan)) for e in table.entries},
     }

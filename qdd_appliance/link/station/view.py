@@ -6,7 +6,8 @@ and last event of one device, and renders them as a line or as JSON.
 HEARTBEAT gives the state (``custom_mode``), MAV_STATE and the armed flag;
 QDD_PROBE_STATE the values; on a high-latency link QDD_HIGH_LATENCY stands in
 for both (centinewtons and micrometres are converted); QDD_EVENT and
-STATUSTEXT on the events key are the last event.
+STATUSTEXT on the events key are the last event; QDD_CENTRING_REQUEST the travel
+centring's open request (its seq, distance and urgency; one with urgency 0 clears it).
 
 The age of each figure (:meth:`DeviceView.ages`: the state, the values, the last
 event) is the time since it was received plus the estimated one-way link delay
@@ -78,6 +79,9 @@ class DeviceView:
     fault_flags: int = 0
     #: the force profile playing (QDD_PROBE_STATE.profile_*): id, segment, time into it
     profile: tuple[int, int, float] | None = None
+    #: the travel centring's open request (QDD_CENTRING_REQUEST): seq, distance (m),
+    #: urgency; None when none is open (urgency 0 cleared it)
+    centring: tuple[int, float, int] | None = None
     last_event: str = ""
     last_event_seq: int = 0
     heartbeats: int = 0
@@ -116,6 +120,9 @@ class DeviceView:
         elif isinstance(msg, mav2.MAVLink_qdd_high_latency_message):
             self._high_latency(msg)
             self._predict_from(r)
+        elif isinstance(msg, mav2.MAVLink_qdd_centring_request_message):
+            self.centring = None if msg.urgency == 0 else (
+                int(msg.seq), float(msg.distance), int(msg.urgency))
         elif isinstance(msg, mav2.MAVLink_qdd_event_message):
             self.last_event_seq = int(msg.seq)
             self.last_event = f"#{msg.seq} {text_of(msg)}"
@@ -168,7 +175,7 @@ class DeviceView:
         return (f"{self.device:<12} {state_name(self.state):<10} {armed} "
                 f"F={_fmt(self.force_n, '6.2f')} N (set {_fmt(self.setpoint_n, '5.2f')})  "
                 f"x={_fmt(self.position_mm, '6.2f')} mm  T={_fmt(self.temperature_c, '5.1f')} C"
-                f"  faults={faults}{_profile(self.profile)}{event}")
+                f"  faults={faults}{_profile(self.profile)}{_centring(self.centring)}{event}")
 
     def as_json(self, now: float | None = None) -> dict[str, object]:
         def num(v: float) -> float | None:
@@ -188,6 +195,9 @@ class DeviceView:
             "profile": None if self.profile is None else {
                 "id": self.profile[0], "segment": self.profile[1],
                 "segment_t_s": num(self.profile[2])},
+            "centring": None if self.centring is None else {
+                "seq": self.centring[0], "distance_m": num(self.centring[1]),
+                "urgency": self.centring[2]},
             "last_event_seq": self.last_event_seq, "messages": dict(sorted(self.counts.items())),
         }
 
@@ -197,6 +207,13 @@ def _profile(p: tuple[int, int, float] | None) -> str:
         return ""
     into = "waiting for contact" if math.isnan(p[2]) else f"+{p[2]:.2f} s"
     return f"  profile {p[0]} segment {p[1]} {into}"
+
+
+def _centring(c: tuple[int, float, int] | None) -> str:
+    if c is None:
+        return ""
+    how = "urgent" if c[2] >= 2 else "advisory"
+    return f"  centring {_fmt(c[1] * 1000.0, '+.1f')} mm {how} #{c[0]}"
 
 
 def _predicted(p: Prediction | None) -> str:
