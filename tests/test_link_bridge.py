@@ -18,9 +18,11 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as stock
 
+from qdd_appliance.control.forceprofile import ForceProfile, Hold, Ramp
 from qdd_appliance.errors import LinkError
-from qdd_appliance.link import builders, frames
+from qdd_appliance.link import builders, frames, profilewire
 from qdd_appliance.link.dialect import qdd as mav2
+from qdd_appliance.link.session import LinkConfig
 from qdd_appliance.link.station.bridge import UdpBridge, parse_hostport
 from qdd_appliance.link.station.operator import Operator
 
@@ -229,3 +231,51 @@ def _output(proc: subprocess.Popen[str]) -> str:
     if proc.poll() is None or proc.stdout is None:
         return ""
     return proc.stdout.read()
+
+
+def _ack(gcs: socket.socket, command: int) -> mav2.MAVLink_command_ack_message:
+    """The ground station's first COMMAND_ACK for ``command`` (the project's dialect)."""
+    codec = frames.MavCodec(255, 230)
+    deadline = time.monotonic() + WAIT_S
+    while time.monotonic() < deadline:
+        try:
+            data = gcs.recv(65535)
+        except TimeoutError:
+            continue
+        for m in codec.parse(data):
+            if isinstance(m, mav2.MAVLink_command_ack_message) and m.command == command:
+                return m
+    raise AssertionError(f"the ground station never got the COMMAND_ACK of {command}")
+
+
+def test_a_ground_station_behind_the_bridge_uploads_and_plays_a_profile() -> None:
+    """QDD_FORCE_PROFILE_ITEMs cross to the real appliance; its own checks still apply
+    (a wrong CRC is refused, naming it), and a right one loads the profile."""
+    ramp = ForceProfile(5.0, (Hold(0.1), Ramp(7.0, 0.5)), name="ramp")
+    with linked_appliance() as la, ground_station() as gcs, \
+            Operator(LinkConfig(connect=(la.endpoint,)), name="br", passive=True) as op, \
+            UdpBridge(op.session, la.device, "127.0.0.1", gcs.getsockname()[1]) as br:
+        gcs.connect(br.local_address)
+        wait_for(br.reaches_appliance, what="the appliance's command subscriber")
+        mav = mav2.MAVLink(None, srcSystem=255, srcComponent=230)
+        for pid, wrong in ((41, 0x5A5A), (42, 0)):
+            items = profilewire.encode(ramp, pid, target_system=1, target_component=25)
+            crc = profilewire.items_crc(items) ^ wrong
+            for item in items:
+                gcs.send(item.pack(mav))
+            play = builders.command_long(
+                mav2.MAV_CMD_QDD_PLAY_PROFILE, target_system=1, target_component=25,
+                expires_at=time.time() + 10, request_id=pid, params=(pid, crc))
+            gcs.send(play.pack(mav))
+            ack = _ack(gcs, mav2.MAV_CMD_QDD_PLAY_PROFILE)
+            assert ack.result_param2 == pid
+            if wrong:
+                assert ack.result == mav2.MAV_RESULT_DENIED
+                assert la.app.force_profile is None
+            else:
+                assert ack.result == mav2.MAV_RESULT_ACCEPTED
+        player = la.app.force_profile
+        assert player is not None and player.profile.name == "42"
+        assert player.profile.duration_s == pytest.approx(ramp.duration_s)
+        s = br.stats()
+    assert s.dropped == {} and s.forwarded == 2 * (len(items) + 1)

@@ -10,10 +10,12 @@ UDP 14550). :class:`UdpBridge` relays:
 - UDP -> zenoh: datagrams from the ground station, parsed
   (:class:`~qdd_appliance.link.frames.MavCodec`: CRC and framing; signatures
   are left for the appliance to check) and forwarded verbatim to
-  ``qdd/<dev>/cmd``, for COMMAND_LONG, the PARAM_* requests and HEARTBEAT
-  only; every other message is dropped and counted by name. Each carries the
-  bridge's operator name as its zenoh attachment (``operator``), so the ground
-  station's heartbeats back the bridge's presence token.
+  ``qdd/<dev>/cmd``, for COMMAND_LONG, the PARAM_* requests, HEARTBEAT and
+  QDD_FORCE_PROFILE_ITEM (a profile upload: the appliance's own checks, signing and
+  size cap apply to it as to any operator's) only; every other message is dropped
+  and counted by name. Each carries the bridge's operator name as its zenoh
+  attachment (``operator``), so the ground station's heartbeats back the bridge's
+  presence token.
 
 The socket is a *connected* UDP socket: the kernel picks the local address on
 the route to ``HOST`` (127.0.0.1 for a loopback ground station), sends only to
@@ -42,7 +44,7 @@ DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 14550
 #: Messages a ground station may send to the appliance.
 FORWARDED = frozenset({"COMMAND_LONG", "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ",
-                       "PARAM_SET", "HEARTBEAT"})
+                       "PARAM_SET", "HEARTBEAT", "QDD_FORCE_PROFILE_ITEM"})
 _RECV_POLL_S = 0.2
 _DATAGRAM = 65535
 
