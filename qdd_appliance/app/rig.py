@@ -10,7 +10,9 @@ wiring them by hand.
   parameters, motion and seed, any of them overridden).
 - :meth:`LockstepRig.appliance`: the appliance on the rig's motor and clock.
 - :func:`wire_centring`: the simulated arm that honours the appliance's centring
-  requests (``[centring]``), on the plant, fed in-process (the appliance does it).
+  requests (``[centring]``), on the plant, fed in-process (the appliance does it);
+  :func:`wire_centring_to_process`: the same requests to the plant's own process,
+  whose child hangs the arm (plant/process.py, plant/ipcarm.py).
 - :func:`appliance_on`: real time and the device: the driver on a bus the caller opened
   (the device's, or one end of a plant's), and the appliance on it.
 
@@ -32,6 +34,7 @@ from ..config.app import AppConfig
 from ..hardware.bus import BusConfig, open_bus
 from ..hardware.driver import AkMotor
 from ..plant.centringarm import CentringArm, CentringArmParams
+from ..plant.ipcarm import ArmRequestSender
 from ..plant.params import PlantParams
 from ..plant.sim import VirtualPlant
 from ..plant.simulation import make_plant
@@ -118,6 +121,17 @@ def wire_centring(app: Appliance, plant: VirtualPlant,
     return honours
 
 
+def wire_centring_to_process(app: Appliance, sender: ArmRequestSender) -> bool:
+    """In real time on the plant's process: each centring request crosses to the child's
+    arm as it is made (never blocking the loop: a full channel drops it, counted);
+    False (nothing wired) when ``[centring]`` is off."""
+    watch = app.centring
+    if watch is None:
+        return False
+    watch.listeners.append(lambda r: sender.send(r.seq, r.distance_m, r.urgency))
+    return True
+
+
 def appliance_on(cfg: AppConfig, profile: FirmwareProfile, bus: can.BusABC, clock: Clock,
                  force: ForceSource, **parts: Any) -> Appliance:
     """Real time and the device: the configured motor's driver on ``bus``, on ``clock``,
@@ -126,4 +140,5 @@ def appliance_on(cfg: AppConfig, profile: FirmwareProfile, bus: can.BusABC, cloc
     return Appliance(cfg, motor, force, clock, **parts)
 
 
-__all__ = ["LockstepRig", "appliance_on", "configured_rig", "lockstep_rig", "wire_centring"]
+__all__ = ["LockstepRig", "appliance_on", "configured_rig", "lockstep_rig", "wire_centring",
+           "wire_centring_to_process"]

@@ -48,7 +48,7 @@ from ..queues import drain
 from ..safety.states import Event, State
 from .exitcodes import EXIT_OK, EXIT_TRIPPED, exit_code
 from .forcesource import device_force_source
-from .rig import appliance_on
+from .rig import appliance_on, wire_centring, wire_centring_to_process
 from .rtsched import PLANT_PRIORITY, ensure_realtime, on_cpus, realtime_priority, split_cpus
 
 SERVICE_EVERY_S = 0.2  # the main thread's period for observers and the status display
@@ -118,7 +118,7 @@ def run_session(cfg: AppConfig, profile: FirmwareProfile, opts: RunOptions,
         try:
             check_run_config(cfg, opts)
             clock: Clock = LockstepClock() if opts.lockstep else MonotonicClock()
-            host_bus, force, cfg = _motor_side(stack, cfg, profile, clock, say)
+            host_bus, force, cfg, wire = _motor_side(stack, cfg, profile, clock, say)
             tap = None
             if taps:
                 tap = TappedBus(host_bus, clock.now)
@@ -128,6 +128,7 @@ def run_session(cfg: AppConfig, profile: FirmwareProfile, opts: RunOptions,
                 observers = [*observers, _TapDrain(tap, taps)]
             app = appliance_on(cfg, profile, host_bus, clock, force,
                                estop=_estop(stack, cfg, say))
+            wire(app)  # the simulated arm to the centring's requests (nothing on a device)
             motor = app.motor
             result.app = app
             if cfg.link.enabled:  # an operator can reset a FAULT: the run may stay up for it
@@ -212,20 +213,24 @@ def make_logger(path: Path) -> can.Listener:
     return logger
 
 
+Wire = Callable[[Appliance], object]
+
+
 def _motor_side(stack: ExitStack, cfg: AppConfig, profile: FirmwareProfile, clock: Clock,
-                say: Callable[[str], None]) -> tuple[can.BusABC, ForceSource, AppConfig]:
+                say: Callable[[str], None]) -> tuple[can.BusABC, ForceSource, AppConfig, Wire]:
     """The bus the motor is driven on and the force source: the device's, or the virtual
     plant's (in lockstep on a virtual bus; in real time in its own process, as the motor
-    is its own device on the Pi, so the plant's physics never holds the loop's GIL)."""
+    is its own device on the Pi, so the plant's physics never holds the loop's GIL); and
+    what wires a virtual plant's arm to the appliance's centring requests."""
     if not cfg.sim.enabled:
         bus = open_on(stack, cfg)
         force, cfg = device_force_source(stack, cfg, clock.now, say=say)
-        return bus, force, cfg
+        return bus, force, cfg, lambda app: None
     if isinstance(clock, LockstepClock):
         bus = open_on(stack, cfg)
         plant = make_plant(cfg, open_on(stack, cfg), profile)
         clock.add_hook(plant.advance_to)
-        return bus, plant.ft300, cfg
+        return bus, plant.ft300, cfg, lambda app: wire_centring(app, plant)
     process = stack.enter_context(PlantProcess(cfg, profile))
     split = split_cpus()
     if process.pid is not None:
@@ -233,7 +238,8 @@ def _motor_side(stack: ExitStack, cfg: AppConfig, profile: FirmwareProfile, cloc
             os.sched_setaffinity(process.pid, split[1])  # off the control loop's CPU
         # below the loop where permitted: a motor is never starved, a plant process can be
         realtime_priority(PLANT_PRIORITY, process.pid)
-    return process.bus, process.force, cfg
+    return process.bus, process.force, cfg, \
+        lambda app: wire_centring_to_process(app, process.arm_requests)
 
 
 class _TapDrain:

@@ -6,9 +6,12 @@ reaches only the parent) that builds the :class:`~.sim.VirtualPlant` from the
 configuration and steps it against ``time.monotonic`` like
 :class:`~.sim.RealtimePlantThread`. The parent keeps the other ends:
 :attr:`PlantProcess.bus`, an :class:`~.ipcbus.IpcBus` to drive the motor on, and
-:attr:`PlantProcess.force`, the FT300 samples (:mod:`.ipcforce`).
+:attr:`PlantProcess.force`, the FT300 samples (:mod:`.ipcforce`), and
+:attr:`PlantProcess.arm_requests`, the travel centring's requests to the simulated arm
+(:mod:`.ipcarm`; the child hangs the arm on its plant when ``[centring]`` is enabled, as
+the lockstep rig does, and hands it each request as it arrives).
 
-Parent and child talk through inherited file descriptors only: the two socket pairs,
+Parent and child talk through inherited file descriptors only: the three socket pairs,
 and a pipe each way for pickles (the configuration in; "ready" and, at the end, a
 :class:`PlantReport` out). The child stops when the parent closes its end of the bus
 (or dies: the kernel closes it). :meth:`PlantProcess.stop` closes, waits, and kills
@@ -34,6 +37,8 @@ from ..errors import BusError
 from ..hardware.bus import recv_frame
 from ..protocol import CanFrame
 from ..protocol.profiles import FirmwareProfile
+from .centringarm import CentringArm
+from .ipcarm import ArmRequestReceiver, ArmRequestSender
 from .ipcbus import IpcBus, socket_pair
 from .ipcforce import ForceSender, IpcForceSource
 from .sim import VirtualPlant
@@ -60,6 +65,8 @@ class PlantReport:
     ft_samples_dropped: int
     plant_time_s: float
     error: str = ""  # empty: it stopped because the parent closed the bus
+    arm_requests: int = 0  # centring requests the arm was handed
+    arm_offset_m: float = 0.0  # where the arm left the base (+ toward the tissue)
 
 
 class PlantProcess:
@@ -71,8 +78,10 @@ class PlantProcess:
         self._start_timeout_s = start_timeout_s
         host_can, self._plant_can = socket_pair()
         host_force, self._plant_force = socket_pair()
+        host_arm, self._plant_arm = socket_pair()
         self.bus = IpcBus(host_can, channel="plant-process")
         self.force = IpcForceSource(host_force)
+        self.arm_requests = ArmRequestSender(host_arm)
         self._proc: subprocess.Popen[bytes] | None = None
         self._reports: IO[bytes] | None = None
         self.report: PlantReport | None = None
@@ -90,7 +99,8 @@ class PlantProcess:
         """Start the child and wait until its plant runs; BusError if it does not."""
         reports_r, reports_w = os.pipe()
         self._reports = os.fdopen(reports_r, "rb")
-        fds = (self._plant_can.fileno(), self._plant_force.fileno(), reports_w)
+        fds = (self._plant_can.fileno(), self._plant_force.fileno(),
+               self._plant_arm.fileno(), reports_w)
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in (_PACKAGE_ROOT, env.get("PYTHONPATH"))
                                             if p)
@@ -103,8 +113,7 @@ class PlantProcess:
             self.stop()
             raise BusError(f"cannot start the plant process: {exc}") from exc
         finally:  # the child holds its own copies now (or never will)
-            self._plant_can.close()
-            self._plant_force.close()
+            self._close_plant_ends()
             os.close(reports_w)
         try:  # a Ctrl-C while the child starts must not leave it behind
             assert self._proc.stdin is not None
@@ -137,9 +146,13 @@ class PlantProcess:
         if self._reports is not None:
             self._reports.close()
         self.force.close()
-        self._plant_can.close()
-        self._plant_force.close()
+        self.arm_requests.close()
+        self._close_plant_ends()
         return self.report
+
+    def _close_plant_ends(self) -> None:
+        for end in (self._plant_can, self._plant_force, self._plant_arm):
+            end.close()
 
     def _receive(self, timeout_s: float) -> Any:
         """The child's next pickle, or None if none comes within ``timeout_s``."""
@@ -162,15 +175,19 @@ class PlantProcess:
 
 
 def child_main() -> None:
-    """The child's entry (``python -c``): argv holds the bus, force and report fds; the
-    setup pickle comes on stdin."""
-    can_fd, force_fd, report_fd = (int(a) for a in sys.argv[1:4])
+    """The child's entry (``python -c``): argv holds the bus, force, arm and report fds;
+    the setup pickle comes on stdin."""
+    can_fd, force_fd, arm_fd, report_fd = (int(a) for a in sys.argv[1:5])
     cfg, profile, step_s = pickle.load(sys.stdin.buffer)
     bus = IpcBus(socket.socket(fileno=can_fd), channel="plant-process")
     force = ForceSender(socket.socket(fileno=force_fd))
+    arm = ArmRequestReceiver(socket.socket(fileno=arm_fd))
     with os.fdopen(report_fd, "wb") as reports:
         try:
-            stepper = _Stepper(make_plant(cfg, bus, profile), bus, force, step_s)
+            plant = make_plant(cfg, bus, profile)
+            if cfg.centring.enabled:  # the arm that honours the requests, as in lockstep
+                plant.arm = CentringArm()
+            stepper = _Stepper(plant, bus, force, step_s, arm)
             _send(reports, READY)
             error = ""
             try:
@@ -183,6 +200,7 @@ def child_main() -> None:
         finally:
             bus.shutdown()
             force.close()
+            arm.close()
 
 
 def _send(reports: IO[bytes], obj: object) -> None:
@@ -195,8 +213,10 @@ class _Stepper:
     """The child's loop: :class:`~.sim.RealtimePlantThread`'s, on the IPC ends."""
 
     def __init__(self, plant: VirtualPlant, bus: IpcBus, force: ForceSender,
-                 step_s: float) -> None:
+                 step_s: float, arm: ArmRequestReceiver | None = None) -> None:
         self.plant, self.bus, self.force, self.step_s = plant, bus, force, step_s
+        self.arm = arm
+        self.arm_requests = 0
         self.last: CanFrame | None = None
         self._t0 = time.monotonic() - plant.now
         plant.ft300.time_offset = self._t0  # FT300 stamps on the host's monotonic clock
@@ -212,6 +232,7 @@ class _Stepper:
                 now = time.monotonic() - self._t0
                 if frames:
                     self.last = frames[-1]
+                self.take_arm_requests()
                 plant.advance_to(now, [(f, now) for f in frames])
                 self.force.send(plant.ft300.poll())
                 if not open_:
@@ -223,6 +244,19 @@ class _Stepper:
         except BusError:
             if not self.bus.peer_closed:
                 raise
+
+    def take_arm_requests(self) -> None:
+        """Hand the arm the centring requests that came, stamped with the plant's time
+        (it acts its ``delay_s`` after); none is kept while no arm is hung (centring off)."""
+        if self.arm is None:
+            return
+        got = self.arm.poll()
+        arm = self.plant.arm
+        if arm is None:
+            return
+        for r in got:
+            arm.request(self.plant.now, r.seq, r.distance_m, r.urgency)
+            self.arm_requests += 1
 
     def _receive(self, timeout: float) -> tuple[list[CanFrame], bool]:
         """The frames waiting (the first waited for up to ``timeout``), and whether the
@@ -245,7 +279,8 @@ class _Stepper:
             frames_received=self.bus.frames_received, frames_sent=self.bus.frames_sent,
             rx_valid=c.rx_valid, tx=c.tx, last_received=self.last,
             ft_samples_sent=self.force.sent, ft_samples_dropped=self.force.dropped,
-            plant_time_s=self.plant.now, error=error)
+            plant_time_s=self.plant.now, error=error, arm_requests=self.arm_requests,
+            arm_offset_m=0.0 if self.plant.arm is None else self.plant.arm.offset_m)
 
 
 __all__ = ["PlantProcess", "PlantReport"]
