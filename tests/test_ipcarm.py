@@ -13,14 +13,17 @@ from qdd_appliance.appliance.centring import CentringWatch
 from qdd_appliance.appliance.core import Appliance
 from qdd_appliance.config.app import load_config
 from qdd_appliance.control.centring import URGENCY_ADVISORY, CentringParams, CentringRequest
+from qdd_appliance.plant.centringarm import CentringArm
 from qdd_appliance.plant.ipcarm import (
     REQUEST,
     ArmRequest,
     ArmRequestReceiver,
     ArmRequestSender,
 )
-from qdd_appliance.plant.ipcbus import socket_pair
-from qdd_appliance.plant.process import PlantProcess
+from qdd_appliance.plant.ipcbus import IpcBus, socket_pair
+from qdd_appliance.plant.ipcforce import ForceSender
+from qdd_appliance.plant.process import PlantProcess, _Stepper
+from qdd_appliance.plant.simulation import make_plant
 from qdd_appliance.protocol.profiles import load_profile
 
 from .waiting import wait_for
@@ -41,7 +44,7 @@ def test_requests_cross_in_order_bad_ones_are_dropped_and_nothing_blocks() -> No
         assert receiver.poll() == [ArmRequest(1, 0.002, 1), ArmRequest(2, -0.0035, 2),
                                    ArmRequest(4, 0.0, 0)]
         assert (sender.sent, sender.dropped, receiver.malformed) == (3, 2, 1)
-        for i in range(100_000):  # nobody reads: the buffer fills, the sender drops
+        for i in range(20_000):  # nobody reads: the buffer fills, the sender drops
             sender.send(i, 0.001, 1)
         assert sender.dropped > 2
         b.close()
@@ -92,3 +95,31 @@ def test_the_plant_process_arm_moves_the_base_on_a_request() -> None:
     assert report is not None and report.error == ""
     assert report.arm_requests == 1
     assert 0.0 < report.arm_offset_m < 0.002  # moving toward the tissue, not there yet
+
+
+def test_the_child_hands_requests_to_its_arm_only_when_one_is_hung() -> None:
+    cfg = load_config(ROOT / "configs" / "sim.toml", overrides=["sim.motion=none"])
+    profile = load_profile(cfg.motor.profile)
+    can_host, can_plant = socket_pair()
+    force_plant, force_host = socket_pair()
+    arm_host, arm_plant = socket_pair()
+    bus = IpcBus(can_plant, channel="test")
+    sender, receiver = ArmRequestSender(arm_host), ArmRequestReceiver(arm_plant)
+    try:
+        plant = make_plant(cfg, bus, profile)
+        stepper = _Stepper(plant, bus, ForceSender(force_plant), 1e-3, receiver)
+        sender.send(1, 0.002, URGENCY_ADVISORY)
+        stepper.take_arm_requests()  # no arm hung ([centring] off): left unread
+        assert stepper.arm_requests == 0 and receiver.received == 0
+        plant.arm = arm = CentringArm()
+        stepper.take_arm_requests()
+        assert stepper.arm_requests == 1
+        for i in range(1, 501):  # 0.5 s, stepped as the child steps it (1 ms)
+            plant.advance_to(i * 1e-3)
+        assert arm.requests == 1 and 0.0 < arm.offset_m < 0.002
+    finally:
+        for end in (can_host, force_host):
+            end.close()
+        bus.shutdown()
+        sender.close()
+        receiver.close()

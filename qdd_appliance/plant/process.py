@@ -187,7 +187,8 @@ def child_main() -> None:
             plant = make_plant(cfg, bus, profile)
             if cfg.centring.enabled:  # the arm that honours the requests, as in lockstep
                 plant.arm = CentringArm()
-            stepper = _Stepper(plant, bus, force, step_s, arm)
+            stepper = _Stepper(plant, bus, force, step_s,
+                               arm if plant.arm is not None else None)
             _send(reports, READY)
             error = ""
             try:
@@ -247,14 +248,11 @@ class _Stepper:
 
     def take_arm_requests(self) -> None:
         """Hand the arm the centring requests that came, stamped with the plant's time
-        (it acts its ``delay_s`` after); none is kept while no arm is hung (centring off)."""
-        if self.arm is None:
-            return
-        got = self.arm.poll()
+        (it acts its ``delay_s`` after); nothing to read with no arm hung (centring off)."""
         arm = self.plant.arm
-        if arm is None:
+        if self.arm is None or arm is None:
             return
-        for r in got:
+        for r in self.arm.poll():
             arm.request(self.plant.now, r.seq, r.distance_m, r.urgency)
             self.arm_requests += 1
 
