@@ -104,8 +104,10 @@ def test_the_monitor_shows_the_open_request_and_clears_it_on_urgency_0() -> None
                     if view is not None and want(view):
                         return True
                     offer()
-                    while (r := mon.get(0.05)) is not None:
+                    r = mon.get(0.05)  # then what is queued, without waiting for more
+                    while r is not None:
                         views.update(r)
+                        r = mon.get(0.0)
                     return False
                 return cond
 
