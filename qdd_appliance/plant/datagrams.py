@@ -10,6 +10,7 @@ malformed and skips it, and goes quiet once the peer has closed. The FT300's sam
 
 from __future__ import annotations
 
+import select
 import socket
 
 
@@ -50,6 +51,11 @@ class DatagramReceiver:
     def __init__(self, sock: socket.socket, size: int) -> None:
         sock.setblocking(False)
         self._sock, self._size = sock, size
+        # most calls find nothing (the FT300 samples at 100 Hz, a request comes a few
+        # times a second), and a recv that finds nothing raises, which costs twice a
+        # poll: so poll first (a closed peer polls ready, and its recv says so)
+        self._poller = select.poll()
+        self._poller.register(sock, select.POLLIN)
         self.received = 0
         self.malformed = 0
         self.peer_closed = False
@@ -57,7 +63,8 @@ class DatagramReceiver:
     def records(self) -> list[bytes]:
         """Every record received since the last call."""
         out: list[bytes] = []
-        while not self.peer_closed:
+        ready = self._poller.poll
+        while not self.peer_closed and ready(0):
             try:
                 record = self._sock.recv(self._size + 1)
             except BlockingIOError:
