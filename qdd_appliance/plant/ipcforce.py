@@ -40,6 +40,8 @@ class IpcForceSource(DatagramReceiver):
         super().__init__(sock, SAMPLE.size)
 
     def poll(self) -> list[ForceSample]:
+        if not (self.peer_closed or self._poller.poll(0)):  # the tick's usual case: none
+            return []
         return [ForceSample(*SAMPLE.unpack(r)) for r in self.records()]
 
 
