@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import socket
+import sys
 from collections.abc import Iterator
 
 import pytest
@@ -13,6 +14,13 @@ from qdd_appliance.plant.params import PlantParams
 from .plantbench import Bench, open_bench
 
 __all__ = ["Bench", "make_bench"]
+
+# PYTHONDONTWRITEBYTECODE may be set (it is on the machine CI runs on). Without bytecode
+# caches every process the suite starts (each xdist worker's collection, the CLI and
+# plant processes, the appliances the kill rows kill) compiles the package, its 25k-line
+# MAVLink dialect and pytest's rewritten test modules again: the suite writes them.
+sys.dont_write_bytecode = False
+os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
 
 
 def _free_port() -> int:
