@@ -144,3 +144,25 @@ def test_the_state_queryable_carries_the_centring_status() -> None:
     assert last["distance_m"] == 0.008 and last["position_m"] == 0.041
     assert last["travel_m"] == 0.049 and last["t_s"] is not None and last["t_s"] >= 0.0
     assert r.seq == 3
+
+
+def test_the_view_drops_a_centring_request_when_contact_ends() -> None:
+    """The appliance ends centring with contact; a monitor that missed the urgency-0
+    message (a lossy link) must not keep showing the old request."""
+    from qdd_appliance.link.station.monitor import Received
+
+    view = DeviceView("d")
+
+    def beat(state: int, t: float) -> Received:
+        msg = mav2.MAVLink_heartbeat_message(mav2.MAV_TYPE_GENERIC, mav2.MAV_AUTOPILOT_INVALID,
+                                             0, state, mav2.MAV_STATE_ACTIVE, 3)
+        return Received("d", "telemetry", "k", msg, t=t)
+
+    request = mav2.MAVLink_qdd_centring_request_message(1000, 4, 0.012, 1, 0.045, 0.052)
+    view.update(beat(mav2.QDD_STATE_IN_CONTACT, 0.0))
+    view.update(Received("d", "telemetry", "k", request, t=0.1))
+    assert view.centring == (4, pytest.approx(0.012), 1)
+    view.update(beat(mav2.QDD_STATE_IN_CONTACT, 1.0))  # still in contact: it stays
+    assert view.centring is not None
+    view.update(beat(mav2.QDD_STATE_RELEASING, 2.0))  # its urgency-0 never came
+    assert view.centring is None

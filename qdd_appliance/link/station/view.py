@@ -114,6 +114,9 @@ class DeviceView:
             self.state = int(msg.custom_mode)
             self.mav_state = int(msg.system_status)
             self.armed = bool(msg.base_mode & mav2.MAV_MODE_FLAG_SAFETY_ARMED)
+            if self.state != mav2.QDD_STATE_IN_CONTACT:
+                self.centring = None  # the appliance ends it with contact: an urgency 0
+                #                       lost on the way must not leave it on screen
         elif isinstance(msg, mav2.MAVLink_qdd_probe_state_message):
             self._probe(msg)
             self._predict_from(r)
