@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 from ..config.schema import ModelConfig
 from ..estimation.ktcheck import KtCheck
+from ..safety.checks import Held
 from ..safety.faults import Fault, Trip
 
 FIRST_STEP_S = 0.01  # an FT300 period
@@ -58,7 +59,7 @@ class KtWatch:
         self.warned = False
         self.derating = False
         self._last_t = math.nan
-        self._out_since = self._far_since = math.inf  # outside the warn / trip band since
+        self._out, self._far = Held(), Held()  # outside the warn / the trip band
 
     def judge(self, now: float) -> tuple[str | None, Trip | None]:
         """After a fitted sample: (an event to note, a trip), either may be None."""
@@ -66,14 +67,13 @@ class KtWatch:
         if not math.isfinite(r):
             return None, None
         dev, b = r - 1.0, self.bands
-        self._out_since = self._since(self._out_since, abs(dev) > b.warn, now)
-        self._far_since = self._since(self._far_since, abs(dev) > b.trip, now)
-        if now - self._far_since >= HOLD_S:
+        out_long = self._out(abs(dev) > b.warn, now, HOLD_S)
+        if self._far(abs(dev) > b.trip, now, HOLD_S):
             return None, Trip(Fault.FT_DISAGREE, f"force per amp {100 * dev:+.1f} % from "
                               f"the model's (past {100 * b.trip:g} % for {HOLD_S:g} s): the "
                               "wrong motor or a broken FT300", r)
         note = None
-        if now - self._out_since >= HOLD_S and not self.warned:
+        if out_long and not self.warned:
             self.warned = True
             note = (f"force per amp {100 * dev:+.1f} % from the model's (past "
                     f"{100 * b.warn:g} % for {HOLD_S:g} s)")
@@ -85,13 +85,6 @@ class KtWatch:
         if self.derating:
             self._move(now)
         return note, None
-
-    @staticmethod
-    def _since(since: float, out: bool, now: float) -> float:
-        """When a band was first left in the current run outside it (inf while inside)."""
-        if not out:
-            return math.inf
-        return since if math.isfinite(since) else now
 
     def _move(self, now: float) -> None:
         """The scale toward the target at SCALE_RATE_PER_S (the first step as if one
