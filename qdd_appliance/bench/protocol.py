@@ -220,7 +220,7 @@ def _meta(cfg: AppConfig, profile: FirmwareProfile, case: Case, trial: TrialResu
           recorder: StateRecorder, started: float, *, events: int) -> dict[str, Any]:
     run_cfg = paper_config(cfg, case)
     return {
-        "format": "qdd-recording/1", "qdd_version": __version__, "command": "qdd rig protocol",
+        "format": rec.FORMAT, "qdd_version": __version__, "command": "qdd rig protocol",
         "started_unix": started, "first_row_unix": recorder.t0_unix,
         "clock": "simulated (lockstep)", "config": cfg.source,
         "overrides": list(cfg.overrides), "profile": profile.name,

@@ -352,7 +352,7 @@ def _recorded(cfg: AppConfig, rig: RemoteRig, case: Case, directory: Path,
 def _meta(cfg: AppConfig, case: Case, trial: TrialResult, rows: int, started: float,
           events: int) -> dict[str, Any]:
     return {
-        "format": "qdd-recording/1", "qdd_version": __version__,
+        "format": rec.FORMAT, "qdd_version": __version__,
         "command": "qdd rig protocol --remote", "started_unix": started,
         "clock": "monotonic (the protocol's; telemetry as received)", "config": cfg.source,
         "overrides": list(cfg.overrides), "device": cfg.link.session.device,

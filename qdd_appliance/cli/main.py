@@ -171,6 +171,7 @@ def record(config_path: str, sets: tuple[str, ...], force_n: float | None,
     """
     from ..app.recording import (
         EVENTS_FILE,
+        FORMAT,
         STATE_FILE,
         StateRecorder,
         can_log_name,
@@ -202,7 +203,7 @@ def record(config_path: str, sets: tuple[str, ...], force_n: float | None,
         events.close()
     heartbeat.stopping(result.reason)
     write_meta(out, {
-        "format": "qdd-recording/1", "qdd_version": __version__,
+        "format": FORMAT, "qdd_version": __version__,
         "started_unix": started, "first_row_unix": recorder.t0_unix,
         "clock": "simulated (lockstep)" if lockstep else "monotonic",
         "config": cfg.source, "overrides": list(cfg.overrides), "profile": profile.name,
