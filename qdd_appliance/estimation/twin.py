@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 
-from .discrete import BeltModel, EstimatorTuning
+from .discrete import N_STATES, STICKING, VP, BeltModel, EstimatorTuning, V
 from .kalman import ForceEstimator
 from .model import NominalModel
 
@@ -48,11 +48,43 @@ def twin_every(rate_hz: float) -> int:
     return max(1, round(rate_hz / SHADOW_RATE_HZ))
 
 
+class TwinFilter(ForceEstimator):
+    """The twin's filter: the estimator's, with a step in which friction can stop the
+    motor but not reverse it (module). The twin runs no split phase."""
+
+    def advance(self, current_a: float, dt: float) -> None:
+        if not self.initialised or dt <= 0 or self._period_key is not None:
+            super().advance(current_a, dt)
+            return
+        x = self._xf
+        v = x.item(V)
+        self._set_input(current_a, v, x.item(VP))
+        s = self.discrete.step(dt, self._regime(v))
+        v_next = s.g[V].dot(self._z).item()
+        if v_next * v < 0.0 or abs(v_next) < self.tuning.stick_speed_m_s:
+            # the gearbox sticks: its friction is what holds the motor still over the
+            # step, up to the static limit; beyond that it breaks away, the static
+            # friction exactly overcome
+            s = self.discrete.step(dt, STICKING)
+            u = self._u
+            u[1, 0] = 0.0
+            gain = s.g.item(V, N_STATES + 1)  # the end speed per newton of friction
+            hold = -s.g[V].dot(self._z).item() / gain
+            band = self.model.gear_coulomb_n
+            u[1, 0] = max(-band, min(band, hold))
+        self._predict(s)
+        self._ahead = None
+        self._next_a = math.nan
+        self._prepped = self._fast = False
+        self._y0 = self._y1 = 0.0
+        self.t += dt
+
+
 class SensorlessTwin:
     """See the module. :attr:`force_n` is the latest estimate (nan until there is one)."""
 
     def __init__(self, model: NominalModel, belt: BeltModel, tuning: EstimatorTuning) -> None:
-        self.filter = ForceEstimator(
+        self.filter = TwinFilter(
             model, belt_stiffness_n_per_m=belt.belt_stiffness_n_per_m,
             belt_damping_n_s_per_m=belt.belt_damping_n_s_per_m,
             rail_viscous_n_s_per_m=belt.rail_viscous_n_s_per_m,
@@ -106,4 +138,4 @@ class SensorlessTwin:
         return self.force_n
 
 
-__all__ = ["SHADOW_RATE_HZ", "SensorlessTwin", "twin_every"]
+__all__ = ["SHADOW_RATE_HZ", "SensorlessTwin", "TwinFilter", "twin_every"]
