@@ -1,11 +1,15 @@
 """The sensorless twin held still (issue 15's link-oversized row): while the encoder
 stands still the gearbox sticks and current and encoder cannot see the force, so the
 twin holds its estimate instead of walking away from it (it tripped FT_DISAGREE on a
-healthy FT300 in a still hold at 5 N); moving, it follows the force again."""
+healthy FT300 in a still hold at 5 N); moving, it follows the force again; and through
+the stick-slip of a long hold its friction stops the motor instead of chattering around
+it (estimation/twin.py)."""
 
 from __future__ import annotations
 
 import math
+import threading
+from dataclasses import replace
 
 from qdd_appliance.app.rig import configured_rig
 from qdd_appliance.config.app import load_config
@@ -57,3 +61,31 @@ def test_the_twin_steps_again_once_the_encoder_moves() -> None:
     held = twin.force_n
     _run(twin, x, 0.01, 50)
     assert twin.force_n != held
+
+
+def test_the_twin_keeps_to_the_ft300_through_the_stick_slip_of_a_hold() -> None:
+    """Held at 5 N in the link rows' rig (no motion: the tissue relaxes and the probe
+    creeps in by slides of one encoder count), the twin's speed chattered around the
+    stuck motor and its contact force took the static friction: 4.9 N above the FT300
+    within 5 s (it passed the 6.25 N allowance in longer holds); now 1.7 N."""
+    cfg = replace(CFG, control=replace(CFG.control, auto_arm=False, force_n=5.0),
+                  sim=replace(CFG.sim, params=replace(CFG.sim.params, surface_m=0.010)))
+    worst = [-math.inf]
+    with configured_rig(cfg, PROFILE, motion="none", seed=1, prefix="twin") as sim:
+        app = sim.appliance(cfg)
+        contact, armed = [math.inf], [False]
+
+        def on_tick(t: float) -> None:
+            if t >= 0.3 and not armed[0]:
+                app.submit("arm")
+                armed[0] = True
+            r = app.record
+            if r is None or app.state.name != "IN_CONTACT":
+                return
+            contact[0] = min(contact[0], t)
+            if t - contact[0] > 0.3:  # past the contact transient, as the check
+                worst[0] = max(worst[0], r.model_force_n - r.ft_latest_n)
+
+        app.run(threading.Event(), duration_s=5.0, on_tick=on_tick)
+    assert math.isfinite(contact[0]) and contact[0] < 2.5  # in contact for most of it
+    assert worst[0] < 3.0, f"the twin read {worst[0]:.2f} N above the FT300"
