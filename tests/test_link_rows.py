@@ -11,14 +11,11 @@ from qdd_appliance.protocol.profiles import load_profile
 CFG = load_config("configs/sim.toml", env={})
 PROFILE = load_profile(CFG.motor.profile)
 
-#: link-oversized runs in `qdd bench faults` only. The twin's hold in a still contact
-#: (estimation/twin.py, STILL_S) took most of its drift away, but not all: in pure
-#: lockstep, held at 5 N for 15 s, the twin still comes within 0.5 N of the FT300
-#: cross-check's threshold (/tmp/rows/lock.py at 6f3a26a: +3.9 to +5.7 N against +6.25),
-#: and once more in the suite (at 6f3a26a) the appliance tripped FT_DISAGREE there (11.5 N
-#: against 5.1 N). Open in docs/safety.md; the payload's own handling is
-#: tests/test_link_flood.py's.
-IN_SUITE = tuple(n for n in NAMES if n != "link-oversized")
+#: every row, link-oversized again: its FT_DISAGREE trips on a healthy FT300 were the
+#: sensorless twin's speed chattering around a stuck gearbox in the long still hold, its
+#: contact force taking the static friction (docs/safety.md; estimation/twin.py); the
+#: payload's own handling is tests/test_link_flood.py's
+IN_SUITE = NAMES
 
 
 def test_every_link_row_passes() -> None:

@@ -18,10 +18,30 @@ not step: the gearbox sticks, static friction takes up whatever the current does
 current and encoder cannot see the force. Stepped there, the filter's speed state (the
 status speed is noisy: 3 mm/s) crossed the sticking speed on 40 % of its steps while the
 encoder did not move, each of those steps took the static friction for contact force,
-and the twin walked away from the truth: held still at 5 N (the link rows' rig) it read
-11.4 N within 4-9 s and tripped FT_DISAGREE on a healthy FT300 in half the holds of
-15 s (issue 15's link-oversized row). A dead FT300 in contact is still seen: the
-controller, pushing blind, moves the probe, and the twin steps again from where it held.
+and the twin walked away from the truth (issue 15's link-oversized row: 11.4 N against
+a 5 N FT300, FT_DISAGREE on a healthy sensor).
+
+The hold alone was not enough: held at 5 N the tissue relaxes and the probe creeps in
+by stick-slip (slides of one encoder count at 5-10 mm/s, every 50-200 ms), so the
+encoder rarely stood still for STILL_S, and in the 60 ms after each slide the twin still
+stepped around a stuck motor. Its friction is an input at its own speed state
+(``gear_friction``, Coulomb smoothed over 2 mm/s: 1500 N per m/s near zero), against a
+motor damping of 464 N s/m that settles within a step (0.8 ms against 2 ms): explicit,
+the step overshoots zero, the friction flips sign, and the speed state chattered at
++/-6 mm/s, in the sliding regime, while the status read zero; near zero the smoothed
+friction is also smaller than the stuck gearbox's static one. Each slide's stop left the
+difference in the contact force (+0.1-0.5 N a slide, always up, as the creep is always
+in), and the twin read up to 5.7 N above the FT300 in holds of 15 s against a 6.25 N
+allowance. So :class:`TwinFilter`'s step lets friction stop the motor but not reverse
+it, as the plant's physics does: a step that would reverse the speed state or end it
+below the sticking speed is a step in which the gearbox sticks. It runs in the sticking
+regime (the friction residual free), its friction input the one that holds the motor
+still over the step, up to the Coulomb band; beyond the band the motor breaks away with
+the static friction exactly overcome. The speed state then stays still with the motor,
+and the residual, not the contact force, takes the static friction. The same holds stay
+3.2 N or more inside the allowance (24 holds of 15 s; 3.6 N in 60 s), and a dead FT300
+after a hold still trips in 61-91 ms, the true force peaking at 9.5-11.6 N
+(docs/safety.md). A sliding motor is unchanged (no reversal, above the sticking speed).
 A steady-state (fixed-gain) twin was tried and refused: the gearbox sticks and slides at
 every breathing turnaround, and the filter's gain passes through a transient of about
 50 steps each time that a fixed gain per regime does not have (the twin then read
