@@ -67,6 +67,9 @@ def main() -> None:
     for target in TISSUE_N_PER_M:
         r = run_trial(cfg, profile, Case("breathing", target, "paper", "fused",
                                          paper.PAPER_RATE_HZ, 1, params, role="paper"))
+        if len(r.t) < 3:
+            print(f"  {target:4} N: no window ({r.exit_reason})")
+            continue
         tb, tr = band(r.t, r.true_force - target, w)
         in_window = (r.ft_t >= r.t[0]) & (r.ft_t <= r.t[-1]) & np.isfinite(r.ft_force)
         fb, fr = band(r.ft_t[in_window], r.ft_force[in_window] - target, w)
