@@ -1,6 +1,8 @@
 """The calibrations on the device path: configs/pi.toml (no virtual plant in-process) on
-a virtual bus where a plant answers as the motor, in real time; the FT300 is the real
-driver reading an emulator on a pty by its port name."""
+a virtual bus where a plant answers as the motor. The friction sweep needs only the
+motor: the plant is stepped by the calibration's clock, in lockstep. The force per amp
+runs in real time, the plant on its thread: the FT300 is the real driver reading an
+emulator on a pty by its port name, which streams on the wall clock."""
 
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ import pytest
 
 from qdd_appliance.calibration.characterize import RIGID_STOP
 from qdd_appliance.calibration.device import force_per_amp_from_config, friction_from_config
+from qdd_appliance.clock import LockstepClock
 from qdd_appliance.config.app import load_config
 from qdd_appliance.hardware.bus import BusConfig, open_bus
 from qdd_appliance.plant.ft300_emulator import Ft300Emulator
@@ -55,10 +58,28 @@ def _at_zero(plant: VirtualPlant) -> bool:
     return abs(plant.state.current_a) < 0.05
 
 
+@contextmanager
+def _lockstep_plant(params: PlantParams) -> Iterator[tuple[str, VirtualPlant, LockstepClock]]:
+    """A plant answering as motor 104 on a fresh virtual channel, stepped by the clock
+    handed to the calibration."""
+    channel = f"test-{uuid.uuid4().hex}"
+    bus = open_bus(BusConfig("virtual", channel))
+    plant = VirtualPlant(bus, PROF, motor_id=104, params=params, seed=1)
+    clock = LockstepClock()
+    clock.add_hook(plant.advance_to)
+    try:
+        yield channel, plant, clock
+        plant.advance_to(plant.now + SETTLE_S)  # the frames sent last, taken
+    finally:
+        bus.shutdown()
+
+
 def test_friction_on_the_device_path() -> None:
     p = PlantParams(surface_m=10.0)  # free, pointing down
-    with _motor_plant(p) as (channel, plant):
-        got = friction_from_config(_device_config(channel, "ft300.enabled=false"), PROF)
+    with _lockstep_plant(p) as (channel, plant, clock):
+        got = friction_from_config(_device_config(channel, "ft300.enabled=false"), PROF,
+                                   clock=clock)
+    assert plant.now > 3.0  # the sweep ran on the plant's time
     assert _at_zero(plant), plant.state.current_a  # it left the motor at zero current
     assert got["virtual_plant"] is False
     assert got["gear_coulomb_n"] == pytest.approx(p.gearbox_coulomb_n, rel=0.06)

@@ -1,6 +1,7 @@
 """The static force per amp (qdd_appliance.calibration.forceperamp): its slope against the plant's
 true N K_t / r, the K_t it gives the model, and its guards, in lockstep on the virtual
-plant through the real driver; then ``qdd calibrate force-per-amp`` in real time."""
+plant through the real driver; then ``qdd calibrate force-per-amp --lockstep`` (the real-time
+run through the motor's driver and a real FT300 driver is tests/test_calibration_device.py's)."""
 
 from __future__ import annotations
 
@@ -138,15 +139,17 @@ def _qdd(*args: str) -> Ran:
     return qdd(*args)  # in-process (tests/clirun.py)
 
 
-def test_qdd_calibrate_force_per_amp_on_the_sim_in_real_time() -> None:
-    # 1 s per step (the plan holds 3 s): 100 FT300 samples a step still fit within 3 %
-    r = _qdd("calibrate", "force-per-amp", "--probe-blocked", "--hold", "1", "--json")
+def test_qdd_calibrate_force_per_amp_on_the_sim_in_lockstep() -> None:
+    # in simulated time, 1 s per step (the plan holds 3 s): 100 FT300 samples a step
+    r = _qdd("calibrate", "force-per-amp", "--probe-blocked", "--hold", "1", "--lockstep",
+             "--json")
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout)
     assert got["virtual_plant"] is True
     assert got["force_per_amp_n_per_a"] == pytest.approx(PlantParams().force_per_amp, rel=0.03)
     assert got["torque_constant_nm_per_a"] == pytest.approx(0.078, rel=0.03)
     assert len(got["steps"]) == 7
+    assert all(50 <= s["samples"] <= 80 for s in got["steps"])  # 2/3 of 1 s at 100 Hz
 
 
 def test_qdd_calibrate_force_per_amp_needs_the_confirmation_and_an_ft300() -> None:
@@ -154,6 +157,9 @@ def test_qdd_calibrate_force_per_amp_needs_the_confirmation_and_an_ft300() -> No
     assert r.returncode == 2 and "--probe-blocked is required" in r.stderr
     r = _qdd("calibrate", "force-per-amp", "--probe-blocked", "--set", "sim.enabled=false")
     assert r.returncode == 2 and "ft300.enabled: this needs the FT300" in r.stderr
+    r = _qdd("calibrate", "force-per-amp", "--probe-blocked", "--lockstep",
+             "--set", "sim.enabled=false")
+    assert r.returncode == 2 and "sim.enabled: --lockstep needs the virtual plant" in r.stderr
 
 
 def test_another_commander_on_the_bus_refuses_the_steps(make: Callable[..., Bench]) -> None:

@@ -1,6 +1,7 @@
 """The friction sweep (qdd_appliance.calibration.friction): its fit against the plant's friction,
 and its guards, in lockstep on the virtual plant through the real driver; then
-``qdd calibrate friction`` in real time on the in-process plant."""
+``qdd calibrate friction --lockstep`` on the in-process plant, and a signal ending it in real
+time."""
 
 from __future__ import annotations
 
@@ -199,8 +200,11 @@ def _qdd(*args: str) -> subprocess.Popen[str]:
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
 
 
-def test_qdd_calibrate_friction_on_the_sim_in_real_time() -> None:
-    r = qdd("calibrate", "friction", "--probe-free", "--json")  # in-process
+def test_qdd_calibrate_friction_on_the_sim_in_lockstep() -> None:
+    # in-process, in simulated time; the sweep in real time (the sim's plant on its thread,
+    # the host's clock) is the SIGTERM test's below, and the device path's real-time
+    # sweep is tests/test_calibration_device.py's
+    r = qdd("calibrate", "friction", "--probe-free", "--lockstep", "--json")
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout)
     p = PlantParams()  # configs/sim.toml's plant: the defaults, probe pointing down
@@ -214,9 +218,11 @@ def test_qdd_calibrate_friction_on_the_sim_in_real_time() -> None:
         p.motor_damping_nm_s_per_rad, rel=0.06)
 
 
-def test_qdd_calibrate_friction_needs_the_probe_free_confirmation() -> None:
+def test_qdd_calibrate_friction_needs_the_probe_free_confirmation_and_lockstep_the_sim() -> None:
     r = qdd("calibrate", "friction")
     assert r.returncode == 2 and "--probe-free is required" in r.stderr
+    r = qdd("calibrate", "friction", "--probe-free", "--lockstep", "--set", "sim.enabled=false")
+    assert r.returncode == 2 and "sim.enabled: --lockstep needs the virtual plant" in r.stderr
 
 
 def test_sigterm_ends_qdd_calibrate_friction_as_a_stop() -> None:

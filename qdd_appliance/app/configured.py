@@ -10,6 +10,7 @@ from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, replace
 
 from ..appliance.core import ForceSource, NoForceSensor
+from ..clock import LockstepClock
 from ..config.app import AppConfig
 from ..errors import ConfigError
 from ..hardware.bus import open_bus
@@ -32,10 +33,12 @@ class Configured:
 @contextmanager
 def configured_motor(cfg: AppConfig, profile: FirmwareProfile, *, clock: Callable[[], float],
                      plant_params: PlantParams | None = None, still: bool = False,
-                     sensor: bool = False) -> Iterator[Configured]:
+                     sensor: bool = False, lockstep: LockstepClock | None = None
+                     ) -> Iterator[Configured]:
     """The configured motor on the configured bus, closed at exit. With ``sim.enabled``
     a virtual plant (``plant_params``, default the config's; ``still``: no tissue
-    motion) runs in this process, in real time, for as long as the block lasts.
+    motion) runs in this process, in real time, for as long as the block lasts; with
+    ``lockstep`` (sim only) it is stepped by that clock instead, in simulated time.
 
     ``sensor``: also the force sensor, the plant's FT300 with a sim config, the
     device's (``[ft300]``, streaming, tared if so configured) otherwise; a device
@@ -53,7 +56,10 @@ def configured_motor(cfg: AppConfig, profile: FirmwareProfile, *, clock: Callabl
             stack.callback(plant_bus.shutdown)
             sim = replace(cfg, sim=replace(cfg.sim, motion="none")) if still else cfg
             plant = make_plant(sim, plant_bus, profile, plant_params)
-            stack.enter_context(RealtimePlantThread(plant))
+            if lockstep is not None:
+                lockstep.add_hook(plant.advance_to)
+            else:
+                stack.enter_context(RealtimePlantThread(plant))
             if sensor:
                 force = plant.ft300
         elif sensor:

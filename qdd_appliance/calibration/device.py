@@ -1,5 +1,7 @@
 """Calibrations that run through the motor in real time: on the device, or in-process on
-the virtual plant with a sim config (``qdd calibrate ...``).
+the virtual plant with a sim config (``qdd calibrate ...``). The clock is injected: a
+:class:`~..clock.LockstepClock` steps the sim config's in-process plant in simulated time
+(``qdd calibrate ... --lockstep``; on the device path, whatever the caller hooked to it).
 
 The appliance must not be running (``systemctl stop qdd-appliance``): these command the
 motor itself, and two commanders on one motor is a fault.
@@ -12,7 +14,7 @@ from dataclasses import replace
 from typing import Any
 
 from ..app.configured import configured_motor
-from ..clock import MonotonicClock
+from ..clock import Clock, LockstepClock, MonotonicClock
 from ..config.app import AppConfig
 from ..protocol.profiles import FirmwareProfile
 from .characterize import (
@@ -36,7 +38,13 @@ BLOCKED_STATUS_TIMEOUT_S = 0.25
 FREE_SURFACE_M = 10.0  # sim: the tissue moved out of reach, as "the probe is free" asks
 
 
+def _stepped(clock: Clock) -> LockstepClock | None:
+    """The clock that steps a sim config's plant; None: the plant runs in real time."""
+    return clock if isinstance(clock, LockstepClock) else None
+
+
 def friction_from_config(cfg: AppConfig, profile: FirmwareProfile, *,
+                         clock: Clock | None = None,
                          stop: Callable[[], bool] = lambda: False,
                          progress: Callable[[str], None] = lambda _: None) -> dict[str, Any]:
     """Run the friction sweep on the configured motor, in real time, and fit it.
@@ -44,15 +52,15 @@ def friction_from_config(cfg: AppConfig, profile: FirmwareProfile, *,
     With ``sim.enabled`` a virtual plant runs in this process, with nothing against
     the probe (its tissue out of reach) and no motion, in the configured pose.
     ``stop`` is asked every tick; true ends the sweep at zero current. ``progress``
-    hears of each segment as it starts."""
-    clock = MonotonicClock()
+    hears of each segment as it starts. ``clock``: default the host's monotonic time."""
+    clock = clock or MonotonicClock()
     plan = replace(sweep_plan(cfg, profile, rate_hz=cfg.control.rate_hz),
                    status_timeout_s=STATUS_TIMEOUT_S)
     kf = force_per_amp_nominal(cfg, profile)
     check_plan(plan, force_per_amp_n=kf, force_limit_n=cfg.safety.force_limit_n)
     free = replace(cfg.sim.params, surface_m=FREE_SURFACE_M)
     with configured_motor(cfg, profile, clock=clock.now, plant_params=free,
-                          still=True) as on:
+                          still=True, lockstep=_stepped(clock)) as on:
         segments = run_sweep(on.motor, clock, plan, radius_m=cfg.geometry.pulley_radius_m,
                              stop=stop, progress=progress)
     fit = fit_friction(segments, plan, force_per_amp_n=kf)
@@ -66,14 +74,16 @@ def friction_from_config(cfg: AppConfig, profile: FirmwareProfile, *,
 
 
 def force_per_amp_from_config(cfg: AppConfig, profile: FirmwareProfile, *,
+                              clock: Clock | None = None,
                               stop: Callable[[], bool] = lambda: False,
                               hold_s: float | None = None) -> dict[str, Any]:
     """Step the current up with the probe on a rigid stop; the FT300 gives the slope.
     ``hold_s``: each step's hold (default the plan's 3 s; longer for a noisy sensor).
 
     With ``sim.enabled`` a virtual plant runs in this process with a rigid stop
-    0.5 mm ahead of its start position, and its FT300 is the sensor."""
-    clock = MonotonicClock()
+    0.5 mm ahead of its start position, and its FT300 is the sensor. ``clock``: as for
+    :func:`friction_from_config`."""
+    clock = clock or MonotonicClock()
     plan = replace(step_plan(cfg, profile, rate_hz=cfg.control.rate_hz),
                    status_timeout_s=BLOCKED_STATUS_TIMEOUT_S)
     if hold_s is not None:
@@ -83,7 +93,7 @@ def force_per_amp_from_config(cfg: AppConfig, profile: FirmwareProfile, *,
     p = cfg.sim.params
     blocked = replace(p, **{**RIGID_STOP, "surface_m": p.start_position_m + 0.0005})
     with configured_motor(cfg, profile, clock=clock.now, plant_params=blocked, still=True,
-                          sensor=True) as on:
+                          sensor=True, lockstep=_stepped(clock)) as on:
         steps = run_steps(on.motor, on.sensor, clock, plan,
                           radius_m=cfg.geometry.pulley_radius_m,
                           force_limit_n=cfg.safety.force_limit_n, force_per_amp_n=kf,

@@ -13,7 +13,7 @@ import click
 
 from ..app.exitcodes import EXIT_CONFIG
 from ..config.app import AppConfig
-from ..errors import QddError
+from ..errors import ConfigError, QddError
 from ..protocol.profiles import available_profiles, load_profile
 from .common import EXIT_CODES_HELP, config_options, fail, load, say, stop_on_signals
 
@@ -114,14 +114,21 @@ def calibrate() -> None:
     """Measure this device through its motor (at the bench, with the appliance stopped)."""
 
 
+def _lockstep_option(f: Any) -> Any:
+    return click.option("--lockstep", is_flag=True,
+                        help="Sim only: the plant in simulated time, as fast as possible "
+                             "(the same steps, deterministic).")(f)
+
+
 @calibrate.command("friction", epilog=EXIT_CODES_HELP)
 @config_options
+@_lockstep_option
 @click.option("--probe-free", is_flag=True,
               help="Confirm that nothing touches the probe (no patient, phantom or hand): "
                    "the sweep moves it along its travel. Required.")
 @click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
-def calibrate_friction(config_path: str, sets: tuple[str, ...], probe_free: bool,
-                       as_json: bool) -> None:
+def calibrate_friction(config_path: str, sets: tuple[str, ...], lockstep: bool,
+                       probe_free: bool, as_json: bool) -> None:
     """Sliding friction and damping from current and encoder: the [model] gear_coulomb_n.
 
     Constant currents (0.5 to 1.1 A on an AK60-6, the same forces on another motor)
@@ -138,7 +145,7 @@ def calibrate_friction(config_path: str, sets: tuple[str, ...], probe_free: bool
                                "its travel, so nothing may touch it")
     cfg, result = _calibration(functools.partial(
         friction_from_config, progress=lambda line: say(f"friction sweep: {line}")),
-        config_path, sets)
+        config_path, sets, lockstep)
     if _print_result(result, as_json):
         return
     ratio = result["friction_damping_n_s_per_m"] / result["friction_damping_nominal_n_s_per_m"]
@@ -152,6 +159,7 @@ def calibrate_friction(config_path: str, sets: tuple[str, ...], probe_free: bool
 
 @calibrate.command("force-per-amp", epilog=EXIT_CODES_HELP)
 @config_options
+@_lockstep_option
 @click.option("--probe-blocked", is_flag=True,
               help="Confirm that the probe rests on a rigid stop (a block on the bench, "
                    "never a person) with the FT300 reading it. Required.")
@@ -159,8 +167,8 @@ def calibrate_friction(config_path: str, sets: tuple[str, ...], probe_free: bool
               show_default=True, help="Seconds at each step (longer: a noisier FT300 "
                                       "averages out; the last two thirds count).")
 @click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
-def calibrate_force_per_amp(config_path: str, sets: tuple[str, ...], probe_blocked: bool,
-                            hold_s: float, as_json: bool) -> None:
+def calibrate_force_per_amp(config_path: str, sets: tuple[str, ...], lockstep: bool,
+                            probe_blocked: bool, hold_s: float, as_json: bool) -> None:
     """The static force per amp on a rigid stop, and this motor's K_t: the
     [model] torque_constant_nm_per_a.
 
@@ -178,7 +186,7 @@ def calibrate_force_per_amp(config_path: str, sets: tuple[str, ...], probe_block
         raise click.UsageError("--probe-blocked is required: the probe must rest on a rigid "
                                "stop, with the FT300 reading it")
     _, result = _calibration(functools.partial(force_per_amp_from_config, hold_s=hold_s),
-                             config_path, sets)
+                             config_path, sets, lockstep)
     if _print_result(result, as_json):
         return
     click.echo(f"\nforce per amp is {result['force_per_amp_error_pct']:+.1f} % against the "
@@ -187,16 +195,25 @@ def calibrate_force_per_amp(config_path: str, sets: tuple[str, ...], probe_block
                f"{result['torque_constant_nm_per_a']:.4f}  # qdd calibrate force-per-amp")
 
 
-def _calibration(run: Callable[..., dict[str, Any]], config_path: str, sets: Sequence[str]
-                 ) -> tuple[AppConfig, dict[str, Any]]:
-    """Load, run with Ctrl-C and SIGTERM as its stop, or exit with the error's code."""
+def _calibration(run: Callable[..., dict[str, Any]], config_path: str, sets: Sequence[str],
+                 lockstep: bool) -> tuple[AppConfig, dict[str, Any]]:
+    """Load, run with Ctrl-C and SIGTERM as its stop, or exit with the error's code.
+    ``lockstep``: the sim's plant in simulated time (refused without the sim)."""
+    from ..clock import Clock, LockstepClock, MonotonicClock
+
     cfg, profile = load(config_path, sets)
+    if lockstep and not cfg.sim.enabled:
+        fail(ConfigError("--lockstep needs the virtual plant (sim.enabled = true)",
+                         key="sim.enabled"))
     stop = stop_on_signals()
     where = "an in-process virtual plant" if cfg.sim.enabled else (
         f"{cfg.bus.interface}:{cfg.bus.channel}")
-    say(f"calibrating motor {cfg.motor.motor_id} on {where}; Ctrl-C stops it at zero current")
+    when = " in simulated time (lockstep)" if lockstep else ""
+    say(f"calibrating motor {cfg.motor.motor_id} on {where}{when}; Ctrl-C stops it at zero "
+        "current")
+    clock: Clock = LockstepClock() if lockstep else MonotonicClock()
     try:
-        return cfg, run(cfg, profile, stop=stop.is_set)
+        return cfg, run(cfg, profile, clock=clock, stop=stop.is_set)
     except QddError as exc:
         fail(exc)
 
