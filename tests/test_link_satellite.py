@@ -2,7 +2,7 @@
 
 Every clock the link's application code reads (the appliance's link service, both
 operators, the delay proxy) is one :class:`~tests.delayproxy.ScaledClock` running
-``SPEED`` times faster than the wall, so 30 s one way costs 1 s of wall time; zenoh's
+``SPEED`` times faster than the wall, so 30 s one way costs 0.5 s of wall time; zenoh's
 own timers stay in wall time (the high-latency profile's 60 s are ample). The
 appliance's control loop keeps its paced lockstep time.
 
@@ -31,10 +31,12 @@ from .delayproxy import DelayProxy, ScaledClock
 from .linkrig import linked_appliance
 from .waiting import wait_for
 
-SPEED = 30.0  # simulated seconds per wall second
+SPEED = 60.0  # simulated seconds per wall second
 DELAY_S = 30.0  # one way, simulated
 RTT_S = 2 * DELAY_S
 WALL_WAIT_S = 30.0  # wall-clock bound on each wait below
+#: a command's answer is waited for up to 6 round trips (6 s of wall time at SPEED: a
+#: loaded machine's pauses are in wall time, and would count SPEED times over)
 
 
 def _operator(clock: ScaledClock, port: int, name: str) -> Operator:
@@ -110,7 +112,7 @@ def _telemetry_arrives(op: Operator, device: str) -> None:
 
 def _ack_after_the_round_trip(op: Operator, device: str) -> None:
     res = op.send_command(device, "set-force", 6.0, expiry_s=10 * RTT_S, retries=0,
-                          timeout=3 * RTT_S)
+                          timeout=6 * RTT_S)
     assert res.accepted, res.describe()
     assert res.rtt_s >= RTT_S and res.attempts == 1
 
@@ -124,14 +126,14 @@ def _supersede(early: Operator, late: Operator, device: str, sim: ScaledClock, *
 
     def send_waiting() -> None:
         results["waiting"] = early.send_command(
-            device, "set-force", 8.0, expiry_s=10 * RTT_S, retries=0, timeout=3 * RTT_S,
+            device, "set-force", 8.0, expiry_s=10 * RTT_S, retries=0, timeout=6 * RTT_S,
             not_before=not_before)
 
     sender = threading.Thread(target=send_waiting, name="early-operator")
     sender.start()
     wait_for(held, timeout=WALL_WAIT_S, what="the appliance holding the tagged command")
     results["newer"] = late.send_command(device, "set-force", 6.0, expiry_s=10 * RTT_S,
-                                         retries=0, timeout=3 * RTT_S)
+                                         retries=0, timeout=6 * RTT_S)
     sender.join(WALL_WAIT_S)
     assert not sender.is_alive()
     return results["waiting"], results["newer"]
