@@ -6,12 +6,14 @@ import os
 import socket
 import sys
 from collections.abc import Iterator
+from typing import Any
 
 import pytest
 
 from qdd_appliance.plant.params import PlantParams
 
 from .plantbench import Bench, open_bench
+from .slowfirst import slow_first
 
 __all__ = ["Bench", "make_bench"]
 
@@ -36,6 +38,23 @@ def _free_port() -> int:
 # the xdist controller. The one test of the default port (tests/test_link_default.py)
 # takes 7447 under a machine-wide lock.
 os.environ["QDD_LINK_LISTEN"] = f"tcp/127.0.0.1:{_free_port()}"
+
+
+@pytest.hookimpl(optionalhook=True)  # xdist's hook: without xdist, never called
+def pytest_configure_node(node: Any) -> None:
+    """xdist, on the controller: tell each worker the scheduler (a worker's own --dist
+    option reads "no")."""
+    node.workerinput["qdd_dist"] = node.config.getoption("dist")
+
+
+@pytest.hookimpl(trylast=True)  # after -k and -m have deselected
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under xdist's worksteal, each worker's first share starts with its part of the
+    slow tests (tests/slowfirst.py). Every worker collects, and orders, the same way."""
+    given = getattr(config, "workerinput", {})
+    workers = int(given.get("workercount", 1))
+    if workers > 1 and given.get("qdd_dist") == "worksteal":
+        items[:] = slow_first(items, workers)
 
 
 def make_bench(profile: str = "ak60-6-servo", params: PlantParams | None = None,
