@@ -253,7 +253,10 @@ def make_rig_fixture(tmp_path: Path) -> Iterator[RigFactory]:
         rig = Rig(app, service, running, op, params_path)
         made.append(rig)
         if op is not None:  # both directions are up, and the service sees the operator
-            op.heartbeat(lambda m: True)
+            # any telemetry will do: at a low status rate the first HEARTBEAT may have gone
+            # before the subscriber was up, and the next is a period away (5 s at 0.2 Hz)
+            telemetry = op.keys.telemetry_all.removesuffix("*")
+            op.wait_for(lambda k, m: k.startswith(telemetry), what="the device's telemetry")
             wait_matching(op.pub, what="the service's cmd subscriber")
             wait_for(lambda: service.stats().operators, what="the service to see the operator")
             # and it can arm: fused feedback refuses ARM until the FT300 streams (a busy

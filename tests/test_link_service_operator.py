@@ -215,7 +215,7 @@ def test_the_last_state_is_published_before_the_session_closes(
     to be the last periodic beat's, ACTIVE, although the appliance had stopped)."""
     rig = make_rig(status_rate_hz=0.2)  # a beat to start with, the next 5 s later
     op = rig.operator
-    op.heartbeat(lambda m: m.custom_mode == qdd.QDD_STATE_STANDBY)
+    assert rig.app.state is State.STANDBY
     mark = op.send(qdd.MAV_CMD_QDD_ARM, rid=1)
     assert op.ack(qdd.MAV_CMD_QDD_ARM, 1, start=mark).result == qdd.MAV_RESULT_ACCEPTED
     mark = op.send(qdd.MAV_CMD_QDD_ESTOP, rid=2)
