@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import os
+import random
 import socket
 import sys
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -25,7 +27,28 @@ sys.dont_write_bytecode = False
 os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
 
 
+def _ephemeral_low() -> int:
+    """The lowest port the kernel hands out by itself (bind to 0, a connect's source)."""
+    try:
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
+
+
 def _free_port() -> int:
+    """A loopback port free now, below the kernel's ephemeral range. It is used for the
+    whole run but not held in between: a port the kernel had picked could be handed out
+    again meanwhile (to another test's listener on port 0, or as a connection's source
+    port), and a run's link would then fail to listen on it."""
+    rng = random.SystemRandom()
+    for _ in range(200):
+        port = rng.randrange(10000, _ephemeral_low())
+        with socket.socket() as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return port
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])

@@ -211,7 +211,7 @@ def test_device_run_without_ft300_uses_no_sensor() -> None:
                                  observers=[capture], say=notes.append)
     finally:
         plant_bus.shutdown()
-    assert capture.app is not None
+    assert capture.app is not None, (result.reason, notes)
     assert isinstance(capture.app.force_source, NoForceSensor)
     assert capture.app.cfg.control.feedback == "sensorless"
     assert any("sensorless" in n for n in notes)
