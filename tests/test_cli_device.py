@@ -165,7 +165,10 @@ class Capture:
 
 
 def _device_config(channel: str, *sets: str) -> Any:
-    return load_config("configs/pi.toml", env={}, overrides=[
+    # the link on this worker's port (tests/conftest.py), not pi.toml's 7447: that one is
+    # the whole machine's, and tests/test_link_default.py may hold it meanwhile
+    env = {"QDD_LINK_LISTEN": os.environ["QDD_LINK_LISTEN"]}
+    return load_config("configs/pi.toml", env=env, overrides=[
         "bus.interface=virtual", f"bus.channel={channel}", *sets])
 
 
