@@ -96,7 +96,9 @@ def test_force_per_amp_on_the_device_path_reads_the_ft300_driver() -> None:
             # (rightly) stop the calibration; the bounds are the driver's own tests' business
             cfg = _device_config(channel, f"ft300.port={emu.port}", "ft300.stall_after_s=0.5",
                                  "ft300.invalid_after_s=1.0")
-            got = force_per_amp_from_config(cfg, PROF, hold_s=1.0)  # 9 s, not 23
+            # 0.5 s a step (5.5 s, not 23): the emulator's Fz is the plant's force, without
+            # the sensor's noise, so 33 samples a step read the slope within about 1 %
+            got = force_per_amp_from_config(cfg, PROF, hold_s=0.5)
         finally:
             emu.close()
     assert _at_zero(plant), plant.state.current_a
