@@ -10,8 +10,9 @@ queues' backs, which are stolen and run last, hold the short tests.
 
 :data:`SLOW` holds node ids, or module paths where the module's tests share a
 module-scoped fixture (they stay together, in order: the fixture is built once). Its
-seconds are the call times measured in a full run (docs/benchmarks.md, "The test
-suite"); a test missing from it, or a stale figure, changes only the order.
+seconds are the call times of a full run at 04e9cbb, or after its change for a test
+this table's commit made shorter (docs/benchmarks.md, "The test suite"); a test
+missing from it, or a stale figure, changes only the order.
 """
 
 from __future__ import annotations
@@ -24,8 +25,6 @@ SLOW: dict[str, float] = {
     "tests/test_link_delay.py": 14.0,  # one module-scoped 14 s scene for both tests
     "tests/test_bench.py::test_bench_force_json_static[5.0]": 11.6,
     "tests/test_link_far.py::test_far_operator_at_1_5_s_one_way": 9.6,
-    "tests/test_calibration_device.py::"
-    "test_force_per_amp_on_the_device_path_reads_the_ft300_driver": 9.1,
     "tests/test_link_rows.py::test_every_link_row_passes": 8.8,
     "tests/test_bench.py::test_bench_force_json_static[15.0]": 8.2,
     "tests/test_cli.py::test_plant_characterize_backdrive_force_is_the_papers": 7.3,
@@ -34,9 +33,9 @@ SLOW: dict[str, float] = {
     "test_a_30_s_link_forms_delivers_acks_and_never_applies_a_superseded_command": 6.2,
     "tests/test_fault_matrix.py::"
     "test_random_fault_sequences_never_energise_fault_or_standby": 5.8,
+    "tests/test_calibration_device.py::"
+    "test_force_per_amp_on_the_device_path_reads_the_ft300_driver": 5.8,
     "tests/test_protocol_fuzz_decoders.py::test_decoders_total[servo]": 5.6,
-    "tests/test_link_service_operator.py::"
-    "test_the_last_state_is_published_before_the_session_closes": 5.0,
     "tests/test_ipcbus.py::"
     "test_the_appliance_reaches_contact_on_a_plant_process_and_ends_at_zero": 4.7,
     "tests/test_kill_rows.py::"
