@@ -47,7 +47,8 @@ def friction_from_config(cfg: AppConfig, profile: FirmwareProfile, *,
                          clock: Clock | None = None,
                          stop: Callable[[], bool] = lambda: False,
                          progress: Callable[[str], None] = lambda _: None) -> dict[str, Any]:
-    """Run the friction sweep on the configured motor, in real time, and fit it.
+    """Run the friction sweep on the configured motor, and fit it (in real time unless
+    ``clock`` is a lockstep one).
 
     With ``sim.enabled`` a virtual plant runs in this process, with nothing against
     the probe (its tissue out of reach) and no motion, in the configured pose.
