@@ -165,7 +165,10 @@ class Capture:
 
 
 def _device_config(channel: str, *sets: str) -> Any:
-    return load_config("configs/pi.toml", env={}, overrides=[
+    # the link on this worker's port (tests/conftest.py), not pi.toml's 7447: that one is
+    # the whole machine's, and tests/test_link_default.py may hold it meanwhile
+    env = {"QDD_LINK_LISTEN": os.environ["QDD_LINK_LISTEN"]}
+    return load_config("configs/pi.toml", env=env, overrides=[
         "bus.interface=virtual", f"bus.channel={channel}", *sets])
 
 
@@ -211,7 +214,7 @@ def test_device_run_without_ft300_uses_no_sensor() -> None:
                                  observers=[capture], say=notes.append)
     finally:
         plant_bus.shutdown()
-    assert capture.app is not None
+    assert capture.app is not None, (result.reason, notes)
     assert isinstance(capture.app.force_source, NoForceSensor)
     assert capture.app.cfg.control.feedback == "sensorless"
     assert any("sensorless" in n for n in notes)
