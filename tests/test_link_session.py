@@ -13,9 +13,11 @@ import zenoh
 from qdd_appliance.errors import ConfigError, LinkError
 from qdd_appliance.link import keys
 from qdd_appliance.link.session import (
+    FIRST_CONNECT_MS,
     HIGH_LATENCY,
     LinkConfig,
     LinkSessionError,
+    _first_connect,
     open_session,
     zenoh_config,
 )
@@ -150,6 +152,29 @@ def test_open_errors_become_link_session_errors() -> None:
         assert isinstance(e.value, LinkError) and e.value.code == "link"
     with pytest.raises(LinkSessionError, match="client"):
         open_session(LinkConfig(mode="client", connect=(f"tcp/127.0.0.1:{free_port()}",)))
+
+
+def test_a_connecting_peer_is_connected_when_open_returns() -> None:
+    """open_session's first try: connected once it returns (no put lost to a connection
+    still forming); an endpoint that does not answer still opens, retrying behind."""
+    port = free_port()
+    with open_session(LinkConfig(listen=(f"tcp/127.0.0.1:{port}",))) as listener:
+        got: queue.Queue[zenoh.Sample] = queue.Queue()
+        sub = listener.declare_subscriber("qdd/t/first", got.put)
+        for _ in range(3):
+            with open_session(LinkConfig(listen=(), connect=(f"tcp/127.0.0.1:{port}",))) as s:
+                s.put("qdd/t/first", b"1")  # at once: no wait for matching
+                assert got.get(timeout=WAIT_S).payload.to_bytes() == b"1"
+        sub.undeclare()
+    with open_session(LinkConfig(listen=(), connect=(f"tcp/127.0.0.1:{free_port()}",))):
+        pass  # nobody there: opens all the same (zenoh keeps trying to connect)
+    first = _first_connect(LinkConfig(listen=(), connect=("tcp/127.0.0.1:7447",)))
+    assert first is not None
+    assert json.loads(first.get_json("connect/exit_on_failure")) is True
+    assert json.loads(first.get_json("connect/timeout_ms")) == FIRST_CONNECT_MS
+    for plain in (LinkConfig(), LinkConfig(connect=("tcp/127.0.0.1:7447",), profile="high-latency"),
+                  LinkConfig(mode="client", connect=("tcp/127.0.0.1:7447",))):
+        assert _first_connect(plain) is None  # a listener, the slow profile, a client
 
 
 # -- two real sessions on loopback ---------------------------------------------

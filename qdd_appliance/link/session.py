@@ -191,6 +191,26 @@ def _insert_access_control(z: zenoh.Config, path: str) -> None:
                           "(they may be empty)", key=key)
 
 
+#: a peer that connects first waits this long for its endpoints to answer (below)
+FIRST_CONNECT_MS = 500
+
+
+def _first_connect(cfg: LinkConfig) -> zenoh.Config | None:
+    """For a peer of the normal profile that connects somewhere: the same config, but
+    zenoh's open returns once every endpoint is connected (``connect/exit_on_failure``
+    with ``connect/timeout_ms``), and fails after :data:`FIRST_CONNECT_MS` if one is not.
+    A plain peer's open instead always waits out its scouting delay (0.5 s), and without
+    that wait the first put can leave before the connection is up (measured on
+    loopback: 2-3 ms and every first put delivered, against 2-503 ms). If it fails, the
+    plain config opens as before and keeps retrying in the background."""
+    if cfg.mode != "peer" or not cfg.connect or cfg.profile != "normal":
+        return None
+    z = zenoh_config(cfg)
+    _insert(z, "connect/timeout_ms", FIRST_CONNECT_MS, link_key="link.connect")
+    _insert(z, "connect/exit_on_failure", True, link_key="link.connect")
+    return z
+
+
 def open_session(cfg: LinkConfig) -> zenoh.Session:
     """Open a zenoh session for ``cfg``; close it (or use ``with``) when done.
 
@@ -199,6 +219,10 @@ def open_session(cfg: LinkConfig) -> zenoh.Session:
     ConfigError for a bad dictionary or access-control file (:func:`zenoh_config`).
     """
     z = zenoh_config(cfg)
+    first = _first_connect(cfg)
+    if first is not None:
+        with contextlib.suppress(zenoh.ZError):
+            return zenoh.open(first)
     try:
         return zenoh.open(z)
     except zenoh.ZError as e:
