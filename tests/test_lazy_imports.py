@@ -1,5 +1,5 @@
 """Commands that need little load little: ``qdd config check`` and ``qdd status --help``
-never import numpy or zenoh (nor the MAVLink dialect), checked in a fresh interpreter
+never import numpy, numba or zenoh (nor the MAVLink dialect), checked in a fresh interpreter
 because the test process itself has them all loaded."""
 
 from __future__ import annotations
@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-HEAVY = ("numpy", "scipy", "zenoh", "pymavlink", "matplotlib", "qdd_appliance.link.dialect.qdd")
+HEAVY = ("numpy", "numba", "scipy", "zenoh", "pymavlink", "matplotlib",
+         "qdd_appliance.link.dialect.qdd")
 
 PROBE = """
 import json, sys

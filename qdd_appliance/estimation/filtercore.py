@@ -12,6 +12,7 @@ from collections import deque
 
 import numpy as np
 
+from . import kernels as kn
 from .discrete import (
     FAST,
     N_STATES,
@@ -76,23 +77,19 @@ class FilterCore:
         h = np.zeros(N_STATES)  # the FT300 reads the belt side: Fb
         h[E], h[V], h[VP] = self.k_belt, self.c_belt, -self.c_belt
         self._h = h
-        self._h_col = h.reshape(-1, 1).copy()
-        self._ph1 = np.zeros((N_STATES, 1))
         # [x; u] in one buffer, so one product with [f | bd] predicts the state
         self._z = np.zeros((N_STATES + 3, 1))
         self.x = self._z[:N_STATES]
         self._u = self._z[N_STATES:]
         self.P = np.eye(N_STATES)
-        self._xf = self.x.reshape(-1)  # flat views, for scalar reads
+        self._xf = self.x.reshape(-1)  # flat views, for scalar reads and the kernels
+        self._zf = self._z.reshape(-1)
         self._tx = np.zeros((N_STATES, 1))
+        self._txf = self._tx.reshape(-1)
         self._tp = np.zeros((N_STATES, N_STATES))
         self._ph = np.zeros((N_STATES, 2))
-        self._enc_idx = np.array([PP, self._iv])  # the states the encoder measures
         self._k = np.zeros((N_STATES, 2))
-        self._si = np.zeros((2, 2))
-        self._y = np.zeros((2, 1))
-        self._k1 = np.zeros((N_STATES, 1))
-        self._x6 = np.zeros((len(PROJECTED), 1))
+        self._x6 = np.zeros(len(PROJECTED))
 
     def _init_split_phase(self) -> None:
         """What the split phase keeps from one tick's finish() to the next tick."""
@@ -103,12 +100,11 @@ class FilterCore:
         self._pending_p = False  # the state is corrected; the covariance waits for finish()
         self._deferred: list[tuple[float, float]] = []  # FT300 samples for finish()
         # split phase, the state's side (finish() prepares, the next tick only reads):
-        self._xnext = np.zeros((N_STATES, 1))  # the next tick's predicted state
+        self._xnext = np.zeros(N_STATES)  # the next tick's predicted state
         self._next_a = math.nan  # the current that prediction assumed over its interval
-        self._zp = np.zeros((N_STATES + 3, 1))  # [predicted x; the projection's inputs]
-        self._b6 = np.zeros((len(PROJECTED), 1))  # the projection of the prediction
-        self._m6 = np.zeros((len(PROJECTED), 2))  # the projection's response to y
-        self._proj: tuple[float, ...] = ()  # b6, m6, the variances ... as floats (_prepare)
+        #: the prepared projection, its response to y, the variances ... (kernels.project)
+        self._proj_out = np.zeros(30)
+        self._proj: tuple[float, ...] = ()  # _proj_out as floats, and the regime (_prepare)
         self._cols: tuple[float, ...] = ()  # the projection's response to the friction inputs
         self._proj_a = math.nan  # the current the prepared projection assumed
         self._fast = False  # this tick runs on what finish() prepared
@@ -185,39 +181,24 @@ class FilterCore:
         u[2, 0] = self._gravity_n - m.rail_friction(vp)
 
     def _predict(self, s: Step) -> None:
-        """x = f x + bd u; P = f P f^T + q (u already set)."""
-        s.g.dot(self._z, out=self._tx)
-        self.x[:] = self._tx
-        s.f.dot(self.P, out=self._tp)
-        self._tp.dot(s.ft, out=self.P)
-        self.P += s.q
+        """x = f x + bd u; P = f P f^T + q (u already set; kernels.py)."""
+        kn.predict(s.g, self._zf, self._xf, s.f, self.P, s.q, self._txf, self._tp)
 
     def _correct_encoder(self, position_m: float, velocity_m_s: float) -> None:
         """The Kalman update with the encoder's position and speed (a 2x2 innovation,
         inverted in scalars); P symmetric by construction, K P H^T being so."""
-        self._encoder_gain(self.P)
-        self._correct_state(position_m, velocity_m_s)
-        self._k.dot(self._ph.T, out=self._tp)
-        self.P -= self._tp
+        kn.correct_encoder(self._xf, self.P, self._k, self._ph, self._iv, self._r_pos,
+                           self._r_vel, position_m, velocity_m_s)
 
     def _encoder_gain(self, p: np.ndarray) -> None:
         """The encoder's gain K (into _k) and P H^T (into _ph) for covariance ``p``."""
-        iv = self._iv
-        pp, pv, vv = p.item(PP, PP), p.item(PP, iv), p.item(iv, iv)
-        s00, s11 = pp + self._r_pos, vv + self._r_vel
-        det = s00 * s11 - pv * pv
-        si = self._si
-        si[0, 0], si[0, 1], si[1, 0], si[1, 1] = s11 / det, -pv / det, -pv / det, s00 / det
-        p.take(self._enc_idx, axis=1, out=self._ph)
-        self._ph.dot(si, out=self._k)
+        kn.encoder_gain(p, self._iv, self._r_pos, self._r_vel, self._ph, self._k)
 
     def _correct_state(self, position_m: float, velocity_m_s: float) -> None:
         """x += K (z - H x) with the gain already in _k."""
-        x, y = self._xf, self._y
-        y[0, 0] = position_m - x.item(PP)
-        y[1, 0] = velocity_m_s - x.item(self._iv)
-        self._k.dot(y, out=self._tx)
-        self.x += self._tx
+        x = self._xf
+        kn.correct_state(x, self._k, position_m - x.item(PP),
+                         velocity_m_s - x.item(self._iv))
 
     def progress_speed(self) -> float:
         """How fast the encoder's position has actually moved over the last ~10 ms (m/s):

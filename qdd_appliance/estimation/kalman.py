@@ -58,8 +58,7 @@ import math
 from math import tanh
 from typing import NamedTuple
 
-import numpy as np
-
+from . import kernels as kn
 from .discrete import (
     DT_QUANTUM_S,
     FC,
@@ -121,16 +120,10 @@ class ForceEstimator(LaggedFilter):
         innovation (:meth:`estimate`); without them, only the covariance and gain."""
         if self._period_key is None or not self.initialised:
             return
-        if self._pending_x:
-            self._pending_x = False
-            y = self._y
-            y[0, 0], y[1, 0] = self._y0, self._y1
-            self._k.dot(y, out=self._tx)
-            self.x += self._tx
-        if self._pending_p:
-            self._pending_p = False
-            self._k.dot(self._ph.T, out=self._tp)
-            self.P -= self._tp
+        if self._pending_x or self._pending_p:
+            kn.apply_pending(self._xf, self.P, self._k, self._ph, self._y0, self._y1,
+                             self._pending_x, self._pending_p)
+            self._pending_x = self._pending_p = False
         self._fast = False
         self._record()  # this instant's sensor prediction, with the corrected belief
         while self._deferred:
@@ -141,10 +134,8 @@ class ForceEstimator(LaggedFilter):
         regime = self._regime(v)
         period = self._period_key * DT_QUANTUM_S
         st = self.discrete.step(period, regime)
-        st.f.dot(self.P, out=self._tp)
-        self._tp.dot(st.ft, out=self._pp)
-        self._pp += st.q
-        self._encoder_gain(self._pp)
+        kn.propagate_gain(st.f, self.P, st.q, self._pp, self._tp, self._iv, self._r_pos,
+                          self._r_vel, self._ph, self._k)
         self._ahead = regime
         self._next_a = self._proj_a = math.nan
         if math.isfinite(next_interval_a) and math.isfinite(projection_a):
@@ -155,32 +146,22 @@ class ForceEstimator(LaggedFilter):
         """The next tick's state prediction, and its projection as b6 + m6 y in the
         encoder's innovation y (linear: the corrected state is the prediction plus K y)."""
         self._set_input(next_interval_a, v, vp)
-        st.g.dot(self._z, out=self._xnext)
+        xn = self._xnext
+        kn.matvec(st.g, self._zf, xn)
         self._next_a = next_interval_a
-        zp = self._zp
-        zp[:N_STATES] = self._xnext
-        xn = self._xnext.reshape(-1)
         v_p, vp_p = xn.item(V), xn.item(VP)
         regime_p = self._regime(v_p)  # the positions are those the next tick will see
         sp = self.discrete.step(period, regime_p)
-        m = self.model
-        zp[N_STATES, 0] = projection_a
-        zp[N_STATES + 1, 0] = m.gear_friction(v_p)
-        zp[N_STATES + 2, 0] = self._gravity_n - m.rail_friction(vp_p)
-        sp.g6.dot(zp, out=self._b6)
-        sp.g6x.dot(self._k, out=self._m6)
-        pp, k = self._pp, self._k
-        q_fc = sp.q_fc
-        pos_var = pp.item(PP, PP) + pp.item(E, E) - 2.0 * pp.item(PP, E)
-        self._proj = (*self._b6.reshape(-1).tolist(), *self._m6.reshape(-1).tolist(),
-                      xn.item(PP), xn.item(self._iv), pos_var, pp.item(FC, FC) + q_fc,
-                      # the posterior speeds (v, vp = prior + K y), for the inputs' part
-                      v_p, k.item(V, 0), k.item(V, 1), vp_p, k.item(VP, 0), k.item(VP, 1),
-                      zp.item(N_STATES + 1), zp.item(N_STATES + 2), regime_p)
+        m, out = self.model, self._proj_out
+        # b6, m6 (row by row), the encoder's predicted readings, the variances, the
+        # posterior speeds' priors and gains (v, vp = prior + K y, for the inputs' part)
+        # and the friction inputs, as estimate() unpacks them (kernels.project)
+        self._ok = kn.project(sp.g6, sp.g6x, xn, projection_a, m.gear_friction(v_p),
+                              self._gravity_n - m.rail_friction(vp_p), self._k, self._pp,
+                              self._iv, sp.q_fc, DIVERGED_VAR_N2, out)
+        self._proj = (*out.tolist(), regime_p)
         self._cols = sp.g6u  # the projection's response to the friction inputs (linear)
         self._proj_a = projection_a
-        self._ok = (math.isfinite(sum(self._proj) + sum(pp.diagonal().tolist()))
-                    and pp.item(FC, FC) < DIVERGED_VAR_N2)
 
     # --- the filter -----------------------------------------------------------------
 
@@ -195,7 +176,7 @@ class ForceEstimator(LaggedFilter):
         steps = round(dt / DT_QUANTUM_S)
         if steps == key and current_a == self._next_a and self._ahead is not None:
             # split phase, as prepared: the prediction is ready, the covariance too
-            self.x[:] = self._xnext
+            self._xf[:] = self._xnext
             self.P, self._pp = self._pp, self.P
             self._prepped = self._fast = True
         else:
@@ -206,7 +187,7 @@ class ForceEstimator(LaggedFilter):
             s = self.discrete.step(dt, regime)
             if (self._ahead == regime and key is not None
                     and abs(steps - key) * 4 <= key):
-                s.g.dot(self._z, out=self._tx)  # the state only: _pp is the covariance
+                kn.matvec(s.g, self._zf, self._txf)  # the state only: _pp is the covariance
                 self.x[:] = self._tx
                 self.P, self._pp = self._pp, self.P
                 self._prepped = True
@@ -253,7 +234,7 @@ class ForceEstimator(LaggedFilter):
             return xf.item(FC) if self.initialised else math.nan
         s = self.discrete.step(dt, self._regime(xf.item(V)))
         self._set_input(current_a, xf.item(V), xf.item(VP))
-        return float(np.dot(s.g[FC], self._z[:, 0]))
+        return kn.row_dot(s.g, FC, self._zf)
 
     # --- outputs --------------------------------------------------------------------
 
@@ -296,8 +277,8 @@ class ForceEstimator(LaggedFilter):
             v_c = xf.item(V)
             s = self.discrete.step(dt, self._regime(v_c))
             self._set_input(current_a, v_c, xf.item(VP))
-            s.g6.dot(self._z, out=self._x6)
-            pos, stretch, fc, v, vp, fr = self._x6.reshape(-1).tolist()
+            kn.matvec(s.g6, self._zf, self._x6)
+            pos, stretch, fc, v, vp, fr = self._x6.tolist()
             q_fc = s.q.item(FC, FC)
         else:
             pos, stretch, fc, v, vp, fr = (xf.item(i) for i in PROJECTED)

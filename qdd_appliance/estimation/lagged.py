@@ -10,8 +10,7 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
+from . import kernels as kn
 from .discrete import FC, VP, E, V
 from .filtercore import FilterCore
 
@@ -22,15 +21,7 @@ class LaggedFilter(FilterCore):
     def _correct_ft(self, y: float) -> None:
         """A scalar update with an FT300 innovation ``y`` (the lagged one): k = P h / s,
         x += k y, P -= k (P h)^T (the optimal gain's form, symmetric by construction)."""
-        ph = self._ph1
-        self.P.dot(self._h_col, out=ph)
-        s_now = float(np.dot(self._h, ph[:, 0])) + self._r_ft
-        k = self._k1
-        np.multiply(ph, 1.0 / s_now, out=k)
-        np.multiply(k, y, out=self._tx)
-        self.x += self._tx
-        k.dot(ph.T, out=self._tp)
-        self.P -= self._tp
+        kn.correct_ft(self._xf, self.P, self._h, self._r_ft, y, self._txf)
 
     def update_force(self, force_n: float, t_measured: float) -> bool:
         """Fuse one FT300 sample taken at ``t_measured`` (in the split phase: the latest
