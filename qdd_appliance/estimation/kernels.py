@@ -65,6 +65,7 @@ from numba import njit, types  # noqa: E402
 R1, R2 = (types.Array(types.float64, d, "C", readonly=True) for d in (1, 2))
 W1, W2 = types.float64[::1], types.float64[:, ::1]
 F, N, B = types.float64, types.intp, types.boolean
+F2 = types.UniTuple(F, 2)  # type: ignore[no-untyped-call]
 
 
 _K = TypeVar("_K", bound=Callable[..., Any])
@@ -78,7 +79,7 @@ def _jit(signature: Any) -> Callable[[_K], _K]:
 
 @_jit(types.void(R2, R2, R2, W2, W2))
 def propagate(f: A, p: A, q: A, out: A, tmp: A) -> None:  # pragma: no cover
-    """out = f p f^T + q (``tmp`` is scratch; ``out`` may be ``p``)."""
+    """out = f p f^T + q, for a symmetric q (``tmp`` is scratch; ``out`` may be ``p``)."""
     n = p.shape[0]
     for i in range(n):
         for j in range(n):
@@ -86,12 +87,15 @@ def propagate(f: A, p: A, q: A, out: A, tmp: A) -> None:  # pragma: no cover
             for k in range(n):
                 a += f[i, k] * p[k, j]
             tmp[i, j] = a
-    for i in range(n):
-        for j in range(n):
+    for i in range(n):  # the upper triangle, mirrored: the result is symmetric
+        for j in range(i, n):
             a = 0.0
             for k in range(n):
                 a += tmp[i, k] * f[j, k]
             out[i, j] = a + q[i, j]
+    for i in range(1, n):
+        for j in range(i):
+            out[i, j] = out[j, i]
 
 
 @_jit(types.void(R2, R1, W1))
@@ -186,6 +190,16 @@ def correct_ft(x: A, p: A, h: A, r_ft: float, y: float,
             p[i, j] -= ki * ph[j]
 
 
+@_jit(F2(R1, R2, F, F))
+def sensor_prediction(x: A, p: A, kb: float, cb: float) -> tuple[float, float]:  # pragma: no cover
+    """The FT300's belt-side force h x and its variance h P h^T, h having three terms: k_b
+    on the stretch, c_b on the motor speed and -c_b on the probe speed."""
+    fb = kb * x[E] + cb * (x[V] - x[VP])
+    dv = p[V, V] + p[VP, VP] - 2.0 * p[V, VP]
+    var = kb * kb * p[E, E] + cb * cb * dv + 2.0 * kb * cb * (p[E, V] - p[E, VP])
+    return fb, var
+
+
 @_jit(types.void(W1, W2, R2, R2, F, F, B, B))
 def apply_pending(x: A, p: A, k: A, ph: A, y0: float, y1: float, do_x: bool,
                   do_p: bool) -> None:  # pragma: no cover
@@ -242,4 +256,4 @@ def project(g6: A, g6x: A, xn: A, amps: float, u1: float, u2: float, k: A,
 
 __all__ = ["apply_pending", "cache_dir", "correct_encoder", "correct_ft", "correct_state",
            "downdate", "encoder_gain", "matvec", "predict", "project", "propagate",
-           "propagate_gain", "row_dot"]
+           "propagate_gain", "row_dot", "sensor_prediction"]

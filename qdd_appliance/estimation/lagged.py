@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 
 from . import kernels as kn
-from .discrete import FC, VP, E, V
+from .discrete import FC, VP
 from .filtercore import FilterCore
 
 
@@ -66,14 +66,8 @@ class LaggedFilter(FilterCore):
         return self._sensor_prediction()
 
     def _sensor_prediction(self) -> tuple[float, float]:
-        """The FT300's belt-side force h x and its variance h P h^T, in scalars (h has
-        three terms: k_b on the stretch, c_b on the motor and -c_b on the probe speed)."""
-        x, p, kb, cb = self._xf, self.P, self.k_belt, self.c_belt
-        fb = kb * x.item(E) + cb * (x.item(V) - x.item(VP))
-        dv = p.item(V, V) + p.item(VP, VP) - 2.0 * p.item(V, VP)
-        var = (kb * kb * p.item(E, E) + cb * cb * dv
-               + 2.0 * kb * cb * (p.item(E, V) - p.item(E, VP)))
-        return fb, var
+        """The FT300's belt-side force h x and its variance h P h^T (kernels.py)."""
+        return kn.sensor_prediction(self._xf, self.P, self.k_belt, self.c_belt)
 
     def _record(self) -> None:
         """The sensor prediction now, for the FT300's lagged innovation: once per instant
