@@ -170,3 +170,18 @@ def test_the_fast_loop_takes_up_state_the_reference_step_left() -> None:
     assert mixed.tissue.relax_n == ref.tissue.relax_n
     assert mixed.platform is not None and ref.platform is not None
     assert vars(mixed.platform) == vars(ref.platform)
+
+
+def test_the_compiled_loop_runs_the_common_case_and_leaves_the_rest_to_python() -> None:
+    # breathing on the platform, the firmware holding its current: the compiled loop
+    # (fastkernel.py) takes the substeps, so the bit-for-bit test above holds it too; a
+    # disturbance it does not inline (or no platform) keeps the Python loop
+    p = PlantParams(surface_m=0.012)
+    held, fw = Physics(p, Breathing(start_s=0.05)), _HeldFirmware(0.9)
+    assert held.run_until(0.01, 0.01, fw.current_ref, _Lowpass(), 0.0, fw) == 100
+    assert held.fast_parts is not None and held.fast_parts.compiled is not None
+    for other in (Physics(p, Sudden(start_s=0.3)),
+                  Physics(PlantParams(surface_m=0.012, platform_lead_m=0.0), Breathing())):
+        fw = _HeldFirmware(0.9)
+        assert other.run_until(0.01, 0.01, fw.current_ref, None, 0.0, fw) == 100
+        assert other.fast_parts is not None and other.fast_parts.compiled is None

@@ -10,74 +10,23 @@ C-contiguous; a :class:`~.discrete.Step`'s arrays read-only) and allocate nothin
 The sums run in index order, not in BLAS's blocked order, so a result can differ from
 numpy's in the last bits (the filterpy reference test holds them to 1e-9 N).
 
-Compilation: every kernel's argument types are declared, so numba compiles it when this
-module is imported (by the estimator's modules: an appliance's construction, long before
-its boot times the control path) and never in a tick; a call with other array types
-raises. The machine code is cached on disk (``cache=True``) in :func:`cache_dir`, so only
-a process on a new install or a new numba compiles (seconds); the others load it (a few
-tenths of a second, most of it llvmlite's start). Import this module only where a filter
-runs: the lean commands (``qdd safe-stop``, ``qdd config check``) never load numba.
+Compilation (``qdd_appliance/jit.py``): the argument types are declared, so each kernel
+is compiled, or loaded from the on-disk cache, when this module is imported (by the
+estimator's modules: an appliance's construction, long before its boot times the control
+path), never in a tick. Only a process on a new install or a new numba compiles (seconds);
+the others load the machine code (a few tenths of a second, most of it llvmlite's start).
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
-from collections.abc import Callable
-from pathlib import Path
-from typing import Any, TypeVar, cast
-
 import numpy as np
 
+from ..jit import F2, R1, R2, VOID, W1, W2, A, B, F, N
+from ..jit import kernel as _jit
 from .discrete import FC, VP, E, P, V
 
-_ENV = "NUMBA_CACHE_DIR"
 
-
-def cache_dir() -> Path:
-    """Where the compiled kernels are cached: ``$NUMBA_CACHE_DIR`` if set, else the
-    service's cache directory (systemd's ``$CACHE_DIRECTORY``), else
-    ``$XDG_CACHE_HOME`` or ``~/.cache``, under ``qdd-appliance/numba``; a temporary
-    directory when none of these can be written (the package's own directory may be
-    read-only, and is never used)."""
-    if os.environ.get(_ENV):
-        return Path(os.environ[_ENV])
-    service = os.environ.get("CACHE_DIRECTORY", "").split(":")[0]
-    base = Path(service) if service else (
-        Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "qdd-appliance")
-    for d in (base / "numba",
-              Path(tempfile.gettempdir()) / f"qdd-appliance-numba-{os.getuid()}"):
-        try:
-            d.mkdir(parents=True, exist_ok=True)
-        except OSError:
-            continue
-        if os.access(d, os.W_OK):
-            return d
-    return Path(tempfile.mkdtemp(prefix="qdd-numba-"))
-
-
-os.environ[_ENV] = str(cache_dir())  # read by numba when it is first imported, just below
-from numba import njit, types  # noqa: E402
-
-# the argument types, declared: each kernel is compiled (or loaded from the cache) when this
-# module is imported, before any loop runs, and never again; a read-only array parameter
-# takes a writeable one too, an int or a bool a float
-R1, R2 = (types.Array(types.float64, d, "C", readonly=True) for d in (1, 2))
-W1, W2 = types.float64[::1], types.float64[:, ::1]
-F, N, B = types.float64, types.intp, types.boolean
-F2 = types.UniTuple(F, 2)  # type: ignore[no-untyped-call]
-
-
-_K = TypeVar("_K", bound=Callable[..., Any])
-A = np.ndarray  # the kernels' array arguments (float64, C-contiguous: the types above)
-
-
-def _jit(signature: Any) -> Callable[[_K], _K]:
-    """The kernel decorator for a signature (``cache=True``: the machine code on disk)."""
-    return cast(Callable[[_K], _K], njit(signature, cache=True, nogil=True))
-
-
-@_jit(types.void(R2, R2, R2, W2, W2))
+@_jit(VOID(R2, R2, R2, W2, W2))
 def propagate(f: A, p: A, q: A, out: A, tmp: A) -> None:  # pragma: no cover
     """out = f p f^T + q, for a symmetric q (``tmp`` is scratch; ``out`` may be ``p``)."""
     n = p.shape[0]
@@ -98,7 +47,7 @@ def propagate(f: A, p: A, q: A, out: A, tmp: A) -> None:  # pragma: no cover
             out[i, j] = out[j, i]
 
 
-@_jit(types.void(R2, R1, W1))
+@_jit(VOID(R2, R1, W1))
 def matvec(g: A, z: A, out: A) -> None:  # pragma: no cover
     """out = g z (``out`` may not overlap ``z``)."""
     for i in range(g.shape[0]):
@@ -117,7 +66,7 @@ def row_dot(g: A, row: int, z: A) -> float:  # pragma: no cover
     return a
 
 
-@_jit(types.void(R2, R1, W1, R2, W2, R2, W1, W2))
+@_jit(VOID(R2, R1, W1, R2, W2, R2, W1, W2))
 def predict(g: A, z: A, x: A, f: A, p: A, q: A, tx: A,
             tmp: A) -> None:  # pragma: no cover
     """x = g z (z = [x; u]), P = f P f^T + q, in place (``tx`` and ``tmp`` scratch)."""
@@ -126,7 +75,7 @@ def predict(g: A, z: A, x: A, f: A, p: A, q: A, tx: A,
     propagate(f, p, q, p, tmp)
 
 
-@_jit(types.void(R2, N, F, F, W2, W2))
+@_jit(VOID(R2, N, F, F, W2, W2))
 def encoder_gain(p: A, iv: int, r_pos: float, r_vel: float, ph: A,
                  k: A) -> None:  # pragma: no cover
     """The encoder's gain K (8x2, into ``k``) and P H^T (into ``ph``): H reads the
@@ -143,14 +92,14 @@ def encoder_gain(p: A, iv: int, r_pos: float, r_vel: float, ph: A,
         k[r, 1] = a * i01 + b * i11
 
 
-@_jit(types.void(W1, R2, F, F))
+@_jit(VOID(W1, R2, F, F))
 def correct_state(x: A, k: A, y0: float, y1: float) -> None:  # pragma: no cover
     """x += K [y0; y1]"""
     for r in range(x.shape[0]):
         x[r] += k[r, 0] * y0 + k[r, 1] * y1
 
 
-@_jit(types.void(W2, R2, R2))
+@_jit(VOID(W2, R2, R2))
 def downdate(p: A, k: A, ph: A) -> None:  # pragma: no cover
     """P -= K (P H^T)^T"""
     n = p.shape[0]
@@ -159,7 +108,7 @@ def downdate(p: A, k: A, ph: A) -> None:  # pragma: no cover
             p[i, j] -= k[i, 0] * ph[j, 0] + k[i, 1] * ph[j, 1]
 
 
-@_jit(types.void(W1, W2, W2, W2, N, F, F, F, F))
+@_jit(VOID(W1, W2, W2, W2, N, F, F, F, F))
 def correct_encoder(x: A, p: A, k: A, ph: A, iv: int, r_pos: float, r_vel: float,
                     position_m: float, velocity_m_s: float) -> None:  # pragma: no cover
     """The encoder's Kalman update: gain, state, covariance."""
@@ -168,7 +117,7 @@ def correct_encoder(x: A, p: A, k: A, ph: A, iv: int, r_pos: float, r_vel: float
     downdate(p, k, ph)
 
 
-@_jit(types.void(W1, W2, R1, F, F, W1))
+@_jit(VOID(W1, W2, R1, F, F, W1))
 def correct_ft(x: A, p: A, h: A, r_ft: float, y: float,
                ph: A) -> None:  # pragma: no cover
     """The FT300's scalar update with innovation ``y``: k = P h / s, x += k y,
@@ -200,7 +149,7 @@ def sensor_prediction(x: A, p: A, kb: float, cb: float) -> tuple[float, float]: 
     return fb, var
 
 
-@_jit(types.void(W1, W2, R2, R2, F, F, B, B))
+@_jit(VOID(W1, W2, R2, R2, F, F, B, B))
 def apply_pending(x: A, p: A, k: A, ph: A, y0: float, y1: float, do_x: bool,
                   do_p: bool) -> None:  # pragma: no cover
     """The split phase's waiting encoder correction: the state's, the covariance's."""
@@ -210,7 +159,7 @@ def apply_pending(x: A, p: A, k: A, ph: A, y0: float, y1: float, do_x: bool,
         downdate(p, k, ph)
 
 
-@_jit(types.void(R2, R2, R2, W2, W2, N, F, F, W2, W2))
+@_jit(VOID(R2, R2, R2, W2, W2, N, F, F, W2, W2))
 def propagate_gain(f: A, p: A, q: A, pp: A, tmp: A, iv: int, r_pos: float,
                    r_vel: float, ph: A, k: A) -> None:  # pragma: no cover
     """The next tick's covariance (pp = f P f^T + q) and the encoder's gain for it."""
@@ -254,6 +203,6 @@ def project(g6: A, g6x: A, xn: A, amps: float, u1: float, u2: float, k: A,
     return bool(np.isfinite(total)) and pp[FC, FC] < limit
 
 
-__all__ = ["apply_pending", "cache_dir", "correct_encoder", "correct_ft", "correct_state",
+__all__ = ["apply_pending", "correct_encoder", "correct_ft", "correct_state",
            "downdate", "encoder_gain", "matvec", "predict", "project", "propagate",
            "propagate_gain", "row_dot", "sensor_prediction"]

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 from .disturbance import Breathing
 
@@ -61,6 +61,8 @@ class Parts(NamedTuple):
     disturbance: object  # the one the reference below was made for
     reference: tuple[Callable[[float], float] | None, tuple[float, float, float]]
     rail_skip: float  # the rail's Stribeck skip speed (m/s)
+    compiled: Any  # fastkernel.pack's constants (None: the compiled loop cannot run it)
+    constants: Any  # fastkernel.pack's physics constants (for its frame, which _loop calls)
 
 
 def parts_of(ph: Physics) -> Parts:
@@ -71,9 +73,11 @@ def parts_of(ph: Physics) -> Parts:
         contact, load, store = (plat.stepper(h, ph.p.surface_m, ph.tissue) if plat is not None
                                 else _ideal_source(ph))
         m1, vs = ph.p.stiction_ratio - 1.0, ph.p.stribeck_velocity_m_s
+        from . import fastkernel  # here: numba loads in a few tenths of a second
+
         ph.fast_parts = parts = Parts(
             contact, load, store, _shaft(ph, m1), ph.disturbance, _reference_of(ph),
-            vs * stribeck_skip(m1))
+            vs * stribeck_skip(m1), fastkernel.pack(ph), fastkernel.constants(ph))
     return parts
 
 
@@ -91,13 +95,25 @@ def run_until(ph: Physics, t_end: float, t_event: float,
     parts = ph.fast_parts
     if parts is None or parts.disturbance is not ph.disturbance:
         parts = parts_of(ph)
-    parts.load(s.contact_n)
     filt = sensor.filtered_n if sensor is not None else None
     f_alpha = sensor.filter_alpha(h) if sensor is not None else -1.0
+    done = 0
+    if parts.compiled is not None and firmware is not None:
+        held = firmware.held_current()
+        if held is not None:  # the compiled loop, while it can (fastkernel.py)
+            from .fastkernel import run
+
+            done, finished, filt = run(ph, parts.compiled, limit_t, t_event, held, firmware,
+                                       filt, f_alpha, heat_c)
+            if sensor is not None:
+                sensor.filtered_n = filt
+            if finished or s.t + h > limit_t:
+                return done
+    parts.load(s.contact_n)
     n, filt, values, hold, fw_vel = _loop(ph, limit_t, t_event, current_ref, firmware, parts,
                                           (filt, f_alpha, heat_c))
     if not n:
-        return 0
+        return done
     _store(s, values)
     s.surface_m = parts.store()
     if hold is not None and firmware is not None:
@@ -106,7 +122,7 @@ def run_until(ph: Physics, t_end: float, t_event: float,
         s.platform_error_m = ph.platform.tracking_error_m
     if sensor is not None:
         sensor.filtered_n = filt
-    return n
+    return done + n
 
 
 def _reference(ph: Physics, limit_t: float, t_event: float,
@@ -211,9 +227,12 @@ def _loop(ph: Physics, limit_t: float, t_event: float,
           lowpass: tuple[float | None, float, float]) -> tuple[int, float | None, tuple[float, ...],
                                                                 float | None, float]:
     (k, alpha_i, knee_m, k1, c_belt, fg, travel, c_rail, h_over_m, m_p, rail_c, mu_rail, vs_rail,
-     m1, kf, cf, m_body, r_phase, amb, r_w_th, c_w_th, r_loss, r_b_th, c_b_th) = ph.consts
+     m1, _, _, _, r_phase, amb, r_w_th, c_w_th, r_loss, r_b_th, c_b_th) = ph.consts
     s, h, sin, exp = ph.state, ph.p.substep_s, math.sin, math.exp
     contact_at, shaft = parts.contact, parts.shaft
+    from .fastkernel import frame
+
+    kc = parts.constants
     (d_call, (br_amp, br_w, br_start)), (filt, f_alpha, heat_c) = parts.reference, lowpass
     hold, fw_vel, fw_alpha, fw_gear, fw_last, fw_timeout = _held(fw)
     (t, theta, omega, x, v, slip, i, wc, bc, body_m, body_v, body_accel, contact, f_belt, f_stop,
@@ -246,15 +265,10 @@ def _loop(ph: Physics, limit_t: float, t_event: float,
             coulomb * (1.0 + m1 * exp(-(speed / vs_rail) ** 2)))
         v_new = v_free - dv if v_free > dv else (v_free + dv if v_free < -dv else 0.0)
         accel = (v_new - v) / h
-        if kf:  # the body on its PLA frame carries the carriage's reactions
-            spring = -kf * body_m - cf * body_v
-            body_accel = (spring - (f_belt + f_stop - rail_drag + m_p * (v_new - v_free) / h)
-                          ) / m_body
-            body_v += h * body_accel
-            body_m += h * body_v
-            sensor_n = spring + fg
-        else:
-            sensor_n = f_contact + m_p * accel
+        # the body on its PLA frame carries the carriage's reactions (compiled: fastkernel's)
+        body_accel, body_v, body_m, sensor_n = frame(
+            kc, body_accel, body_v, body_m, f_belt + f_stop - rail_drag, v_new - v_free,
+            f_contact, accel)
         theta, x, omega, v, contact = theta + h * w_new, x + h * v_new, w_new, v_new, f_contact
         r_w = r_phase * (1.0 + 0.00393 * (wc - 25.0))  # copper loss, R rising with temperature
         wc += h * (1.5 * i * i * r_w - (wc - amb) / r_w_th) / c_w_th

@@ -123,62 +123,42 @@ class Platform:
         self.sag_rate += h * acc
         self.sag_m += h * self.sag_rate
 
+    def kernel_consts(self, h: float, surface0_m: float, tissue: Tissue) -> tuple[float, ...]:
+        """The constants of the compiled contact step (``fastkernel.contact``) for a step
+        of ``h``: the screw's and its loop's, the tissue's law, h, the surface at rest and
+        h times the lead per radian."""
+        return (self._m_per_rad, self._kp, self._kd, self._ki, self._limit, self._ke,
+                self._supply, self._r, self._gear, self._stage_n, self._loss, self._drag,
+                self._kt_out, self._j_out, self._k_mount, self._c_mount, self._m_stage,
+                *tissue.law(h), h, surface0_m, h * self._m_per_rad)
+
     def stepper(self, h: float, surface0_m: float, tissue: Tissue) -> tuple[
             Callable[[float, float, float], float], Callable[[float], None], Callable[[], float]]:
         """:meth:`step` and the tissue it carries (:meth:`.tissue.Tissue.step`) for the fast
-        loop, on copies of their states: ``contact(reference, x, v)`` advances both by ``h``
-        (the same operations, bit for bit) and returns the tissue's force on a probe tip at
-        ``x`` moving at ``v``; ``load(contact now)`` takes the copies, ``store()`` writes
-        them back and returns where the surface is."""
-        mpr, kp, kd, ki, lim, ke, supply, r, gear, stage_n, loss, drag, kt, j, k_m, c_m, m_s = (
-            self._m_per_rad, self._kp, self._kd, self._ki, self._limit, self._ke, self._supply,
-            self._r, self._gear, self._stage_n, self._loss, self._drag, self._kt_out,
-            self._j_out, self._k_mount, self._c_mount, self._m_stage)
-        t_k, t_n, t_b, t_k0b, t_lam, t_g, t_1mg, t_decay = tissue.law(h)
-        h_mpr, copysign, expm1, surface, pushed = h * mpr, math.copysign, math.expm1, 0.0, 0.0
-        phi = omega = integ = cur = ref0 = sag = sag_rate = relax = fe_prev = 0.0
+        loop, compiled (``fastkernel.contact``), on a copy of their states:
+        ``contact(reference, x, v)`` advances both by ``h`` (the same operations, bit for
+        bit) and returns the tissue's force on a probe tip at ``x`` moving at ``v``;
+        ``load(contact now)`` takes the copy, ``store()`` writes it back and returns where
+        the surface is."""
+        import numpy as np
+
+        from .fastkernel import contact as step
+        from .fastkernel import platform_consts
+
+        pc = platform_consts(self.kernel_consts(h, surface0_m, tissue))
+        ps = np.zeros(11)
 
         def contact(reference_m: float, x_m: float, v_m: float) -> float:
-            nonlocal phi, omega, integ, cur, ref0, sag, sag_rate, relax, fe_prev, surface, pushed
-            err = reference_m / mpr - phi
-            integ += err * h
-            i = kp * err + kd * ((reference_m - ref0) / h_mpr - omega) + ki * integ
-            ref0 = reference_m
-            i = lim if i > lim else (-lim if i < -lim else i)
-            if i * omega > 0.0:  # driving with the motion: the back-EMF leaves less headroom
-                emf = ke * omega * gear
-                headroom = (supply - (emf if emf >= 0.0 else -emf)) / r
-                ai, headroom = (i if i >= 0.0 else -i), (headroom if headroom > 0.0 else 0.0)
-                i = copysign(ai if ai < headroom else headroom, i)
-            cur, axial = i, (stage_n + pushed) * mpr  # what the nut lifts, as a torque
-            dv = h * ((axial if axial >= 0.0 else -axial) * loss + drag) / j
-            w = omega + h * (kt * i - axial) / j
-            omega = w - dv if w > dv else (w + dv if w < -dv else 0.0)
-            phi += h * omega
-            sag_rate += h * ((pushed - k_m * sag - c_m * sag_rate) / m_s)
-            sag += h * sag_rate
-            surface = surface0_m - (phi * mpr - sag)
-            depth = x_m - surface  # the tissue on the stage
-            if depth <= 0.0:
-                relax, fe_prev, pushed = (relax + t_g * (0.0 - fe_prev)) * t_decay, 0.0, 0.0
-                return 0.0
-            fe = t_k0b * expm1(t_b * depth) if t_b > 0.0 else t_k * depth ** t_n
-            relax = (relax + t_g * (fe - fe_prev)) * t_decay
-            fe_prev = fe
-            fc = t_1mg * fe + relax + t_lam * fe * (v_m + (omega * mpr - sag_rate))
-            pushed = fc if fc > 0.0 else 0.0
-            return pushed
+            return step(pc, ps, reference_m, x_m, v_m)
 
         def load(contact_n: float) -> None:
-            nonlocal phi, omega, integ, cur, ref0, sag, sag_rate, relax, fe_prev, pushed
-            pushed, phi, omega, integ, cur, ref0, sag, sag_rate, relax, fe_prev = (
-                contact_n, self.phi, self.omega, self.integral, self.current_a, self.ref_prev_m,
-                self.sag_m, self.sag_rate, tissue.relax_n, tissue.elastic_prev_n)
+            ps[:10] = (self.phi, self.omega, self.integral, self.current_a, self.ref_prev_m,
+                       self.sag_m, self.sag_rate, tissue.relax_n, tissue.elastic_prev_n,
+                       contact_n)
 
         def store() -> float:
-            self.phi, self.omega, self.integral, self.current_a = phi, omega, integ, cur
-            self.ref_prev_m, self.sag_m, self.sag_rate = ref0, sag, sag_rate
-            tissue.relax_n, tissue.elastic_prev_n = relax, fe_prev
-            return surface
+            (self.phi, self.omega, self.integral, self.current_a, self.ref_prev_m, self.sag_m,
+             self.sag_rate, tissue.relax_n, tissue.elastic_prev_n, _, surface) = ps.tolist()
+            return float(surface)
 
         return contact, load, store

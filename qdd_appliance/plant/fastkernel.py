@@ -1,0 +1,268 @@
+"""The plant's fast loop compiled (numba), for its common case: the firmware holding its
+current, the tissue on the platform following breathing (or nothing), the belt below its
+knee and the probe between its end stops.
+
+:func:`substeps` is :func:`.fastloop._loop` with the platform's and the tissue's step
+(:meth:`.platform.Platform.stepper`) and the shaft (``fastloop._shaft``) inlined: the same
+operations in the same order, on float64 scalars, so it agrees with the reference substep
+bit for bit (``tests/test_plant_physics_fastloop.py`` runs both). Before each substep it
+checks the cases it leaves to the Python loop (the firmware deciding again: a timeout or a
+thermal limit; the belt past its knee; an end stop) and returns before touching anything,
+so the Python loop takes up from there. The constants are packed once per plant
+(:func:`pack`), the state in and out on every run (:func:`load`, :func:`store`).
+
+Compiled when this module is first imported (the argument types are declared), from the
+on-disk cache after the first process (``estimation/kernels.py`` names the cache dir).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+
+from ..jit import F2, F4, N2, R1, W1, A, F, kernel
+from .disturbance import Breathing
+from .fastloop import DERATE_C, TRIP_C, stribeck_skip
+
+if TYPE_CHECKING:
+    from .fastloop import Firmware
+    from .physics import Physics
+
+class Packed(NamedTuple):
+    """A plant's constants for :func:`substeps` (both read-only)."""
+
+    c: np.ndarray  # the physics', the motor's, breathing's and the skip speeds
+    pc: np.ndarray  # the platform's and the tissue's (Platform.kernel_consts)
+
+
+def constants(ph: Physics) -> np.ndarray:
+    """``ph``'s constants for :func:`substeps` and :func:`frame` (read-only): its consts,
+    its motor_consts, breathing's (zero for another disturbance), the substep, the rail's
+    and the shaft's Stribeck skip speeds."""
+    p, d = ph.p, ph.disturbance
+    m1, vs = p.stiction_ratio - 1.0, p.stribeck_velocity_m_s
+    br = (d.amplitude_m, d.angular_rate, d.start_s) if type(d) is Breathing else (0.0,) * 3
+    c = np.array((*ph.consts, *ph.motor_consts, *br, p.substep_s, vs * stribeck_skip(m1),
+                  ph.motor_consts[-1] * stribeck_skip(m1)), dtype=np.float64)
+    c.flags.writeable = False
+    return c
+
+
+def pack(ph: Physics) -> Packed | None:
+    """``ph``'s constants for :func:`substeps`, or None if the compiled loop cannot run it
+    (no platform, a disturbance other than breathing)."""
+    plat, d = ph.platform, ph.disturbance
+    if plat is None or type(d) is not Breathing:
+        return None
+    p = ph.p
+    return Packed(constants(ph), platform_consts(
+        plat.kernel_consts(p.substep_s, p.surface_m, ph.tissue)))
+
+
+def load(ph: Physics, filt: float | None, fw_vel: float) -> tuple[np.ndarray, np.ndarray]:
+    """The states :func:`substeps` runs on: the plant's (with the low-pass and the speed
+    filter), and the platform's and the tissue's (:func:`contact`'s)."""
+    s, plat, tissue = ph.state, ph.platform, ph.tissue
+    assert plat is not None
+    return np.array((
+        s.t, s.theta, s.omega, s.x, s.v, s.slip_m, s.current_a, s.winding_c, s.board_c,
+        s.body_m, s.body_v, s.body_accel, s.contact_n, s.belt_n, s.endstop_n, s.accel,
+        s.sensor_n, 0.0 if filt is None else filt, 0.0 if filt is None else 1.0, fw_vel)), \
+        np.array((plat.phi, plat.omega, plat.integral, plat.current_a, plat.ref_prev_m,
+                  plat.sag_m, plat.sag_rate, tissue.relax_n, tissue.elastic_prev_n,
+                  s.contact_n, s.surface_m))
+
+
+def store(ph: Physics, v: list[float], w: list[float]) -> tuple[float | None, float]:
+    """Write :func:`substeps`' states back (as lists); the low-pass's and the speed
+    filter's outputs."""
+    s, plat, tissue = ph.state, ph.platform, ph.tissue
+    assert plat is not None
+    (s.t, s.theta, s.omega, s.x, s.v, s.slip_m, s.current_a, s.winding_c, s.board_c, s.body_m,
+     s.body_v, s.body_accel, s.contact_n, s.belt_n, s.endstop_n, s.accel, s.sensor_n, filt,
+     has_filt, fw_vel) = v
+    (plat.phi, plat.omega, plat.integral, plat.current_a, plat.ref_prev_m, plat.sag_m,
+     plat.sag_rate, tissue.relax_n, tissue.elastic_prev_n, _, s.surface_m) = w
+    s.platform_error_m = plat.tracking_error_m
+    return (filt if has_filt else None), fw_vel
+
+
+def run(ph: Physics, k: Packed, limit_t: float, t_event: float, hold: float,
+        fw: Firmware, filt: float | None, f_alpha: float,
+        heat_c: float) -> tuple[int, bool, float | None]:
+    """Substeps as :func:`.fastloop.run_until` would take them, while this loop can: how
+    many, whether it is done (False: the Python loop goes on from the state left), and
+    the low-pass's output."""
+    st, ps = load(ph, filt, fw.velocity_out)
+    n, done = substeps(k.c, k.pc, st, ps, limit_t, t_event, hold, np.array((
+        fw.speed_alpha, fw.gear, fw.last_command_t, fw.timeout_s, f_alpha, ph.base_offset_m,
+        ph.base_speed_m_s)), heat_c)
+    if n:
+        filt, fw.velocity_out = store(ph, st.tolist(), ps.tolist())
+    return n, bool(done), filt
+
+
+# offsets into pack()'s constants: the physics' consts, its motor_consts, breathing's, the
+# substep, the rail's and the shaft's Stribeck skip speeds
+_MOTOR, _BREATH, _H, _RAIL_SKIP, _VS_SKIP = 24, 36, 39, 40, 41
+
+
+def platform_consts(values: tuple[float, ...]) -> np.ndarray:
+    """:meth:`.platform.Platform.kernel_consts` as :func:`contact` takes them."""
+    pc = np.array(values, dtype=np.float64)
+    pc.flags.writeable = False
+    return pc
+
+
+@kernel(F(R1, W1, F, F, F))
+def contact(pc: A, ps: A, ref: float, x_m: float, v_m: float) -> float:  # pragma: no cover
+    """The platform's and the tissue's step (:meth:`.platform.Platform.step`,
+    :meth:`.tissue.Tissue.step`: the same operations, bit for bit) with the constants
+    ``pc`` (``Platform.kernel_consts``) on the state ``ps`` (the screw's angle and rate,
+    its loop's integral, current and last reference, the mount's sag and its rate, the
+    tissue's relaxing force and last elastic force, the contact force, the surface); the
+    tissue's force on a probe tip at ``x_m`` moving at ``v_m``."""
+    (mpr, kp, kd, ki, lim, ke, supply, r, gear, stage_n, loss, drag, kt, j, k_m, c_m,
+     m_s) = pc[:17]
+    t_k, t_n, t_b, t_k0b, t_lam, t_g, t_1mg, t_decay, h, surface0, h_mpr = pc[17:28]
+    phi, omega, integ, _, ref0, sag, sag_rate, relax, fe_prev, pushed = ps[:10]
+    err = ref / mpr - phi
+    integ += err * h
+    i = kp * err + kd * ((ref - ref0) / h_mpr - omega) + ki * integ
+    i = max(-lim, min(lim, i))
+    if i * omega > 0.0:  # driving with the motion: the back-EMF leaves less headroom
+        headroom = max(0.0, (supply - abs(ke * omega * gear)) / r)
+        i = math.copysign(min(abs(i), headroom), i)
+    axial = (stage_n + pushed) * mpr  # what the nut lifts, as a torque
+    dv = h * (abs(axial) * loss + drag) / j
+    w = omega + h * (kt * i - axial) / j
+    omega = w - dv if w > dv else (w + dv if w < -dv else 0.0)  # self-locking
+    phi += h * omega
+    sag_rate += h * ((pushed - k_m * sag - c_m * sag_rate) / m_s)
+    sag += h * sag_rate
+    surface = surface0 - (phi * mpr - sag)
+    depth = x_m - surface  # the tissue on the stage
+    if depth <= 0.0:
+        relax, fe_prev, pushed = (relax + t_g * (0.0 - fe_prev)) * t_decay, 0.0, 0.0
+    else:
+        fe = t_k0b * math.expm1(t_b * depth) if t_b > 0.0 else t_k * depth ** t_n
+        relax = (relax + t_g * (fe - fe_prev)) * t_decay
+        fe_prev = fe
+        fc = t_1mg * fe + relax + t_lam * fe * (v_m + (omega * mpr - sag_rate))
+        pushed = max(fc, 0.0)
+    ps[:11] = (phi, omega, integ, i, ref, sag, sag_rate, relax, fe_prev, pushed, surface)
+    return float(pushed)
+
+
+@kernel(F(R1, F, F, F, F, F))
+def _shaft(c: A, i: float, theta: float, omega: float, f_belt: float,
+           f_spring: float) -> float:  # pragma: no cover
+    """The motor shaft's new rate (fastloop._shaft)."""
+    (k, kt_em, rip, rip_n, b_gear, cog, cog_n, j_rotor, h_over_j, tau_c, mu_load,
+     vs) = c[_MOTOR:_MOTOR + 12]
+    m1 = c[13]
+    tau_em = kt_em * i
+    if rip:
+        tau_em *= 1.0 + rip * math.sin(rip_n * theta)
+    tau = tau_em - k * f_belt - b_gear * omega
+    if cog:
+        tau -= cog * math.sin(cog_n * theta)
+    w = omega + c[_H] * tau / j_rotor
+    speed = omega if omega >= 0.0 else -omega
+    fr = tau_c + mu_load * (f_spring if f_spring >= 0.0 else -f_spring)
+    if speed < c[_VS_SKIP]:
+        fr *= 1.0 + m1 * math.exp(-(speed / vs) ** 2)
+    dv = h_over_j * fr
+    return w - dv if w > dv else (w + dv if w < -dv else 0.0)
+
+
+@kernel(F(R1, F, F, F))
+def _rail(c: A, v: float, v_free: float, f_contact: float) -> float:  # pragma: no cover
+    """The probe's new speed: its rail's friction (growing with the contact force's moment)
+    as an impulse that can stop it but never reverse it."""
+    h_over_m, rail_c, mu_rail, vs_rail, m1 = c[8], c[10], c[11], c[12], c[13]
+    speed, coulomb = (v if v >= 0.0 else -v), rail_c + mu_rail * f_contact
+    dv = h_over_m * coulomb if speed > c[_RAIL_SKIP] else h_over_m * (
+        coulomb * (1.0 + m1 * math.exp(-(speed / vs_rail) ** 2)))
+    return float(v_free - dv if v_free > dv else (v_free + dv if v_free < -dv else 0.0))
+
+
+@kernel(F2(R1, F, F, F, F))
+def _thermal(c: A, i: float, wc: float, bc: float,
+             heat_c: float) -> tuple[float, float]:  # pragma: no cover
+    """The winding's and the board's temperatures a substep on (copper loss with R rising
+    with temperature; the board's loss and its extra heat)."""
+    h = c[_H]
+    r_phase, amb, r_w_th, c_w_th, r_loss, r_b_th, c_b_th = c[17:24]
+    r_w = r_phase * (1.0 + 0.00393 * (wc - 25.0))
+    wc += h * (1.5 * i * i * r_w - (wc - amb) / r_w_th) / c_w_th
+    return wc, bc + h * (i * i * r_loss - (bc - amb) / r_b_th) / c_b_th + heat_c
+
+
+@kernel(F4(R1, F, F, F, F, F, F, F))
+def frame(c: A, body_accel: float, body_v: float, body_m: float, forces: float, dv: float,
+          f_contact: float, accel: float) -> tuple[float, float, float, float]:  # pragma: no cover
+    """The body (motor, pulley, rails) on its PLA frame a substep on, carrying the
+    carriage's reactions (its ``forces`` and the rail friction's impulse ``dv``): (its
+    acceleration, speed and place, and the flange force the FT300 reads). A rigid frame
+    (no stiffness): the body stands, and the FT300 reads the contact force and the probe's
+    inertia. The Python fast loop calls it too (the constants: pack's)."""
+    kf, cf, m_body, fg, m_p, h = c[14], c[15], c[16], c[5], c[9], c[_H]
+    if not kf:
+        return body_accel, body_v, body_m, f_contact + m_p * accel
+    spring = -kf * body_m - cf * body_v
+    body_accel = (spring - (forces + m_p * dv / h)) / m_body
+    body_v += h * body_accel
+    return body_accel, body_v, body_m + h * body_v, spring + fg
+
+
+@kernel(N2(R1, R1, W1, W1, F, F, F, R1, F))
+def substeps(c: A, pc: A, st: A, ps: A, limit_t: float, t_event: float, hold: float, fw: A,
+             heat_c: float) -> tuple[int, int]:  # pragma: no cover
+    """The substeps (module doc) on ``st`` and the platform's ``ps`` (:func:`load`) with
+    the constants ``c`` and the platform's ``pc`` (:func:`pack`), and ``fw`` = (the
+    firmware's speed filter's alpha, its gear, its last command's time, its timeout, the
+    low-pass's alpha, the base's offset and speed); (how many, 1 if done or 0 if the
+    Python loop must go on)."""
+    k, alpha_i, knee_m, k1, c_belt, fg, travel, c_rail, _, m_p = c[:10]
+    fw_alpha, fw_gear, fw_last, fw_timeout, f_alpha, base, base_v = fw[:7]
+    br_amp, br_w, br_start, h = c[_BREATH:_BREATH + 4]
+    (t, theta, omega, x, v, slip, i, wc, bc, body_m, body_v, body_accel, contact_n, f_belt,
+     f_stop, accel, sensor_n) = st[:17]
+    filt, has_filt, fw_vel = st[17:20]
+    n, done = 0, 1
+    while t + h <= limit_t:
+        stretch = k * theta - x - slip
+        if ((fw_timeout != 0.0 and t - fw_last > fw_timeout) or wc > TRIP_C or bc > DERATE_C
+                or not -knee_m <= stretch <= knee_m or not 0.0 <= x <= travel):
+            done = 0  # the firmware decides, the knee, an end stop: the Python loop's
+            break
+        fw_vel += (omega / fw_gear - fw_vel) * fw_alpha
+        i += (hold - i) * alpha_i
+        f_spring = k1 * stretch
+        f_belt = f_spring + c_belt * (k * omega - v)
+        f_contact = contact(pc, ps, 0.0 if t < br_start else br_amp * math.sin(
+            br_w * (t - br_start)), x + body_m + base, v + body_v + base_v)
+        f_stop = 0.0
+        w_new = _shaft(c, i, theta, omega, f_belt, f_spring)
+        rail_drag = c_rail * v
+        v_free = v + h * ((f_belt - f_contact + fg + f_stop - rail_drag) / m_p - body_accel)
+        v_new = _rail(c, v, v_free, f_contact)
+        accel = (v_new - v) / h
+        body_accel, body_v, body_m, sensor_n = frame(
+            c, body_accel, body_v, body_m, f_belt + f_stop - rail_drag, v_new - v_free,
+            f_contact, accel)
+        theta, x, omega, v, contact_n = theta + h * w_new, x + h * v_new, w_new, v_new, f_contact
+        wc, bc = _thermal(c, i, wc, bc, heat_c)
+        t, n = t + h, n + 1
+        if f_alpha >= 0.0:
+            filt = sensor_n if has_filt == 0.0 else filt + (sensor_n - filt) * f_alpha
+            has_filt = 1.0
+        if t >= t_event:
+            break
+    st[:17] = (t, theta, omega, x, v, slip, i, wc, bc, body_m, body_v, body_accel, contact_n,
+               f_belt, f_stop, accel, sensor_n)
+    st[17:20] = (filt, has_filt, fw_vel)
+    return n, done

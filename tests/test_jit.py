@@ -1,0 +1,40 @@
+"""Where the compiled kernels' cache lives (qdd_appliance/jit.py): never the package's
+directory, which may be read-only."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from qdd_appliance import jit
+
+
+def test_the_cache_dir_is_the_services_then_the_users(
+        monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setenv("CACHE_DIRECTORY", str(tmp_path / "svc"))
+    assert jit.cache_dir() == tmp_path / "svc" / "numba"
+    monkeypatch.delenv("CACHE_DIRECTORY")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert jit.cache_dir() == tmp_path / "xdg" / "qdd-appliance" / "numba"
+    assert (tmp_path / "xdg" / "qdd-appliance" / "numba").is_dir()
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "set"))
+    assert jit.cache_dir() == tmp_path / "set"
+
+
+def test_a_cache_home_that_cannot_hold_it_falls_back_to_a_temporary_dir(
+        monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    blocked = tmp_path / "a-file"  # not a directory: nothing can be made under it, as root
+    blocked.write_text("")
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.delenv("CACHE_DIRECTORY", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocked))
+    d = jit.cache_dir()
+    assert blocked not in d.parents and d.is_dir() and os.access(d, os.W_OK)
+
+
+def test_the_package_dir_is_not_the_cache() -> None:
+    pkg = Path(jit.__file__).resolve().parent
+    assert pkg not in Path(os.environ["NUMBA_CACHE_DIR"]).resolve().parents
