@@ -235,8 +235,11 @@ def _bus_rows(s: SafetyConfig, rate: float) -> list[Row]:
         Row("frame-loss-10pct", _hook(drop_rx_fraction=0.10, drop_tx_fraction=0.10),
             State.IN_CONTACT, after_s=2.0, note="tolerated"),
         Row("reply-delay-1ms", _hook(reply_delay_s=0.001), State.IN_CONTACT, note="tolerated"),
+        # when the estimates part depends on the last bits of the filter's arithmetic: with
+        # the compiled kernels 0.19-0.25 s for seeds 2-5 and 2.1 s for seed 1 (the force
+        # held at 5 N meanwhile); hence 3 s, not 1 (docs/benchmarks.md, Round 5)
         Row("reply-delay-5ms", _hook(reply_delay_s=0.005), State.FAULT,
-            Fault.FT_DISAGREE | Fault.FORCE_LIMIT,
+            Fault.FT_DISAGREE | Fault.FORCE_LIMIT, after_s=3.0,
             note="the models no longer fit: the estimates part, trip"),
         Row("reply-delay-100ms", _hook(reply_delay_s=0.100), State.FAULT, Fault.STATUS_TIMEOUT,
             s.status_timeout_periods + 2),

@@ -14,6 +14,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from . import fastkernel as _compiled  # noqa: F401 (numba compiles or loads it here, not in a run)
 from . import fastloop
 from .disturbance import Disturbance, NoMotion
 from .fastloop import DERATE_C, TRIP_C, FilterSink, Firmware
