@@ -10,7 +10,7 @@ from dataclasses import astuple
 import pytest
 
 from qdd_appliance.plant import fastloop
-from qdd_appliance.plant.disturbance import Breathing, Disturbance, Sudden
+from qdd_appliance.plant.disturbance import Breathing, Disturbance, NoMotion, Sudden
 from qdd_appliance.plant.params import PlantParams
 from qdd_appliance.plant.physics import Physics, PlantState
 
@@ -90,6 +90,10 @@ class _Lowpass:
     (Breathing(start_s=0.2), {"surface_m": 0.012}, False, 0.9),
     (Breathing(start_s=0.2), {"surface_m": 0.012, "rail_load_friction": 0.2}, True, 0.9),
     (Sudden(start_s=0.3), {"surface_m": 0.012, "platform_lead_m": 0.0}, True, 0.9),
+    # on the platform (the compiled loop, fastkernel.py): a disturbance evaluated in
+    # Python (sudden), and no motion (inlined)
+    (Sudden(start_s=0.3), {"surface_m": 0.012}, True, 0.9),
+    (NoMotion(), {"surface_m": 0.012}, True, 0.9),
     (Breathing(), {"surface_m": 0.012, "tissue_stiffening_per_m": 300.0,
                    "tissue_initial_stiffness_n_per_m": 400.0, "tissue_relax_fraction": 0.3,
                    "frame_stiffness_n_per_m": 0.0}, True, 0.9),
@@ -173,15 +177,17 @@ def test_the_fast_loop_takes_up_state_the_reference_step_left() -> None:
 
 
 def test_the_compiled_loop_runs_the_common_case_and_leaves_the_rest_to_python() -> None:
-    # breathing on the platform, the firmware holding its current: the compiled loop
-    # (fastkernel.py) takes the substeps, so the bit-for-bit test above holds it too; a
-    # disturbance it does not inline (or no platform) keeps the Python loop
+    # the tissue on the platform, the firmware holding its current: the compiled loop
+    # (fastkernel.py) takes the substeps, so the bit-for-bit test above holds it too (a
+    # disturbance it does not inline is evaluated first); no platform keeps the Python loop
     p = PlantParams(surface_m=0.012)
-    held, fw = Physics(p, Breathing(start_s=0.05)), _HeldFirmware(0.9)
-    assert held.run_until(0.01, 0.01, fw.current_ref, _Lowpass(), 0.0, fw) == 100
-    assert held.fast_parts is not None and held.fast_parts.compiled is not None
-    for other in (Physics(p, Sudden(start_s=0.3)),
-                  Physics(PlantParams(surface_m=0.012, platform_lead_m=0.0), Breathing())):
-        fw = _HeldFirmware(0.9)
-        assert other.run_until(0.01, 0.01, fw.current_ref, None, 0.0, fw) == 100
-        assert other.fast_parts is not None and other.fast_parts.compiled is None
+    for motion, inlined in ((Breathing(start_s=0.05), True), (NoMotion(), True),
+                            (Sudden(start_s=0.001), False)):
+        ph, fw = Physics(p, motion), _HeldFirmware(0.9)
+        assert ph.run_until(0.01, 0.01, fw.current_ref, _Lowpass(), 0.0, fw) == 100
+        assert ph.fast_parts is not None and ph.fast_parts.compiled is not None
+        assert (ph.fast_parts.compiled.reference is None) == inlined
+    ideal = Physics(PlantParams(surface_m=0.012, platform_lead_m=0.0), Breathing())
+    fw = _HeldFirmware(0.9)
+    assert ideal.run_until(0.01, 0.01, fw.current_ref, None, 0.0, fw) == 100
+    assert ideal.fast_parts is not None and ideal.fast_parts.compiled is None

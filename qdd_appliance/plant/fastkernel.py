@@ -1,29 +1,33 @@
-"""The plant's fast loop compiled (numba), for its common case: the firmware holding its
-current, the tissue on the platform following breathing (or nothing), the belt below its
-knee and the probe between its end stops.
+"""The plant's fast loop compiled (numba), for its common case: the tissue on the platform,
+the firmware holding its current, the belt below its knee and the probe between its end
+stops.
 
-:func:`substeps` is :func:`.fastloop._loop` with the platform's and the tissue's step
-(:meth:`.platform.Platform.stepper`) and the shaft (``fastloop._shaft``) inlined: the same
+:func:`substeps` is :func:`.fastloop._loop` with the shaft (``fastloop._shaft``), the
+platform's and the tissue's step (:func:`contact`, which ``Platform.stepper`` calls too) and
+the body on its frame (:func:`frame`, which the Python loop calls too) compiled: the same
 operations in the same order, on float64 scalars, so it agrees with the reference substep
-bit for bit (``tests/test_plant_physics_fastloop.py`` runs both). Before each substep it
-checks the cases it leaves to the Python loop (the firmware deciding again: a timeout or a
-thermal limit; the belt past its knee; an end stop) and returns before touching anything,
-so the Python loop takes up from there. The constants are packed once per plant
-(:func:`pack`), the state in and out on every run (:func:`load`, :func:`store`).
+bit for bit (``tests/test_plant_physics_fastloop.py`` runs both). Breathing and no motion
+are inlined; any other disturbance is evaluated in Python at each substep's time first
+(:func:`references`). Before each substep it checks the cases it leaves to the Python loop
+(the firmware deciding again: a timeout or a thermal limit; the belt past its knee; an end
+stop) and returns before touching anything, so the Python loop takes up from there. The
+constants are packed once per plant (:func:`pack`), the state in and out on every run
+(:func:`load`, :func:`store`).
 
-Compiled when this module is first imported (the argument types are declared), from the
-on-disk cache after the first process (``estimation/kernels.py`` names the cache dir).
+Compiled when this module is first imported (``qdd_appliance/jit.py``: the argument types
+are declared), from the on-disk cache after the first process.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from ..jit import F2, F4, N2, R1, W1, A, F, kernel
-from .disturbance import Breathing
+from .disturbance import Breathing, NoMotion
 from .fastloop import DERATE_C, TRIP_C, stribeck_skip
 
 if TYPE_CHECKING:
@@ -31,10 +35,12 @@ if TYPE_CHECKING:
     from .physics import Physics
 
 class Packed(NamedTuple):
-    """A plant's constants for :func:`substeps` (both read-only)."""
+    """A plant's constants for :func:`substeps` (both read-only), and its disturbance
+    when the kernel does not inline it."""
 
     c: np.ndarray  # the physics', the motor's, breathing's and the skip speeds
     pc: np.ndarray  # the platform's and the tissue's (Platform.kernel_consts)
+    reference: Callable[[float], float] | None  # None: breathing or no motion, inlined
 
 
 def constants(ph: Physics) -> np.ndarray:
@@ -43,7 +49,9 @@ def constants(ph: Physics) -> np.ndarray:
     and the shaft's Stribeck skip speeds."""
     p, d = ph.p, ph.disturbance
     m1, vs = p.stiction_ratio - 1.0, p.stribeck_velocity_m_s
-    br = (d.amplitude_m, d.angular_rate, d.start_s) if type(d) is Breathing else (0.0,) * 3
+    # breathing inlined; no motion as breathing that never starts (exactly 0.0, as NoMotion)
+    br = ((d.amplitude_m, d.angular_rate, d.start_s) if type(d) is Breathing
+          else (0.0, 0.0, math.inf))
     c = np.array((*ph.consts, *ph.motor_consts, *br, p.substep_s, vs * stribeck_skip(m1),
                   ph.motor_consts[-1] * stribeck_skip(m1)), dtype=np.float64)
     c.flags.writeable = False
@@ -52,13 +60,27 @@ def constants(ph: Physics) -> np.ndarray:
 
 def pack(ph: Physics) -> Packed | None:
     """``ph``'s constants for :func:`substeps`, or None if the compiled loop cannot run it
-    (no platform, a disturbance other than breathing)."""
+    (no platform: the tissue is then an ideal position source)."""
     plat, d = ph.platform, ph.disturbance
-    if plat is None or type(d) is not Breathing:
+    if plat is None:
         return None
     p = ph.p
     return Packed(constants(ph), platform_consts(
-        plat.kernel_consts(p.substep_s, p.surface_m, ph.tissue)))
+        plat.kernel_consts(p.substep_s, p.surface_m, ph.tissue)),
+        None if type(d) in (Breathing, NoMotion) else d)
+
+
+def references(call: Callable[[float], float], t: float, h: float, limit_t: float,
+               t_event: float) -> np.ndarray:
+    """The disturbance at each substep's start that :func:`substeps` may take from ``t``
+    (the same sums of ``h``, so the same times to the bit)."""
+    refs = []
+    while t + h <= limit_t:
+        refs.append(call(t))
+        t += h
+        if t >= t_event:
+            break
+    return np.array(refs, dtype=np.float64)
 
 
 def load(ph: Physics, filt: float | None, fw_vel: float) -> tuple[np.ndarray, np.ndarray]:
@@ -96,13 +118,17 @@ def run(ph: Physics, k: Packed, limit_t: float, t_event: float, hold: float,
     many, whether it is done (False: the Python loop goes on from the state left), and
     the low-pass's output."""
     st, ps = load(ph, filt, fw.velocity_out)
+    refs = _NO_REFS if k.reference is None else references(
+        k.reference, ph.state.t, ph.p.substep_s, limit_t, t_event)
     n, done = substeps(k.c, k.pc, st, ps, limit_t, t_event, hold, np.array((
         fw.speed_alpha, fw.gear, fw.last_command_t, fw.timeout_s, f_alpha, ph.base_offset_m,
-        ph.base_speed_m_s)), heat_c)
+        ph.base_speed_m_s)), heat_c, refs)
     if n:
         filt, fw.velocity_out = store(ph, st.tolist(), ps.tolist())
     return n, bool(done), filt
 
+
+_NO_REFS = np.zeros(0)  # breathing or no motion: inlined
 
 # offsets into pack()'s constants: the physics' consts, its motor_consts, breathing's, the
 # substep, the rail's and the shaft's Stribeck skip speeds
@@ -218,9 +244,9 @@ def frame(c: A, body_accel: float, body_v: float, body_m: float, forces: float, 
     return body_accel, body_v, body_m + h * body_v, spring + fg
 
 
-@kernel(N2(R1, R1, W1, W1, F, F, F, R1, F))
+@kernel(N2(R1, R1, W1, W1, F, F, F, R1, F, R1))
 def substeps(c: A, pc: A, st: A, ps: A, limit_t: float, t_event: float, hold: float, fw: A,
-             heat_c: float) -> tuple[int, int]:  # pragma: no cover
+             heat_c: float, refs: A) -> tuple[int, int]:  # pragma: no cover
     """The substeps (module doc) on ``st`` and the platform's ``ps`` (:func:`load`) with
     the constants ``c`` and the platform's ``pc`` (:func:`pack`), and ``fw`` = (the
     firmware's speed filter's alpha, its gear, its last command's time, its timeout, the
@@ -232,7 +258,7 @@ def substeps(c: A, pc: A, st: A, ps: A, limit_t: float, t_event: float, hold: fl
     (t, theta, omega, x, v, slip, i, wc, bc, body_m, body_v, body_accel, contact_n, f_belt,
      f_stop, accel, sensor_n) = st[:17]
     filt, has_filt, fw_vel = st[17:20]
-    n, done = 0, 1
+    n, done, given = 0, 1, refs.shape[0] > 0
     while t + h <= limit_t:
         stretch = k * theta - x - slip
         if ((fw_timeout != 0.0 and t - fw_last > fw_timeout) or wc > TRIP_C or bc > DERATE_C
@@ -243,8 +269,9 @@ def substeps(c: A, pc: A, st: A, ps: A, limit_t: float, t_event: float, hold: fl
         i += (hold - i) * alpha_i
         f_spring = k1 * stretch
         f_belt = f_spring + c_belt * (k * omega - v)
-        f_contact = contact(pc, ps, 0.0 if t < br_start else br_amp * math.sin(
-            br_w * (t - br_start)), x + body_m + base, v + body_v + base_v)
+        ref = refs[n] if given else (
+            0.0 if t < br_start else br_amp * math.sin(br_w * (t - br_start)))
+        f_contact = contact(pc, ps, ref, x + body_m + base, v + body_v + base_v)
         f_stop = 0.0
         w_new = _shaft(c, i, theta, omega, f_belt, f_spring)
         rail_drag = c_rail * v
