@@ -38,3 +38,21 @@ def test_a_cache_home_that_cannot_hold_it_falls_back_to_a_temporary_dir(
 def test_the_package_dir_is_not_the_cache() -> None:
     pkg = Path(jit.__file__).resolve().parent
     assert pkg not in Path(os.environ["NUMBA_CACHE_DIR"]).resolve().parents
+
+
+def test_the_kernels_are_compiled_at_import_and_never_again() -> None:
+    # declared signatures: one compiled version each, loaded with the module; a call with
+    # other array types raises instead of compiling (in a tick, that would be seconds)
+    import numpy as np
+
+    from qdd_appliance.estimation import kernels
+    from qdd_appliance.plant import fastkernel
+
+    names = [*kernels.__all__, "substeps", "contact", "frame"]
+    for name in names:
+        k = getattr(kernels, name, None) or getattr(fastkernel, name)
+        assert len(k.signatures) == 1, name
+    g32 = np.zeros((6, 11), dtype=np.float32)
+    with pytest.raises(TypeError):
+        kernels.matvec(g32, np.zeros(11), np.zeros(6))
+    assert len(kernels.matvec.signatures) == 1
