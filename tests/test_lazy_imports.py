@@ -38,6 +38,8 @@ def _loaded_by(*args: str) -> list[str]:
 
 
 @pytest.mark.parametrize("args", [("config", "check", "configs/sim.toml"),
-                                  ("status", "--help"), ("safe-stop", "--help")])
+                                  ("status", "--help"), ("safe-stop", "--help"),
+                                  # the sim's plant answers in-process: its Python fast loop
+                                  ("safe-stop", "-c", "configs/sim.toml")])
 def test_lean_commands_load_neither_numpy_nor_zenoh(args: tuple[str, ...]) -> None:
     assert _loaded_by(*args) == []

@@ -9,7 +9,7 @@ from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, replace
 
-from ..appliance.core import ForceSource, NoForceSensor
+from ..appliance.records import ForceSource, NoForceSensor
 from ..config.app import AppConfig
 from ..errors import ConfigError
 from ..hardware.bus import open_bus

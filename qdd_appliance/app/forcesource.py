@@ -14,7 +14,7 @@ from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import replace
 
-from ..appliance.core import ForceSource, NoForceSensor
+from ..appliance.records import ForceSource, NoForceSensor
 from ..config.app import AppConfig
 from ..hardware.ft300 import Ft300, Ft300Error, open_ft300
 

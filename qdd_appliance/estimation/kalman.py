@@ -56,7 +56,6 @@ from __future__ import annotations
 
 import math
 from math import tanh
-from typing import NamedTuple
 
 from . import kernels as kn
 from .discrete import (
@@ -71,29 +70,12 @@ from .discrete import (
     V,
 )
 from .discrete import P as PP
+from .estimate import Estimate
 from .filtercore import HISTORY, PROGRESS_SPAN_S, PROGRESS_TICKS
 from .lagged import LaggedFilter
 
 _new = tuple.__new__
 DIVERGED_VAR_N2 = 1e4  # a contact-force variance above this: the filter has diverged
-
-
-class Estimate(NamedTuple):
-    """One tick's estimate (a named tuple: built every tick, at a third of a frozen
-    dataclass's cost)."""
-
-    t: float
-    force_n: float  # contact force
-    force_var: float
-    position_m: float  # probe position (belt position minus belt stretch)
-    position_var: float
-    velocity_m_s: float
-    belt_force_n: float
-    measured_force_n: float  # latest raw FT300 sample (nan if none yet)
-    measured_force_t: float
-    ft_rejected: int
-    friction_residual_n: float
-    surface_velocity_m_s: float  # smooth, lead-compensated (see motion.py)
 
 
 class ForceEstimator(LaggedFilter):

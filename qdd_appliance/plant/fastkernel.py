@@ -2,20 +2,25 @@
 the firmware holding its current, the belt below its knee and the probe between its end
 stops.
 
-:func:`substeps` is :func:`.fastloop._loop` with the shaft (``fastloop._shaft``), the
-platform's and the tissue's step (:func:`contact`, which ``Platform.stepper`` calls too) and
-the body on its frame (:func:`frame`, which the Python loop calls too) compiled: the same
-operations in the same order, on float64 scalars, so it agrees with the reference substep
-bit for bit (``tests/test_plant_physics_fastloop.py`` runs both). Breathing and no motion
-are inlined; any other disturbance is evaluated in Python at each substep's time first
+:func:`substeps` is :func:`.fastloop._loop` with the shaft, the rail and the thermal step
+compiled here, and the platform's and the tissue's step and the body on its frame compiled
+from :mod:`.fastparts` (the same functions the Python loop runs): the same operations in
+the same order, on float64 scalars, so it agrees with the reference substep bit for bit
+(``tests/test_plant_physics_fastloop.py`` runs both). Breathing and no motion are inlined;
+any other disturbance is evaluated in Python at each substep's time first
 (:func:`references`). Before each substep it checks the cases it leaves to the Python loop
 (the firmware deciding again: a timeout or a thermal limit; the belt past its knee; an end
 stop) and returns before touching anything, so the Python loop takes up from there. The
 constants are packed once per plant (:func:`pack`), the state in and out on every run
 (:func:`load`, :func:`store`).
 
-Compiled when this module is first imported (``qdd_appliance/jit.py``: the argument types
-are declared), from the on-disk cache after the first process.
+A plant uses it only where numba is already loaded when the plant is built (an estimator in
+the process: a lockstep rig, a bench, the tests; the plant's own process loads it first),
+and this module is then imported by :class:`.physics.Physics`, never in a run. Elsewhere
+(``qdd safe-stop`` and ``qdd status`` on the sim) the Python loop runs, and numba is never
+loaded.
+Compiled when imported (``qdd_appliance/jit.py``: the argument types are declared), from
+the on-disk cache after the first process.
 """
 
 from __future__ import annotations
@@ -27,8 +32,10 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from ..jit import F2, F4, N2, R1, W1, A, F, kernel
+from . import fastparts
 from .disturbance import Breathing, NoMotion
-from .fastloop import DERATE_C, TRIP_C, stribeck_skip
+from .fastloop import DERATE_C, TRIP_C
+from .fastparts import _BREATH, _H, _MOTOR, _RAIL_SKIP, _VS_SKIP
 
 if TYPE_CHECKING:
     from .fastloop import Firmware
@@ -44,16 +51,8 @@ class Packed(NamedTuple):
 
 
 def constants(ph: Physics) -> np.ndarray:
-    """``ph``'s constants for :func:`substeps` and :func:`frame` (read-only): its consts,
-    its motor_consts, breathing's (zero for another disturbance), the substep, the rail's
-    and the shaft's Stribeck skip speeds."""
-    p, d = ph.p, ph.disturbance
-    m1, vs = p.stiction_ratio - 1.0, p.stribeck_velocity_m_s
-    # breathing inlined; no motion as breathing that never starts (exactly 0.0, as NoMotion)
-    br = ((d.amplitude_m, d.angular_rate, d.start_s) if type(d) is Breathing
-          else (0.0, 0.0, math.inf))
-    c = np.array((*ph.consts, *ph.motor_consts, *br, p.substep_s, vs * stribeck_skip(m1),
-                  ph.motor_consts[-1] * stribeck_skip(m1)), dtype=np.float64)
+    """:func:`.fastparts.constants` as the kernels take them (read-only)."""
+    c = np.array(fastparts.constants(ph), dtype=np.float64)
     c.flags.writeable = False
     return c
 
@@ -130,9 +129,6 @@ def run(ph: Physics, k: Packed, limit_t: float, t_event: float, hold: float,
 
 _NO_REFS = np.zeros(0)  # breathing or no motion: inlined
 
-# offsets into pack()'s constants: the physics' consts, its motor_consts, breathing's, the
-# substep, the rail's and the shaft's Stribeck skip speeds
-_MOTOR, _BREATH, _H, _RAIL_SKIP, _VS_SKIP = 24, 36, 39, 40, 41
 
 
 def platform_consts(values: tuple[float, ...]) -> np.ndarray:
@@ -142,44 +138,8 @@ def platform_consts(values: tuple[float, ...]) -> np.ndarray:
     return pc
 
 
-@kernel(F(R1, W1, F, F, F))
-def contact(pc: A, ps: A, ref: float, x_m: float, v_m: float) -> float:  # pragma: no cover
-    """The platform's and the tissue's step (:meth:`.platform.Platform.step`,
-    :meth:`.tissue.Tissue.step`: the same operations, bit for bit) with the constants
-    ``pc`` (``Platform.kernel_consts``) on the state ``ps`` (the screw's angle and rate,
-    its loop's integral, current and last reference, the mount's sag and its rate, the
-    tissue's relaxing force and last elastic force, the contact force, the surface); the
-    tissue's force on a probe tip at ``x_m`` moving at ``v_m``."""
-    (mpr, kp, kd, ki, lim, ke, supply, r, gear, stage_n, loss, drag, kt, j, k_m, c_m,
-     m_s) = pc[:17]
-    t_k, t_n, t_b, t_k0b, t_lam, t_g, t_1mg, t_decay, h, surface0, h_mpr = pc[17:28]
-    phi, omega, integ, _, ref0, sag, sag_rate, relax, fe_prev, pushed = ps[:10]
-    err = ref / mpr - phi
-    integ += err * h
-    i = kp * err + kd * ((ref - ref0) / h_mpr - omega) + ki * integ
-    i = max(-lim, min(lim, i))
-    if i * omega > 0.0:  # driving with the motion: the back-EMF leaves less headroom
-        headroom = max(0.0, (supply - abs(ke * omega * gear)) / r)
-        i = math.copysign(min(abs(i), headroom), i)
-    axial = (stage_n + pushed) * mpr  # what the nut lifts, as a torque
-    dv = h * (abs(axial) * loss + drag) / j
-    w = omega + h * (kt * i - axial) / j
-    omega = w - dv if w > dv else (w + dv if w < -dv else 0.0)  # self-locking
-    phi += h * omega
-    sag_rate += h * ((pushed - k_m * sag - c_m * sag_rate) / m_s)
-    sag += h * sag_rate
-    surface = surface0 - (phi * mpr - sag)
-    depth = x_m - surface  # the tissue on the stage
-    if depth <= 0.0:
-        relax, fe_prev, pushed = (relax + t_g * (0.0 - fe_prev)) * t_decay, 0.0, 0.0
-    else:
-        fe = t_k0b * math.expm1(t_b * depth) if t_b > 0.0 else t_k * depth ** t_n
-        relax = (relax + t_g * (fe - fe_prev)) * t_decay
-        fe_prev = fe
-        fc = t_1mg * fe + relax + t_lam * fe * (v_m + (omega * mpr - sag_rate))
-        pushed = max(fc, 0.0)
-    ps[:11] = (phi, omega, integ, i, ref, sag, sag_rate, relax, fe_prev, pushed, surface)
-    return float(pushed)
+#: the platform's and the tissue's step (:func:`.fastparts.contact`), compiled
+contact = kernel(F(R1, W1, F, F, F))(fastparts.contact)
 
 
 @kernel(F(R1, F, F, F, F, F))
@@ -227,21 +187,8 @@ def _thermal(c: A, i: float, wc: float, bc: float,
     return wc, bc + h * (i * i * r_loss - (bc - amb) / r_b_th) / c_b_th + heat_c
 
 
-@kernel(F4(R1, F, F, F, F, F, F, F))
-def frame(c: A, body_accel: float, body_v: float, body_m: float, forces: float, dv: float,
-          f_contact: float, accel: float) -> tuple[float, float, float, float]:  # pragma: no cover
-    """The body (motor, pulley, rails) on its PLA frame a substep on, carrying the
-    carriage's reactions (its ``forces`` and the rail friction's impulse ``dv``): (its
-    acceleration, speed and place, and the flange force the FT300 reads). A rigid frame
-    (no stiffness): the body stands, and the FT300 reads the contact force and the probe's
-    inertia. The Python fast loop calls it too (the constants: pack's)."""
-    kf, cf, m_body, fg, m_p, h = c[14], c[15], c[16], c[5], c[9], c[_H]
-    if not kf:
-        return body_accel, body_v, body_m, f_contact + m_p * accel
-    spring = -kf * body_m - cf * body_v
-    body_accel = (spring - (forces + m_p * dv / h)) / m_body
-    body_v += h * body_accel
-    return body_accel, body_v, body_m + h * body_v, spring + fg
+#: the body on its frame (:func:`.fastparts.frame`), compiled
+frame = kernel(F4(R1, F, F, F, F, F, F, F))(fastparts.frame)
 
 
 @kernel(N2(R1, R1, W1, W1, F, F, F, R1, F, R1))

@@ -12,10 +12,12 @@ e^-(v/vs)^2 is below half an ulp of 1: :func:`stribeck_skip`) it is not computed
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 from .disturbance import Breathing
+from .fastparts import constants, frame, stribeck_skip
 
 if TYPE_CHECKING:
     from .physics import Physics, PlantState
@@ -25,11 +27,6 @@ if TYPE_CHECKING:
 DERATE_C = 85.0
 TRIP_C = 100.0
 
-
-def stribeck_skip(excess: float) -> float:
-    """How many Stribeck speeds beyond which (1 + excess e^-(v/vs)^2) is exactly 1: where
-    excess e^-x^2 is below 2^-55 (under half an ulp of 1, with a factor 2 to spare)."""
-    return math.sqrt(max(0.0, 55.0 * math.log(2.0) + math.log(abs(excess)))) if excess else 0.0
 
 class Firmware(Protocol):
     """What the fast loop needs of the firmware emulator (``firmware.FirmwareEmulator``)."""
@@ -61,8 +58,8 @@ class Parts(NamedTuple):
     disturbance: object  # the one the reference below was made for
     reference: tuple[Callable[[float], float] | None, tuple[float, float, float]]
     rail_skip: float  # the rail's Stribeck skip speed (m/s)
-    compiled: Any  # fastkernel.pack's constants (None: the compiled loop cannot run it)
-    constants: Any  # fastkernel.pack's physics constants (for its frame, which _loop calls)
+    compiled: Any  # fastkernel.pack's constants (None: no compiled loop for this plant)
+    constants: tuple[float, ...]  # fastparts.constants (the frame's, which _loop calls)
 
 
 def parts_of(ph: Physics) -> Parts:
@@ -73,11 +70,11 @@ def parts_of(ph: Physics) -> Parts:
         contact, load, store = (plat.stepper(h, ph.p.surface_m, ph.tissue) if plat is not None
                                 else _ideal_source(ph))
         m1, vs = ph.p.stiction_ratio - 1.0, ph.p.stribeck_velocity_m_s
-        from . import fastkernel  # here: numba loads in a few tenths of a second
-
+        kernel = sys.modules.get(f"{__package__}.fastkernel")  # loaded or not (physics.py)
         ph.fast_parts = parts = Parts(
             contact, load, store, _shaft(ph, m1), ph.disturbance, _reference_of(ph),
-            vs * stribeck_skip(m1), fastkernel.pack(ph), fastkernel.constants(ph))
+            vs * stribeck_skip(m1), kernel.pack(ph) if kernel is not None else None,
+            constants(ph))
     return parts
 
 
@@ -230,8 +227,6 @@ def _loop(ph: Physics, limit_t: float, t_event: float,
      m1, _, _, _, r_phase, amb, r_w_th, c_w_th, r_loss, r_b_th, c_b_th) = ph.consts
     s, h, sin, exp = ph.state, ph.p.substep_s, math.sin, math.exp
     contact_at, shaft = parts.contact, parts.shaft
-    from .fastkernel import frame
-
     kc = parts.constants
     (d_call, (br_amp, br_w, br_start)), (filt, f_alpha, heat_c) = parts.reference, lowpass
     hold, fw_vel, fw_alpha, fw_gear, fw_last, fw_timeout = _held(fw)
@@ -265,7 +260,7 @@ def _loop(ph: Physics, limit_t: float, t_event: float,
             coulomb * (1.0 + m1 * exp(-(speed / vs_rail) ** 2)))
         v_new = v_free - dv if v_free > dv else (v_free + dv if v_free < -dv else 0.0)
         accel = (v_new - v) / h
-        # the body on its PLA frame carries the carriage's reactions (compiled: fastkernel's)
+        # the body on its PLA frame carries the carriage's reactions (fastparts.frame)
         body_accel, body_v, body_m, sensor_n = frame(
             kc, body_accel, body_v, body_m, f_belt + f_stop - rail_drag, v_new - v_free,
             f_contact, accel)

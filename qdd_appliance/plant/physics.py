@@ -11,10 +11,10 @@ stop but never reverse a body, so stiction holds exactly), positions after
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from . import fastkernel as _compiled  # noqa: F401 (numba compiles or loads it here, not in a run)
 from . import fastloop
 from .disturbance import Disturbance, NoMotion
 from .fastloop import DERATE_C, TRIP_C, FilterSink, Firmware
@@ -67,6 +67,8 @@ class Physics:
         self.base_speed_m_s = 0.0
         #: the fast loop's pieces, built at its first run (``fastloop.parts_of``)
         self.fast_parts: fastloop.Parts | None = None
+        if "numba" in sys.modules:  # the compiled fast loop, where numba is loaded anyway
+            from . import fastkernel  # noqa: F401 (here, never in a run: plant-model.md)
         n, r = params.gear_ratio, params.pulley_radius_m
         x0 = params.start_position_m
         self._precompute()

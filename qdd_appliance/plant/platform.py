@@ -135,18 +135,15 @@ class Platform:
     def stepper(self, h: float, surface0_m: float, tissue: Tissue) -> tuple[
             Callable[[float, float, float], float], Callable[[float], None], Callable[[], float]]:
         """:meth:`step` and the tissue it carries (:meth:`.tissue.Tissue.step`) for the fast
-        loop, compiled (``fastkernel.contact``), on a copy of their states:
+        loop (``fastparts.contact``), on a copy of their states:
         ``contact(reference, x, v)`` advances both by ``h`` (the same operations, bit for
         bit) and returns the tissue's force on a probe tip at ``x`` moving at ``v``;
         ``load(contact now)`` takes the copy, ``store()`` writes it back and returns where
-        the surface is."""
-        import numpy as np
+        the surface is. (The compiled loop, ``fastkernel``, compiles the same step.)"""
+        from .fastparts import contact as step
 
-        from .fastkernel import contact as step
-        from .fastkernel import platform_consts
-
-        pc = platform_consts(self.kernel_consts(h, surface0_m, tissue))
-        ps = np.zeros(11)
+        pc = self.kernel_consts(h, surface0_m, tissue)
+        ps = [0.0] * 11
 
         def contact(reference_m: float, x_m: float, v_m: float) -> float:
             return step(pc, ps, reference_m, x_m, v_m)
@@ -158,7 +155,7 @@ class Platform:
 
         def store() -> float:
             (self.phi, self.omega, self.integral, self.current_a, self.ref_prev_m, self.sag_m,
-             self.sag_rate, tissue.relax_n, tissue.elastic_prev_n, _, surface) = ps.tolist()
-            return float(surface)
+             self.sag_rate, tissue.relax_n, tissue.elastic_prev_n, _, surface) = ps
+            return surface
 
         return contact, load, store

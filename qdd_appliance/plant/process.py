@@ -179,6 +179,7 @@ def child_main() -> None:
     the setup pickle comes on stdin."""
     can_fd, force_fd, arm_fd, report_fd = (int(a) for a in sys.argv[1:5])
     cfg, profile, step_s = pickle.load(sys.stdin.buffer)
+    from . import fastkernel  # noqa: F401 (the compiled fast loop: numba loads before the plant runs)
     bus = IpcBus(socket.socket(fileno=can_fd), channel="plant-process")
     force = ForceSender(socket.socket(fileno=force_fd))
     arm = ArmRequestReceiver(socket.socket(fileno=arm_fd))

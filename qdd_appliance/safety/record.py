@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from ..estimation.kalman import Estimate
+from ..estimation.estimate import Estimate
 from ..protocol import MotorStatus
 from .faults import Trip
 from .states import State
