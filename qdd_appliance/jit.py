@@ -31,10 +31,13 @@ def cache_dir() -> Path:
     if os.environ.get(_ENV):
         return Path(os.environ[_ENV])
     service = os.environ.get("CACHE_DIRECTORY", "").split(":")[0]
-    base = Path(service) if service else (
-        Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "qdd-appliance")
-    for d in (base / "numba",
-              Path(tempfile.gettempdir()) / f"qdd-appliance-numba-{os.getuid()}"):
+    tmp = Path(tempfile.gettempdir()) / f"qdd-appliance-numba-{os.getuid()}"
+    try:
+        base = Path(service) if service else (
+            Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "qdd-appliance")
+    except RuntimeError:  # no home directory known (no $HOME, no passwd entry)
+        base = tmp.parent
+    for d in (base / "numba", tmp):
         try:
             d.mkdir(parents=True, exist_ok=True)
         except OSError:
