@@ -1,5 +1,5 @@
 """Commands that need little load little: ``qdd config check`` and ``qdd status --help``
-never import numpy or zenoh (nor the MAVLink dialect), checked in a fresh interpreter
+never import numpy, numba or zenoh (nor the MAVLink dialect), checked in a fresh interpreter
 because the test process itself has them all loaded."""
 
 from __future__ import annotations
@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-HEAVY = ("numpy", "scipy", "zenoh", "pymavlink", "matplotlib", "qdd_appliance.link.dialect.qdd")
+HEAVY = ("numpy", "numba", "scipy", "zenoh", "pymavlink", "matplotlib",
+         "qdd_appliance.link.dialect.qdd")
 
 PROBE = """
 import json, sys
@@ -37,6 +38,8 @@ def _loaded_by(*args: str) -> list[str]:
 
 
 @pytest.mark.parametrize("args", [("config", "check", "configs/sim.toml"),
-                                  ("status", "--help"), ("safe-stop", "--help")])
+                                  ("status", "--help"), ("safe-stop", "--help"),
+                                  # the sim's plant answers in-process: its Python fast loop
+                                  ("safe-stop", "-c", "configs/sim.toml")])
 def test_lean_commands_load_neither_numpy_nor_zenoh(args: tuple[str, ...]) -> None:
     assert _loaded_by(*args) == []

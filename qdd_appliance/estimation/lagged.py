@@ -10,9 +10,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
-from .discrete import FC, VP, E, V
+from . import kernels as kn
+from .discrete import FC, VP
 from .filtercore import FilterCore
 
 
@@ -22,15 +21,7 @@ class LaggedFilter(FilterCore):
     def _correct_ft(self, y: float) -> None:
         """A scalar update with an FT300 innovation ``y`` (the lagged one): k = P h / s,
         x += k y, P -= k (P h)^T (the optimal gain's form, symmetric by construction)."""
-        ph = self._ph1
-        self.P.dot(self._h_col, out=ph)
-        s_now = float(np.dot(self._h, ph[:, 0])) + self._r_ft
-        k = self._k1
-        np.multiply(ph, 1.0 / s_now, out=k)
-        np.multiply(k, y, out=self._tx)
-        self.x += self._tx
-        k.dot(ph.T, out=self._tp)
-        self.P -= self._tp
+        kn.correct_ft(self._xf, self.P, self._h, self._r_ft, y, self._txf)
 
     def update_force(self, force_n: float, t_measured: float) -> bool:
         """Fuse one FT300 sample taken at ``t_measured`` (in the split phase: the latest
@@ -75,14 +66,8 @@ class LaggedFilter(FilterCore):
         return self._sensor_prediction()
 
     def _sensor_prediction(self) -> tuple[float, float]:
-        """The FT300's belt-side force h x and its variance h P h^T, in scalars (h has
-        three terms: k_b on the stretch, c_b on the motor and -c_b on the probe speed)."""
-        x, p, kb, cb = self._xf, self.P, self.k_belt, self.c_belt
-        fb = kb * x.item(E) + cb * (x.item(V) - x.item(VP))
-        dv = p.item(V, V) + p.item(VP, VP) - 2.0 * p.item(V, VP)
-        var = (kb * kb * p.item(E, E) + cb * cb * dv
-               + 2.0 * kb * cb * (p.item(E, V) - p.item(E, VP)))
-        return fb, var
+        """The FT300's belt-side force h x and its variance h P h^T (kernels.py)."""
+        return kn.sensor_prediction(self._xf, self.P, self.k_belt, self.c_belt)
 
     def _record(self) -> None:
         """The sensor prediction now, for the FT300's lagged innovation: once per instant
