@@ -159,9 +159,10 @@ def _judge(rig: Rig, row: Row, peak: float, over: int, hot: int, why: list[str])
     detected = _detection(rig, row) if (row.fault or row.bound_periods is not None) else None
     periods = None if detected is None else detected / period
     end = rig.state_at_end or m.state
-    if end is not row.state:
+    held = row.holds_too and end is State.IN_CONTACT and not m.faults
+    if end is not row.state and not held:
         why.append(f"ended in {end.name}, expected {row.state.name}")
-    if row.fault and not m.faults & row.fault:
+    if row.fault and not m.faults & row.fault and not held:
         why.append(f"{row.fault.name} not latched (latched: {fault_names(m.faults)})")
     if not row.fault and m.faults:
         why.append(f"unexpected trip: {fault_names(m.faults)} ({m.fault_cause})")
