@@ -77,3 +77,31 @@ def test_random_fault_sequences_never_energise_fault_or_standby(
         app.run(stop, on_tick=on_tick)
         assert not hot, hot[:5]
         assert app.motor.last_command_current_a in (0.0, None) or app.motor.bus is None
+
+
+def test_a_link_lost_and_back_between_two_ticks_still_releases() -> None:
+    """A link service closed and another attached between two ticks (a restart) writes
+    link_ok False, then True: the tick must act on that loss all the same."""
+    cfg = fault_config(CFG)
+    with configured_rig(cfg, PROFILE, motion="none", seed=3, prefix="blip") as rig:
+        app = rig.appliance(cfg)
+        app.exit_on_fault = False
+        stop = threading.Event()
+        seen: dict[str, float] = {}
+
+        def on_tick(now: float) -> None:
+            if "blip" not in seen and app.state is State.IN_CONTACT \
+                    and now - app.machine.since > 0.3:
+                seen["blip"] = now
+                app.link_ok = False  # the old service closes...
+                app.link_ok = True  # ...and the new one attaches, before the next tick
+            elif "blip" in seen and app.state is not State.IN_CONTACT and "left" not in seen:
+                seen["left"] = now
+            if now > 4.0 or (seen.get("left", 0.0) and now > seen["left"] + 0.5):
+                stop.set()
+
+        app.run(stop, on_tick=on_tick)
+        assert "blip" in seen, "never in contact"
+        assert "left" in seen and seen["left"] - seen["blip"] < 0.01, seen
+        assert app.state in (State.RELEASING, State.STANDBY), app.state
+        assert app.link_drops == 1

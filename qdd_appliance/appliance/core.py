@@ -87,7 +87,8 @@ class Appliance(Tick):
         self._safety_at_start = cfg.safety  # what a run-time loosening is measured against
         self.exit_reason = ""
         self.exit_on_fault = True  # the CLI's runs end in FAULT; a linked service stays
-        self.link_ok = True  # fed by the link (issue 5); watched while energised
+        #: fed by the link (issue 5) through :attr:`link_ok`; watched while energised
+        self._link_ok, self.link_drops = True, 0
         self.snapshot: Snapshot | None = None
         self.record: TickRecord | None = None  # the last tick's (safety/record.py)
         self.estimate: Estimate | None = None
@@ -156,9 +157,24 @@ class Appliance(Tick):
         self._fault_from_a = 0.0
         self._fade_from_a: float | None = None  # set while a stop request fades out
         self._link_handled = False
+        self._drops_seen = 0  # the link drops the tick has acted on
         self._auto_arm_until = -math.inf  # auto-arm keeps trying until then
         self._arm_refused = ""
         self._missed = 0
+
+    @property
+    def link_ok(self) -> bool:
+        """The remote link is ok (the link service writes it). Every False written is
+        counted in :attr:`link_drops`, so the tick acts on a loss even when the link was
+        back before its next look (a link service closed and another attached between
+        two ticks: the restart is a link loss)."""
+        return self._link_ok
+
+    @link_ok.setter
+    def link_ok(self, ok: bool) -> None:
+        if not ok:
+            self.link_drops += 1
+        self._link_ok = ok
 
     def _init_limits(self) -> None:
         cfg, profile = self.cfg, self.motor.profile

@@ -57,6 +57,8 @@ class Tick(OperatorCommands):
     _ft_ref: tuple[float, float]
     _last_two_ft: list[float]
     _link_handled: bool
+    _drops_seen: int
+    link_drops: int
     _max_a: float
     _new_status: bool
     _peak_a: float
@@ -259,13 +261,18 @@ class Tick(OperatorCommands):
         self._controlling = False
 
     def _watch_link(self, now: float) -> None:
-        if self.link_ok:
+        drops = self.link_drops  # a loss seen even if the link was back before this tick
+        if self.link_ok and drops == self._drops_seen:
             if self._link_handled:  # (flag arithmetic is slow: only when it changes)
                 self._link_handled = False
                 self.interlocks.warnings &= ~Fault.LINK_LOSS
             return
-        if self._link_handled or not self.machine.energised:
+        if not self.machine.energised:
+            self._drops_seen = drops  # nothing to release
             return
+        if self._link_handled and drops == self._drops_seen:
+            return
+        self._drops_seen = drops
         self._link_handled = True
         self.interlocks.warnings |= Fault.LINK_LOSS
         policy = self.cfg.safety.link_loss_policy
