@@ -39,12 +39,20 @@ def cache_dir() -> Path:
         base = tmp.parent
     for d in (base / "numba", tmp):
         try:
-            d.mkdir(parents=True, exist_ok=True)
+            d.mkdir(mode=0o700, parents=True, exist_ok=True)
         except OSError:
             continue
-        if os.access(d, os.W_OK):
+        if os.access(d, os.W_OK) and (d != tmp or _private(d)):
             return d
     return Path(tempfile.mkdtemp(prefix="qdd-numba-"))
+
+
+def _private(d: Path) -> bool:
+    """``d`` (in the shared temporary directory, at a name anyone can guess) is ours and
+    writable by nobody else: the cache holds machine code that the appliance loads, so a
+    directory another user made or can write would let them run code in it."""
+    st = d.lstat()
+    return not d.is_symlink() and st.st_uid == os.getuid() and not st.st_mode & 0o022
 
 
 os.environ[_ENV] = str(cache_dir())  # read by numba when it is first imported, just below

@@ -35,6 +35,27 @@ def test_a_cache_home_that_cannot_hold_it_falls_back_to_a_temporary_dir(
     assert blocked not in d.parents and d.is_dir() and os.access(d, os.W_OK)
 
 
+def test_a_shared_temporary_dir_that_others_can_write_is_not_used(
+        monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """The temporary fallback's name can be guessed: made world-writable (as another user
+    could have made it), it is refused for a fresh private directory."""
+    blocked = tmp_path / "a-file"
+    blocked.write_text("")
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.delenv("CACHE_DIRECTORY", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocked))
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    monkeypatch.setattr(jit.tempfile, "gettempdir", lambda: str(shared))
+    guessed = shared / f"qdd-appliance-numba-{os.getuid()}"
+    guessed.mkdir(mode=0o777)
+    guessed.chmod(0o777)
+    d = jit.cache_dir()
+    assert d != guessed and d.is_dir() and not d.stat().st_mode & 0o077
+    guessed.chmod(0o700)  # private and ours: used
+    assert jit.cache_dir() == guessed
+
+
 def test_the_package_dir_is_not_the_cache() -> None:
     pkg = Path(jit.__file__).resolve().parent
     assert pkg not in Path(os.environ["NUMBA_CACHE_DIR"]).resolve().parents
