@@ -166,7 +166,7 @@ class ForceEstimator(LaggedFilter):
             v, vp = x.item(V), x.item(VP)
             self._set_input(current_a, v, vp)
             regime = self._regime(v)
-            s = self.discrete.step(dt, regime)
+            s = self._step(dt, regime)
             if (self._ahead == regime and key is not None
                     and abs(steps - key) * 4 <= key):
                 kn.matvec(s.g, self._zf, self._txf)  # the state only: _pp is the covariance
@@ -178,6 +178,11 @@ class ForceEstimator(LaggedFilter):
         self._ahead = None
         self._next_a = math.nan
         self.t += dt
+
+    def _step(self, dt: float, regime: int) -> Step:
+        """The step :meth:`advance` predicts with, the input already set (the twin's
+        overrides it: friction that stops the motor, estimation/twin.py)."""
+        return self.discrete.step(dt, regime)
 
     def update_encoder(self, position_m: float, velocity_m_s: float, dt: float = 0.0) -> None:
         self.motion.update(velocity_m_s, dt)

@@ -52,7 +52,7 @@ from __future__ import annotations
 
 import math
 
-from .discrete import N_STATES, STICKING, VP, BeltModel, EstimatorTuning, V
+from .discrete import N_STATES, STICKING, BeltModel, EstimatorTuning, Step, V
 from .kalman import ForceEstimator
 from .model import NominalModel
 
@@ -72,14 +72,9 @@ class TwinFilter(ForceEstimator):
     """The twin's filter: the estimator's, with a step in which friction can stop the
     motor but not reverse it (module). The twin runs no split phase."""
 
-    def advance(self, current_a: float, dt: float) -> None:
-        if not self.initialised or dt <= 0 or self._period_key is not None:
-            super().advance(current_a, dt)
-            return
-        x = self._xf
-        v = x.item(V)
-        self._set_input(current_a, v, x.item(VP))
-        s = self.discrete.step(dt, self._regime(v))
+    def _step(self, dt: float, regime: int) -> Step:
+        s = self.discrete.step(dt, regime)
+        v = self._xf.item(V)
         v_next = s.g[V].dot(self._z).item()
         if v_next * v < 0.0 or abs(v_next) < self.tuning.stick_speed_m_s:
             # the gearbox sticks: its friction is what holds the motor still over the
@@ -92,12 +87,7 @@ class TwinFilter(ForceEstimator):
             hold = -s.g[V].dot(self._z).item() / gain
             band = self.model.gear_coulomb_n
             u[1, 0] = max(-band, min(band, hold))
-        self._predict(s)
-        self._ahead = None
-        self._next_a = math.nan
-        self._prepped = self._fast = False
-        self._y0 = self._y1 = 0.0
-        self.t += dt
+        return s
 
 
 class SensorlessTwin:
