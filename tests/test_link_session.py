@@ -17,6 +17,7 @@ from qdd_appliance.link.session import (
     HIGH_LATENCY,
     LinkConfig,
     LinkSessionError,
+    _connects_first,
     _first_connect,
     open_session,
     zenoh_config,
@@ -168,13 +169,14 @@ def test_a_connecting_peer_is_connected_when_open_returns() -> None:
         sub.undeclare()
     with open_session(LinkConfig(listen=(), connect=(f"tcp/127.0.0.1:{free_port()}",))):
         pass  # nobody there: opens all the same (zenoh keeps trying to connect)
-    first = _first_connect(LinkConfig(listen=(), connect=("tcp/127.0.0.1:7447",)))
-    assert first is not None
+    connecting = LinkConfig(listen=(), connect=("tcp/127.0.0.1:7447",))
+    assert _connects_first(connecting)
+    first = _first_connect(zenoh_config(connecting))
     assert json.loads(first.get_json("connect/exit_on_failure")) is True
     assert json.loads(first.get_json("connect/timeout_ms")) == FIRST_CONNECT_MS
     for plain in (LinkConfig(), LinkConfig(connect=("tcp/127.0.0.1:7447",), profile="high-latency"),
                   LinkConfig(mode="client", connect=("tcp/127.0.0.1:7447",))):
-        assert _first_connect(plain) is None  # a listener, the slow profile, a client
+        assert not _connects_first(plain)  # a listener, the slow profile, a client
 
 
 # -- two real sessions on loopback ---------------------------------------------

@@ -195,17 +195,19 @@ def _insert_access_control(z: zenoh.Config, path: str) -> None:
 FIRST_CONNECT_MS = 500
 
 
-def _first_connect(cfg: LinkConfig) -> zenoh.Config | None:
-    """For a peer of the normal profile that connects somewhere: the same config, but
-    zenoh's open returns once every endpoint is connected (``connect/exit_on_failure``
-    with ``connect/timeout_ms``), and fails after :data:`FIRST_CONNECT_MS` if one is not.
-    A plain peer's open instead always waits out its scouting delay (0.5 s), and without
-    that wait the first put can leave before the connection is up (measured on
-    loopback: 2-3 ms and every first put delivered, against 2-503 ms). If it fails, the
-    plain config opens as before and keeps retrying in the background."""
-    if cfg.mode != "peer" or not cfg.connect or cfg.profile != "normal":
-        return None
-    z = zenoh_config(cfg)
+def _connects_first(cfg: LinkConfig) -> bool:
+    """A peer of the normal profile that connects somewhere opens with zenoh's open
+    returning once every endpoint is connected (``connect/exit_on_failure`` with
+    ``connect/timeout_ms``, failing after :data:`FIRST_CONNECT_MS` if one is not). A plain
+    peer's open instead always waits out its scouting delay (0.5 s), and without that
+    wait the first put can leave before the connection is up (measured on loopback:
+    2-3 ms and every first put delivered, against 2-503 ms). If it fails, the plain
+    config opens as before and keeps retrying in the background."""
+    return cfg.mode == "peer" and bool(cfg.connect) and cfg.profile == "normal"
+
+
+def _first_connect(z: zenoh.Config) -> zenoh.Config:
+    """``z`` for the first try of :func:`_connects_first` (changed in place)."""
     _insert(z, "connect/timeout_ms", FIRST_CONNECT_MS, link_key="link.connect")
     _insert(z, "connect/exit_on_failure", True, link_key="link.connect")
     return z
@@ -219,10 +221,10 @@ def open_session(cfg: LinkConfig) -> zenoh.Session:
     ConfigError for a bad dictionary or access-control file (:func:`zenoh_config`).
     """
     z = zenoh_config(cfg)
-    first = _first_connect(cfg)
-    if first is not None:
+    if _connects_first(cfg):
         with contextlib.suppress(zenoh.ZError):
-            return zenoh.open(first)
+            return zenoh.open(_first_connect(z))
+        z = zenoh_config(cfg)  # (only when the first try failed: the plain config again)
     try:
         return zenoh.open(z)
     except zenoh.ZError as e:
